@@ -1,0 +1,385 @@
+"""`granrs.Simulation`: a running scene.
+
+A thin layer over the compiled engine (`granrs._granrs.Engine`): arrays in and
+out, tables as polars DataFrames, progress bars, saving. Long runs release the
+GIL and return to Python every ~0.1 s, so Ctrl-C stops them cleanly with the
+state at a completed step.
+
+Threads: the force loop runs on rayon threads. ``threads=None`` uses rayon's
+global pool, sized by the ``RAYON_NUM_THREADS`` environment variable (default:
+all cores); an integer gives this simulation its own pool. Results are
+bit-identical for any thread count.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import _granrs
+from ._scene import Scene
+
+__all__ = ["Simulation", "SAVE_FORMAT_VERSION"]
+
+SAVE_FORMAT_VERSION = 1
+_SCENE_ARRAYS = ("x", "z", "radius", "mass", "fixed")
+_STATE_KEYS = (
+    "positions", "velocities", "omega", "force", "torque", "history_i", "history_j", "history_xi",
+    "load_disk", "load_force", "load_t0", "load_ramp",
+)
+
+
+def _progress_bar(progress: Any, total: int | None, desc: str, unit: str):
+    """Returns (callback, close) for an optional tqdm bar; `progress` may be a bool or None (auto)."""
+    if progress is None:
+        progress = False
+    if not progress:
+        return None, lambda: None
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=total, desc=desc, unit=unit, leave=False)
+    return bar, bar.close
+
+
+class Simulation:
+    """A scene in motion: velocity Verlet with the Cundall–Strack law (SPEC sections 2–3).
+
+    Parameters
+    ----------
+    scene : the `granrs.Scene` to run (copied; later changes to it do not apply).
+    dt : time step; ``None`` gives ``t_c / 50`` with ``t_c = pi sqrt(m_eff,min / kn)``.
+        A step above the stability limit (``sim.dt_limit``) raises ``ValueError``
+        unless ``force_dt=True``.
+    skin : Verlet skin of the neighbour list; ``None`` gives ``0.1 <d>``.
+    finder : candidate-pair search, ``"grid"`` (cell list, default) or ``"bvh"`` (parry).
+    threads : worker threads (``None``: ``RAYON_NUM_THREADS`` / all cores).
+    max_overlap : overlap, as a fraction of the smaller radius, beyond which a run
+        stops with `granrs.InstabilityError`.
+
+    Examples
+    --------
+    >>> import granrs
+    >>> scene = granrs.Scene(width=10.0, gravity=0.0, mu=0.0, damping_ratio=0.0)
+    >>> _ = scene.add_disks([2.0, 4.0], [0.0, 0.0], 0.5)
+    >>> sim = granrs.Simulation(scene)
+    >>> sim.set_velocities([[1.0, 0.0], [-1.0, 0.0]])
+    >>> sim.run(2000)
+    >>> bool(sim.velocities[0, 0] < 0)   # they bounced
+    True
+    """
+
+    def __init__(
+        self,
+        scene: Scene,
+        dt: float | None = None,
+        *,
+        force_dt: bool = False,
+        skin: float | None = None,
+        finder: str = "grid",
+        threads: int | None = None,
+        max_overlap: float = 0.25,
+    ) -> None:
+        if not isinstance(scene, Scene):
+            raise TypeError(f"scene must be a granrs.Scene, got {type(scene).__name__}")
+        self._scene_params = scene.params()
+        self._scene_arrays = {k: np.array(getattr(scene, k), copy=True) for k in _SCENE_ARRAYS}
+        self._options = {
+            "dt": dt, "force_dt": bool(force_dt), "skin": skin, "finder": finder,
+            "threads": threads, "max_overlap": float(max_overlap),
+        }
+        self._engine = self._make_engine()
+
+    def _make_engine(self) -> _granrs.Engine:
+        p, a, o = self._scene_params, self._scene_arrays, self._options
+        return _granrs.Engine(
+            p["width"], p["gravity"], p["density"], p["kn"], p["kt"], p["mu"], p["damping_ratio"],
+            p["clamp_normal"],
+            np.ascontiguousarray(a["x"], dtype=np.float64), np.ascontiguousarray(a["z"], dtype=np.float64),
+            np.ascontiguousarray(a["radius"], dtype=np.float64), np.ascontiguousarray(a["mass"], dtype=np.float64),
+            np.ascontiguousarray(a["fixed"], dtype=bool),
+            dt=o["dt"], force_dt=o["force_dt"], skin=o["skin"], finder=o["finder"], threads=o["threads"],
+            max_overlap=o["max_overlap"],
+        )
+
+    # --- state -----------------------------------------------------------------------
+    @property
+    def positions(self) -> np.ndarray:
+        """(N, 2) array of centres: columns x (wrapped into [0, width)), z."""
+        return self._engine.positions
+
+    @property
+    def velocities(self) -> np.ndarray:
+        """(N, 2) array of velocities (vx, vz)."""
+        return self._engine.velocities
+
+    @property
+    def omega(self) -> np.ndarray:
+        """(N,) angular velocities (counter-clockwise in the x–z plane positive)."""
+        return self._engine.omega
+
+    @property
+    def radius(self) -> np.ndarray:
+        return self._engine.radius
+
+    @property
+    def mass(self) -> np.ndarray:
+        return self._engine.mass
+
+    @property
+    def fixed(self) -> np.ndarray:
+        return self._engine.fixed
+
+    @property
+    def time(self) -> float:
+        return self._engine.time
+
+    @property
+    def step_count(self) -> int:
+        return self._engine.step_count
+
+    @property
+    def dt(self) -> float:
+        """The time step in use."""
+        return self._engine.dt
+
+    @dt.setter
+    def dt(self, value: float) -> None:
+        self._engine.dt = float(value)
+
+    @property
+    def dt_limit(self) -> float:
+        """Stability limit of velocity Verlet for the stiffest two-body contact."""
+        return self._engine.dt_limit
+
+    @property
+    def contact_time(self) -> float:
+        """Shortest contact time t_c = pi sqrt(m_eff,min / kn)."""
+        return self._engine.contact_time
+
+    @property
+    def width(self) -> float:
+        return self._engine.width
+
+    @property
+    def gravity(self) -> float:
+        return self._scene_params["gravity"]
+
+    @property
+    def params(self) -> dict:
+        """Scene parameters (width, gravity, kn, kt, mu, damping_ratio, density, clamp_normal)."""
+        return dict(self._scene_params)
+
+    @property
+    def n_disks(self) -> int:
+        return len(self._scene_arrays["x"])
+
+    def __len__(self) -> int:
+        return self.n_disks
+
+    @property
+    def mean_diameter(self) -> float:
+        """<d>: mean diameter of the free disks."""
+        return self._engine.mean_diameter
+
+    @property
+    def threads(self) -> int:
+        return self._engine.threads
+
+    @property
+    def neighbor_rebuilds(self) -> int:
+        """How many times the neighbour list has been built (1 after construction)."""
+        return self._engine.rebuilds
+
+    def set_velocities(self, v) -> None:
+        """Sets all velocities from an (N, 2) array (fixed disks must get 0)."""
+        self._engine.set_velocities(np.ascontiguousarray(v, dtype=np.float64).reshape(-1, 2))
+
+    def set_omega(self, w) -> None:
+        """Sets all angular velocities from an (N,) array."""
+        self._engine.set_omega(np.ascontiguousarray(np.broadcast_to(np.asarray(w, float), (self.n_disks,))))
+
+    def apply_force(self, ids, fx, fz, ramp_time: float = 0.0) -> None:
+        """Constant external force on disks ``ids`` (added to gravity), raised linearly
+        from 0 over ``ramp_time`` starting now; replaces an earlier load on the same
+        disks. ``fx``/``fz`` are scalars or one value per id. A zero force removes the load."""
+        ids = np.atleast_1d(np.asarray(ids, dtype=np.int64))
+        fx = np.ascontiguousarray(np.broadcast_to(np.asarray(fx, dtype=np.float64), ids.shape))
+        fz = np.ascontiguousarray(np.broadcast_to(np.asarray(fz, dtype=np.float64), ids.shape))
+        self._engine.apply_force(np.ascontiguousarray(ids), fx, fz, float(ramp_time))
+
+    def external_forces(self) -> np.ndarray:
+        """(N, 2) external forces at the current time (ramps applied)."""
+        return self._engine.external_forces()
+
+    def net_forces(self) -> np.ndarray:
+        """(N, 2) net force on each disk: contacts + gravity + external loads."""
+        return self._engine.net_forces()
+
+    def net_torques(self) -> np.ndarray:
+        return self._engine.net_torques()
+
+    def energies(self) -> dict:
+        """Kinetic, elastic (springs) and gravitational potential energy."""
+        e = self._engine
+        return {"kinetic": e.kinetic_energy(), "elastic": e.elastic_energy(), "potential": e.potential_energy()}
+
+    # --- running ---------------------------------------------------------------------
+    def run(self, steps: int, progress: bool | None = None) -> None:
+        """Advances ``steps`` steps. ``progress=True`` shows a tqdm bar.
+
+        Raises `granrs.InstabilityError` (naming the step and the disk) if the run
+        goes numerically wrong; the state is then that before the failing chunk.
+        """
+        steps = int(steps)
+        if steps < 0:
+            raise ValueError(f"steps = {steps}: must be >= 0")
+        bar, close = _progress_bar(progress, steps, "run", "step")
+        try:
+            cb = None
+            if bar is not None:
+                def cb(done, total):
+                    bar.n = done
+                    bar.refresh()
+            self._engine.run(steps, cb)
+        finally:
+            close()
+
+    def relax(
+        self,
+        tol_force: float = 1e-4,
+        tol_velocity: float = 1e-5,
+        max_steps: int = 10_000_000,
+        *,
+        method: str = "fire",
+        alpha: float = 0.3,
+        check_every: int = 10,
+        hold: int = 3,
+        fire_dt_max: float = 2.0,
+        progress: bool | None = None,
+    ) -> dict:
+        """Runs to the numerically static state (SPEC section 3).
+
+        Stops when, over the free disks, ``max |F| < tol_force <m> g`` and
+        ``max |v| < tol_velocity sqrt(g <d>)`` (and likewise ``|τ|/R`` and ``|ω| R``),
+        on ``hold`` consecutive checks ``check_every`` steps apart, with every ramped
+        load fully applied.
+
+        ``method``: ``"fire"`` (default; FIRE quench, step up to ``fire_dt_max * dt``),
+        ``"local"`` (Cundall's local damping with ``alpha``) or ``"viscous"``
+        (contact dashpots only). Each reaches a slightly different static packing.
+
+        Returns a dict: steps, converged, max_force, max_torque, max_velocity,
+        max_omega (in the tolerance units), method, rebuilds, wall_s.
+        """
+        bar, close = _progress_bar(progress, None, f"relax ({method})", "step")
+        try:
+            cb = None
+            if bar is not None:
+                def cb(steps, f, v):
+                    bar.n = steps
+                    bar.set_postfix_str(f"max|F|={f:.1e} max|v|={v:.1e}", refresh=True)
+            return dict(self._engine.relax(
+                tol_force=float(tol_force), tol_velocity=float(tol_velocity), max_steps=int(max_steps),
+                method=method, alpha=float(alpha), check_every=int(check_every), hold=int(hold),
+                fire_dt_max=float(fire_dt_max), progress=cb,
+            ))
+        finally:
+            close()
+
+    # --- contacts ----------------------------------------------------------------------
+    def contact_arrays(self) -> dict[str, np.ndarray]:
+        """The touching pairs as a dict of 1-D NumPy arrays (columns of `contacts`)."""
+        return self._engine.contact_arrays()
+
+    def contacts(self):
+        """The touching pairs (i < j) as a polars DataFrame.
+
+        Columns: ``i, j, fx, fz`` (force exerted BY j ON i, dashpot included),
+        ``fn, ft`` (normal / tangential components along ``n`` and ``t = (-nz, nx)``),
+        ``overlap``, ``nx, nz`` (``n`` points from j to i), ``xi`` (tangential spring
+        history) and ``sliding``. Pairs of two fixed disks are not contacts. Before any
+        step the forces are those of the positions and velocities as given, with
+        zero history.
+        """
+        import polars as pl
+
+        return pl.DataFrame(self.contact_arrays())
+
+    # --- copies and files ------------------------------------------------------------------
+    def copy(self) -> "Simulation":
+        """An independent deep copy (contact history included)."""
+        new = object.__new__(Simulation)
+        new._scene_params = dict(self._scene_params)
+        new._scene_arrays = {k: v.copy() for k, v in self._scene_arrays.items()}
+        new._options = dict(self._options)
+        new._engine = self._engine.copy()
+        return new
+
+    __copy__ = copy
+
+    def __deepcopy__(self, memo) -> "Simulation":
+        return self.copy()
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Saves everything needed to continue bit-identically to one ``.npz`` file
+        (scene, options, state, contact history, loads, time)."""
+        state = self._engine.export_state()
+        meta = {
+            "format": "granrs.Simulation",
+            "version": SAVE_FORMAT_VERSION,
+            "scene": self._scene_params,
+            "options": {**self._options, "dt": self.dt, "force_dt": True},
+            "time": state.pop("time"),
+            "step": state.pop("step"),
+            "forces_stale": state.pop("forces_stale"),
+        }
+        arrays = {f"scene_{k}": v for k, v in self._scene_arrays.items()}
+        arrays.update({f"state_{k}": np.asarray(state[k]) for k in _STATE_KEYS})
+        arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
+        path = Path(path)
+        tmp = path.with_name(path.name + ".tmp")
+        with open(tmp, "wb") as fh:
+            np.savez_compressed(fh, **arrays)
+        os.replace(tmp, path)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> "Simulation":
+        """Loads a simulation written by `save`; it continues bit-identically.
+        A truncated or corrupt file raises ``ValueError`` (nothing half-loaded)."""
+        path = Path(path)
+        try:
+            with np.load(path, allow_pickle=False) as f:
+                data = {k: f[k] for k in f.files}
+        except FileNotFoundError:
+            raise
+        except (zipfile.BadZipFile, OSError, ValueError, EOFError, KeyError) as e:
+            raise ValueError(f"{path}: not a readable granrs save file ({type(e).__name__}: {e})") from None
+        try:
+            meta = json.loads(bytes(data["meta"]).decode())
+            if meta.get("format") != "granrs.Simulation":
+                raise ValueError("not a granrs.Simulation file")
+            if meta.get("version") != SAVE_FORMAT_VERSION:
+                raise ValueError(f"save format version {meta.get('version')}, this granrs reads {SAVE_FORMAT_VERSION}")
+            new = object.__new__(cls)
+            new._scene_params = meta["scene"]
+            new._scene_arrays = {k: data[f"scene_{k}"] for k in _SCENE_ARRAYS}
+            new._options = meta["options"]
+            new._engine = new._make_engine()
+            st = {k: np.ascontiguousarray(data[f"state_{k}"]) for k in _STATE_KEYS}
+            st["load_force"] = st["load_force"].reshape(-1, 2)
+            new._engine.import_state(**st, time=float(meta["time"]), step=int(meta["step"]),
+                                     forces_stale=bool(meta["forces_stale"]))
+        except (KeyError, TypeError, json.JSONDecodeError, UnicodeDecodeError) as e:
+            raise ValueError(f"{path}: incomplete or corrupt granrs save file ({type(e).__name__}: {e})") from None
+        except ValueError as e:
+            raise ValueError(f"{path}: {e}") from None
+        return new
+
+    def __repr__(self) -> str:
+        return (f"Simulation(n_disks={self.n_disks}, width={self.width:g}, dt={self.dt:.3g}, "
+                f"time={self.time:.4g}, steps={self.step_count})")

@@ -1,0 +1,664 @@
+//! `_granrs.Engine`: the compiled simulation behind `granrs.Simulation`.
+
+use std::time::{Duration, Instant};
+
+use glam::DVec2;
+use numpy::ndarray::Array2;
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use super::to_py;
+use crate::neighbor::Finder;
+use crate::relax::{FireParams, Method, RelaxOptions, Relaxer};
+use crate::scene::{ContactParams, Scene};
+use crate::simulation::{Load, Options, Simulation, StateArrays};
+use crate::space::PeriodicBox;
+
+/// Wall time of one chunk of work between two returns to Python.
+const CHUNK_TIME: Duration = Duration::from_millis(100);
+
+fn slice<'a>(a: &'a PyReadonlyArray1<'_, f64>, name: &str) -> PyResult<&'a [f64]> {
+    a.as_slice().map_err(|_| {
+        PyValueError::new_err(format!(
+            "{name}: the array must be contiguous (use np.ascontiguousarray)"
+        ))
+    })
+}
+
+fn vec2_in(a: &PyReadonlyArray2<'_, f64>, name: &str) -> PyResult<Vec<DVec2>> {
+    let v = a.as_array();
+    if v.ncols() != 2 {
+        return Err(PyValueError::new_err(format!(
+            "{name}: expected shape (N, 2), got {:?}",
+            v.shape()
+        )));
+    }
+    Ok(v.rows()
+        .into_iter()
+        .map(|r| DVec2::new(r[0], r[1]))
+        .collect())
+}
+
+fn vec2_out<'py>(py: Python<'py>, v: &[DVec2]) -> Bound<'py, PyArray2<f64>> {
+    let flat: Vec<f64> = v.iter().flat_map(|p| [p.x, p.y]).collect();
+    Array2::from_shape_vec((v.len(), 2), flat)
+        .expect("shape")
+        .into_pyarray(py)
+}
+
+fn f64_out<'py>(py: Python<'py>, v: Vec<f64>) -> Bound<'py, PyArray1<f64>> {
+    v.into_pyarray(py)
+}
+
+/// Validates disks for a scene of the given width; raises ValueError naming the value.
+#[pyfunction]
+#[pyo3(signature = (width, x, z, radius, mass, fixed, first_id=0))]
+pub fn validate_disks(
+    width: f64,
+    x: PyReadonlyArray1<'_, f64>,
+    z: PyReadonlyArray1<'_, f64>,
+    radius: PyReadonlyArray1<'_, f64>,
+    mass: Option<PyReadonlyArray1<'_, f64>>,
+    fixed: PyReadonlyArray1<'_, bool>,
+    first_id: usize,
+) -> PyResult<()> {
+    let mut s = Scene::new(width, 0.0, 1.0, ContactParams::default()).map_err(to_py)?;
+    let m = match &mass {
+        Some(m) => Some(slice(m, "mass")?),
+        None => None,
+    };
+    let fixed = fixed
+        .as_slice()
+        .map_err(|_| PyValueError::new_err("fixed: must be contiguous"))?;
+    s.add_disks(
+        slice(&x, "x")?,
+        slice(&z, "z")?,
+        slice(&radius, "radius")?,
+        m,
+        fixed,
+    )
+    .map_err(|e| to_py(renumber(e, first_id)))?;
+    Ok(())
+}
+
+fn renumber(e: crate::Error, first: usize) -> crate::Error {
+    match e {
+        crate::Error::InvalidInput(m) if first > 0 => {
+            // Messages start "disk K:"; shift K to the user's numbering.
+            if let Some(rest) = m.strip_prefix("disk ") {
+                if let Some((k, tail)) = rest.split_once(':') {
+                    if let Ok(k) = k.parse::<usize>() {
+                        return crate::Error::InvalidInput(format!("disk {}:{tail}", k + first));
+                    }
+                }
+            }
+            crate::Error::InvalidInput(m)
+        }
+        e => e,
+    }
+}
+
+/// Candidate pairs `(i, j)` within `R_i + R_j + skin`, from the chosen finder
+/// ("grid" or "bvh"); an (M, 2) int64 array sorted by (i, j).
+#[pyfunction]
+#[pyo3(signature = (width, positions, radius, skin, finder="grid"))]
+pub fn candidate_pairs<'py>(
+    py: Python<'py>,
+    width: f64,
+    positions: PyReadonlyArray2<'py, f64>,
+    radius: PyReadonlyArray1<'py, f64>,
+    skin: f64,
+    finder: &str,
+) -> PyResult<Bound<'py, PyArray2<i64>>> {
+    let f = parse_finder(finder)?;
+    let pos = vec2_in(&positions, "positions")?;
+    let r = slice(&radius, "radius")?.to_vec();
+    let bx = PeriodicBox::new(width);
+    let pos: Vec<DVec2> = pos
+        .iter()
+        .map(|p| DVec2::new(bx.wrap_x(p.x), p.y))
+        .collect();
+    let fixed = vec![false; pos.len()];
+    let pairs = py.detach(|| f.find(&bx, &pos, &r, &fixed, skin));
+    let flat: Vec<i64> = pairs
+        .iter()
+        .flat_map(|&(i, j)| [i as i64, j as i64])
+        .collect();
+    Ok(Array2::from_shape_vec((pairs.len(), 2), flat)
+        .expect("shape")
+        .into_pyarray(py))
+}
+
+fn parse_finder(s: &str) -> PyResult<Finder> {
+    match s {
+        "grid" => Ok(Finder::Grid),
+        "bvh" => Ok(Finder::Bvh),
+        _ => Err(PyValueError::new_err(format!(
+            "finder = {s:?}: expected \"grid\" or \"bvh\""
+        ))),
+    }
+}
+
+fn parse_method(s: &str, alpha: f64) -> PyResult<Method> {
+    match s {
+        "fire" => Ok(Method::Fire),
+        "local" => Ok(Method::LocalDamping(alpha)),
+        "viscous" => Ok(Method::Viscous),
+        _ => Err(PyValueError::new_err(format!(
+            "method = {s:?}: expected \"fire\", \"local\" or \"viscous\""
+        ))),
+    }
+}
+
+/// Steps per chunk so that a chunk takes about `CHUNK_TIME`.
+fn next_chunk(chunk: u64, took: Duration) -> u64 {
+    let secs = took.as_secs_f64().max(1e-6);
+    let scaled = (chunk as f64 * CHUNK_TIME.as_secs_f64() / secs) as u64;
+    scaled.clamp(1, chunk.saturating_mul(4).max(16))
+}
+
+#[pyclass(module = "granrs._granrs")]
+#[derive(Clone)]
+pub struct Engine {
+    sim: Simulation,
+}
+
+#[pymethods]
+impl Engine {
+    #[new]
+    #[pyo3(signature = (width, gravity, density, kn, kt, mu, damping_ratio, clamp_normal, x, z, radius, mass, fixed,
+                        dt=None, force_dt=false, skin=None, finder="grid", threads=None, max_overlap=0.25))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        py: Python<'_>,
+        width: f64,
+        gravity: f64,
+        density: f64,
+        kn: f64,
+        kt: f64,
+        mu: f64,
+        damping_ratio: f64,
+        clamp_normal: bool,
+        x: PyReadonlyArray1<'_, f64>,
+        z: PyReadonlyArray1<'_, f64>,
+        radius: PyReadonlyArray1<'_, f64>,
+        mass: PyReadonlyArray1<'_, f64>,
+        fixed: PyReadonlyArray1<'_, bool>,
+        dt: Option<f64>,
+        force_dt: bool,
+        skin: Option<f64>,
+        finder: &str,
+        threads: Option<usize>,
+        max_overlap: f64,
+    ) -> PyResult<Self> {
+        let params = ContactParams {
+            kn,
+            kt,
+            mu,
+            damping_ratio,
+            clamp_normal,
+        };
+        let mut scene = Scene::new(width, gravity, density, params).map_err(to_py)?;
+        let fixed = fixed
+            .as_slice()
+            .map_err(|_| PyValueError::new_err("fixed: must be contiguous"))?;
+        scene
+            .add_disks(
+                slice(&x, "x")?,
+                slice(&z, "z")?,
+                slice(&radius, "radius")?,
+                Some(slice(&mass, "mass")?),
+                fixed,
+            )
+            .map_err(to_py)?;
+        let opts = Options {
+            dt,
+            force_dt,
+            skin,
+            finder: parse_finder(finder)?,
+            threads,
+            max_overlap,
+        };
+        let sim = py.detach(|| Simulation::new(&scene, opts)).map_err(to_py)?;
+        Ok(Self { sim })
+    }
+
+    /// Advances `steps` steps in chunks of about 0.1 s with the GIL released.
+    /// `progress(done, total)` is called between chunks.
+    #[pyo3(signature = (steps, progress=None))]
+    fn run(&mut self, py: Python<'_>, steps: u64, progress: Option<Py<PyAny>>) -> PyResult<()> {
+        let mut done = 0u64;
+        let mut chunk = 16u64;
+        while done < steps {
+            let n = chunk.min(steps - done);
+            let t0 = Instant::now();
+            let sim = &mut self.sim;
+            py.detach(|| sim.run(n)).map_err(to_py)?;
+            done += n;
+            chunk = next_chunk(n, t0.elapsed());
+            py.check_signals()?;
+            if let Some(cb) = &progress {
+                cb.call1(py, (done, steps))?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Relaxes to the static state; returns the report as a dict.
+    #[pyo3(signature = (tol_force=1e-4, tol_velocity=1e-5, max_steps=10_000_000, method="fire", alpha=0.3,
+                        check_every=10, hold=3, fire_dt_max=2.0, progress=None))]
+    #[allow(clippy::too_many_arguments)]
+    fn relax<'py>(
+        &mut self,
+        py: Python<'py>,
+        tol_force: f64,
+        tol_velocity: f64,
+        max_steps: u64,
+        method: &str,
+        alpha: f64,
+        check_every: u64,
+        hold: u32,
+        fire_dt_max: f64,
+        progress: Option<Py<PyAny>>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let opts = RelaxOptions {
+            tol_force,
+            tol_velocity,
+            max_steps,
+            method: parse_method(method, alpha)?,
+            check_every,
+            hold,
+            fire: FireParams {
+                dt_max_factor: fire_dt_max,
+                ..FireParams::default()
+            },
+        };
+        let mut relaxer = Relaxer::new(&self.sim, opts).map_err(to_py)?;
+        let t_start = Instant::now();
+        let mut chunk = 16u64;
+        loop {
+            let t0 = Instant::now();
+            let sim = &mut self.sim;
+            let r = &mut relaxer;
+            let finished = py.detach(|| r.advance(sim, chunk)).map_err(to_py)?;
+            chunk = next_chunk(chunk, t0.elapsed());
+            if let Err(e) = py.check_signals() {
+                relaxer.abort(&mut self.sim);
+                return Err(e);
+            }
+            if let Some(cb) = &progress {
+                let res = relaxer.last_residuals();
+                if let Err(e) = cb.call1(py, (relaxer.steps(), res.max_force, res.max_velocity)) {
+                    relaxer.abort(&mut self.sim);
+                    return Err(e);
+                }
+            }
+            if finished {
+                break;
+            }
+        }
+        let rep = relaxer.report(&self.sim);
+        let d = PyDict::new(py);
+        d.set_item("steps", rep.steps)?;
+        d.set_item("converged", rep.converged)?;
+        d.set_item("max_force", rep.residuals.max_force)?;
+        d.set_item("max_torque", rep.residuals.max_torque)?;
+        d.set_item("max_velocity", rep.residuals.max_velocity)?;
+        d.set_item("max_omega", rep.residuals.max_omega)?;
+        d.set_item("method", rep.method.name())?;
+        d.set_item("rebuilds", rep.rebuilds)?;
+        d.set_item("wall_s", t_start.elapsed().as_secs_f64())?;
+        Ok(d)
+    }
+
+    #[getter]
+    fn positions<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        vec2_out(py, self.sim.positions())
+    }
+    #[getter]
+    fn velocities<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        vec2_out(py, self.sim.velocities())
+    }
+    #[getter]
+    fn omega<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        f64_out(py, self.sim.omega().to_vec())
+    }
+    #[getter]
+    fn radius<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        f64_out(py, self.sim.radius().to_vec())
+    }
+    #[getter]
+    fn mass<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        f64_out(py, self.sim.mass().to_vec())
+    }
+    #[getter]
+    fn fixed<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<bool>> {
+        self.sim.fixed().to_vec().into_pyarray(py)
+    }
+    #[getter]
+    fn time(&self) -> f64 {
+        self.sim.time()
+    }
+    #[getter]
+    fn step_count(&self) -> u64 {
+        self.sim.step_count()
+    }
+    #[getter]
+    fn dt(&self) -> f64 {
+        self.sim.dt()
+    }
+    #[setter]
+    fn set_dt(&mut self, dt: f64) -> PyResult<()> {
+        self.sim.set_dt(dt, false).map_err(to_py)
+    }
+    fn force_dt(&mut self, dt: f64) -> PyResult<()> {
+        self.sim.set_dt(dt, true).map_err(to_py)
+    }
+    #[getter]
+    fn dt_limit(&self) -> f64 {
+        self.sim.dt_limit()
+    }
+    #[getter]
+    fn contact_time(&self) -> f64 {
+        self.sim.contact_time()
+    }
+    #[getter]
+    fn skin(&self) -> f64 {
+        self.sim.skin()
+    }
+    #[getter]
+    fn rebuilds(&self) -> u64 {
+        self.sim.rebuild_count()
+    }
+    #[getter]
+    fn pair_count(&self) -> usize {
+        self.sim.pair_count()
+    }
+    #[getter]
+    fn threads(&self) -> usize {
+        self.sim.threads()
+    }
+    #[getter]
+    fn width(&self) -> f64 {
+        self.sim.width()
+    }
+    #[getter]
+    fn mean_diameter(&self) -> f64 {
+        self.sim.mean_diameter()
+    }
+    #[getter]
+    fn mean_free_mass(&self) -> f64 {
+        self.sim.mean_free_mass()
+    }
+    #[getter]
+    fn frictional(&self) -> bool {
+        self.sim.frictional()
+    }
+
+    fn set_velocities(&mut self, v: PyReadonlyArray2<'_, f64>) -> PyResult<()> {
+        let v = vec2_in(&v, "velocities")?;
+        self.sim.set_velocities(&v).map_err(to_py)
+    }
+    fn set_omega(&mut self, w: PyReadonlyArray1<'_, f64>) -> PyResult<()> {
+        self.sim.set_omega(slice(&w, "omega")?).map_err(to_py)
+    }
+
+    /// Adds disks at rest to the running simulation; returns the first new index.
+    #[pyo3(signature = (x, z, radius, mass, fixed))]
+    fn add_disks(
+        &mut self,
+        x: PyReadonlyArray1<'_, f64>,
+        z: PyReadonlyArray1<'_, f64>,
+        radius: PyReadonlyArray1<'_, f64>,
+        mass: Option<PyReadonlyArray1<'_, f64>>,
+        fixed: PyReadonlyArray1<'_, bool>,
+    ) -> PyResult<usize> {
+        let m = match &mass {
+            Some(m) => Some(slice(m, "mass")?),
+            None => None,
+        };
+        let fixed = fixed
+            .as_slice()
+            .map_err(|_| PyValueError::new_err("fixed: must be contiguous"))?;
+        self.sim
+            .add_disks(
+                slice(&x, "x")?,
+                slice(&z, "z")?,
+                slice(&radius, "radius")?,
+                m,
+                fixed,
+            )
+            .map_err(to_py)
+    }
+
+    /// External force `(fx, fz)` on each disk of `ids`, ramped from 0 over `ramp_time`.
+    fn apply_force(
+        &mut self,
+        ids: PyReadonlyArray1<'_, i64>,
+        fx: PyReadonlyArray1<'_, f64>,
+        fz: PyReadonlyArray1<'_, f64>,
+        ramp_time: f64,
+    ) -> PyResult<()> {
+        let ids = ids
+            .as_slice()
+            .map_err(|_| PyValueError::new_err("ids: must be contiguous"))?;
+        let mut disks = Vec::with_capacity(ids.len());
+        for &i in ids {
+            if i < 0 {
+                return Err(PyValueError::new_err(format!(
+                    "apply_force: disk id {i} is negative"
+                )));
+            }
+            disks.push(i as usize);
+        }
+        let (fx, fz) = (slice(&fx, "fx")?, slice(&fz, "fz")?);
+        if fx.len() != fz.len() {
+            return Err(PyValueError::new_err(
+                "apply_force: fx and fz must have the same length",
+            ));
+        }
+        let f: Vec<DVec2> = fx.iter().zip(fz).map(|(&a, &b)| DVec2::new(a, b)).collect();
+        self.sim.apply_force(&disks, &f, ramp_time).map_err(to_py)
+    }
+
+    /// External forces at the current time, (N, 2).
+    fn external_forces<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        vec2_out(py, &self.sim.external_forces())
+    }
+
+    /// Net force (contacts + gravity + loads) on every disk, (N, 2).
+    fn net_forces<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let f = self.sim.net_forces().map_err(to_py)?.to_vec();
+        Ok(vec2_out(py, &f))
+    }
+    fn net_torques<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let t = self.sim.net_torques().map_err(to_py)?.to_vec();
+        Ok(f64_out(py, t))
+    }
+
+    /// Touching pairs as a dict of 1-D arrays (see `granrs.Simulation.contacts`).
+    fn contact_arrays<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let c = self.sim.contacts();
+        let d = PyDict::new(py);
+        d.set_item(
+            "i",
+            c.iter()
+                .map(|c| c.i as i64)
+                .collect::<Vec<_>>()
+                .into_pyarray(py),
+        )?;
+        d.set_item(
+            "j",
+            c.iter()
+                .map(|c| c.j as i64)
+                .collect::<Vec<_>>()
+                .into_pyarray(py),
+        )?;
+        let col = |f: &dyn Fn(&crate::contact::ContactReport) -> f64| {
+            c.iter().map(f).collect::<Vec<f64>>()
+        };
+        d.set_item("fx", col(&|c| c.f.x).into_pyarray(py))?;
+        d.set_item("fz", col(&|c| c.f.y).into_pyarray(py))?;
+        d.set_item("fn", col(&|c| c.fn_).into_pyarray(py))?;
+        d.set_item("ft", col(&|c| c.ft).into_pyarray(py))?;
+        d.set_item("overlap", col(&|c| c.overlap).into_pyarray(py))?;
+        d.set_item("nx", col(&|c| c.n.x).into_pyarray(py))?;
+        d.set_item("nz", col(&|c| c.n.y).into_pyarray(py))?;
+        d.set_item("xi", col(&|c| c.xi).into_pyarray(py))?;
+        d.set_item(
+            "sliding",
+            c.iter()
+                .map(|c| c.sliding)
+                .collect::<Vec<bool>>()
+                .into_pyarray(py),
+        )?;
+        Ok(d)
+    }
+
+    fn kinetic_energy(&self) -> f64 {
+        self.sim.kinetic_energy()
+    }
+    fn elastic_energy(&self) -> f64 {
+        self.sim.elastic_energy()
+    }
+    fn potential_energy(&self) -> f64 {
+        self.sim.potential_energy()
+    }
+
+    fn copy(&self) -> Self {
+        self.clone()
+    }
+    fn __copy__(&self) -> Self {
+        self.clone()
+    }
+    fn __deepcopy__(&self, _memo: &Bound<'_, PyAny>) -> Self {
+        self.clone()
+    }
+
+    /// Every array needed to continue bit-identically (for saving).
+    fn export_state<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let s = self.sim.export_state();
+        let d = PyDict::new(py);
+        d.set_item("positions", vec2_out(py, &s.pos))?;
+        d.set_item("velocities", vec2_out(py, &s.vel))?;
+        d.set_item("omega", f64_out(py, s.omega))?;
+        d.set_item("force", vec2_out(py, &s.force))?;
+        d.set_item("torque", f64_out(py, s.torque))?;
+        d.set_item(
+            "history_i",
+            s.history
+                .iter()
+                .map(|h| h.0 as i64)
+                .collect::<Vec<_>>()
+                .into_pyarray(py),
+        )?;
+        d.set_item(
+            "history_j",
+            s.history
+                .iter()
+                .map(|h| h.1 as i64)
+                .collect::<Vec<_>>()
+                .into_pyarray(py),
+        )?;
+        d.set_item(
+            "history_xi",
+            s.history
+                .iter()
+                .map(|h| h.2)
+                .collect::<Vec<_>>()
+                .into_pyarray(py),
+        )?;
+        d.set_item(
+            "load_disk",
+            s.loads
+                .iter()
+                .map(|l| l.disk as i64)
+                .collect::<Vec<_>>()
+                .into_pyarray(py),
+        )?;
+        let lf: Vec<DVec2> = s.loads.iter().map(|l| l.force).collect();
+        d.set_item("load_force", vec2_out(py, &lf))?;
+        d.set_item(
+            "load_t0",
+            s.loads
+                .iter()
+                .map(|l| l.t0)
+                .collect::<Vec<_>>()
+                .into_pyarray(py),
+        )?;
+        d.set_item(
+            "load_ramp",
+            s.loads
+                .iter()
+                .map(|l| l.ramp)
+                .collect::<Vec<_>>()
+                .into_pyarray(py),
+        )?;
+        d.set_item("time", s.time)?;
+        d.set_item("step", s.step)?;
+        d.set_item("forces_stale", s.forces_stale)?;
+        Ok(d)
+    }
+
+    /// Restores a state written by `export_state` on a simulation of the same scene.
+    #[allow(clippy::too_many_arguments)]
+    #[pyo3(signature = (positions, velocities, omega, force, torque, history_i, history_j, history_xi,
+                        load_disk, load_force, load_t0, load_ramp, time, step, forces_stale))]
+    fn import_state(
+        &mut self,
+        positions: PyReadonlyArray2<'_, f64>,
+        velocities: PyReadonlyArray2<'_, f64>,
+        omega: PyReadonlyArray1<'_, f64>,
+        force: PyReadonlyArray2<'_, f64>,
+        torque: PyReadonlyArray1<'_, f64>,
+        history_i: PyReadonlyArray1<'_, i64>,
+        history_j: PyReadonlyArray1<'_, i64>,
+        history_xi: PyReadonlyArray1<'_, f64>,
+        load_disk: PyReadonlyArray1<'_, i64>,
+        load_force: PyReadonlyArray2<'_, f64>,
+        load_t0: PyReadonlyArray1<'_, f64>,
+        load_ramp: PyReadonlyArray1<'_, f64>,
+        time: f64,
+        step: u64,
+        forces_stale: bool,
+    ) -> PyResult<()> {
+        let hi = history_i.as_array();
+        let hj = history_j.as_array();
+        let hx = slice(&history_xi, "history_xi")?;
+        if hi.len() != hj.len() || hi.len() != hx.len() {
+            return Err(PyValueError::new_err("history arrays differ in length"));
+        }
+        let history = (0..hx.len())
+            .map(|k| (hi[k].max(0) as u32, hj[k].max(0) as u32, hx[k]))
+            .collect();
+        let ld = load_disk.as_array();
+        let lf = vec2_in(&load_force, "load_force")?;
+        let (lt, lr) = (slice(&load_t0, "load_t0")?, slice(&load_ramp, "load_ramp")?);
+        if ld.len() != lf.len() || ld.len() != lt.len() || ld.len() != lr.len() {
+            return Err(PyValueError::new_err("load arrays differ in length"));
+        }
+        let loads = (0..ld.len())
+            .map(|k| Load {
+                disk: ld[k].max(0) as u32,
+                force: lf[k],
+                t0: lt[k],
+                ramp: lr[k],
+            })
+            .collect();
+        let s = StateArrays {
+            pos: vec2_in(&positions, "positions")?,
+            vel: vec2_in(&velocities, "velocities")?,
+            omega: slice(&omega, "omega")?.to_vec(),
+            force: vec2_in(&force, "force")?,
+            torque: slice(&torque, "torque")?.to_vec(),
+            history,
+            loads,
+            time,
+            step,
+            forces_stale,
+        };
+        self.sim.import_state(s).map_err(to_py)
+    }
+}

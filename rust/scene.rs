@@ -1,0 +1,189 @@
+//! What a scene contains: the periodic box, gravity, the contact law and the disks.
+//! A `Scene` is plain data, validated once; a `Simulation` is built from it and
+//! chooses, from what the scene contains, which kernels it needs (no friction: no
+//! history and no torques; no gravity: nothing added for it).
+
+use crate::error::Result;
+use crate::invalid;
+
+/// Parameters of the linear Cundall–Strack contact law (SPEC section 2).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ContactParams {
+    /// Normal spring stiffness `k_n`.
+    pub kn: f64,
+    /// Tangential spring stiffness `k_t`.
+    pub kt: f64,
+    /// Coulomb friction coefficient (static = dynamic).
+    pub mu: f64,
+    /// Normal dashpot as a fraction of critical, per pair: `γ_n = 2 ζ sqrt(k_n m_eff)`.
+    pub damping_ratio: f64,
+    /// Clamp the normal force at zero (no attraction from the dashpot).
+    pub clamp_normal: bool,
+}
+
+impl Default for ContactParams {
+    /// The paper's values in units `<m> = g = R_max = 1`.
+    fn default() -> Self {
+        Self {
+            kn: 1.5e4,
+            kt: 0.75e4,
+            mu: 0.5,
+            damping_ratio: 1.0,
+            clamp_normal: false,
+        }
+    }
+}
+
+impl ContactParams {
+    /// True when the tangential spring can carry force: the scene then keeps
+    /// contact history and torques.
+    pub fn frictional(&self) -> bool {
+        self.mu > 0.0 && self.kt > 0.0
+    }
+
+    pub fn validate(&self) -> Result<()> {
+        check_nonneg("kn", self.kn)?;
+        if self.kn == 0.0 {
+            return Err(invalid!("kn = 0: the normal stiffness must be > 0"));
+        }
+        check_nonneg("kt", self.kt)?;
+        check_nonneg("mu", self.mu)?;
+        check_nonneg("damping_ratio", self.damping_ratio)?;
+        Ok(())
+    }
+}
+
+fn check_nonneg(name: &str, v: f64) -> Result<()> {
+    if !v.is_finite() || v < 0.0 {
+        return Err(invalid!("{name} = {v}: must be a finite number >= 0"));
+    }
+    Ok(())
+}
+
+/// A scene: box, gravity, contact law, disks. Lengths, masses and forces are in
+/// the user's units; the paper uses `<m> = g = R_max = 1`.
+#[derive(Clone, Debug)]
+pub struct Scene {
+    /// Periodic width in x.
+    pub width: f64,
+    /// Gravity `g` along −z (0 switches it off).
+    pub gravity: f64,
+    /// Areal density used when a disk's mass is not given: `m = ρ π R²`.
+    pub density: f64,
+    pub contact: ContactParams,
+    pub x: Vec<f64>,
+    pub z: Vec<f64>,
+    pub radius: Vec<f64>,
+    pub mass: Vec<f64>,
+    pub fixed: Vec<bool>,
+}
+
+impl Scene {
+    pub fn new(width: f64, gravity: f64, density: f64, contact: ContactParams) -> Result<Self> {
+        if !width.is_finite() || width <= 0.0 {
+            return Err(invalid!(
+                "width = {width}: the periodic width must be a finite number > 0"
+            ));
+        }
+        if !gravity.is_finite() {
+            return Err(invalid!(
+                "gravity = {gravity}: must be finite (0 switches gravity off)"
+            ));
+        }
+        if !density.is_finite() || density <= 0.0 {
+            return Err(invalid!("density = {density}: must be a finite number > 0"));
+        }
+        contact.validate()?;
+        Ok(Self {
+            width,
+            gravity,
+            density,
+            contact,
+            x: vec![],
+            z: vec![],
+            radius: vec![],
+            mass: vec![],
+            fixed: vec![],
+        })
+    }
+
+    pub fn len(&self) -> usize {
+        self.x.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.x.is_empty()
+    }
+
+    /// Adds disks; `mass = None` gives `ρ π R²`. Returns the index of the first new
+    /// disk. Nothing is added when any value is rejected.
+    pub fn add_disks(
+        &mut self,
+        x: &[f64],
+        z: &[f64],
+        radius: &[f64],
+        mass: Option<&[f64]>,
+        fixed: &[bool],
+    ) -> Result<usize> {
+        let n = x.len();
+        if z.len() != n
+            || radius.len() != n
+            || fixed.len() != n
+            || mass.is_some_and(|m| m.len() != n)
+        {
+            return Err(invalid!(
+                "x, z, radius, mass and fixed must have the same length (got x: {}, z: {}, radius: {}, mass: {}, fixed: {})",
+                n,
+                z.len(),
+                radius.len(),
+                mass.map_or(n, |m| m.len()),
+                fixed.len()
+            ));
+        }
+        for k in 0..n {
+            let id = self.len() + k;
+            if !x[k].is_finite() || !z[k].is_finite() {
+                return Err(invalid!(
+                    "disk {id}: position ({}, {}) must be finite",
+                    x[k],
+                    z[k]
+                ));
+            }
+            if !radius[k].is_finite() || radius[k] <= 0.0 {
+                return Err(invalid!(
+                    "disk {id}: radius = {}: must be a finite number > 0",
+                    radius[k]
+                ));
+            }
+            if 2.0 * radius[k] >= self.width {
+                return Err(invalid!(
+                    "disk {id}: diameter {} is not smaller than the periodic width {}",
+                    2.0 * radius[k],
+                    self.width
+                ));
+            }
+            if let Some(m) = mass {
+                if !m[k].is_finite() || m[k] <= 0.0 {
+                    return Err(invalid!(
+                        "disk {id}: mass = {}: must be a finite number > 0",
+                        m[k]
+                    ));
+                }
+            }
+        }
+        let first = self.len();
+        self.x.extend_from_slice(x);
+        self.z.extend_from_slice(z);
+        self.radius.extend_from_slice(radius);
+        match mass {
+            Some(m) => self.mass.extend_from_slice(m),
+            None => self.mass.extend(
+                radius
+                    .iter()
+                    .map(|r| self.density * std::f64::consts::PI * r * r),
+            ),
+        }
+        self.fixed.extend_from_slice(fixed);
+        Ok(first)
+    }
+}

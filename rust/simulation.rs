@@ -1,0 +1,1115 @@
+//! The run loop: particle state (structure of arrays), neighbour list, forces,
+//! velocity Verlet, external loads with linear ramps, instability detection.
+//!
+//! # Determinism
+//! Results are bit-identical for any number of threads. Pair forces are computed
+//! per pair (independently, in parallel or not) and summed per particle in one
+//! fixed order — the order of the pair list, sorted by `(i, j)`. The serial path
+//! scatters pair by pair, which adds each particle's contributions in exactly that
+//! order; the parallel path gathers them per particle in the same order. Pairs
+//! that do not touch contribute nothing in either path (adding `+0.0` to a sum
+//! that started at `+0.0` changes no bit). Reductions (maxima, FIRE's sums) use
+//! fixed chunks, independent of the thread count.
+//!
+//! # Velocity Verlet
+//! `v += F/m Δt/2; x += v Δt; F = F(x, v); v += F/m Δt/2`. The force evaluation sees
+//! the half-step velocities (see [`crate::contact`]). Fixed disks are never
+//! integrated: the integrator walks only the contiguous runs of free disks.
+
+use std::sync::Arc;
+
+use glam::DVec2;
+use rayon::prelude::*;
+
+use crate::contact::{self, ContactReport, Law, Pair, PairForce, Particles};
+use crate::error::{Error, Result};
+use crate::invalid;
+use crate::neighbor::Finder;
+use crate::scene::{ContactParams, Scene};
+use crate::space::PeriodicBox;
+
+/// Below this many pairs the force loop stays on the calling thread.
+const PARALLEL_MIN_PAIRS: usize = 4096;
+/// Fixed chunk size of parallel loops and reductions (independent of the thread count).
+pub(crate) const CHUNK: usize = 1024;
+
+/// How a `Simulation` is set up beyond the scene itself.
+#[derive(Clone, Debug)]
+pub struct Options {
+    /// Time step; `None` gives `t_c / 50`.
+    pub dt: Option<f64>,
+    /// Accept a step above the stability limit.
+    pub force_dt: bool,
+    /// Verlet skin; `None` gives `0.1 <d>`.
+    pub skin: Option<f64>,
+    pub finder: Finder,
+    /// Worker threads; `None` uses rayon's global pool (`RAYON_NUM_THREADS`).
+    pub threads: Option<usize>,
+    /// Largest accepted overlap as a fraction of the smaller radius of the pair;
+    /// beyond it a run stops with an instability error.
+    pub max_overlap: f64,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Self {
+            dt: None,
+            force_dt: false,
+            skin: None,
+            finder: Finder::Grid,
+            threads: None,
+            max_overlap: 0.25,
+        }
+    }
+}
+
+/// An external force on one disk, raised linearly from 0 over `ramp` from `t0`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Load {
+    pub disk: u32,
+    pub force: DVec2,
+    pub t0: f64,
+    pub ramp: f64,
+}
+
+impl Load {
+    pub fn factor(&self, t: f64) -> f64 {
+        if self.ramp <= 0.0 {
+            1.0
+        } else {
+            ((t - self.t0) / self.ramp).clamp(0.0, 1.0)
+        }
+    }
+}
+
+#[derive(Clone)]
+pub struct Simulation {
+    pub(crate) bx: PeriodicBox,
+    pub(crate) gravity: f64,
+    pub(crate) density: f64,
+    pub(crate) params: ContactParams,
+    law: Law,
+    frictional: bool,
+
+    pub(crate) pos: Vec<DVec2>,
+    pub(crate) vel: Vec<DVec2>,
+    pub(crate) omega: Vec<f64>,
+    pub(crate) force: Vec<DVec2>,
+    pub(crate) torque: Vec<f64>,
+    pub(crate) radius: Vec<f64>,
+    pub(crate) mass: Vec<f64>,
+    pub(crate) fixed: Vec<bool>,
+
+    pub(crate) loads: Vec<Load>,
+
+    // Neighbour list: pairs sorted by (i, j); CSR rows by i; incoming pairs by j.
+    pub(crate) pairs: Vec<Pair>,
+    row_start: Vec<u32>,
+    in_start: Vec<u32>,
+    in_pairs: Vec<u32>,
+    ref_pos: Vec<DVec2>,
+    pair_out: Vec<PairForce>,
+    pub(crate) rebuilds: u64,
+
+    pub(crate) dt: f64,
+    pub(crate) time: f64,
+    pub(crate) step: u64,
+    pub(crate) skin: f64,
+    finder: Finder,
+    max_overlap: f64,
+    pool: Option<Arc<rayon::ThreadPool>>,
+    forces_stale: bool,
+    /// Everything that follows from the masses, radii and fixed flags.
+    d: Derived,
+}
+
+impl Simulation {
+    pub fn new(scene: &Scene, opts: Options) -> Result<Self> {
+        scene.contact.validate()?;
+        let n = scene.len();
+        let bx = PeriodicBox::new(scene.width);
+        if !(opts.max_overlap > 0.0 && opts.max_overlap.is_finite()) {
+            return Err(invalid!(
+                "max_overlap = {}: must be a finite fraction > 0",
+                opts.max_overlap
+            ));
+        }
+        let pos: Vec<DVec2> = (0..n)
+            .map(|k| DVec2::new(bx.wrap_x(scene.x[k]), scene.z[k]))
+            .collect();
+        let d = Derived::of(&scene.contact, &scene.mass, &scene.radius, &scene.fixed);
+        let dt = match opts.dt {
+            None => d.default_dt(),
+            Some(dt) => {
+                check_dt(dt, &d, opts.force_dt)?;
+                dt
+            }
+        };
+        let mean_diameter = d.mean_diameter;
+        let skin = opts.skin.unwrap_or(0.1 * mean_diameter);
+        if !skin.is_finite() || skin < 0.0 {
+            return Err(invalid!("skin = {skin}: must be a finite length >= 0"));
+        }
+        let pool = match opts.threads {
+            None => None,
+            Some(0) => {
+                return Err(invalid!(
+                    "threads = 0: give at least 1 (or None for RAYON_NUM_THREADS)"
+                ));
+            }
+            Some(t) => Some(Arc::new(
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(t)
+                    .build()
+                    .map_err(|e| Error::Io(format!("cannot start {t} threads: {e}")))?,
+            )),
+        };
+        let mut sim = Self {
+            bx,
+            gravity: scene.gravity,
+            density: scene.density,
+            params: scene.contact.clone(),
+            law: Law::new(&scene.contact),
+            frictional: scene.contact.frictional(),
+            vel: vec![DVec2::ZERO; n],
+            omega: vec![0.0; n],
+            force: vec![DVec2::ZERO; n],
+            torque: vec![0.0; n],
+            ref_pos: pos.clone(),
+            pos,
+            radius: scene.radius.clone(),
+            mass: scene.mass.clone(),
+            fixed: scene.fixed.clone(),
+            loads: vec![],
+            pairs: vec![],
+            row_start: vec![0; n + 1],
+            in_start: vec![0; n + 1],
+            in_pairs: vec![],
+            pair_out: vec![],
+            rebuilds: 0,
+            dt,
+            time: 0.0,
+            step: 0,
+            skin,
+            finder: opts.finder,
+            max_overlap: opts.max_overlap,
+            pool,
+            forces_stale: true,
+            d,
+        };
+        sim.rebuild();
+        Ok(sim)
+    }
+
+    // ----- accessors -------------------------------------------------------------
+
+    pub fn len(&self) -> usize {
+        self.pos.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.pos.is_empty()
+    }
+    pub fn positions(&self) -> &[DVec2] {
+        &self.pos
+    }
+    pub fn velocities(&self) -> &[DVec2] {
+        &self.vel
+    }
+    pub fn omega(&self) -> &[f64] {
+        &self.omega
+    }
+    pub fn radius(&self) -> &[f64] {
+        &self.radius
+    }
+    pub fn mass(&self) -> &[f64] {
+        &self.mass
+    }
+    pub fn fixed(&self) -> &[bool] {
+        &self.fixed
+    }
+    pub fn width(&self) -> f64 {
+        self.bx.width
+    }
+    pub fn gravity(&self) -> f64 {
+        self.gravity
+    }
+    pub fn density(&self) -> f64 {
+        self.density
+    }
+    pub fn contact_params(&self) -> &ContactParams {
+        &self.params
+    }
+    pub fn dt(&self) -> f64 {
+        self.dt
+    }
+    pub fn dt_limit(&self) -> f64 {
+        self.d.dt_limit
+    }
+    pub fn contact_time(&self) -> f64 {
+        self.d.t_contact
+    }
+    pub fn time(&self) -> f64 {
+        self.time
+    }
+    pub fn step_count(&self) -> u64 {
+        self.step
+    }
+    pub fn skin(&self) -> f64 {
+        self.skin
+    }
+    pub fn rebuild_count(&self) -> u64 {
+        self.rebuilds
+    }
+    pub fn pair_count(&self) -> usize {
+        self.pairs.len()
+    }
+    pub fn loads(&self) -> &[Load] {
+        &self.loads
+    }
+    pub fn mean_free_mass(&self) -> f64 {
+        self.d.mean_free_mass
+    }
+    pub fn mean_diameter(&self) -> f64 {
+        self.d.mean_diameter
+    }
+    pub fn n_free(&self) -> usize {
+        self.d.n_free
+    }
+    pub fn frictional(&self) -> bool {
+        self.frictional
+    }
+    pub fn threads(&self) -> usize {
+        self.pool
+            .as_ref()
+            .map_or_else(rayon::current_num_threads, |p| p.current_num_threads())
+    }
+    /// Net force on each disk from the last force evaluation (contacts, gravity, loads).
+    pub fn net_forces(&mut self) -> Result<&[DVec2]> {
+        self.ensure_forces()?;
+        Ok(&self.force)
+    }
+    pub fn net_torques(&mut self) -> Result<&[f64]> {
+        self.ensure_forces()?;
+        Ok(&self.torque)
+    }
+    pub(crate) fn free_runs(&self) -> &[(usize, usize)] {
+        &self.d.free_runs
+    }
+
+    /// Runs `f` on this simulation's thread pool.
+    pub fn install<R: Send>(&self, f: impl FnOnce() -> R + Send) -> R {
+        match &self.pool {
+            Some(p) => p.install(f),
+            None => f(),
+        }
+    }
+
+    /// Changes the time step (checked against the stability limit unless forced).
+    pub fn set_dt(&mut self, dt: f64, force: bool) -> Result<()> {
+        check_dt(dt, &self.d, force)?;
+        self.dt = dt;
+        Ok(())
+    }
+
+    pub(crate) fn set_dt_unchecked(&mut self, dt: f64) {
+        self.dt = dt;
+    }
+
+    /// External forces on every disk at the current time (ramps applied).
+    pub fn external_forces(&self) -> Vec<DVec2> {
+        let mut f = vec![DVec2::ZERO; self.len()];
+        for l in &self.loads {
+            f[l.disk as usize] += l.force * l.factor(self.time);
+        }
+        f
+    }
+
+    // ----- changing the state ----------------------------------------------------
+
+    pub fn set_velocities(&mut self, v: &[DVec2]) -> Result<()> {
+        if v.len() != self.len() {
+            return Err(invalid!(
+                "velocities: got {} rows, expected one per disk ({})",
+                v.len(),
+                self.len()
+            ));
+        }
+        for (k, vk) in v.iter().enumerate() {
+            if !vk.is_finite() {
+                return Err(invalid!(
+                    "velocities: disk {k} has non-finite velocity ({}, {})",
+                    vk.x,
+                    vk.y
+                ));
+            }
+            if self.fixed[k] && *vk != DVec2::ZERO {
+                return Err(invalid!(
+                    "velocities: disk {k} is fixed; its velocity must stay 0, got ({}, {})",
+                    vk.x,
+                    vk.y
+                ));
+            }
+        }
+        self.vel.copy_from_slice(v);
+        self.forces_stale = true;
+        Ok(())
+    }
+
+    pub fn set_omega(&mut self, w: &[f64]) -> Result<()> {
+        if w.len() != self.len() {
+            return Err(invalid!(
+                "omega: got {} values, expected one per disk ({})",
+                w.len(),
+                self.len()
+            ));
+        }
+        for (k, wk) in w.iter().enumerate() {
+            if !wk.is_finite() || (self.fixed[k] && *wk != 0.0) {
+                return Err(invalid!(
+                    "omega: disk {k}: {wk} (must be finite, and 0 for fixed disks)"
+                ));
+            }
+        }
+        self.omega.copy_from_slice(w);
+        self.forces_stale = true;
+        Ok(())
+    }
+
+    /// Constant external force on `disks`, raised linearly from 0 over `ramp_time`
+    /// from now; replaces an earlier load on the same disk. A zero force removes it.
+    pub fn apply_force(&mut self, disks: &[usize], f: &[DVec2], ramp_time: f64) -> Result<()> {
+        if f.len() != disks.len() && f.len() != 1 {
+            return Err(invalid!(
+                "apply_force: {} forces for {} disks (give one, or one per disk)",
+                f.len(),
+                disks.len()
+            ));
+        }
+        if !ramp_time.is_finite() || ramp_time < 0.0 {
+            return Err(invalid!(
+                "ramp_time = {ramp_time}: must be a finite time >= 0"
+            ));
+        }
+        for (k, &d) in disks.iter().enumerate() {
+            let fk = f[if f.len() == 1 { 0 } else { k }];
+            if d >= self.len() {
+                return Err(invalid!(
+                    "apply_force: disk {d} does not exist (the scene has {} disks)",
+                    self.len()
+                ));
+            }
+            if self.fixed[d] {
+                return Err(invalid!(
+                    "apply_force: disk {d} is fixed; a force on it would have no effect"
+                ));
+            }
+            if !fk.is_finite() {
+                return Err(invalid!(
+                    "apply_force: disk {d}: force ({}, {}) must be finite",
+                    fk.x,
+                    fk.y
+                ));
+            }
+        }
+        for (k, &d) in disks.iter().enumerate() {
+            let fk = f[if f.len() == 1 { 0 } else { k }];
+            self.loads.retain(|l| l.disk as usize != d);
+            if fk != DVec2::ZERO {
+                self.loads.push(Load {
+                    disk: d as u32,
+                    force: fk,
+                    t0: self.time,
+                    ramp: ramp_time,
+                });
+            }
+        }
+        self.loads.sort_by_key(|l| l.disk);
+        self.forces_stale = true;
+        Ok(())
+    }
+
+    /// Adds disks to a running simulation (at rest), e.g. for sequential
+    /// deposition; returns the index of the first. The existing disks keep their
+    /// indices and contact history. Fails, adding nothing, if a value is rejected or
+    /// if the lighter new disks put the current step above the stability limit.
+    pub fn add_disks(
+        &mut self,
+        x: &[f64],
+        z: &[f64],
+        radius: &[f64],
+        mass: Option<&[f64]>,
+        fixed: &[bool],
+    ) -> Result<usize> {
+        let mut scene = Scene::new(
+            self.bx.width,
+            self.gravity,
+            self.density,
+            self.params.clone(),
+        )?;
+        scene.x.resize(self.len(), 0.0); // so that error messages number the new disks from len()
+        scene.z.resize(self.len(), 0.0);
+        scene.radius.resize(self.len(), 1.0);
+        scene.mass.resize(self.len(), 1.0);
+        scene.fixed.resize(self.len(), false);
+        let first = scene.add_disks(x, z, radius, mass, fixed)?;
+        let mut radius_all = self.radius.clone();
+        radius_all.extend_from_slice(&scene.radius[first..]);
+        let mut mass_all = self.mass.clone();
+        mass_all.extend_from_slice(&scene.mass[first..]);
+        let mut fixed_all = self.fixed.clone();
+        fixed_all.extend_from_slice(fixed);
+        let d = Derived::of(&self.params, &mass_all, &radius_all, &fixed_all);
+        check_dt(self.dt, &d, false)?;
+        let m = x.len();
+        self.pos
+            .extend((0..m).map(|k| DVec2::new(self.bx.wrap_x(x[k]), z[k])));
+        self.vel.extend(std::iter::repeat_n(DVec2::ZERO, m));
+        self.omega.extend(std::iter::repeat_n(0.0, m));
+        self.force.extend(std::iter::repeat_n(DVec2::ZERO, m));
+        self.torque.extend(std::iter::repeat_n(0.0, m));
+        self.ref_pos.extend(std::iter::repeat_n(DVec2::ZERO, m));
+        self.radius = radius_all;
+        self.mass = mass_all;
+        self.fixed = fixed_all;
+        self.d = d;
+        let n = self.len();
+        self.row_start.resize(n + 1, 0);
+        self.in_start.resize(n + 1, 0);
+        self.rebuild();
+        self.forces_stale = true;
+        Ok(first)
+    }
+
+    /// The time at which every load is fully applied.
+    pub fn loads_complete_at(&self) -> f64 {
+        self.loads
+            .iter()
+            .map(|l| l.t0 + l.ramp)
+            .fold(f64::NEG_INFINITY, f64::max)
+    }
+
+    // ----- neighbour list ----------------------------------------------------------
+
+    fn rebuild(&mut self) {
+        let n = self.len();
+        let cand = self.install(|| {
+            self.finder
+                .find(&self.bx, &self.pos, &self.radius, &self.fixed, self.skin)
+        });
+        let old = std::mem::take(&mut self.pairs);
+        let zeta2 = 2.0 * self.params.damping_ratio;
+        let kn = self.params.kn;
+        let mut pairs = Vec::with_capacity(cand.len());
+        let mut k = 0;
+        for (i, j) in cand {
+            while k < old.len() && (old[k].i, old[k].j) < (i, j) {
+                k += 1;
+            }
+            let xi = if k < old.len() && old[k].i == i && old[k].j == j {
+                old[k].xi
+            } else {
+                0.0
+            };
+            let inv = self.d.inv_mass[i as usize] + self.d.inv_mass[j as usize];
+            pairs.push(Pair {
+                i,
+                j,
+                gamma: zeta2 * (kn / inv).sqrt(),
+                xi,
+            });
+        }
+        self.row_start.iter_mut().for_each(|s| *s = 0);
+        self.in_start.iter_mut().for_each(|s| *s = 0);
+        for p in &pairs {
+            self.row_start[p.i as usize + 1] += 1;
+            self.in_start[p.j as usize + 1] += 1;
+        }
+        for k in 0..n {
+            self.row_start[k + 1] += self.row_start[k];
+            self.in_start[k + 1] += self.in_start[k];
+        }
+        let mut fill = self.in_start.clone();
+        self.in_pairs = vec![0; pairs.len()];
+        for (p, pr) in pairs.iter().enumerate() {
+            let s = &mut fill[pr.j as usize];
+            self.in_pairs[*s as usize] = p as u32;
+            *s += 1;
+        }
+        self.pair_out = vec![PairForce::default(); pairs.len()];
+        self.pairs = pairs;
+        self.ref_pos.copy_from_slice(&self.pos);
+        self.rebuilds += 1;
+    }
+
+    // ----- forces -------------------------------------------------------------------
+
+    fn ensure_forces(&mut self) -> Result<()> {
+        if self.forces_stale {
+            self.compute_forces(0.0)?;
+        }
+        Ok(())
+    }
+
+    /// Net forces and torques of the current state. `dt_hist` advances the
+    /// tangential springs (0 leaves the history as it is).
+    pub(crate) fn compute_forces(&mut self, dt_hist: f64) -> Result<()> {
+        let parallel = self.threads() > 1 && self.pairs.len() >= PARALLEL_MIN_PAIRS;
+        let excess = match (self.frictional, parallel) {
+            (true, false) => self.forces_serial::<true>(dt_hist),
+            (false, false) => self.forces_serial::<false>(dt_hist),
+            (true, true) => self.forces_parallel::<true>(dt_hist),
+            (false, true) => self.forces_parallel::<false>(dt_hist),
+        };
+        self.forces_stale = false;
+        if excess > 0.0 {
+            return Err(self.overlap_error());
+        }
+        Ok(())
+    }
+
+    /// Gravity and loads: the starting value of each disk's net force.
+    fn body_forces(&mut self) {
+        self.force.iter_mut().for_each(|f| *f = DVec2::ZERO);
+        if self.frictional {
+            self.torque.iter_mut().for_each(|t| *t = 0.0);
+        }
+        if self.gravity != 0.0 {
+            for &(s, e) in &self.d.free_runs {
+                for k in s..e {
+                    self.force[k].y -= self.mass[k] * self.gravity;
+                }
+            }
+        }
+        for l in &self.loads {
+            self.force[l.disk as usize] += l.force * l.factor(self.time);
+        }
+    }
+
+    fn forces_serial<const FRICTION: bool>(&mut self, dt_hist: f64) -> f64 {
+        self.body_forces();
+        let parts = Particles {
+            pos: &self.pos,
+            vel: &self.vel,
+            omega: &self.omega,
+            radius: &self.radius,
+        };
+        let mut excess = f64::NEG_INFINITY;
+        for pair in self.pairs.iter_mut() {
+            if let Some(pf) = contact::pair_force::<FRICTION>(
+                pair,
+                &parts,
+                &self.bx,
+                &self.law,
+                dt_hist,
+                self.max_overlap,
+            ) {
+                let (i, j) = (pair.i as usize, pair.j as usize);
+                self.force[i] += pf.f;
+                self.force[j] -= pf.f;
+                if FRICTION {
+                    self.torque[i] -= self.radius[i] * pf.ft;
+                    self.torque[j] -= self.radius[j] * pf.ft;
+                }
+                excess = excess.max(pf.excess);
+            }
+        }
+        excess
+    }
+
+    fn forces_parallel<const FRICTION: bool>(&mut self, dt_hist: f64) -> f64 {
+        self.body_forces();
+        let Self {
+            pos,
+            vel,
+            omega,
+            radius,
+            bx,
+            law,
+            max_overlap,
+            pairs,
+            pair_out,
+            row_start,
+            in_start,
+            in_pairs,
+            force,
+            torque,
+            pool,
+            ..
+        } = self;
+        let parts = Particles {
+            pos,
+            vel,
+            omega,
+            radius,
+        };
+        let (bx, law, max_overlap) = (&*bx, &*law, *max_overlap);
+        let mut run = move || {
+            let excess = pairs
+                .par_chunks_mut(CHUNK)
+                .zip(pair_out.par_chunks_mut(CHUNK))
+                .map(|(ps, os)| {
+                    let mut ex = f64::NEG_INFINITY;
+                    for (p, o) in ps.iter_mut().zip(os.iter_mut()) {
+                        *o = match contact::pair_force::<FRICTION>(
+                            p,
+                            &parts,
+                            bx,
+                            law,
+                            dt_hist,
+                            max_overlap,
+                        ) {
+                            Some(pf) => {
+                                ex = ex.max(pf.excess);
+                                pf
+                            }
+                            None => PairForce::default(),
+                        };
+                    }
+                    ex
+                })
+                .reduce(|| f64::NEG_INFINITY, f64::max);
+            let out = &*pair_out;
+            let radius = &*parts.radius;
+            force
+                .par_chunks_mut(CHUNK)
+                .zip(torque.par_chunks_mut(CHUNK))
+                .enumerate()
+                .for_each(|(c, (fs, ts))| {
+                    for (o, (f, t)) in fs.iter_mut().zip(ts.iter_mut()).enumerate() {
+                        let k = c * CHUNK + o;
+                        let rk = radius[k];
+                        for &p in &in_pairs[in_start[k] as usize..in_start[k + 1] as usize] {
+                            let pf = &out[p as usize];
+                            *f -= pf.f;
+                            if FRICTION {
+                                *t -= rk * pf.ft;
+                            }
+                        }
+                        for pf in &out[row_start[k] as usize..row_start[k + 1] as usize] {
+                            *f += pf.f;
+                            if FRICTION {
+                                *t -= rk * pf.ft;
+                            }
+                        }
+                    }
+                });
+            excess
+        };
+        match pool {
+            Some(p) => p.install(run),
+            None => run(),
+        }
+    }
+
+    fn overlap_error(&self) -> Error {
+        let mut worst = (0.0, 0usize, 0usize);
+        for p in &self.pairs {
+            let (i, j) = (p.i as usize, p.j as usize);
+            let d = self.bx.delta(self.pos[i], self.pos[j]).length();
+            let ratio = (self.radius[i] + self.radius[j] - d) / self.radius[i].min(self.radius[j]);
+            if ratio > worst.0 {
+                worst = (ratio, i, j);
+            }
+        }
+        let (ratio, i, j) = worst;
+        let particle = if self.fixed[i] { j } else { i };
+        Error::Instability {
+            step: self.step,
+            particle,
+            cause: format!(
+                "overlap with disk {} reached {:.3} of the smaller radius (bound {}); the step is too large \
+                 (dt = {:.3e}, limit {:.3e}) or the load too strong for kn = {}",
+                if particle == i { j } else { i },
+                ratio,
+                self.max_overlap,
+                self.dt,
+                self.d.dt_limit,
+                self.params.kn
+            ),
+        }
+    }
+
+    fn nonfinite_error(&self) -> Error {
+        let k = (0..self.len())
+            .find(|&k| {
+                !(self.pos[k].is_finite() && self.vel[k].is_finite() && self.omega[k].is_finite())
+            })
+            .unwrap_or(0);
+        Error::Instability {
+            step: self.step,
+            particle: k,
+            cause: format!(
+                "non-finite state (position ({}, {}), velocity ({}, {}), omega {})",
+                self.pos[k].x, self.pos[k].y, self.vel[k].x, self.vel[k].y, self.omega[k]
+            ),
+        }
+    }
+
+    // ----- integration -------------------------------------------------------------------
+
+    /// `v += F/m h` (and ω) on the free disks; `damp` applies Cundall's local
+    /// damping `F − α |F| sign(v)` per component (0: none). Returns false if a
+    /// velocity became non-finite.
+    pub(crate) fn kick(&mut self, h: f64, damp: f64) -> bool {
+        let frictional = self.frictional;
+        let (force, torque, inv_m, inv_i) = (
+            &self.force,
+            &self.torque,
+            &self.d.inv_mass,
+            &self.d.inv_inertia,
+        );
+        let mut ok = true;
+        for &(s, e) in &self.d.free_runs {
+            for k in s..e {
+                let mut f = force[k];
+                if damp > 0.0 {
+                    let v = self.vel[k];
+                    f.x -= damp * f.x.abs() * sign(v.x);
+                    f.y -= damp * f.y.abs() * sign(v.y);
+                }
+                self.vel[k] += f * (h * inv_m[k]);
+                ok &= self.vel[k].is_finite();
+                if frictional {
+                    let mut t = torque[k];
+                    if damp > 0.0 {
+                        t -= damp * t.abs() * sign(self.omega[k]);
+                    }
+                    self.omega[k] += t * (h * inv_i[k]);
+                    ok &= self.omega[k].is_finite();
+                }
+            }
+        }
+        ok
+    }
+
+    /// `x += v h`, wrapped; returns the largest squared displacement since the last
+    /// neighbour-list build.
+    fn drift(&mut self, h: f64) -> f64 {
+        let mut max2: f64 = 0.0;
+        let bx = self.bx;
+        for &(s, e) in &self.d.free_runs {
+            for k in s..e {
+                let mut p = self.pos[k] + self.vel[k] * h;
+                p.x = bx.wrap_x(p.x);
+                self.pos[k] = p;
+                max2 = max2.max(bx.delta(p, self.ref_pos[k]).length_squared());
+            }
+        }
+        max2
+    }
+
+    /// One velocity-Verlet step with optional local damping.
+    pub(crate) fn step_once(&mut self, damp: f64) -> Result<()> {
+        self.ensure_forces()?;
+        let h = 0.5 * self.dt;
+        self.kick(h, damp);
+        let max2 = self.drift(self.dt);
+        if !(max2 <= 0.25 * self.skin * self.skin) {
+            if !max2.is_finite() {
+                self.step += 1;
+                return Err(self.nonfinite_error());
+            }
+            self.rebuild();
+        }
+        self.time += self.dt;
+        self.step += 1;
+        self.compute_forces(self.dt)?;
+        if !self.kick(h, damp) {
+            return Err(self.nonfinite_error());
+        }
+        Ok(())
+    }
+
+    /// Advances `steps` steps. On an instability the state is rolled back to
+    /// what it was before this call and the error names the step and the disk.
+    pub fn run(&mut self, steps: u64) -> Result<()> {
+        let backup = self.clone();
+        for _ in 0..steps {
+            if let Err(e) = self.step_once(0.0) {
+                *self = backup;
+                return Err(e);
+            }
+        }
+        Ok(())
+    }
+
+    // ----- what the state looks like -------------------------------------------------------
+
+    /// The touching pairs with their forces, from the current positions and
+    /// velocities and the stored history (which is not advanced).
+    pub fn contacts(&self) -> Vec<ContactReport> {
+        let parts = Particles {
+            pos: &self.pos,
+            vel: &self.vel,
+            omega: &self.omega,
+            radius: &self.radius,
+        };
+        self.pairs
+            .iter()
+            .filter_map(|p| contact::report(p, &parts, &self.bx, &self.law, self.frictional))
+            .collect()
+    }
+
+    /// Total kinetic energy (translation + rotation) of the free disks.
+    pub fn kinetic_energy(&self) -> f64 {
+        let mut e = 0.0;
+        for &(s, t) in &self.d.free_runs {
+            for k in s..t {
+                let i = 0.5 * self.mass[k] * self.radius[k] * self.radius[k];
+                e += 0.5 * self.mass[k] * self.vel[k].length_squared()
+                    + 0.5 * i * self.omega[k] * self.omega[k];
+            }
+        }
+        e
+    }
+
+    /// Elastic energy stored in the normal and tangential springs.
+    pub fn elastic_energy(&self) -> f64 {
+        self.contacts()
+            .iter()
+            .map(|c| {
+                0.5 * self.params.kn * c.overlap * c.overlap + 0.5 * self.params.kt * c.xi * c.xi
+            })
+            .sum()
+    }
+
+    /// Gravitational potential energy of the free disks (zero at z = 0).
+    pub fn potential_energy(&self) -> f64 {
+        let mut e = 0.0;
+        for &(s, t) in &self.d.free_runs {
+            for k in s..t {
+                e += self.mass[k] * self.gravity * self.pos[k].y;
+            }
+        }
+        e
+    }
+
+    // ----- saving -------------------------------------------------------------------------
+
+    /// Every array needed to continue bit-identically, as used by save/load.
+    pub fn export_state(&self) -> StateArrays {
+        StateArrays {
+            pos: self.pos.clone(),
+            vel: self.vel.clone(),
+            omega: self.omega.clone(),
+            force: self.force.clone(),
+            torque: self.torque.clone(),
+            history: self
+                .pairs
+                .iter()
+                .filter(|p| p.xi != 0.0)
+                .map(|p| (p.i, p.j, p.xi))
+                .collect(),
+            loads: self.loads.clone(),
+            time: self.time,
+            step: self.step,
+            forces_stale: self.forces_stale,
+        }
+    }
+
+    /// Restores a state exported from a simulation of the same scene and options.
+    pub fn import_state(&mut self, s: StateArrays) -> Result<()> {
+        let n = self.len();
+        if s.pos.len() != n
+            || s.vel.len() != n
+            || s.omega.len() != n
+            || s.force.len() != n
+            || s.torque.len() != n
+        {
+            return Err(invalid!("state arrays do not match the scene's {n} disks"));
+        }
+        for l in &s.loads {
+            if l.disk as usize >= n {
+                return Err(invalid!(
+                    "load on disk {} but the scene has {n} disks",
+                    l.disk
+                ));
+            }
+        }
+        self.pos = s.pos;
+        self.vel = s.vel;
+        self.omega = s.omega;
+        self.force = s.force;
+        self.torque = s.torque;
+        self.loads = s.loads;
+        self.time = s.time;
+        self.step = s.step;
+        self.pairs.clear();
+        self.rebuild();
+        let mut hist = s.history;
+        hist.sort_by_key(|h| (h.0, h.1));
+        let mut k = 0;
+        for p in self.pairs.iter_mut() {
+            while k < hist.len() && (hist[k].0, hist[k].1) < (p.i, p.j) {
+                k += 1;
+            }
+            if k < hist.len() && (hist[k].0, hist[k].1) == (p.i, p.j) {
+                p.xi = hist[k].2;
+            }
+        }
+        if hist.iter().any(|h| h.0 as usize >= n || h.1 as usize >= n) {
+            return Err(invalid!(
+                "contact history names disks beyond the scene's {n}"
+            ));
+        }
+        self.forces_stale = s.forces_stale;
+        Ok(())
+    }
+}
+
+/// What follows from the masses, radii and fixed flags: inverse masses, the runs
+/// of free disks the integrator walks, the scales of the tolerances, the contact
+/// time and the stability limit.
+#[derive(Clone, Debug)]
+struct Derived {
+    inv_mass: Vec<f64>,
+    inv_inertia: Vec<f64>,
+    /// Contiguous runs `[start, end)` of free disks.
+    free_runs: Vec<(usize, usize)>,
+    n_free: usize,
+    mean_free_mass: f64,
+    mean_diameter: f64,
+    t_contact: f64,
+    dt_limit: f64,
+}
+
+impl Derived {
+    fn of(p: &ContactParams, mass: &[f64], radius: &[f64], fixed: &[bool]) -> Self {
+        let n = mass.len();
+        let inv_mass = (0..n)
+            .map(|k| if fixed[k] { 0.0 } else { 1.0 / mass[k] })
+            .collect();
+        let inv_inertia = (0..n)
+            .map(|k| {
+                if fixed[k] {
+                    0.0
+                } else {
+                    2.0 / (mass[k] * radius[k] * radius[k])
+                }
+            })
+            .collect();
+        let mut free_runs = Vec::new();
+        let mut k = 0;
+        while k < n {
+            if fixed[k] {
+                k += 1;
+                continue;
+            }
+            let s = k;
+            while k < n && !fixed[k] {
+                k += 1;
+            }
+            free_runs.push((s, k));
+        }
+        let mut free_mass: Vec<f64> = (0..n).filter(|&k| !fixed[k]).map(|k| mass[k]).collect();
+        let n_free = free_mass.len();
+        let mean_free_mass = if n_free > 0 {
+            free_mass.iter().sum::<f64>() / n_free as f64
+        } else {
+            1.0
+        };
+        let diam: Vec<f64> = (0..n)
+            .filter(|&k| n_free == 0 || !fixed[k])
+            .map(|k| 2.0 * radius[k])
+            .collect();
+        let mean_diameter = if diam.is_empty() {
+            1.0
+        } else {
+            diam.iter().sum::<f64>() / diam.len() as f64
+        };
+        free_mass.sort_by(f64::total_cmp);
+        let m_eff_min = match free_mass.len() {
+            0 => f64::INFINITY,
+            1 => free_mass[0],
+            _ => free_mass[0] * free_mass[1] / (free_mass[0] + free_mass[1]),
+        };
+        let (t_contact, dt_limit) = stability(p, m_eff_min);
+        Self {
+            inv_mass,
+            inv_inertia,
+            free_runs,
+            n_free,
+            mean_free_mass,
+            mean_diameter,
+            t_contact,
+            dt_limit,
+        }
+    }
+
+    fn default_dt(&self) -> f64 {
+        if self.t_contact.is_finite() {
+            self.t_contact / 50.0
+        } else {
+            1.0
+        }
+    }
+}
+
+fn check_dt(dt: f64, d: &Derived, force: bool) -> Result<()> {
+    if !dt.is_finite() || dt <= 0.0 {
+        return Err(invalid!(
+            "dt = {dt}: the time step must be a finite number > 0"
+        ));
+    }
+    if dt > d.dt_limit && !force {
+        return Err(invalid!(
+            "dt = {dt} is above the stability limit {:.6e} of velocity Verlet for the stiffest contact \
+             (t_c = {:.6e}; the default t_c/50 is {:.6e}); pass a smaller dt or force it",
+            d.dt_limit,
+            d.t_contact,
+            d.t_contact / 50.0
+        ));
+    }
+    Ok(())
+}
+
+/// A full copy of the evolving state (see [`Simulation::export_state`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct StateArrays {
+    pub pos: Vec<DVec2>,
+    pub vel: Vec<DVec2>,
+    pub omega: Vec<f64>,
+    pub force: Vec<DVec2>,
+    pub torque: Vec<f64>,
+    pub history: Vec<(u32, u32, f64)>,
+    pub loads: Vec<Load>,
+    pub time: f64,
+    pub step: u64,
+    pub forces_stale: bool,
+}
+
+#[inline(always)]
+fn sign(x: f64) -> f64 {
+    if x > 0.0 {
+        1.0
+    } else if x < 0.0 {
+        -1.0
+    } else {
+        0.0
+    }
+}
+
+/// Shortest contact time `t_c = π sqrt(m_eff,min / k_n)` and the stability limit
+/// of velocity Verlet for the stiffest two-body contact.
+///
+/// Normal mode: a damped oscillator `ω_n = sqrt(k_n/m_eff)`, damping ratio ζ, with
+/// the dashpot evaluated on the half-step velocity is stable for
+/// `ω_n Δt < 2 (sqrt(1+ζ²) − ζ)`. Tangential mode: the contact points of two solid
+/// disks see an inverse mass `3/m_eff` (translation plus rotation, `I = m R²/2`),
+/// so `ω_t = sqrt(3 k_t / m_eff)`, undamped: `ω_t Δt < 2`. Dense packings, where a
+/// disk has several contacts, are stiffer than this two-body bound: keep `Δt` well
+/// below it (the default `t_c/50` is 0.02 t_c; the limit is about 0.26 t_c for ζ = 1).
+pub fn stability(p: &ContactParams, m_eff_min: f64) -> (f64, f64) {
+    if !m_eff_min.is_finite() {
+        return (f64::INFINITY, f64::INFINITY);
+    }
+    let wn = (p.kn / m_eff_min).sqrt();
+    let z = p.damping_ratio;
+    let limit_n = 2.0 * ((1.0 + z * z).sqrt() - z) / wn;
+    let limit_t = if p.frictional() {
+        2.0 / (3.0 * p.kt / m_eff_min).sqrt()
+    } else {
+        f64::INFINITY
+    };
+    (std::f64::consts::PI / wn, limit_n.min(limit_t))
+}
