@@ -93,6 +93,8 @@ class Simulation:
             "threads": threads, "max_overlap": float(max_overlap),
         }
         self._engine = self._make_engine()
+        #: Free-form JSON-serialisable notes (e.g. how a sample was prepared); saved with the simulation.
+        self.metadata: dict = {}
 
     def _make_engine(self) -> _granrs.Engine:
         p, a, o = self._scene_params, self._scene_arrays, self._options
@@ -202,6 +204,27 @@ class Simulation:
     def set_omega(self, w) -> None:
         """Sets all angular velocities from an (N,) array."""
         self._engine.set_omega(np.ascontiguousarray(np.broadcast_to(np.asarray(w, float), (self.n_disks,))))
+
+    def add_disks(self, x, z, radius, mass=None, fixed=False) -> np.ndarray:
+        """Adds disks at rest to the running simulation (e.g. for sequential
+        deposition); returns their indices. Existing disks keep their indices and
+        contact history. ``mass=None`` gives ``density * pi * r**2``."""
+        x, z, radius = (np.ascontiguousarray(np.atleast_1d(np.asarray(a, dtype=np.float64))) for a in (x, z, radius))
+        x, z, radius = (np.ascontiguousarray(a) for a in np.broadcast_arrays(x, z, radius))
+        n = len(x)
+        fixed_a = np.ascontiguousarray(np.broadcast_to(np.asarray(fixed, dtype=bool), (n,)))
+        if mass is None:
+            mass_a = self._scene_params["density"] * np.pi * radius**2
+        else:
+            mass_a = np.ascontiguousarray(np.broadcast_to(np.asarray(mass, dtype=np.float64), (n,)))
+        first = self._engine.add_disks(x, z, radius, mass_a, fixed_a)
+        a = self._scene_arrays
+        a["x"] = np.concatenate([a["x"], x])
+        a["z"] = np.concatenate([a["z"], z])
+        a["radius"] = np.concatenate([a["radius"], radius])
+        a["mass"] = np.concatenate([a["mass"], mass_a])
+        a["fixed"] = np.concatenate([a["fixed"], fixed_a])
+        return np.arange(first, first + n, dtype=np.int64)
 
     def apply_force(self, ids, fx, fz, ramp_time: float = 0.0) -> None:
         """Constant external force on disks ``ids`` (added to gravity), raised linearly
@@ -318,6 +341,7 @@ class Simulation:
         new._scene_arrays = {k: v.copy() for k, v in self._scene_arrays.items()}
         new._options = dict(self._options)
         new._engine = self._engine.copy()
+        new.metadata = json.loads(json.dumps(self.metadata))
         return new
 
     __copy__ = copy
@@ -337,6 +361,7 @@ class Simulation:
             "time": state.pop("time"),
             "step": state.pop("step"),
             "forces_stale": state.pop("forces_stale"),
+            "metadata": self.metadata,
         }
         arrays = {f"scene_{k}": v for k, v in self._scene_arrays.items()}
         arrays.update({f"state_{k}": np.asarray(state[k]) for k in _STATE_KEYS})
@@ -370,6 +395,7 @@ class Simulation:
             new._scene_arrays = {k: data[f"scene_{k}"] for k in _SCENE_ARRAYS}
             new._options = meta["options"]
             new._engine = new._make_engine()
+            new.metadata = meta.get("metadata", {})
             st = {k: np.ascontiguousarray(data[f"state_{k}"]) for k in _STATE_KEYS}
             st["load_force"] = st["load_force"].reshape(-1, 2)
             new._engine.import_state(**st, time=float(meta["time"]), step=int(meta["step"]),
