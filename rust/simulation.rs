@@ -119,6 +119,8 @@ pub struct Simulation {
     max_overlap: f64,
     pool: Option<Arc<rayon::ThreadPool>>,
     forces_stale: bool,
+    /// The step follows the default `t_c / 50` when disks are added.
+    auto_dt: bool,
     /// Everything that follows from the masses, radii and fixed flags.
     d: Derived,
 }
@@ -195,6 +197,7 @@ impl Simulation {
             max_overlap: opts.max_overlap,
             pool,
             forces_stale: true,
+            auto_dt: opts.dt.is_none(),
             d,
         };
         sim.rebuild();
@@ -308,6 +311,7 @@ impl Simulation {
     pub fn set_dt(&mut self, dt: f64, force: bool) -> Result<()> {
         check_dt(dt, &self.d, force)?;
         self.dt = dt;
+        self.auto_dt = false;
         Ok(())
     }
 
@@ -459,7 +463,11 @@ impl Simulation {
         let mut fixed_all = self.fixed.clone();
         fixed_all.extend_from_slice(fixed);
         let d = Derived::of(&self.params, &mass_all, &radius_all, &fixed_all);
-        check_dt(self.dt, &d, false)?;
+        if self.auto_dt {
+            self.dt = d.default_dt();
+        } else {
+            check_dt(self.dt, &d, false)?;
+        }
         let m = x.len();
         self.pos
             .extend((0..m).map(|k| DVec2::new(self.bx.wrap_x(x[k]), z[k])));
