@@ -4,10 +4,14 @@
 //! the force returned is the force **by j on i**; `F_n > 0` is repulsive;
 //! the torques are `τ_i = −R_i F_t`, `τ_j = −R_j F_t`.
 //!
-//! Velocity-dependent parts (dashpot, tangential displacement increment) use the
-//! velocities at the time of the force evaluation, which in velocity Verlet are the
-//! half-step velocities `v(t + Δt/2)` — as LAMMPS does. The increment
-//! `ξ ← ξ + v_t Δt` is then the midpoint rule over the step.
+//! Velocities inside a velocity-Verlet step: the tangential increment
+//! `ξ ← ξ + v_t Δt` uses the half-step velocities `v(t + Δt/2)`, so that it is
+//! exactly the relative displacement of the contact points over the step (the
+//! positions advance by `v(t + Δt/2) Δt`). The normal dashpot uses the predicted
+//! end-of-step velocity `v(t + Δt/2) + F(t)/m Δt/2`: with the half-step velocity
+//! alone (as LAMMPS does) the dashpot lags by half a step and the restitution
+//! coefficient is only first-order accurate (1.2% off at ζ = 0.2, Δt = t_c/50);
+//! with the prediction it is second order.
 
 use glam::DVec2;
 
@@ -51,7 +55,10 @@ impl Law {
 /// Read-only particle data the kernel needs.
 pub struct Particles<'a> {
     pub pos: &'a [DVec2],
+    /// Velocities for the tangential increment (half-step inside a step).
     pub vel: &'a [DVec2],
+    /// Velocities for the normal dashpot (predicted end-of-step inside a step).
+    pub vel_n: &'a [DVec2],
     pub omega: &'a [f64],
     pub radius: &'a [f64],
 }
@@ -95,37 +102,24 @@ pub fn pair_force<const FRICTION: bool>(
     let inv_d = 1.0 / d;
     let n = DVec2::new(dx * inv_d, dz * inv_d);
     let overlap = rsum - d;
-    let vrel = p.vel[i] - p.vel[j];
-    let vn = vrel.dot(n);
+    let vn = (p.vel_n[i] - p.vel_n[j]).dot(n);
     let mut fnorm = law.kn * overlap - pair.gamma * vn;
     if law.clamp_normal {
         fnorm = fnorm.max(0.0);
     }
     let excess = overlap - max_overlap * ri.min(rj);
     if !FRICTION {
-        return Some(PairForce {
-            f: n * fnorm,
-            ft: 0.0,
-            excess,
-        });
+        return Some(PairForce { f: n * fnorm, ft: 0.0, excess });
     }
     let t = DVec2::new(-n.y, n.x);
-    let vt = vrel.dot(t) - (ri * p.omega[i] + rj * p.omega[j]);
+    let vt = (p.vel[i] - p.vel[j]).dot(t) - (ri * p.omega[i] + rj * p.omega[j]);
     let xi = pair.xi + vt * dt_hist;
     let ft_trial = -law.kt * xi;
     let limit = law.mu * fnorm.abs();
     let ft = ft_trial.clamp(-limit, limit);
     // Sliding: the spring is reset to what the Coulomb force stretches it to.
-    pair.xi = if ft_trial.abs() > limit {
-        -ft * law.inv_kt
-    } else {
-        xi
-    };
-    Some(PairForce {
-        f: n * fnorm + t * ft,
-        ft,
-        excess,
-    })
+    pair.xi = if ft_trial.abs() > limit { -ft * law.inv_kt } else { xi };
+    Some(PairForce { f: n * fnorm + t * ft, ft, excess })
 }
 
 /// The forces of one pair as a user wants to see them, from the current state
@@ -144,13 +138,7 @@ pub struct ContactReport {
     pub sliding: bool,
 }
 
-pub fn report(
-    pair: &Pair,
-    p: &Particles,
-    bx: &PeriodicBox,
-    law: &Law,
-    frictional: bool,
-) -> Option<ContactReport> {
+pub fn report(pair: &Pair, p: &Particles, bx: &PeriodicBox, law: &Law, frictional: bool) -> Option<ContactReport> {
     let (i, j) = (pair.i as usize, pair.j as usize);
     let d = bx.delta(p.pos[i], p.pos[j]);
     let rsum = p.radius[i] + p.radius[j];
@@ -170,10 +158,7 @@ pub fn report(
         let limit = law.mu * fnorm.abs();
         let trial = -law.kt * pair.xi;
         // `>=`: a contact whose spring sits exactly at the Coulomb bound is sliding.
-        (
-            trial.clamp(-limit, limit),
-            trial.abs() >= limit * (1.0 - 1e-12) && limit > 0.0,
-        )
+        (trial.clamp(-limit, limit), trial.abs() >= limit * (1.0 - 1e-12) && limit > 0.0)
     } else {
         (0.0, false)
     };

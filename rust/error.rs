@@ -12,11 +12,7 @@ pub enum Error {
     /// A run went wrong numerically: a non-finite value or an overlap beyond the
     /// stated bound. Names the step and the particle.
     #[error("step {step}: particle {particle}: {cause}")]
-    Instability {
-        step: u64,
-        particle: usize,
-        cause: String,
-    },
+    Instability { step: u64, particle: usize, cause: String },
     /// The run was cancelled from outside (Ctrl-C); the state is that of the last
     /// completed step.
     #[error("cancelled after step {step}")]

@@ -51,14 +51,7 @@ pub struct FireParams {
 
 impl Default for FireParams {
     fn default() -> Self {
-        Self {
-            dt_max_factor: 2.0,
-            n_min: 5,
-            f_inc: 1.1,
-            f_dec: 0.5,
-            alpha_start: 0.1,
-            f_alpha: 0.99,
-        }
+        Self { dt_max_factor: 2.0, n_min: 5, f_inc: 1.1, f_dec: 0.5, alpha_start: 0.1, f_alpha: 0.99 }
     }
 }
 
@@ -109,11 +102,7 @@ pub struct RelaxReport {
 
 /// Residuals of the current state (forces from the last evaluation).
 pub fn residuals(sim: &mut Simulation) -> Result<Residuals> {
-    let g = if sim.gravity() != 0.0 {
-        sim.gravity().abs()
-    } else {
-        1.0
-    };
+    let g = if sim.gravity() != 0.0 { sim.gravity().abs() } else { 1.0 };
     let fscale = sim.mean_free_mass() * g;
     let vscale = (g * sim.mean_diameter()).sqrt();
     sim.net_forces()?;
@@ -151,10 +140,7 @@ pub struct Relaxer {
 
 impl Relaxer {
     pub fn new(sim: &Simulation, opts: RelaxOptions) -> Result<Self> {
-        for (name, v) in [
-            ("tol_force", opts.tol_force),
-            ("tol_velocity", opts.tol_velocity),
-        ] {
+        for (name, v) in [("tol_force", opts.tol_force), ("tol_velocity", opts.tol_velocity)] {
             if !v.is_finite() || v <= 0.0 {
                 return Err(invalid!("{name} = {v}: must be a finite number > 0"));
             }

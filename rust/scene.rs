@@ -24,13 +24,7 @@ pub struct ContactParams {
 impl Default for ContactParams {
     /// The paper's values in units `<m> = g = R_max = 1`.
     fn default() -> Self {
-        Self {
-            kn: 1.5e4,
-            kt: 0.75e4,
-            mu: 0.5,
-            damping_ratio: 1.0,
-            clamp_normal: false,
-        }
+        Self { kn: 1.5e4, kt: 0.75e4, mu: 0.5, damping_ratio: 1.0, clamp_normal: false }
     }
 }
 
@@ -81,30 +75,16 @@ pub struct Scene {
 impl Scene {
     pub fn new(width: f64, gravity: f64, density: f64, contact: ContactParams) -> Result<Self> {
         if !width.is_finite() || width <= 0.0 {
-            return Err(invalid!(
-                "width = {width}: the periodic width must be a finite number > 0"
-            ));
+            return Err(invalid!("width = {width}: the periodic width must be a finite number > 0"));
         }
         if !gravity.is_finite() {
-            return Err(invalid!(
-                "gravity = {gravity}: must be finite (0 switches gravity off)"
-            ));
+            return Err(invalid!("gravity = {gravity}: must be finite (0 switches gravity off)"));
         }
         if !density.is_finite() || density <= 0.0 {
             return Err(invalid!("density = {density}: must be a finite number > 0"));
         }
         contact.validate()?;
-        Ok(Self {
-            width,
-            gravity,
-            density,
-            contact,
-            x: vec![],
-            z: vec![],
-            radius: vec![],
-            mass: vec![],
-            fixed: vec![],
-        })
+        Ok(Self { width, gravity, density, contact, x: vec![], z: vec![], radius: vec![], mass: vec![], fixed: vec![] })
     }
 
     pub fn len(&self) -> usize {
@@ -126,11 +106,7 @@ impl Scene {
         fixed: &[bool],
     ) -> Result<usize> {
         let n = x.len();
-        if z.len() != n
-            || radius.len() != n
-            || fixed.len() != n
-            || mass.is_some_and(|m| m.len() != n)
-        {
+        if z.len() != n || radius.len() != n || fixed.len() != n || mass.is_some_and(|m| m.len() != n) {
             return Err(invalid!(
                 "x, z, radius, mass and fixed must have the same length (got x: {}, z: {}, radius: {}, mass: {}, fixed: {})",
                 n,
@@ -143,17 +119,10 @@ impl Scene {
         for k in 0..n {
             let id = self.len() + k;
             if !x[k].is_finite() || !z[k].is_finite() {
-                return Err(invalid!(
-                    "disk {id}: position ({}, {}) must be finite",
-                    x[k],
-                    z[k]
-                ));
+                return Err(invalid!("disk {id}: position ({}, {}) must be finite", x[k], z[k]));
             }
             if !radius[k].is_finite() || radius[k] <= 0.0 {
-                return Err(invalid!(
-                    "disk {id}: radius = {}: must be a finite number > 0",
-                    radius[k]
-                ));
+                return Err(invalid!("disk {id}: radius = {}: must be a finite number > 0", radius[k]));
             }
             if 2.0 * radius[k] >= self.width {
                 return Err(invalid!(
@@ -164,10 +133,7 @@ impl Scene {
             }
             if let Some(m) = mass {
                 if !m[k].is_finite() || m[k] <= 0.0 {
-                    return Err(invalid!(
-                        "disk {id}: mass = {}: must be a finite number > 0",
-                        m[k]
-                    ));
+                    return Err(invalid!("disk {id}: mass = {}: must be a finite number > 0", m[k]));
                 }
             }
         }
@@ -177,11 +143,7 @@ impl Scene {
         self.radius.extend_from_slice(radius);
         match mass {
             Some(m) => self.mass.extend_from_slice(m),
-            None => self.mass.extend(
-                radius
-                    .iter()
-                    .map(|r| self.density * std::f64::consts::PI * r * r),
-            ),
+            None => self.mass.extend(radius.iter().map(|r| self.density * std::f64::consts::PI * r * r)),
         }
         self.fixed.extend_from_slice(fixed);
         Ok(first)

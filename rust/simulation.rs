@@ -28,8 +28,6 @@ use crate::neighbor::Finder;
 use crate::scene::{ContactParams, Scene};
 use crate::space::PeriodicBox;
 
-/// Below this many pairs the force loop stays on the calling thread.
-const PARALLEL_MIN_PAIRS: usize = 4096;
 /// Fixed chunk size of parallel loops and reductions (independent of the thread count).
 pub(crate) const CHUNK: usize = 1024;
 
@@ -48,18 +46,14 @@ pub struct Options {
     /// Largest accepted overlap as a fraction of the smaller radius of the pair;
     /// beyond it a run stops with an instability error.
     pub max_overlap: f64,
+    /// Below this many candidate pairs the force loop stays on the calling thread
+    /// (thread start-up costs more than it saves). Results do not depend on it.
+    pub parallel_min_pairs: usize,
 }
 
 impl Default for Options {
     fn default() -> Self {
-        Self {
-            dt: None,
-            force_dt: false,
-            skin: None,
-            finder: Finder::Grid,
-            threads: None,
-            max_overlap: 0.25,
-        }
+        Self { dt: None, force_dt: false, skin: None, finder: Finder::Grid, threads: None, max_overlap: 0.25 }
     }
 }
 
@@ -74,11 +68,7 @@ pub struct Load {
 
 impl Load {
     pub fn factor(&self, t: f64) -> f64 {
-        if self.ramp <= 0.0 {
-            1.0
-        } else {
-            ((t - self.t0) / self.ramp).clamp(0.0, 1.0)
-        }
+        if self.ramp <= 0.0 { 1.0 } else { ((t - self.t0) / self.ramp).clamp(0.0, 1.0) }
     }
 }
 
@@ -93,6 +83,8 @@ pub struct Simulation {
 
     pub(crate) pos: Vec<DVec2>,
     pub(crate) vel: Vec<DVec2>,
+    /// Predicted end-of-step velocities for the normal dashpot (see [`crate::contact`]).
+    vel_pred: Vec<DVec2>,
     pub(crate) omega: Vec<f64>,
     pub(crate) force: Vec<DVec2>,
     pub(crate) torque: Vec<f64>,
@@ -117,6 +109,7 @@ pub struct Simulation {
     pub(crate) skin: f64,
     finder: Finder,
     max_overlap: f64,
+    parallel_min_pairs: usize,
     pool: Option<Arc<rayon::ThreadPool>>,
     forces_stale: bool,
     /// The step follows the default `t_c / 50` when disks are added.
@@ -131,14 +124,9 @@ impl Simulation {
         let n = scene.len();
         let bx = PeriodicBox::new(scene.width);
         if !(opts.max_overlap > 0.0 && opts.max_overlap.is_finite()) {
-            return Err(invalid!(
-                "max_overlap = {}: must be a finite fraction > 0",
-                opts.max_overlap
-            ));
+            return Err(invalid!("max_overlap = {}: must be a finite fraction > 0", opts.max_overlap));
         }
-        let pos: Vec<DVec2> = (0..n)
-            .map(|k| DVec2::new(bx.wrap_x(scene.x[k]), scene.z[k]))
-            .collect();
+        let pos: Vec<DVec2> = (0..n).map(|k| DVec2::new(bx.wrap_x(scene.x[k]), scene.z[k])).collect();
         let d = Derived::of(&scene.contact, &scene.mass, &scene.radius, &scene.fixed);
         let dt = match opts.dt {
             None => d.default_dt(),
@@ -155,9 +143,7 @@ impl Simulation {
         let pool = match opts.threads {
             None => None,
             Some(0) => {
-                return Err(invalid!(
-                    "threads = 0: give at least 1 (or None for RAYON_NUM_THREADS)"
-                ));
+                return Err(invalid!("threads = 0: give at least 1 (or None for RAYON_NUM_THREADS)"));
             }
             Some(t) => Some(Arc::new(
                 rayon::ThreadPoolBuilder::new()
@@ -174,6 +160,7 @@ impl Simulation {
             law: Law::new(&scene.contact),
             frictional: scene.contact.frictional(),
             vel: vec![DVec2::ZERO; n],
+            vel_pred: vec![DVec2::ZERO; n],
             omega: vec![0.0; n],
             force: vec![DVec2::ZERO; n],
             torque: vec![0.0; n],
@@ -195,6 +182,7 @@ impl Simulation {
             skin,
             finder: opts.finder,
             max_overlap: opts.max_overlap,
+            parallel_min_pairs: opts.parallel_min_pairs,
             pool,
             forces_stale: true,
             auto_dt: opts.dt.is_none(),
@@ -282,9 +270,7 @@ impl Simulation {
         self.frictional
     }
     pub fn threads(&self) -> usize {
-        self.pool
-            .as_ref()
-            .map_or_else(rayon::current_num_threads, |p| p.current_num_threads())
+        self.pool.as_ref().map_or_else(rayon::current_num_threads, |p| p.current_num_threads())
     }
     /// Net force on each disk from the last force evaluation (contacts, gravity, loads).
     pub fn net_forces(&mut self) -> Result<&[DVec2]> {
@@ -332,19 +318,11 @@ impl Simulation {
 
     pub fn set_velocities(&mut self, v: &[DVec2]) -> Result<()> {
         if v.len() != self.len() {
-            return Err(invalid!(
-                "velocities: got {} rows, expected one per disk ({})",
-                v.len(),
-                self.len()
-            ));
+            return Err(invalid!("velocities: got {} rows, expected one per disk ({})", v.len(), self.len()));
         }
         for (k, vk) in v.iter().enumerate() {
             if !vk.is_finite() {
-                return Err(invalid!(
-                    "velocities: disk {k} has non-finite velocity ({}, {})",
-                    vk.x,
-                    vk.y
-                ));
+                return Err(invalid!("velocities: disk {k} has non-finite velocity ({}, {})", vk.x, vk.y));
             }
             if self.fixed[k] && *vk != DVec2::ZERO {
                 return Err(invalid!(
@@ -361,17 +339,11 @@ impl Simulation {
 
     pub fn set_omega(&mut self, w: &[f64]) -> Result<()> {
         if w.len() != self.len() {
-            return Err(invalid!(
-                "omega: got {} values, expected one per disk ({})",
-                w.len(),
-                self.len()
-            ));
+            return Err(invalid!("omega: got {} values, expected one per disk ({})", w.len(), self.len()));
         }
         for (k, wk) in w.iter().enumerate() {
             if !wk.is_finite() || (self.fixed[k] && *wk != 0.0) {
-                return Err(invalid!(
-                    "omega: disk {k}: {wk} (must be finite, and 0 for fixed disks)"
-                ));
+                return Err(invalid!("omega: disk {k}: {wk} (must be finite, and 0 for fixed disks)"));
             }
         }
         self.omega.copy_from_slice(w);
@@ -390,41 +362,25 @@ impl Simulation {
             ));
         }
         if !ramp_time.is_finite() || ramp_time < 0.0 {
-            return Err(invalid!(
-                "ramp_time = {ramp_time}: must be a finite time >= 0"
-            ));
+            return Err(invalid!("ramp_time = {ramp_time}: must be a finite time >= 0"));
         }
         for (k, &d) in disks.iter().enumerate() {
             let fk = f[if f.len() == 1 { 0 } else { k }];
             if d >= self.len() {
-                return Err(invalid!(
-                    "apply_force: disk {d} does not exist (the scene has {} disks)",
-                    self.len()
-                ));
+                return Err(invalid!("apply_force: disk {d} does not exist (the scene has {} disks)", self.len()));
             }
             if self.fixed[d] {
-                return Err(invalid!(
-                    "apply_force: disk {d} is fixed; a force on it would have no effect"
-                ));
+                return Err(invalid!("apply_force: disk {d} is fixed; a force on it would have no effect"));
             }
             if !fk.is_finite() {
-                return Err(invalid!(
-                    "apply_force: disk {d}: force ({}, {}) must be finite",
-                    fk.x,
-                    fk.y
-                ));
+                return Err(invalid!("apply_force: disk {d}: force ({}, {}) must be finite", fk.x, fk.y));
             }
         }
         for (k, &d) in disks.iter().enumerate() {
             let fk = f[if f.len() == 1 { 0 } else { k }];
             self.loads.retain(|l| l.disk as usize != d);
             if fk != DVec2::ZERO {
-                self.loads.push(Load {
-                    disk: d as u32,
-                    force: fk,
-                    t0: self.time,
-                    ramp: ramp_time,
-                });
+                self.loads.push(Load { disk: d as u32, force: fk, t0: self.time, ramp: ramp_time });
             }
         }
         self.loads.sort_by_key(|l| l.disk);
@@ -444,12 +400,7 @@ impl Simulation {
         mass: Option<&[f64]>,
         fixed: &[bool],
     ) -> Result<usize> {
-        let mut scene = Scene::new(
-            self.bx.width,
-            self.gravity,
-            self.density,
-            self.params.clone(),
-        )?;
+        let mut scene = Scene::new(self.bx.width, self.gravity, self.density, self.params.clone())?;
         scene.x.resize(self.len(), 0.0); // so that error messages number the new disks from len()
         scene.z.resize(self.len(), 0.0);
         scene.radius.resize(self.len(), 1.0);
@@ -469,9 +420,9 @@ impl Simulation {
             check_dt(self.dt, &d, false)?;
         }
         let m = x.len();
-        self.pos
-            .extend((0..m).map(|k| DVec2::new(self.bx.wrap_x(x[k]), z[k])));
+        self.pos.extend((0..m).map(|k| DVec2::new(self.bx.wrap_x(x[k]), z[k])));
         self.vel.extend(std::iter::repeat_n(DVec2::ZERO, m));
+        self.vel_pred.extend(std::iter::repeat_n(DVec2::ZERO, m));
         self.omega.extend(std::iter::repeat_n(0.0, m));
         self.force.extend(std::iter::repeat_n(DVec2::ZERO, m));
         self.torque.extend(std::iter::repeat_n(0.0, m));
@@ -490,20 +441,14 @@ impl Simulation {
 
     /// The time at which every load is fully applied.
     pub fn loads_complete_at(&self) -> f64 {
-        self.loads
-            .iter()
-            .map(|l| l.t0 + l.ramp)
-            .fold(f64::NEG_INFINITY, f64::max)
+        self.loads.iter().map(|l| l.t0 + l.ramp).fold(f64::NEG_INFINITY, f64::max)
     }
 
     // ----- neighbour list ----------------------------------------------------------
 
     fn rebuild(&mut self) {
         let n = self.len();
-        let cand = self.install(|| {
-            self.finder
-                .find(&self.bx, &self.pos, &self.radius, &self.fixed, self.skin)
-        });
+        let cand = self.install(|| self.finder.find(&self.bx, &self.pos, &self.radius, &self.fixed, self.skin));
         let old = std::mem::take(&mut self.pairs);
         let zeta2 = 2.0 * self.params.damping_ratio;
         let kn = self.params.kn;
@@ -513,18 +458,9 @@ impl Simulation {
             while k < old.len() && (old[k].i, old[k].j) < (i, j) {
                 k += 1;
             }
-            let xi = if k < old.len() && old[k].i == i && old[k].j == j {
-                old[k].xi
-            } else {
-                0.0
-            };
+            let xi = if k < old.len() && old[k].i == i && old[k].j == j { old[k].xi } else { 0.0 };
             let inv = self.d.inv_mass[i as usize] + self.d.inv_mass[j as usize];
-            pairs.push(Pair {
-                i,
-                j,
-                gamma: zeta2 * (kn / inv).sqrt(),
-                xi,
-            });
+            pairs.push(Pair { i, j, gamma: zeta2 * (kn / inv).sqrt(), xi });
         }
         self.row_start.iter_mut().for_each(|s| *s = 0);
         self.in_start.iter_mut().for_each(|s| *s = 0);
@@ -553,20 +489,21 @@ impl Simulation {
 
     fn ensure_forces(&mut self) -> Result<()> {
         if self.forces_stale {
-            self.compute_forces(0.0)?;
+            self.compute_forces(0.0, false)?;
         }
         Ok(())
     }
 
     /// Net forces and torques of the current state. `dt_hist` advances the
-    /// tangential springs (0 leaves the history as it is).
-    pub(crate) fn compute_forces(&mut self, dt_hist: f64) -> Result<()> {
-        let parallel = self.threads() > 1 && self.pairs.len() >= PARALLEL_MIN_PAIRS;
+    /// tangential springs (0 leaves the history as it is); `predicted` makes the
+    /// normal dashpot use the predicted velocities of a step in progress.
+    pub(crate) fn compute_forces(&mut self, dt_hist: f64, predicted: bool) -> Result<()> {
+        let parallel = self.threads() > 1 && self.pairs.len() >= self.parallel_min_pairs;
         let excess = match (self.frictional, parallel) {
-            (true, false) => self.forces_serial::<true>(dt_hist),
-            (false, false) => self.forces_serial::<false>(dt_hist),
-            (true, true) => self.forces_parallel::<true>(dt_hist),
-            (false, true) => self.forces_parallel::<false>(dt_hist),
+            (true, false) => self.forces_serial::<true>(dt_hist, predicted),
+            (false, false) => self.forces_serial::<false>(dt_hist, predicted),
+            (true, true) => self.forces_parallel::<true>(dt_hist, predicted),
+            (false, true) => self.forces_parallel::<false>(dt_hist, predicted),
         };
         self.forces_stale = false;
         if excess > 0.0 {
@@ -593,24 +530,15 @@ impl Simulation {
         }
     }
 
-    fn forces_serial<const FRICTION: bool>(&mut self, dt_hist: f64) -> f64 {
+    fn forces_serial<const FRICTION: bool>(&mut self, dt_hist: f64, predicted: bool) -> f64 {
         self.body_forces();
-        let parts = Particles {
-            pos: &self.pos,
-            vel: &self.vel,
-            omega: &self.omega,
-            radius: &self.radius,
-        };
+        let vel_n = if predicted { &self.vel_pred } else { &self.vel };
+        let parts = Particles { pos: &self.pos, vel: &self.vel, vel_n, omega: &self.omega, radius: &self.radius };
         let mut excess = f64::NEG_INFINITY;
         for pair in self.pairs.iter_mut() {
-            if let Some(pf) = contact::pair_force::<FRICTION>(
-                pair,
-                &parts,
-                &self.bx,
-                &self.law,
-                dt_hist,
-                self.max_overlap,
-            ) {
+            if let Some(pf) =
+                contact::pair_force::<FRICTION>(pair, &parts, &self.bx, &self.law, dt_hist, self.max_overlap)
+            {
                 let (i, j) = (pair.i as usize, pair.j as usize);
                 self.force[i] += pf.f;
                 self.force[j] -= pf.f;
@@ -624,11 +552,12 @@ impl Simulation {
         excess
     }
 
-    fn forces_parallel<const FRICTION: bool>(&mut self, dt_hist: f64) -> f64 {
+    fn forces_parallel<const FRICTION: bool>(&mut self, dt_hist: f64, predicted: bool) -> f64 {
         self.body_forces();
         let Self {
             pos,
             vel,
+            vel_pred,
             omega,
             radius,
             bx,
@@ -644,12 +573,8 @@ impl Simulation {
             pool,
             ..
         } = self;
-        let parts = Particles {
-            pos,
-            vel,
-            omega,
-            radius,
-        };
+        let vel_n = if predicted { &*vel_pred } else { &*vel };
+        let parts = Particles { pos, vel, vel_n, omega, radius };
         let (bx, law, max_overlap) = (&*bx, &*law, *max_overlap);
         let mut run = move || {
             let excess = pairs
@@ -658,14 +583,7 @@ impl Simulation {
                 .map(|(ps, os)| {
                     let mut ex = f64::NEG_INFINITY;
                     for (p, o) in ps.iter_mut().zip(os.iter_mut()) {
-                        *o = match contact::pair_force::<FRICTION>(
-                            p,
-                            &parts,
-                            bx,
-                            law,
-                            dt_hist,
-                            max_overlap,
-                        ) {
+                        *o = match contact::pair_force::<FRICTION>(p, &parts, bx, law, dt_hist, max_overlap) {
                             Some(pf) => {
                                 ex = ex.max(pf.excess);
                                 pf
@@ -678,29 +596,25 @@ impl Simulation {
                 .reduce(|| f64::NEG_INFINITY, f64::max);
             let out = &*pair_out;
             let radius = &*parts.radius;
-            force
-                .par_chunks_mut(CHUNK)
-                .zip(torque.par_chunks_mut(CHUNK))
-                .enumerate()
-                .for_each(|(c, (fs, ts))| {
-                    for (o, (f, t)) in fs.iter_mut().zip(ts.iter_mut()).enumerate() {
-                        let k = c * CHUNK + o;
-                        let rk = radius[k];
-                        for &p in &in_pairs[in_start[k] as usize..in_start[k + 1] as usize] {
-                            let pf = &out[p as usize];
-                            *f -= pf.f;
-                            if FRICTION {
-                                *t -= rk * pf.ft;
-                            }
-                        }
-                        for pf in &out[row_start[k] as usize..row_start[k + 1] as usize] {
-                            *f += pf.f;
-                            if FRICTION {
-                                *t -= rk * pf.ft;
-                            }
+            force.par_chunks_mut(CHUNK).zip(torque.par_chunks_mut(CHUNK)).enumerate().for_each(|(c, (fs, ts))| {
+                for (o, (f, t)) in fs.iter_mut().zip(ts.iter_mut()).enumerate() {
+                    let k = c * CHUNK + o;
+                    let rk = radius[k];
+                    for &p in &in_pairs[in_start[k] as usize..in_start[k + 1] as usize] {
+                        let pf = &out[p as usize];
+                        *f -= pf.f;
+                        if FRICTION {
+                            *t -= rk * pf.ft;
                         }
                     }
-                });
+                    for pf in &out[row_start[k] as usize..row_start[k + 1] as usize] {
+                        *f += pf.f;
+                        if FRICTION {
+                            *t -= rk * pf.ft;
+                        }
+                    }
+                }
+            });
             excess
         };
         match pool {
@@ -739,9 +653,7 @@ impl Simulation {
 
     fn nonfinite_error(&self) -> Error {
         let k = (0..self.len())
-            .find(|&k| {
-                !(self.pos[k].is_finite() && self.vel[k].is_finite() && self.omega[k].is_finite())
-            })
+            .find(|&k| !(self.pos[k].is_finite() && self.vel[k].is_finite() && self.omega[k].is_finite()))
             .unwrap_or(0);
         Error::Instability {
             step: self.step,
@@ -760,12 +672,7 @@ impl Simulation {
     /// velocity became non-finite.
     pub(crate) fn kick(&mut self, h: f64, damp: f64) -> bool {
         let frictional = self.frictional;
-        let (force, torque, inv_m, inv_i) = (
-            &self.force,
-            &self.torque,
-            &self.d.inv_mass,
-            &self.d.inv_inertia,
-        );
+        let (force, torque, inv_m, inv_i) = (&self.force, &self.torque, &self.d.inv_mass, &self.d.inv_inertia);
         let mut ok = true;
         for &(s, e) in &self.d.free_runs {
             for k in s..e {
@@ -795,8 +702,10 @@ impl Simulation {
     fn drift(&mut self, h: f64) -> f64 {
         let mut max2: f64 = 0.0;
         let bx = self.bx;
+        let half = 0.5 * h;
         for &(s, e) in &self.d.free_runs {
             for k in s..e {
+                self.vel_pred[k] = self.vel[k] + self.force[k] * (half * self.d.inv_mass[k]);
                 let mut p = self.pos[k] + self.vel[k] * h;
                 p.x = bx.wrap_x(p.x);
                 self.pos[k] = p;
@@ -821,7 +730,7 @@ impl Simulation {
         }
         self.time += self.dt;
         self.step += 1;
-        self.compute_forces(self.dt)?;
+        self.compute_forces(self.dt, true)?;
         if !self.kick(h, damp) {
             return Err(self.nonfinite_error());
         }
@@ -846,16 +755,14 @@ impl Simulation {
     /// The touching pairs with their forces, from the current positions and
     /// velocities and the stored history (which is not advanced).
     pub fn contacts(&self) -> Vec<ContactReport> {
-        let parts = Particles {
-            pos: &self.pos,
-            vel: &self.vel,
-            omega: &self.omega,
-            radius: &self.radius,
-        };
-        self.pairs
-            .iter()
-            .filter_map(|p| contact::report(p, &parts, &self.bx, &self.law, self.frictional))
-            .collect()
+        let parts =
+            Particles { pos: &self.pos, vel: &self.vel, vel_n: &self.vel, omega: &self.omega, radius: &self.radius };
+        self.pairs.iter().filter_map(|p| contact::report(p, &parts, &self.bx, &self.law, self.frictional)).collect()
+    }
+
+    /// `(i, j, ξ)` of every candidate pair (ξ = 0 unless touching with a loaded spring).
+    pub fn pairs_history(&self) -> Vec<(u32, u32, f64)> {
+        self.pairs.iter().map(|p| (p.i, p.j, p.xi)).collect()
     }
 
     /// Total kinetic energy (translation + rotation) of the free disks.
@@ -864,8 +771,7 @@ impl Simulation {
         for &(s, t) in &self.d.free_runs {
             for k in s..t {
                 let i = 0.5 * self.mass[k] * self.radius[k] * self.radius[k];
-                e += 0.5 * self.mass[k] * self.vel[k].length_squared()
-                    + 0.5 * i * self.omega[k] * self.omega[k];
+                e += 0.5 * self.mass[k] * self.vel[k].length_squared() + 0.5 * i * self.omega[k] * self.omega[k];
             }
         }
         e
@@ -875,9 +781,7 @@ impl Simulation {
     pub fn elastic_energy(&self) -> f64 {
         self.contacts()
             .iter()
-            .map(|c| {
-                0.5 * self.params.kn * c.overlap * c.overlap + 0.5 * self.params.kt * c.xi * c.xi
-            })
+            .map(|c| 0.5 * self.params.kn * c.overlap * c.overlap + 0.5 * self.params.kt * c.xi * c.xi)
             .sum()
     }
 
@@ -902,12 +806,7 @@ impl Simulation {
             omega: self.omega.clone(),
             force: self.force.clone(),
             torque: self.torque.clone(),
-            history: self
-                .pairs
-                .iter()
-                .filter(|p| p.xi != 0.0)
-                .map(|p| (p.i, p.j, p.xi))
-                .collect(),
+            history: self.pairs.iter().filter(|p| p.xi != 0.0).map(|p| (p.i, p.j, p.xi)).collect(),
             loads: self.loads.clone(),
             time: self.time,
             step: self.step,
@@ -918,20 +817,12 @@ impl Simulation {
     /// Restores a state exported from a simulation of the same scene and options.
     pub fn import_state(&mut self, s: StateArrays) -> Result<()> {
         let n = self.len();
-        if s.pos.len() != n
-            || s.vel.len() != n
-            || s.omega.len() != n
-            || s.force.len() != n
-            || s.torque.len() != n
-        {
+        if s.pos.len() != n || s.vel.len() != n || s.omega.len() != n || s.force.len() != n || s.torque.len() != n {
             return Err(invalid!("state arrays do not match the scene's {n} disks"));
         }
         for l in &s.loads {
             if l.disk as usize >= n {
-                return Err(invalid!(
-                    "load on disk {} but the scene has {n} disks",
-                    l.disk
-                ));
+                return Err(invalid!("load on disk {} but the scene has {n} disks", l.disk));
             }
         }
         self.pos = s.pos;
@@ -956,9 +847,7 @@ impl Simulation {
             }
         }
         if hist.iter().any(|h| h.0 as usize >= n || h.1 as usize >= n) {
-            return Err(invalid!(
-                "contact history names disks beyond the scene's {n}"
-            ));
+            return Err(invalid!("contact history names disks beyond the scene's {n}"));
         }
         self.forces_stale = s.forces_stale;
         Ok(())
@@ -984,18 +873,9 @@ struct Derived {
 impl Derived {
     fn of(p: &ContactParams, mass: &[f64], radius: &[f64], fixed: &[bool]) -> Self {
         let n = mass.len();
-        let inv_mass = (0..n)
-            .map(|k| if fixed[k] { 0.0 } else { 1.0 / mass[k] })
-            .collect();
-        let inv_inertia = (0..n)
-            .map(|k| {
-                if fixed[k] {
-                    0.0
-                } else {
-                    2.0 / (mass[k] * radius[k] * radius[k])
-                }
-            })
-            .collect();
+        let inv_mass = (0..n).map(|k| if fixed[k] { 0.0 } else { 1.0 / mass[k] }).collect();
+        let inv_inertia =
+            (0..n).map(|k| if fixed[k] { 0.0 } else { 2.0 / (mass[k] * radius[k] * radius[k]) }).collect();
         let mut free_runs = Vec::new();
         let mut k = 0;
         while k < n {
@@ -1011,20 +891,9 @@ impl Derived {
         }
         let mut free_mass: Vec<f64> = (0..n).filter(|&k| !fixed[k]).map(|k| mass[k]).collect();
         let n_free = free_mass.len();
-        let mean_free_mass = if n_free > 0 {
-            free_mass.iter().sum::<f64>() / n_free as f64
-        } else {
-            1.0
-        };
-        let diam: Vec<f64> = (0..n)
-            .filter(|&k| n_free == 0 || !fixed[k])
-            .map(|k| 2.0 * radius[k])
-            .collect();
-        let mean_diameter = if diam.is_empty() {
-            1.0
-        } else {
-            diam.iter().sum::<f64>() / diam.len() as f64
-        };
+        let mean_free_mass = if n_free > 0 { free_mass.iter().sum::<f64>() / n_free as f64 } else { 1.0 };
+        let diam: Vec<f64> = (0..n).filter(|&k| n_free == 0 || !fixed[k]).map(|k| 2.0 * radius[k]).collect();
+        let mean_diameter = if diam.is_empty() { 1.0 } else { diam.iter().sum::<f64>() / diam.len() as f64 };
         free_mass.sort_by(f64::total_cmp);
         let m_eff_min = match free_mass.len() {
             0 => f64::INFINITY,
@@ -1032,32 +901,17 @@ impl Derived {
             _ => free_mass[0] * free_mass[1] / (free_mass[0] + free_mass[1]),
         };
         let (t_contact, dt_limit) = stability(p, m_eff_min);
-        Self {
-            inv_mass,
-            inv_inertia,
-            free_runs,
-            n_free,
-            mean_free_mass,
-            mean_diameter,
-            t_contact,
-            dt_limit,
-        }
+        Self { inv_mass, inv_inertia, free_runs, n_free, mean_free_mass, mean_diameter, t_contact, dt_limit }
     }
 
     fn default_dt(&self) -> f64 {
-        if self.t_contact.is_finite() {
-            self.t_contact / 50.0
-        } else {
-            1.0
-        }
+        if self.t_contact.is_finite() { self.t_contact / 50.0 } else { 1.0 }
     }
 }
 
 fn check_dt(dt: f64, d: &Derived, force: bool) -> Result<()> {
     if !dt.is_finite() || dt <= 0.0 {
-        return Err(invalid!(
-            "dt = {dt}: the time step must be a finite number > 0"
-        ));
+        return Err(invalid!("dt = {dt}: the time step must be a finite number > 0"));
     }
     if dt > d.dt_limit && !force {
         return Err(invalid!(
@@ -1114,10 +968,6 @@ pub fn stability(p: &ContactParams, m_eff_min: f64) -> (f64, f64) {
     let wn = (p.kn / m_eff_min).sqrt();
     let z = p.damping_ratio;
     let limit_n = 2.0 * ((1.0 + z * z).sqrt() - z) / wn;
-    let limit_t = if p.frictional() {
-        2.0 / (3.0 * p.kt / m_eff_min).sqrt()
-    } else {
-        f64::INFINITY
-    };
+    let limit_t = if p.frictional() { 2.0 / (3.0 * p.kt / m_eff_min).sqrt() } else { f64::INFINITY };
     (std::f64::consts::PI / wn, limit_n.min(limit_t))
 }

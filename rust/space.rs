@@ -15,10 +15,7 @@ pub struct PeriodicBox {
 
 impl PeriodicBox {
     pub fn new(width: f64) -> Self {
-        Self {
-            width,
-            half: 0.5 * width,
-        }
+        Self { width, half: 0.5 * width }
     }
 
     /// Minimum image of an x separation `dx` of two wrapped positions

@@ -11,13 +11,7 @@ use parry2d_f64::partitioning::{Bvh, BvhBuildStrategy};
 use super::is_candidate;
 use crate::space::PeriodicBox;
 
-pub fn candidate_pairs(
-    bx: &PeriodicBox,
-    pos: &[DVec2],
-    radius: &[f64],
-    fixed: &[bool],
-    skin: f64,
-) -> Vec<(u32, u32)> {
+pub fn candidate_pairs(bx: &PeriodicBox, pos: &[DVec2], radius: &[f64], fixed: &[bool], skin: f64) -> Vec<(u32, u32)> {
     let n = pos.len();
     if n < 2 {
         return vec![];

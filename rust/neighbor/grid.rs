@@ -7,13 +7,7 @@ use rayon::prelude::*;
 use super::is_candidate;
 use crate::space::PeriodicBox;
 
-pub fn candidate_pairs(
-    bx: &PeriodicBox,
-    pos: &[DVec2],
-    radius: &[f64],
-    fixed: &[bool],
-    skin: f64,
-) -> Vec<(u32, u32)> {
+pub fn candidate_pairs(bx: &PeriodicBox, pos: &[DVec2], radius: &[f64], fixed: &[bool], skin: f64) -> Vec<(u32, u32)> {
     let n = pos.len();
     if n < 2 {
         return vec![];
@@ -28,11 +22,7 @@ pub fn candidate_pairs(
     // an enormous grid; taller cells stay correct, only slower.
     let nz_ideal = ((zmax - zmin) / cell).floor() as usize + 1;
     let nz = nz_ideal.min(4 * n + 1);
-    let ch = if nz == nz_ideal {
-        cell
-    } else {
-        (zmax - zmin) / (nz - 1).max(1) as f64 * 1.000001
-    };
+    let ch = if nz == nz_ideal { cell } else { (zmax - zmin) / (nz - 1).max(1) as f64 * 1.000001 };
 
     let cell_of = |p: DVec2| -> (usize, usize) {
         let cx = ((bx.wrap_x(p.x) / cw) as usize).min(nx - 1);

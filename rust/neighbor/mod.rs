@@ -26,14 +26,7 @@ pub enum Finder {
 
 impl Finder {
     /// All candidate pairs, sorted by `(i, j)` with `i < j`.
-    pub fn find(
-        self,
-        bx: &PeriodicBox,
-        pos: &[DVec2],
-        radius: &[f64],
-        fixed: &[bool],
-        skin: f64,
-    ) -> Vec<(u32, u32)> {
+    pub fn find(self, bx: &PeriodicBox, pos: &[DVec2], radius: &[f64], fixed: &[bool], skin: f64) -> Vec<(u32, u32)> {
         match self {
             Finder::Grid => grid::candidate_pairs(bx, pos, radius, fixed, skin),
             Finder::Bvh => bvh::candidate_pairs(bx, pos, radius, fixed, skin),

@@ -20,32 +20,21 @@ use crate::space::PeriodicBox;
 const CHUNK_TIME: Duration = Duration::from_millis(100);
 
 fn slice<'a>(a: &'a PyReadonlyArray1<'_, f64>, name: &str) -> PyResult<&'a [f64]> {
-    a.as_slice().map_err(|_| {
-        PyValueError::new_err(format!(
-            "{name}: the array must be contiguous (use np.ascontiguousarray)"
-        ))
-    })
+    a.as_slice()
+        .map_err(|_| PyValueError::new_err(format!("{name}: the array must be contiguous (use np.ascontiguousarray)")))
 }
 
 fn vec2_in(a: &PyReadonlyArray2<'_, f64>, name: &str) -> PyResult<Vec<DVec2>> {
     let v = a.as_array();
     if v.ncols() != 2 {
-        return Err(PyValueError::new_err(format!(
-            "{name}: expected shape (N, 2), got {:?}",
-            v.shape()
-        )));
+        return Err(PyValueError::new_err(format!("{name}: expected shape (N, 2), got {:?}", v.shape())));
     }
-    Ok(v.rows()
-        .into_iter()
-        .map(|r| DVec2::new(r[0], r[1]))
-        .collect())
+    Ok(v.rows().into_iter().map(|r| DVec2::new(r[0], r[1])).collect())
 }
 
 fn vec2_out<'py>(py: Python<'py>, v: &[DVec2]) -> Bound<'py, PyArray2<f64>> {
     let flat: Vec<f64> = v.iter().flat_map(|p| [p.x, p.y]).collect();
-    Array2::from_shape_vec((v.len(), 2), flat)
-        .expect("shape")
-        .into_pyarray(py)
+    Array2::from_shape_vec((v.len(), 2), flat).expect("shape").into_pyarray(py)
 }
 
 fn f64_out<'py>(py: Python<'py>, v: Vec<f64>) -> Bound<'py, PyArray1<f64>> {
@@ -69,17 +58,9 @@ pub fn validate_disks(
         Some(m) => Some(slice(m, "mass")?),
         None => None,
     };
-    let fixed = fixed
-        .as_slice()
-        .map_err(|_| PyValueError::new_err("fixed: must be contiguous"))?;
-    s.add_disks(
-        slice(&x, "x")?,
-        slice(&z, "z")?,
-        slice(&radius, "radius")?,
-        m,
-        fixed,
-    )
-    .map_err(|e| to_py(renumber(e, first_id)))?;
+    let fixed = fixed.as_slice().map_err(|_| PyValueError::new_err("fixed: must be contiguous"))?;
+    s.add_disks(slice(&x, "x")?, slice(&z, "z")?, slice(&radius, "radius")?, m, fixed)
+        .map_err(|e| to_py(renumber(e, first_id)))?;
     Ok(())
 }
 
@@ -116,28 +97,18 @@ pub fn candidate_pairs<'py>(
     let pos = vec2_in(&positions, "positions")?;
     let r = slice(&radius, "radius")?.to_vec();
     let bx = PeriodicBox::new(width);
-    let pos: Vec<DVec2> = pos
-        .iter()
-        .map(|p| DVec2::new(bx.wrap_x(p.x), p.y))
-        .collect();
+    let pos: Vec<DVec2> = pos.iter().map(|p| DVec2::new(bx.wrap_x(p.x), p.y)).collect();
     let fixed = vec![false; pos.len()];
     let pairs = py.detach(|| f.find(&bx, &pos, &r, &fixed, skin));
-    let flat: Vec<i64> = pairs
-        .iter()
-        .flat_map(|&(i, j)| [i as i64, j as i64])
-        .collect();
-    Ok(Array2::from_shape_vec((pairs.len(), 2), flat)
-        .expect("shape")
-        .into_pyarray(py))
+    let flat: Vec<i64> = pairs.iter().flat_map(|&(i, j)| [i as i64, j as i64]).collect();
+    Ok(Array2::from_shape_vec((pairs.len(), 2), flat).expect("shape").into_pyarray(py))
 }
 
 fn parse_finder(s: &str) -> PyResult<Finder> {
     match s {
         "grid" => Ok(Finder::Grid),
         "bvh" => Ok(Finder::Bvh),
-        _ => Err(PyValueError::new_err(format!(
-            "finder = {s:?}: expected \"grid\" or \"bvh\""
-        ))),
+        _ => Err(PyValueError::new_err(format!("finder = {s:?}: expected \"grid\" or \"bvh\""))),
     }
 }
 
@@ -146,9 +117,7 @@ fn parse_method(s: &str, alpha: f64) -> PyResult<Method> {
         "fire" => Ok(Method::Fire),
         "local" => Ok(Method::LocalDamping(alpha)),
         "viscous" => Ok(Method::Viscous),
-        _ => Err(PyValueError::new_err(format!(
-            "method = {s:?}: expected \"fire\", \"local\" or \"viscous\""
-        ))),
+        _ => Err(PyValueError::new_err(format!("method = {s:?}: expected \"fire\", \"local\" or \"viscous\""))),
     }
 }
 
@@ -193,34 +162,14 @@ impl Engine {
         threads: Option<usize>,
         max_overlap: f64,
     ) -> PyResult<Self> {
-        let params = ContactParams {
-            kn,
-            kt,
-            mu,
-            damping_ratio,
-            clamp_normal,
-        };
+        let params = ContactParams { kn, kt, mu, damping_ratio, clamp_normal };
         let mut scene = Scene::new(width, gravity, density, params).map_err(to_py)?;
-        let fixed = fixed
-            .as_slice()
-            .map_err(|_| PyValueError::new_err("fixed: must be contiguous"))?;
+        let fixed = fixed.as_slice().map_err(|_| PyValueError::new_err("fixed: must be contiguous"))?;
         scene
-            .add_disks(
-                slice(&x, "x")?,
-                slice(&z, "z")?,
-                slice(&radius, "radius")?,
-                Some(slice(&mass, "mass")?),
-                fixed,
-            )
+            .add_disks(slice(&x, "x")?, slice(&z, "z")?, slice(&radius, "radius")?, Some(slice(&mass, "mass")?), fixed)
             .map_err(to_py)?;
-        let opts = Options {
-            dt,
-            force_dt,
-            skin,
-            finder: parse_finder(finder)?,
-            threads,
-            max_overlap,
-        };
+        let opts =
+            Options { dt, force_dt, skin, finder: parse_finder(finder)?, threads, max_overlap, ..Options::default() };
         let sim = py.detach(|| Simulation::new(&scene, opts)).map_err(to_py)?;
         Ok(Self { sim })
     }
@@ -270,10 +219,7 @@ impl Engine {
             method: parse_method(method, alpha)?,
             check_every,
             hold,
-            fire: FireParams {
-                dt_max_factor: fire_dt_max,
-                ..FireParams::default()
-            },
+            fire: FireParams { dt_max_factor: fire_dt_max, ..FireParams::default() },
         };
         let mut relaxer = Relaxer::new(&self.sim, opts).map_err(to_py)?;
         let t_start = Instant::now();
@@ -419,18 +365,8 @@ impl Engine {
             Some(m) => Some(slice(m, "mass")?),
             None => None,
         };
-        let fixed = fixed
-            .as_slice()
-            .map_err(|_| PyValueError::new_err("fixed: must be contiguous"))?;
-        self.sim
-            .add_disks(
-                slice(&x, "x")?,
-                slice(&z, "z")?,
-                slice(&radius, "radius")?,
-                m,
-                fixed,
-            )
-            .map_err(to_py)
+        let fixed = fixed.as_slice().map_err(|_| PyValueError::new_err("fixed: must be contiguous"))?;
+        self.sim.add_disks(slice(&x, "x")?, slice(&z, "z")?, slice(&radius, "radius")?, m, fixed).map_err(to_py)
     }
 
     /// External force `(fx, fz)` on each disk of `ids`, ramped from 0 over `ramp_time`.
@@ -441,23 +377,17 @@ impl Engine {
         fz: PyReadonlyArray1<'_, f64>,
         ramp_time: f64,
     ) -> PyResult<()> {
-        let ids = ids
-            .as_slice()
-            .map_err(|_| PyValueError::new_err("ids: must be contiguous"))?;
+        let ids = ids.as_slice().map_err(|_| PyValueError::new_err("ids: must be contiguous"))?;
         let mut disks = Vec::with_capacity(ids.len());
         for &i in ids {
             if i < 0 {
-                return Err(PyValueError::new_err(format!(
-                    "apply_force: disk id {i} is negative"
-                )));
+                return Err(PyValueError::new_err(format!("apply_force: disk id {i} is negative")));
             }
             disks.push(i as usize);
         }
         let (fx, fz) = (slice(&fx, "fx")?, slice(&fz, "fz")?);
         if fx.len() != fz.len() {
-            return Err(PyValueError::new_err(
-                "apply_force: fx and fz must have the same length",
-            ));
+            return Err(PyValueError::new_err("apply_force: fx and fz must have the same length"));
         }
         let f: Vec<DVec2> = fx.iter().zip(fz).map(|(&a, &b)| DVec2::new(a, b)).collect();
         self.sim.apply_force(&disks, &f, ramp_time).map_err(to_py)
@@ -482,23 +412,9 @@ impl Engine {
     fn contact_arrays<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let c = self.sim.contacts();
         let d = PyDict::new(py);
-        d.set_item(
-            "i",
-            c.iter()
-                .map(|c| c.i as i64)
-                .collect::<Vec<_>>()
-                .into_pyarray(py),
-        )?;
-        d.set_item(
-            "j",
-            c.iter()
-                .map(|c| c.j as i64)
-                .collect::<Vec<_>>()
-                .into_pyarray(py),
-        )?;
-        let col = |f: &dyn Fn(&crate::contact::ContactReport) -> f64| {
-            c.iter().map(f).collect::<Vec<f64>>()
-        };
+        d.set_item("i", c.iter().map(|c| c.i as i64).collect::<Vec<_>>().into_pyarray(py))?;
+        d.set_item("j", c.iter().map(|c| c.j as i64).collect::<Vec<_>>().into_pyarray(py))?;
+        let col = |f: &dyn Fn(&crate::contact::ContactReport) -> f64| c.iter().map(f).collect::<Vec<f64>>();
         d.set_item("fx", col(&|c| c.f.x).into_pyarray(py))?;
         d.set_item("fz", col(&|c| c.f.y).into_pyarray(py))?;
         d.set_item("fn", col(&|c| c.fn_).into_pyarray(py))?;
@@ -507,13 +423,7 @@ impl Engine {
         d.set_item("nx", col(&|c| c.n.x).into_pyarray(py))?;
         d.set_item("nz", col(&|c| c.n.y).into_pyarray(py))?;
         d.set_item("xi", col(&|c| c.xi).into_pyarray(py))?;
-        d.set_item(
-            "sliding",
-            c.iter()
-                .map(|c| c.sliding)
-                .collect::<Vec<bool>>()
-                .into_pyarray(py),
-        )?;
+        d.set_item("sliding", c.iter().map(|c| c.sliding).collect::<Vec<bool>>().into_pyarray(py))?;
         Ok(d)
     }
 
@@ -546,56 +456,14 @@ impl Engine {
         d.set_item("omega", f64_out(py, s.omega))?;
         d.set_item("force", vec2_out(py, &s.force))?;
         d.set_item("torque", f64_out(py, s.torque))?;
-        d.set_item(
-            "history_i",
-            s.history
-                .iter()
-                .map(|h| h.0 as i64)
-                .collect::<Vec<_>>()
-                .into_pyarray(py),
-        )?;
-        d.set_item(
-            "history_j",
-            s.history
-                .iter()
-                .map(|h| h.1 as i64)
-                .collect::<Vec<_>>()
-                .into_pyarray(py),
-        )?;
-        d.set_item(
-            "history_xi",
-            s.history
-                .iter()
-                .map(|h| h.2)
-                .collect::<Vec<_>>()
-                .into_pyarray(py),
-        )?;
-        d.set_item(
-            "load_disk",
-            s.loads
-                .iter()
-                .map(|l| l.disk as i64)
-                .collect::<Vec<_>>()
-                .into_pyarray(py),
-        )?;
+        d.set_item("history_i", s.history.iter().map(|h| h.0 as i64).collect::<Vec<_>>().into_pyarray(py))?;
+        d.set_item("history_j", s.history.iter().map(|h| h.1 as i64).collect::<Vec<_>>().into_pyarray(py))?;
+        d.set_item("history_xi", s.history.iter().map(|h| h.2).collect::<Vec<_>>().into_pyarray(py))?;
+        d.set_item("load_disk", s.loads.iter().map(|l| l.disk as i64).collect::<Vec<_>>().into_pyarray(py))?;
         let lf: Vec<DVec2> = s.loads.iter().map(|l| l.force).collect();
         d.set_item("load_force", vec2_out(py, &lf))?;
-        d.set_item(
-            "load_t0",
-            s.loads
-                .iter()
-                .map(|l| l.t0)
-                .collect::<Vec<_>>()
-                .into_pyarray(py),
-        )?;
-        d.set_item(
-            "load_ramp",
-            s.loads
-                .iter()
-                .map(|l| l.ramp)
-                .collect::<Vec<_>>()
-                .into_pyarray(py),
-        )?;
+        d.set_item("load_t0", s.loads.iter().map(|l| l.t0).collect::<Vec<_>>().into_pyarray(py))?;
+        d.set_item("load_ramp", s.loads.iter().map(|l| l.ramp).collect::<Vec<_>>().into_pyarray(py))?;
         d.set_item("time", s.time)?;
         d.set_item("step", s.step)?;
         d.set_item("forces_stale", s.forces_stale)?;
@@ -630,23 +498,15 @@ impl Engine {
         if hi.len() != hj.len() || hi.len() != hx.len() {
             return Err(PyValueError::new_err("history arrays differ in length"));
         }
-        let history = (0..hx.len())
-            .map(|k| (hi[k].max(0) as u32, hj[k].max(0) as u32, hx[k]))
-            .collect();
+        let history = (0..hx.len()).map(|k| (hi[k].max(0) as u32, hj[k].max(0) as u32, hx[k])).collect();
         let ld = load_disk.as_array();
         let lf = vec2_in(&load_force, "load_force")?;
         let (lt, lr) = (slice(&load_t0, "load_t0")?, slice(&load_ramp, "load_ramp")?);
         if ld.len() != lf.len() || ld.len() != lt.len() || ld.len() != lr.len() {
             return Err(PyValueError::new_err("load arrays differ in length"));
         }
-        let loads = (0..ld.len())
-            .map(|k| Load {
-                disk: ld[k].max(0) as u32,
-                force: lf[k],
-                t0: lt[k],
-                ramp: lr[k],
-            })
-            .collect();
+        let loads =
+            (0..ld.len()).map(|k| Load { disk: ld[k].max(0) as u32, force: lf[k], t0: lt[k], ramp: lr[k] }).collect();
         let s = StateArrays {
             pos: vec2_in(&positions, "positions")?,
             vel: vec2_in(&velocities, "velocities")?,
