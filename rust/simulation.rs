@@ -53,7 +53,15 @@ pub struct Options {
 
 impl Default for Options {
     fn default() -> Self {
-        Self { dt: None, force_dt: false, skin: None, finder: Finder::Grid, threads: None, max_overlap: 0.25 }
+        Self {
+            dt: None,
+            force_dt: false,
+            skin: None,
+            finder: Finder::Grid,
+            threads: None,
+            max_overlap: 0.25,
+            parallel_min_pairs: 4096,
+        }
     }
 }
 
