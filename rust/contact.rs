@@ -74,52 +74,86 @@ pub struct PairForce {
     pub excess: f64,
 }
 
-/// Evaluates one pair; `None` when the disks do not touch (the history is then
-/// cleared, so a contact that opens forgets its spring). `dt_hist` is the step
+/// Pairs evaluated together by [`block_forces`].
+const BLOCK: usize = 64;
+
+/// Evaluates a run of pairs and hands each result to `sink(index, pair, force)`
+/// in pair order. A pair that does not touch contributes a zero force and has its
+/// history cleared (a contact that opens forgets its spring). `dt_hist` is the step
 /// used for the history increment (0 evaluates without advancing it).
 /// `FRICTION = false` is the frictionless kernel: no history, no torque.
+///
+/// Why blocks: per pair the critical path runs sqrt → divide → normal force →
+/// Coulomb clamp, longer than the out-of-order window can hide when pairs are
+/// evaluated one after another. The geometry (separation, distance, 1/distance) of
+/// a block of pairs is computed first, in loops without dependencies between
+/// pairs (the sqrt and divide pipeline, and vectorise), then the forces.
+///
+/// The kernel has no data-dependent branch: about a fifth of the candidate pairs
+/// do not touch, and a mispredicted "touching?" branch cost more than evaluating
+/// them and multiplying by 0. The zero (possibly `−0.0`) contributions leave every
+/// sum unchanged, since the sums start at `+0.0` and never become `−0.0`. Each
+/// pair's result depends on that pair alone, so blocking changes no bit.
 #[inline(always)]
-pub fn pair_force<const FRICTION: bool>(
-    pair: &mut Pair,
+pub fn block_forces<const FRICTION: bool>(
+    pairs: &mut [Pair],
     p: &Particles,
     bx: &PeriodicBox,
     law: &Law,
     dt_hist: f64,
     max_overlap: f64,
-) -> Option<PairForce> {
-    let (i, j) = (pair.i as usize, pair.j as usize);
-    let (pi, pj) = (p.pos[i], p.pos[j]);
-    let dx = bx.min_image_x(pi.x - pj.x);
-    let dz = pi.y - pj.y;
-    let (ri, rj) = (p.radius[i], p.radius[j]);
-    let rsum = ri + rj;
-    let r2 = dx * dx + dz * dz;
-    if r2 >= rsum * rsum {
-        pair.xi = 0.0;
-        return None;
+    mut sink: impl FnMut(usize, &Pair, PairForce),
+) {
+    let mut dx = [0.0f64; BLOCK];
+    let mut dz = [0.0f64; BLOCK];
+    let mut rs = [0.0f64; BLOCK];
+    let mut inv_d = [0.0f64; BLOCK];
+    let mut dist = [0.0f64; BLOCK];
+    let mut on = [0.0f64; BLOCK];
+    for (b, block) in pairs.chunks_mut(BLOCK).enumerate() {
+        let m = block.len();
+        for (k, pair) in block.iter().enumerate() {
+            let (i, j) = (pair.i as usize, pair.j as usize);
+            dx[k] = bx.min_image_x(p.pos[i].x - p.pos[j].x);
+            dz[k] = p.pos[i].y - p.pos[j].y;
+            rs[k] = p.radius[i] + p.radius[j];
+        }
+        for k in 0..m {
+            let r2 = dx[k] * dx[k] + dz[k] * dz[k];
+            on[k] = if r2 < rs[k] * rs[k] { 1.0 } else { 0.0 };
+            dist[k] = r2.sqrt();
+            // Coincident centres give n = 0 (no force) instead of NaN.
+            inv_d[k] = 1.0 / dist[k].max(f64::MIN_POSITIVE);
+        }
+        for (k, pair) in block.iter_mut().enumerate() {
+            let (i, j) = (pair.i as usize, pair.j as usize);
+            let n = DVec2::new(dx[k] * inv_d[k], dz[k] * inv_d[k]);
+            let overlap = rs[k] - dist[k];
+            let vn = (p.vel_n[i] - p.vel_n[j]).dot(n);
+            let mut fnorm = law.kn * overlap - pair.gamma * vn;
+            if law.clamp_normal {
+                fnorm = fnorm.max(0.0);
+            }
+            fnorm *= on[k];
+            // Negative for pairs that do not touch, so needs no mask.
+            let excess = overlap - max_overlap * p.radius[i].min(p.radius[j]);
+            let pf = if FRICTION {
+                let t = DVec2::new(-n.y, n.x);
+                let vt = (p.vel[i] - p.vel[j]).dot(t) - (p.radius[i] * p.omega[i] + p.radius[j] * p.omega[j]);
+                let xi = pair.xi + vt * dt_hist;
+                let ft_trial = -law.kt * xi;
+                let limit = law.mu * fnorm.abs();
+                let ft = ft_trial.max(-limit).min(limit);
+                // Sliding: the spring is reset to what the Coulomb force stretches it to.
+                let xi = if ft_trial.abs() > limit { -ft * law.inv_kt } else { xi };
+                pair.xi = xi * on[k];
+                PairForce { f: n * fnorm + t * ft, ft, excess }
+            } else {
+                PairForce { f: n * fnorm, ft: 0.0, excess }
+            };
+            sink(b * BLOCK + k, pair, pf);
+        }
     }
-    let d = r2.sqrt();
-    let inv_d = 1.0 / d;
-    let n = DVec2::new(dx * inv_d, dz * inv_d);
-    let overlap = rsum - d;
-    let vn = (p.vel_n[i] - p.vel_n[j]).dot(n);
-    let mut fnorm = law.kn * overlap - pair.gamma * vn;
-    if law.clamp_normal {
-        fnorm = fnorm.max(0.0);
-    }
-    let excess = overlap - max_overlap * ri.min(rj);
-    if !FRICTION {
-        return Some(PairForce { f: n * fnorm, ft: 0.0, excess });
-    }
-    let t = DVec2::new(-n.y, n.x);
-    let vt = (p.vel[i] - p.vel[j]).dot(t) - (ri * p.omega[i] + rj * p.omega[j]);
-    let xi = pair.xi + vt * dt_hist;
-    let ft_trial = -law.kt * xi;
-    let limit = law.mu * fnorm.abs();
-    let ft = ft_trial.clamp(-limit, limit);
-    // Sliding: the spring is reset to what the Coulomb force stretches it to.
-    pair.xi = if ft_trial.abs() > limit { -ft * law.inv_kt } else { xi };
-    Some(PairForce { f: n * fnorm + t * ft, ft, excess })
 }
 
 /// The forces of one pair as a user wants to see them, from the current state
@@ -158,7 +192,7 @@ pub fn report(pair: &Pair, p: &Particles, bx: &PeriodicBox, law: &Law, frictiona
         let limit = law.mu * fnorm.abs();
         let trial = -law.kt * pair.xi;
         // `>=`: a contact whose spring sits exactly at the Coulomb bound is sliding.
-        (trial.clamp(-limit, limit), trial.abs() >= limit * (1.0 - 1e-12) && limit > 0.0)
+        (trial.max(-limit).min(limit), trial.abs() >= limit * (1.0 - 1e-12) && limit > 0.0)
     } else {
         (0.0, false)
     };

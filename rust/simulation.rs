@@ -543,20 +543,25 @@ impl Simulation {
         let vel_n = if predicted { &self.vel_pred } else { &self.vel };
         let parts = Particles { pos: &self.pos, vel: &self.vel, vel_n, omega: &self.omega, radius: &self.radius };
         let mut excess = f64::NEG_INFINITY;
-        for pair in self.pairs.iter_mut() {
-            if let Some(pf) =
-                contact::pair_force::<FRICTION>(pair, &parts, &self.bx, &self.law, dt_hist, self.max_overlap)
-            {
+        let (force, torque, radius) = (&mut self.force, &mut self.torque, &self.radius);
+        contact::block_forces::<FRICTION>(
+            &mut self.pairs,
+            &parts,
+            &self.bx,
+            &self.law,
+            dt_hist,
+            self.max_overlap,
+            |_, pair, pf| {
                 let (i, j) = (pair.i as usize, pair.j as usize);
-                self.force[i] += pf.f;
-                self.force[j] -= pf.f;
+                force[i] += pf.f;
+                force[j] -= pf.f;
                 if FRICTION {
-                    self.torque[i] -= self.radius[i] * pf.ft;
-                    self.torque[j] -= self.radius[j] * pf.ft;
+                    torque[i] -= radius[i] * pf.ft;
+                    torque[j] -= radius[j] * pf.ft;
                 }
                 excess = excess.max(pf.excess);
-            }
-        }
+            },
+        );
         excess
     }
 
@@ -590,15 +595,10 @@ impl Simulation {
                 .zip(pair_out.par_chunks_mut(CHUNK))
                 .map(|(ps, os)| {
                     let mut ex = f64::NEG_INFINITY;
-                    for (p, o) in ps.iter_mut().zip(os.iter_mut()) {
-                        *o = match contact::pair_force::<FRICTION>(p, &parts, bx, law, dt_hist, max_overlap) {
-                            Some(pf) => {
-                                ex = ex.max(pf.excess);
-                                pf
-                            }
-                            None => PairForce::default(),
-                        };
-                    }
+                    contact::block_forces::<FRICTION>(ps, &parts, bx, law, dt_hist, max_overlap, |k, _, pf| {
+                        os[k] = pf;
+                        ex = ex.max(pf.excess);
+                    });
                     ex
                 })
                 .reduce(|| f64::NEG_INFINITY, f64::max);
@@ -678,49 +678,55 @@ impl Simulation {
     /// `v += F/m h` (and ω) on the free disks; `damp` applies Cundall's local
     /// damping `F − α |F| sign(v)` per component (0: none). Returns false if a
     /// velocity became non-finite.
-    pub(crate) fn kick(&mut self, h: f64, damp: f64) -> bool {
-        let frictional = self.frictional;
-        let (force, torque, inv_m, inv_i) = (&self.force, &self.torque, &self.d.inv_mass, &self.d.inv_inertia);
-        let mut ok = true;
-        for &(s, e) in &self.d.free_runs {
-            for k in s..e {
-                let mut f = force[k];
-                if damp > 0.0 {
-                    let v = self.vel[k];
-                    f.x -= damp * f.x.abs() * sign(v.x);
-                    f.y -= damp * f.y.abs() * sign(v.y);
+    pub(crate) fn kick(&mut self, h: f64, damp: f64) {
+        let Derived { free_runs, inv_mass, inv_inertia, .. } = &self.d;
+        for &(s, e) in free_runs {
+            let (v, f, im) = (&mut self.vel[s..e], &self.force[s..e], &inv_mass[s..e]);
+            if damp > 0.0 {
+                for ((v, f), im) in v.iter_mut().zip(f).zip(im) {
+                    let fd = DVec2::new(f.x - damp * f.x.abs() * sign(v.x), f.y - damp * f.y.abs() * sign(v.y));
+                    *v += fd * (h * im);
                 }
-                self.vel[k] += f * (h * inv_m[k]);
-                ok &= self.vel[k].is_finite();
-                if frictional {
-                    let mut t = torque[k];
-                    if damp > 0.0 {
-                        t -= damp * t.abs() * sign(self.omega[k]);
-                    }
-                    self.omega[k] += t * (h * inv_i[k]);
-                    ok &= self.omega[k].is_finite();
+            } else {
+                // Branch-free, so that it vectorises.
+                for ((v, f), im) in v.iter_mut().zip(f).zip(im) {
+                    *v += *f * (h * im);
+                }
+            }
+            if self.frictional {
+                let (w, t, ii) = (&mut self.omega[s..e], &self.torque[s..e], &inv_inertia[s..e]);
+                for ((w, t), ii) in w.iter_mut().zip(t).zip(ii) {
+                    let td = if damp > 0.0 { t - damp * t.abs() * sign(*w) } else { *t };
+                    *w += td * (h * ii);
                 }
             }
         }
-        ok
     }
 
-    /// `x += v h`, wrapped; returns the largest squared displacement since the last
-    /// neighbour-list build.
+    /// `x += v h`, wrapped, and the predicted velocities for the dashpot. Returns
+    /// the largest squared displacement since the last neighbour-list build, NaN if
+    /// any position or velocity is not finite.
     fn drift(&mut self, h: f64) -> f64 {
         let mut max2: f64 = 0.0;
+        let mut finite = true;
         let bx = self.bx;
         let half = 0.5 * h;
         for &(s, e) in &self.d.free_runs {
-            for k in s..e {
-                self.vel_pred[k] = self.vel[k] + self.force[k] * (half * self.d.inv_mass[k]);
-                let mut p = self.pos[k] + self.vel[k] * h;
+            let (pos, vel, vp) = (&mut self.pos[s..e], &self.vel[s..e], &mut self.vel_pred[s..e]);
+            let (f, im, rp) = (&self.force[s..e], &self.d.inv_mass[s..e], &self.ref_pos[s..e]);
+            for k in 0..pos.len() {
+                vp[k] = vel[k] + f[k] * (half * im[k]);
+                let mut p = pos[k] + vel[k] * h;
                 p.x = bx.wrap_x(p.x);
-                self.pos[k] = p;
-                max2 = max2.max(bx.delta(p, self.ref_pos[k]).length_squared());
+                pos[k] = p;
+                let d2 = bx.delta(p, rp[k]).length_squared();
+                max2 = max2.max(d2);
+                // `max` drops NaN, so non-finite values are tracked on their own;
+                // ω only acts through positions, so this catches it a step later.
+                finite &= d2.is_finite();
             }
         }
-        max2
+        if finite { max2 } else { f64::NAN }
     }
 
     /// One velocity-Verlet step with optional local damping.
@@ -739,9 +745,7 @@ impl Simulation {
         self.time += self.dt;
         self.step += 1;
         self.compute_forces(self.dt, true)?;
-        if !self.kick(h, damp) {
-            return Err(self.nonfinite_error());
-        }
+        self.kick(h, damp);
         Ok(())
     }
 

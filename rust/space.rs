@@ -34,8 +34,8 @@ impl PeriodicBox {
         DVec2::new(self.min_image_x(a.x - b.x), a.y - b.y)
     }
 
-    /// Wraps an x coordinate into `[0, width)`. Exact (no rounding) for the
-    /// small excursions of one step, by Sterbenz's lemma.
+    /// Wraps an x coordinate into `[0, width)` (deterministically; a tiny negative
+    /// `x` may round to `width` and is then mapped to 0).
     #[inline(always)]
     pub fn wrap_x(&self, x: f64) -> f64 {
         if (0.0..self.width).contains(&x) {
