@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -37,12 +38,13 @@ _STATE_KEYS = (
 def _progress_bar(progress: Any, total: int | None, desc: str, unit: str):
     """Returns (callback, close) for an optional tqdm bar; `progress` may be a bool or None (auto)."""
     if progress is None:
-        progress = False
+        # Automatic: a bar only on an interactive terminal.
+        progress = sys.stderr.isatty()
     if not progress:
         return None, lambda: None
     from tqdm.auto import tqdm
 
-    bar = tqdm(total=total, desc=desc, unit=unit, leave=False)
+    bar = tqdm(total=total, desc=desc, unit=unit, leave=False, mininterval=0.5)
     return bar, bar.close
 
 
@@ -253,7 +255,8 @@ class Simulation:
 
     # --- running ---------------------------------------------------------------------
     def run(self, steps: int, progress: bool | None = None) -> None:
-        """Advances ``steps`` steps. ``progress=True`` shows a tqdm bar.
+        """Advances ``steps`` steps. ``progress=True`` shows a tqdm bar (``None``:
+        only on an interactive terminal).
 
         Raises `granrs.InstabilityError` (naming the step and the disk) if the run
         goes numerically wrong; the state is then that before the failing chunk.
