@@ -18,6 +18,7 @@
 //! (candidate pairs), [`contact`] (the contact law), [`simulation`] (the run loop),
 //! [`relax`] (reaching the static state).
 
+pub mod cg;
 pub mod contact;
 pub mod error;
 pub mod neighbor;

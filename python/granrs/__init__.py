@@ -11,6 +11,13 @@ compressive positive.
 
 from ._granrs import InstabilityError, __version__
 from ._scene import Scene
+from .cg import (KERNELS, contact_segments, density, density_from_arrays, floor_forces, floor_stress, floor_stress_derivatives, floor_stress_from_forces, kinetic_stress, kinetic_stress_from_arrays, stress, stress_from_contacts, stress_grid)
 from .simulation import Simulation
 
-__all__ = ["InstabilityError", "Scene", "Simulation", "__version__"]
+__all__ = [
+    "InstabilityError", "Scene", "Simulation", "__version__",
+    # coarse graining (granrs.cg)
+    "KERNELS", "contact_segments", "density", "density_from_arrays", "floor_forces", "floor_stress",
+    "floor_stress_derivatives", "floor_stress_from_forces", "kinetic_stress", "kinetic_stress_from_arrays",
+    "stress", "stress_from_contacts", "stress_grid",
+]

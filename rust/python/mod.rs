@@ -3,6 +3,7 @@
 //! exceptions, and runs long work in chunks with the GIL released, checking for
 //! Ctrl-C and calling an optional progress callback between chunks.
 
+mod cg;
 mod engine;
 
 use pyo3::create_exception;
@@ -33,6 +34,7 @@ fn _granrs(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<engine::Engine>()?;
     m.add_function(wrap_pyfunction!(engine::validate_disks, m)?)?;
     m.add_function(wrap_pyfunction!(engine::candidate_pairs, m)?)?;
+    cg::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }
