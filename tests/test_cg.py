@@ -223,13 +223,14 @@ def test_floor_profile_integrates_to_floor_force(packing, w):
 
 def test_floor_derivatives_exact(packing):
     """The kernel-derivative profiles agree with finite differences of the profile
-    (4th order, step 1e-3 w: truncation ~1e-13 of the scale), and integrate to 0."""
+    (4th order, step 1e-3 w: truncation ~1e-12 of the scale). Cutoff 6, so that the
+    truncated kernel's jump (exp(-36) of its peak) cannot spoil a straddling stencil."""
     sim = packing
     w = 1.2
     x = np.linspace(0, sim.width, 301)
-    s0, s1, s2 = granrs.floor_stress_derivatives(sim, x, w)
+    s0, s1, s2 = granrs.floor_stress_derivatives(sim, x, w, cutoff=6.0)
     h = 1e-3 * w
-    f = [granrs.floor_stress(sim, x + k * h, w) for k in (-2, -1, 0, 1, 2)]
+    f = [granrs.floor_stress(sim, x + k * h, w, cutoff=6.0) for k in (-2, -1, 0, 1, 2)]
     d1 = (f[0] - 8 * f[1] + 8 * f[3] - f[4]) / (12 * h)
     d2 = (-f[0] + 16 * f[1] - 30 * f[2] + 16 * f[3] - f[4]) / (12 * h * h)
     assert np.allclose(s0, f[2], rtol=0, atol=0)
@@ -272,39 +273,45 @@ def test_integral_of_stress_is_virial(packing, boundary):
 
 @pytest.mark.parametrize("w", [0.4, 1.5, 4.0])
 @pytest.mark.parametrize("boundary", ["center", "contact"])
-def test_momentum_balance_pointwise(packing, w, boundary):
+@pytest.mark.parametrize("cutoff", [None, 6.0])
+def test_momentum_balance_pointwise(packing, w, boundary, cutoff):
     """div sigma = -sum_i F^contact_i phi(r - r_i) (+ boundary forces at the contact
-    points for "contact"), at random points, by 4th-order differences with h = 0.01 w.
-    Truncation ~ (0.01)^4 of the field's scale; the kernel's jump at the cutoff is
-    exp(-4.5^2) = 1.6e-9 of its peak; round-off ~ 1e-16 / 0.01. Tolerance 1e-7 of the
-    scale of the source term."""
+    points for "contact"), at random points, by 4th-order central differences.
+
+    With cutoff 6 (exp(-36) = 2e-16) the kernel is smooth to round-off: step 1e-3 w,
+    truncation ~ (1e-3)^4 and round-off ~ 1e-16/1e-3 of the field's scale, measured
+    <= 1e-11; tolerance 5e-11. With the default cutoff 4.5 the truncated kernel jumps
+    by exp(-4.5^2) = 1.6e-9 of its peak at c w (the identity still holds, but a stencil
+    straddling a jump sees it): step 3e-3 w, tolerance 1e-8."""
     sim = packing
+    h, tol = (1e-3 * w, 5e-11) if cutoff else (3e-3 * w, 1e-8)
     rng = np.random.default_rng(11)
     zmax = sim.positions[:, 1].max()
     pts = np.column_stack([rng.uniform(0, sim.width, 40), rng.uniform(-1.0, zmax, 40)])
-    div = divergence(lambda p: granrs.stress(sim, p, w, boundary=boundary), pts, 0.01 * w)
+    div = divergence(lambda p: granrs.stress(sim, p, w, boundary=boundary, cutoff=cutoff), pts, h)
+    kw = {"cutoff": cutoff}
     fc = contact_forces_per_disk(sim)
     if boundary == "center":
-        src = -granrs.density_from_arrays(sim.positions, fc, sim.width, pts, w)
+        src = -granrs.density_from_arrays(sim.positions, fc, sim.width, pts, w, **kw)
     else:
         free = ~sim.fixed
         cb, fb = boundary_forces(sim)
-        src = (-granrs.density_from_arrays(sim.positions[free], fc[free], sim.width, pts, w)
-               + granrs.density_from_arrays(cb, fb, sim.width, pts, w))
+        src = (-granrs.density_from_arrays(sim.positions[free], fc[free], sim.width, pts, w, **kw)
+               + granrs.density_from_arrays(cb, fb, sim.width, pts, w, **kw))
     scale = np.abs(fc).max() / (np.pi * w * w)
-    assert np.max(np.abs(div - src)) < 1e-7 * scale
+    assert np.max(np.abs(div - src)) < tol * scale
     # static state: the contact forces balance gravity, so div sigma is the CG weight
     # density (plus the boundary forces), to the relaxation tolerance of the packing
     if boundary == "contact":
         m = np.where(sim.fixed, 0.0, sim.mass)
         weight = granrs.density_from_arrays(sim.positions, np.column_stack([0 * m, -m * sim.gravity]),
-                                            sim.width, pts, w)
+                                            sim.width, pts, w, **kw)
         # the difference is -sum_free F_net_i phi(r - r_i), bounded by max|F_net| n_CG(r)
         resid = np.abs(sim.net_forces()[~sim.fixed]).max()
         n_cg = granrs.density_from_arrays(sim.positions[~sim.fixed], np.ones(int((~sim.fixed).sum())),
-                                          sim.width, pts, w)
-        err = np.abs(div - (weight + granrs.density_from_arrays(cb, fb, sim.width, pts, w))).max(axis=1)
-        assert np.all(err <= np.sqrt(2) * resid * n_cg + 1e-7 * scale)
+                                          sim.width, pts, w, **kw)
+        err = np.abs(div - (weight + granrs.density_from_arrays(cb, fb, sim.width, pts, w, **kw))).max(axis=1)
+        assert np.all(err <= np.sqrt(2) * resid * n_cg + tol * scale)
 
 
 def test_threads_bit_identical(packing):

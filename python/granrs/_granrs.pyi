@@ -132,3 +132,76 @@ class Engine:
     def __deepcopy__(self, memo: Any) -> Engine: ...
     def export_state(self) -> dict[str, Any]: ...
     def import_state(self, **state: Any) -> None: ...
+
+# --- coarse graining (rust/python/cg.rs; wrapped by granrs.cg) --------------------------------
+def cg_floor_stress(
+    x_floor: npt.NDArray[np.float64],
+    fz: npt.NDArray[np.float64],
+    width: float,
+    x: npt.NDArray[np.float64],
+    w: npt.NDArray[np.float64],
+    kernel: str = "gaussian",
+    cutoff: float | None = None,
+    derivative: int = 0,
+    threads: int | None = None,
+) -> npt.NDArray[np.float64]: ...
+def cg_segments(
+    width: float,
+    positions: npt.NDArray[np.float64],
+    radius: npt.NDArray[np.float64],
+    fixed: npt.NDArray[np.bool_],
+    i: npt.NDArray[np.int64],
+    j: npt.NDArray[np.int64],
+    force: npt.NDArray[np.float64],
+    boundary: str = "contact",
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]]: ...
+def cg_stress(
+    width: float,
+    positions: npt.NDArray[np.float64],
+    radius: npt.NDArray[np.float64],
+    fixed: npt.NDArray[np.bool_],
+    i: npt.NDArray[np.int64],
+    j: npt.NDArray[np.int64],
+    force: npt.NDArray[np.float64],
+    points: npt.NDArray[np.float64],
+    w: float,
+    kernel: str = "gaussian",
+    cutoff: float | None = None,
+    boundary: str = "contact",
+    threads: int | None = None,
+) -> npt.NDArray[np.float64]: ...
+def cg_density(
+    width: float,
+    positions: npt.NDArray[np.float64],
+    values: npt.NDArray[np.float64],
+    points: npt.NDArray[np.float64],
+    w: float,
+    kernel: str = "gaussian",
+    cutoff: float | None = None,
+    threads: int | None = None,
+) -> npt.NDArray[np.float64]: ...
+def cg_kinetic_stress(
+    width: float,
+    positions: npt.NDArray[np.float64],
+    velocities: npt.NDArray[np.float64],
+    mass: npt.NDArray[np.float64],
+    points: npt.NDArray[np.float64],
+    w: float,
+    kernel: str = "gaussian",
+    cutoff: float | None = None,
+    threads: int | None = None,
+) -> npt.NDArray[np.float64]: ...
+def cg_line_integral(
+    a: tuple[float, float],
+    b: tuple[float, float],
+    points: npt.NDArray[np.float64],
+    w: float,
+    kernel: str = "gaussian",
+    cutoff: float | None = None,
+) -> npt.NDArray[np.float64]: ...
+def cg_kernel(
+    points: npt.NDArray[np.float64],
+    w: float,
+    kernel: str = "gaussian",
+    cutoff: float | None = None,
+) -> npt.NDArray[np.float64]: ...
