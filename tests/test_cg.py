@@ -411,17 +411,17 @@ def test_floor_fluctuations_uncorrelated():
 
 def test_field_fluctuations_uncorrelated():
     """Uncorrelated bond forces in 2-D: std of sigma ~ w^(-1). Short bonds (0.2) keep
-    psi ~ phi (corrections (L/w)^2 < 1e-3). 40 realisations of 20,000 bonds in 100 x 200,
-    points at z in [60, 140] (away from the open edges by > c w); each std rests on
-    >= 40 * 8000 / (pi 6^2) ~ 3000 independent patches (~2%), exponent good to ~0.02;
-    we allow 0.06."""
+    psi ~ phi (corrections ~ (L/w)^2 / 12 < 0.4%). 20 realisations of 10,000 bonds in
+    80 x 120, points at z in [25, 95] (farther than c w = 18 from the open edges at
+    w = 4); each std rests on >= 20 * 80 * 70 / (pi 4^2) ~ 2000 independent patches
+    (~1.5%), so the exponent over w = 1..4 is good to ~0.015; we allow 0.06."""
     rng = np.random.default_rng(9)
-    l, H, n = 100.0, 200.0, 20_000
-    ws = np.array([1.5, 3.0, 6.0])
-    X, Z = np.meshgrid(np.arange(0, l, 2.0), np.arange(60, 140, 2.0))
+    l, H, n = 80.0, 120.0, 10_000
+    ws = np.array([1.0, 2.0, 4.0])
+    X, Z = np.meshgrid(np.arange(0, l, 2.0), np.arange(25, 95, 2.0))
     pts = np.column_stack([X.ravel(), Z.ravel()])
     acc = np.zeros(len(ws))
-    reps = 40
+    reps = 20
     for _ in range(reps):
         a = np.column_stack([rng.uniform(0, l, n), rng.uniform(0, H, n)])
         ang = rng.uniform(0, 2 * np.pi, n)
@@ -431,8 +431,13 @@ def test_field_fluctuations_uncorrelated():
         f = rng.normal(size=(n, 2))
         s = granrs.stress_from_contacts(pos, i, j, f, l, pts, ws)
         acc += (s[..., 0, 0] ** 2).mean(axis=1)
-    slope = fit_slope(ws, np.sqrt(acc / reps))
+    std = np.sqrt(acc / reps)
+    slope = fit_slope(ws, std)
     assert abs(slope + 1.0) < 0.06, slope
+    # amplitude: Var sigma_xx = (n / area) <f_x^2 r_x^2> int phi^2, int phi^2 = 1/(2 pi w^2),
+    # <f_x^2> = 1, <r_x^2> = 0.2^2 / 2 (same 5% margin as the floor)
+    want = np.sqrt(n / (l * H) * 0.02 / (2 * np.pi * ws**2))
+    assert np.allclose(std, want, rtol=0.06), (std, want)
 
 
 # --- bad input -------------------------------------------------------------------------------------
