@@ -14,3 +14,26 @@ from ._scene import Scene
 from .simulation import Simulation
 
 __all__ = ["InstabilityError", "Scene", "Simulation", "__version__"]
+
+# The paper's samples and loads (SPEC section 4); LAMMPS interop.
+from . import lammps  # noqa: E402
+from .protocol import (  # noqa: E402
+    LoadResponse,
+    apply_load,
+    floor_forces,
+    format_report,
+    make_floor,
+    point_load,
+    prepare_sample,
+    remove_load,
+    sample_report,
+    top_disk,
+    top_layer,
+    uniform_load,
+)
+
+__all__ += [
+    "lammps", "LoadResponse", "apply_load", "floor_forces", "format_report", "make_floor",
+    "point_load", "prepare_sample", "remove_load", "sample_report", "top_disk", "top_layer",
+    "uniform_load",
+]

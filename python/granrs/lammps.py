@@ -1,0 +1,346 @@
+"""LAMMPS interop: data files and dump files (``atom_style sphere``, 2D).
+
+granrs' ``(x, z)`` plane is LAMMPS' ``(x, y)`` plane: ``z`` becomes ``y``, LAMMPS'
+``z`` is 0 for every atom and its box is ``-0.5 .. 0.5`` (LAMMPS needs it to
+straddle 0 in 2D). The angular velocity ``omega`` (counter-clockwise in the x–z
+plane, as seen with x to the right and z up) is LAMMPS' ``omegaz``.
+
+Masses: a LAMMPS data file gives each sphere a diameter and a *3D* density and
+LAMMPS sets ``mass = density * 4/3 pi r^3`` even in a 2D run (``set density/disc``
+is what gives disks ``pi r^2``). `write_data` therefore writes
+``density = m / (4/3 pi r^3)`` so that LAMMPS reads back granrs' masses exactly
+as they are; `read_data` inverts it.
+
+Atom types: free disks are type 1 and fixed (floor) disks type 2, unless told
+otherwise; `read_data` makes the ``fixed_types`` fixed. The data file's title line
+carries the granrs scene parameters as JSON, so that `read_data` can rebuild the
+same `granrs.Scene`; keywords override them (and are needed for a file LAMMPS or
+another program wrote).
+
+A LAMMPS input script reading such a file (parameters of the paper; the floor
+frozen)::
+
+    dimension 2
+    boundary p f p
+    atom_style sphere
+    read_data sample.data
+    group floor type 2
+    fix freeze floor freeze
+    fix 2d all enforce2d
+
+Examples
+--------
+>>> import granrs, numpy as np, tempfile, os
+>>> scene = granrs.Scene(width=10.0)
+>>> _ = scene.add_disks([2.0, 5.0], [0.0, 3.0], [1.0, 0.7], fixed=[True, False])
+>>> sim = granrs.Simulation(scene)
+>>> path = os.path.join(tempfile.mkdtemp(), "two.data")
+>>> granrs.lammps.write_data(sim, path)
+>>> back = granrs.lammps.read_data(path)
+>>> back.fixed.tolist(), np.allclose(back.mass, sim.mass, rtol=1e-15)
+([True, False], True)
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+
+from ._scene import Scene
+from .simulation import Simulation
+
+__all__ = ["write_data", "read_data", "read_data_simulation", "write_dump", "read_dump"]
+
+_TITLE = "LAMMPS data file written by granrs (atom_style sphere, 2d; granrs z is LAMMPS y)"
+_SCENE_KEYS = ("width", "gravity", "kn", "kt", "mu", "damping_ratio", "density", "clamp_normal")
+
+
+def _arrays(obj):
+    """(positions (N,2), velocities or None, omega or None, radius, mass, fixed, width, params, step)."""
+    if isinstance(obj, Simulation):
+        return (obj.positions, obj.velocities, obj.omega, obj.radius, obj.mass, obj.fixed,
+                obj.width, obj.params, obj.step_count)
+    if isinstance(obj, Scene):
+        x = np.asarray(obj.x, float) % obj.width
+        return (np.stack([x, np.asarray(obj.z, float)], axis=1), None, None, np.asarray(obj.radius, float),
+                np.asarray(obj.mass, float), np.asarray(obj.fixed, bool), obj.width, obj.params(), 0)
+    raise TypeError(f"expected a granrs.Simulation or granrs.Scene, got {type(obj).__name__}")
+
+
+def _y_bounds(pos, rad, margin):
+    if len(pos) == 0:
+        return -1.0, 1.0
+    return float(np.min(pos[:, 1] - rad) - margin), float(np.max(pos[:, 1] + rad) + margin)
+
+
+def write_data(obj, path: str | os.PathLike, *, free_type: int = 1, fixed_type: int = 2,
+               velocities: bool = True, margin: float | None = None) -> None:
+    """Writes a LAMMPS data file (``atom_style sphere``) of a `Simulation` or `Scene`.
+
+    Atom ids are granrs indices + 1; x is in ``[0, width)`` (the periodic box
+    ``xlo xhi = 0 width``), the ``y`` box spans the disks with ``margin`` (default one
+    largest diameter) to spare. ``velocities=True`` writes the ``Velocities`` section
+    (vx, vy, 0, 0, 0, omega) of a `Simulation`. Numbers are written with 17
+    significant digits, so that positions and radii read back exactly.
+    """
+    pos, vel, omega, rad, mass, fixed, width, params, _ = _arrays(obj)
+    for name, t in (("free_type", free_type), ("fixed_type", fixed_type)):
+        if int(t) != t or t < 1:
+            raise ValueError(f"{name} = {t!r}: LAMMPS atom types are integers >= 1")
+    n = len(rad)
+    margin = (2.0 * float(np.max(rad)) if n else 1.0) if margin is None else float(margin)
+    ylo, yhi = _y_bounds(pos, rad, margin)
+    types = np.where(fixed, int(fixed_type), int(free_type))
+    rho3 = mass / (4.0 / 3.0 * math.pi * rad**3)
+    meta = json.dumps({k: params[k] for k in _SCENE_KEYS if k in params}, separators=(",", ":"))
+    lines = [
+        f"{_TITLE} {meta}",
+        "",
+        f"{n} atoms",
+        f"{max(int(free_type), int(fixed_type))} atom types",
+        "",
+        f"0 {float(width)!r} xlo xhi",
+        f"{ylo!r} {yhi!r} ylo yhi",
+        "-0.5 0.5 zlo zhi",
+        "",
+        "Atoms # sphere",
+        "",
+    ]
+    # Python floats print the shortest string that reads back to the same double.
+    for k, (t, d, r3, x, y) in enumerate(zip(types.tolist(), (2 * rad).tolist(), rho3.tolist(),
+                                            pos[:, 0].tolist(), pos[:, 1].tolist())):
+        lines.append(f"{k + 1} {t} {d!r} {r3!r} {x!r} {y!r} 0 0 0 0")
+    if velocities and vel is not None:
+        lines += ["", "Velocities", ""]
+        for k, (vx, vy, w) in enumerate(zip(vel[:, 0].tolist(), vel[:, 1].tolist(), omega.tolist())):
+            lines.append(f"{k + 1} {vx!r} {vy!r} 0 0 0 {w!r}")
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text("\n".join(lines) + "\n")
+    os.replace(tmp, path)
+
+
+def _parse_data(path: Path):
+    try:
+        text = path.read_text()
+    except UnicodeDecodeError as e:
+        raise ValueError(f"{path}: not a text LAMMPS data file ({e})") from None
+    lines = text.splitlines()
+    if not lines:
+        raise ValueError(f"{path}: empty file, not a LAMMPS data file")
+    title = lines[0]
+    header: dict[str, object] = {}
+    sections: dict[str, list[str]] = {}
+    k = 1
+    known = ("Atoms", "Velocities", "Masses")
+    while k < len(lines):
+        raw = lines[k].split("#")[0].strip()
+        k += 1
+        if not raw:
+            continue
+        word = raw.split()[0]
+        if word in known or raw in known:
+            break
+        parts = raw.split()
+        try:
+            if raw.endswith("xlo xhi"):
+                header["x"] = (float(parts[0]), float(parts[1]))
+            elif raw.endswith("ylo yhi"):
+                header["y"] = (float(parts[0]), float(parts[1]))
+            elif raw.endswith("zlo zhi"):
+                header["z"] = (float(parts[0]), float(parts[1]))
+            elif raw.endswith("xy xz yz"):
+                if any(float(p) != 0.0 for p in parts[:3]):
+                    raise ValueError(f"{path}: triclinic box ({raw!r}); granrs needs an orthogonal box")
+            elif raw.endswith(" atoms"):
+                header["atoms"] = int(parts[0])
+            elif raw.endswith("atom types"):
+                header["types"] = int(parts[0])
+        except (ValueError, IndexError) as e:
+            if "triclinic" in str(e):
+                raise
+            raise ValueError(f"{path}: bad header line {raw!r}") from None
+    k -= 1
+    current = None
+    while k < len(lines):
+        full = lines[k]
+        raw = full.split("#")[0].strip()
+        k += 1
+        if not raw:
+            continue
+        if raw[0].isalpha():
+            current = raw.split()[0]
+            if current in sections:
+                raise ValueError(f"{path}: section {current!r} appears twice")
+            sections[current] = []
+            if current == "Atoms" and "#" in full and full.split("#", 1)[1].strip() not in ("sphere", ""):
+                raise ValueError(f"{path}: Atoms section of style {full.split('#', 1)[1].strip()!r}; "
+                                 "granrs reads atom_style sphere")
+            continue
+        if current is None:
+            raise ValueError(f"{path}: data line {raw!r} outside any section")
+        sections[current].append(raw)
+    return title, header, sections
+
+
+def _table(path, name, rows, ncols_min):
+    try:
+        arr = [list(map(float, r.split())) for r in rows]
+    except ValueError:
+        raise ValueError(f"{path}: non-numeric value in the {name} section") from None
+    if any(len(r) < ncols_min for r in arr):
+        raise ValueError(f"{path}: {name} section needs at least {ncols_min} columns per line")
+    width = min(len(r) for r in arr) if arr else ncols_min
+    return np.array([r[:width] for r in arr], dtype=np.float64).reshape(-1, width)
+
+
+def _read(path, fixed_types, scene_kw):
+    path = Path(path)
+    title, header, sections = _parse_data(path)
+    for key, what in (("atoms", "the 'N atoms' line"), ("x", "the 'xlo xhi' line")):
+        if key not in header:
+            raise ValueError(f"{path}: header lacks {what}; not a complete LAMMPS data file")
+    n = int(header["atoms"])
+    if "Atoms" not in sections:
+        raise ValueError(f"{path}: no Atoms section")
+    atoms = _table(path, "Atoms", sections["Atoms"], 7)
+    if len(atoms) != n:
+        raise ValueError(f"{path}: header says {n} atoms, the Atoms section has {len(atoms)} (truncated?)")
+    order = np.argsort(atoms[:, 0], kind="stable")
+    atoms = atoms[order]
+    ids = atoms[:, 0].astype(np.int64)
+    if len(np.unique(ids)) != n:
+        raise ValueError(f"{path}: duplicate atom ids in the Atoms section")
+    types = atoms[:, 1].astype(np.int64)
+    diam, rho3 = atoms[:, 2], atoms[:, 3]
+    if np.any(diam <= 0):
+        raise ValueError(f"{path}: atom {ids[np.argmax(diam <= 0)]} has diameter <= 0 (a point particle)")
+    rad = 0.5 * diam
+    mass = rho3 * (4.0 / 3.0 * math.pi * rad**3)
+    xlo, xhi = header["x"]
+    x = atoms[:, 4] - xlo
+    if atoms.shape[1] >= 10:
+        x = x + atoms[:, 7] * (xhi - xlo)      # image flags
+    y = atoms[:, 5]
+    meta = {}
+    brace = title.find("{")
+    if title.startswith("LAMMPS data file written by granrs") and brace >= 0:
+        try:
+            meta = json.loads(title[brace:])
+        except json.JSONDecodeError:
+            raise ValueError(f"{path}: unreadable granrs parameters in the title line") from None
+    params = {**meta, **scene_kw, "width": xhi - xlo}
+    fixed = np.isin(types, np.asarray(list(fixed_types), dtype=np.int64))
+    scene = Scene(**{k: params[k] for k in _SCENE_KEYS if k in params})
+    scene.add_disks(x % (xhi - xlo), y, rad, mass=mass, fixed=fixed)
+    vel = omega = None
+    if "Velocities" in sections:
+        v = _table(path, "Velocities", sections["Velocities"], 7)
+        if len(v) != n:
+            raise ValueError(f"{path}: {len(v)} velocity lines for {n} atoms")
+        v = v[np.argsort(v[:, 0], kind="stable")]
+        if not np.array_equal(v[:, 0].astype(np.int64), ids):
+            raise ValueError(f"{path}: Velocities atom ids do not match the Atoms ids")
+        vel, omega = v[:, 1:3].copy(), v[:, 6].copy()
+        vel[fixed] = 0.0
+        omega[fixed] = 0.0
+    return scene, vel, omega
+
+
+def read_data(path: str | os.PathLike, *, fixed_types=(2,), **scene_kw) -> Scene:
+    """Reads a LAMMPS data file (``atom_style sphere``, 2D, orthogonal box periodic in x)
+    into a `granrs.Scene`, in atom-id order. Masses are ``density * 4/3 pi r^3``
+    (LAMMPS' rule). Atoms of ``fixed_types`` become fixed. Scene parameters come
+    from the granrs title line if present, then from ``scene_kw`` (``gravity``, ``kn``,
+    ``kt``, ``mu``, ``damping_ratio``, ``density``, ``clamp_normal``). A truncated or
+    malformed file raises ``ValueError`` naming what is wrong."""
+    return _read(path, fixed_types, scene_kw)[0]
+
+
+def read_data_simulation(path: str | os.PathLike, *, fixed_types=(2,), dt: float | None = None,
+                         **scene_kw) -> Simulation:
+    """Like `read_data`, but returns a `granrs.Simulation` with the file's velocities and
+    angular velocities (if it has a ``Velocities`` section). Contact history is not part
+    of a LAMMPS data file: it starts at zero (use `Simulation.save` to continue exactly)."""
+    scene, vel, omega = _read(path, fixed_types, scene_kw)
+    sim = Simulation(scene, dt=dt)
+    if vel is not None:
+        sim.set_velocities(vel)
+        sim.set_omega(omega)
+    return sim
+
+
+def write_dump(sim: Simulation, path: str | os.PathLike, *, append: bool = False, free_type: int = 1,
+               fixed_type: int = 2) -> None:
+    """Writes (or appends, ``append=True``) one frame of a LAMMPS text dump (``dump custom``
+    columns ``id type x y z vx vy vz omegaz radius mass fx fy fz``), which OVITO reads as a
+    trajectory with radii, velocities, angular velocities and net forces. The timestep is
+    ``sim.step_count``; the box is ``pp ff pp`` (x periodic)."""
+    pos, vel, omega, rad, mass, fixed, width, _, step = _arrays(sim)
+    f = sim.net_forces() if isinstance(sim, Simulation) else np.zeros_like(pos)
+    if vel is None:
+        vel, omega = np.zeros_like(pos), np.zeros(len(rad))
+    n = len(rad)
+    ylo, yhi = _y_bounds(pos, rad, 2.0 * float(np.max(rad)) if n else 1.0)
+    types = np.where(fixed, int(fixed_type), int(free_type))
+    out = [
+        "ITEM: TIMESTEP", str(int(step)),
+        "ITEM: NUMBER OF ATOMS", str(n),
+        "ITEM: BOX BOUNDS pp ff pp",
+        f"0 {float(width)!r}", f"{ylo!r} {yhi!r}", "-0.5 0.5",
+        "ITEM: ATOMS id type x y z vx vy vz omegaz radius mass fx fy fz",
+    ]
+    cols = zip(types.tolist(), pos[:, 0].tolist(), pos[:, 1].tolist(), vel[:, 0].tolist(), vel[:, 1].tolist(),
+               omega.tolist(), rad.tolist(), mass.tolist(), f[:, 0].tolist(), f[:, 1].tolist())
+    for k, (t, x, y, vx, vy, w, r, m, fx, fy) in enumerate(cols):
+        out.append(f"{k + 1} {t} {x!r} {y!r} 0 {vx!r} {vy!r} 0 {w!r} {r!r} {m!r} {fx!r} {fy!r} 0")
+    with open(path, "a" if append else "w") as fh:
+        fh.write("\n".join(out) + "\n")
+
+
+def read_dump(path: str | os.PathLike) -> list[dict]:
+    """Reads a LAMMPS text dump into a list of frames, each a dict with ``timestep``,
+    ``box`` ((3, 2) array) and one NumPy array per column (by its dump name), rows in
+    atom-id order. A truncated frame raises ``ValueError``."""
+    path = Path(path)
+    lines = path.read_text().splitlines()
+    frames, k = [], 0
+    while k < len(lines):
+        if not lines[k].strip():
+            k += 1
+            continue
+        try:
+            if lines[k] != "ITEM: TIMESTEP":
+                raise ValueError(f"expected 'ITEM: TIMESTEP', got {lines[k]!r}")
+            step = int(lines[k + 1])
+            if lines[k + 2] != "ITEM: NUMBER OF ATOMS":
+                raise ValueError("expected 'ITEM: NUMBER OF ATOMS'")
+            n = int(lines[k + 3])
+            if not lines[k + 4].startswith("ITEM: BOX BOUNDS"):
+                raise ValueError("expected 'ITEM: BOX BOUNDS'")
+            box = np.array([list(map(float, lines[k + 5 + a].split()[:2])) for a in range(3)])
+            if not lines[k + 8].startswith("ITEM: ATOMS"):
+                raise ValueError("expected 'ITEM: ATOMS'")
+            cols = lines[k + 8].split()[2:]
+            rows = lines[k + 9:k + 9 + n]
+            if len(rows) < n:
+                raise ValueError(f"frame at timestep {step} has {len(rows)} of {n} atom lines (truncated)")
+            data = np.array([list(map(float, r.split())) for r in rows], dtype=np.float64).reshape(n, -1)
+            if data.shape[1] != len(cols):
+                raise ValueError(f"frame at timestep {step}: {data.shape[1]} values per line for {len(cols)} columns")
+        except (IndexError, ValueError) as e:
+            raise ValueError(f"{path}: bad LAMMPS dump near line {k + 1}: {e}") from None
+        if "id" in cols:
+            data = data[np.argsort(data[:, cols.index("id")], kind="stable")]
+        frame = {"timestep": step, "box": box}
+        for c, name in enumerate(cols):
+            frame[name] = data[:, c].astype(np.int64) if name in ("id", "type") else data[:, c]
+        frames.append(frame)
+        k += 9 + n
+    if not frames:
+        raise ValueError(f"{path}: no frame in this LAMMPS dump")
+    return frames
