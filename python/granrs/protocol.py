@@ -229,6 +229,7 @@ def deposit(
     *,
     drop_gap: float | None = None,
     tries: int = 30,
+    clear_fraction: float = 0.9,
     check_every: int | None = None,
     max_wait_steps: int = 200_000,
     bar: Any = None,
@@ -251,6 +252,8 @@ def deposit(
     if radii.ndim != 1 or not np.all(np.isfinite(radii)) or np.any(radii <= 0):
         raise ValueError("radii: must be a 1-D array of finite radii > 0")
     tries = _check_count("tries", tries, 1)
+    if not (0.0 < float(clear_fraction) <= 1.0):
+        raise ValueError(f"clear_fraction = {clear_fraction!r}: must be in (0, 1]")
     d_mean = float(np.mean(2 * radii)) if len(radii) else 1.0
     drop_gap = 0.05 * d_mean if drop_gap is None else float(drop_gap)
     if not (math.isfinite(drop_gap) and drop_gap >= 0):
@@ -299,13 +302,15 @@ def deposit(
         # The step is known once free disks are in (it follows the lightest pair).
         every = check_every or max(1, int(round(0.05 * math.sqrt(d_mean / g) / sim.dt)))
         waited = 0
+        landed = np.zeros(len(ids), dtype=bool)
         while True:
             sim.run(every)
             waited += every
-            fallen = z_start - sim.positions[ids, 1] >= diam
-            if np.all(fallen) or np.all(fallen | (_contact_counts(sim)[ids] > 0)):
-                break
-            if waited >= max_wait_steps:
+            landed |= _contact_counts(sim)[ids] > 0          # sticky: a bounce still counts
+            clear = landed | (z_start - sim.positions[ids, 1] >= diam)
+            # The last layer lands completely before the relaxation starts.
+            need = clear_fraction if k < n else 1.0
+            if clear.mean() >= need or waited >= max_wait_steps:
                 break
     return {"layers": layers, "steps": sim.step_count - s0, "time": sim.time - t0,
             "wall_s": _time.perf_counter() - w0}
@@ -471,7 +476,9 @@ def prepare_sample(
     damping_ratio: float = 1.0,
     density: float | None = None,
     dt: float | None = None,
+    deposit_dt_factor: float = 2.0,
     drop_gap: float | None = None,
+    clear_fraction: float = 0.9,
     tol_force: float = 1e-4,
     tol_velocity: float = 1e-5,
     relax_method: str = "fire",
@@ -521,13 +528,13 @@ def prepare_sample(
     scene.add_disks(floor.x, np.zeros(n_floor), floor.radius, fixed=True)
     # The skin follows the bulk grains, not the floor (the scene has no free disk yet).
     sim = Simulation(scene, dt=None, skin=0.1 * (r_min + r_max), threads=threads)
-    if dt is not None:
-        # Check against the lightest pair the deposition can produce.
-        m_min = density * math.pi * r_min**2
-        t_c = math.pi * math.sqrt(0.5 * m_min / kn)
-        if float(dt) > 0.3 * t_c:
-            raise ValueError(f"dt = {dt}: above 0.3 t_c = {0.3 * t_c:.4g} for the lightest pair of grains")
-        sim.dt = float(dt)
+    # The deposition step: a multiple of t_c / 50 for the lightest pair the radii allow
+    # (so that it stays valid whatever grains come in).
+    t_c = math.pi * math.sqrt(0.5 * density * math.pi * r_min**2 / kn)
+    deposit_dt_factor = _check_positive("deposit_dt_factor", deposit_dt_factor)
+    if deposit_dt_factor > 5:
+        raise ValueError(f"deposit_dt_factor = {deposit_dt_factor}: at most 5 (a step of t_c / 10)")
+    sim.dt = deposit_dt_factor * t_c / 50
     w_floor = _time.perf_counter()
     bar = None
     if progress:
@@ -535,10 +542,13 @@ def prepare_sample(
 
         bar = tqdm(total=n_bulk, desc="deposit", unit="disk", leave=False)
     try:
-        dep = deposit(sim, radii, rng, drop_gap=drop_gap, bar=bar)
+        dep = deposit(sim, radii, rng, drop_gap=drop_gap, clear_fraction=clear_fraction, bar=bar)
     finally:
         if bar is not None:
             bar.close()
+    # From here on, the step of the finished scene: t_c / 50 of its lightest pair
+    # (the engine's default), or the user's.
+    sim.dt = sim.contact_time / 50 if dt is None else float(dt)
     w_dep = _time.perf_counter()
     info = sim.relax(tol_force=tol_force, tol_velocity=tol_velocity, max_steps=max_relax_steps,
                      method=relax_method, progress=bool(progress))
@@ -550,6 +560,8 @@ def prepare_sample(
         "deposition_steps": dep["steps"],
         "deposition_time": dep["time"],
         "relax_method": relax_method,
+        "deposit_dt": deposit_dt_factor * t_c / 50,
+        "clear_fraction": clear_fraction,
         "tol_force": tol_force,
         "tol_velocity": tol_velocity,
         "floor_gap_min_rel": float(floor.gaps.min() / r_min),
@@ -730,7 +742,8 @@ def remove_load(
 ) -> dict:
     """Slow removal of the external loads on ``ids`` (default: every loaded disk) of
     ``sim``, in place: ``stages`` equal decrements over ``ramp_time`` (default
-    `default_ramp_time`), then relaxation to the static state; returns the relax dict."""
+    `default_ramp_time`), then relaxation to the static state; returns the relax dict
+    (its ``steps`` count the final relaxation, ``ramp_steps`` the staircase before it)."""
     ext = sim.external_forces()
     if ids is None:
         ids = np.flatnonzero(np.any(ext != 0, axis=1))
@@ -744,5 +757,7 @@ def remove_load(
         sim.apply_force(ids, f[:, 0] * frac, f[:, 1] * frac)
         if s < stages:
             sim.run(per_stage)
-    return sim.relax(tol_force=tol_force, tol_velocity=tol_velocity, max_steps=max_steps,
+    info = sim.relax(tol_force=tol_force, tol_velocity=tol_velocity, max_steps=max_steps,
                      method=method, progress=progress)
+    info["ramp_steps"] = per_stage * (stages - 1)
+    return info
