@@ -184,7 +184,7 @@ def test_top_disk_and_top_layer(sample):
     assert k == crossing[np.argmax(top)]
     ids = granrs.top_layer(sample)
     d = sample.metadata["sample"]["mean_diameter"]
-    z_min = min(20.5 * d, sample.metadata["sample"]["height"] - 1.5 * d)
+    z_min = min(20.5 * d, sample.metadata["sample"]["height"] - 0.7 * d)
     assert set(ids) == set(np.flatnonzero(~sample.fixed & (pos[:, 1] >= z_min)))
     assert 10 <= len(ids) <= 60                                   # about one layer of a 21 <d> wide pile
     with pytest.raises(ValueError, match="z_min"):

@@ -612,12 +612,15 @@ def top_disk(sim: Simulation, x: float) -> int:
 
 
 def top_layer(sim: Simulation, z_min: float | None = None) -> np.ndarray:
-    """Indices of the free disks with centres at ``z >= z_min`` (uniform load). Default
-    ``z_min = min(20.5 <d>, h - 1.5 <d>)``: the paper's 20.5 <d> in its scene (where
-    ``h ≈ 22 <d>``), the top layer in a smaller one."""
+    """Indices of the free disks with centres at ``z >= z_min`` (uniform load).
+
+    Default ``z_min = min(20.5 <d>, h - 0.7 <d>)`` (``h``: `pile_height`): SPEC's
+    20.5 <d> in the paper's scene (there ``h ≈ 21.2 <d>`` and this takes about 140
+    disks, the paper's ≈150), and in a lower scene the top layer cut at the same
+    depth below its surface."""
     d = _bulk_d(sim)
     if z_min is None:
-        z_min = min(PAPER["uniform_z_min_d"] * d, pile_height(sim) - 1.5 * d)
+        z_min = min(PAPER["uniform_z_min_d"] * d, pile_height(sim) - 0.7 * d)
     ids = np.flatnonzero(~sim.fixed & (sim.positions[:, 1] >= float(z_min)))
     if len(ids) == 0:
         raise ValueError(f"z_min = {z_min}: no free disk has its centre that high")
