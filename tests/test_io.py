@@ -168,3 +168,32 @@ def test_lammps_dump_frames(pile, tmp_path):
     path.write_text(text[: len(text) - 200])
     with pytest.raises(ValueError, match="truncated"):
         lammps.read_dump(path)
+
+
+def _lammps_executable():
+    import os
+    import shutil
+
+    return os.environ.get("GRANRS_LMP") or shutil.which("lmp") or shutil.which("lmp_serial")
+
+
+@pytest.mark.skipif(_lammps_executable() is None, reason="no LAMMPS executable (set GRANRS_LMP or put lmp on PATH)")
+def test_lammps_itself_reads_our_data_file(pile, tmp_path):
+    """LAMMPS reads the data file and gets granrs' positions, radii, velocities and masses."""
+    import subprocess
+
+    lammps.write_data(pile, tmp_path / "pile.data")
+    (tmp_path / "in.check").write_text(
+        "dimension 2\nboundary p f p\natom_style sphere\nread_data pile.data\nrun 0\n"
+        "write_dump all custom check.dump id type x y z radius mass vx vy omegaz "
+        "modify sort id format float %.17g\n")
+    subprocess.run([_lammps_executable(), "-in", "in.check", "-log", "none", "-screen", "none"],
+                   cwd=tmp_path, check=True, timeout=120)
+    f = lammps.read_dump(tmp_path / "check.dump")[0]
+    np.testing.assert_array_equal(f["x"], pile.positions[:, 0])
+    np.testing.assert_array_equal(f["y"], pile.positions[:, 1])
+    np.testing.assert_array_equal(f["radius"], pile.radius)
+    np.testing.assert_array_equal(f["vy"], pile.velocities[:, 1])
+    np.testing.assert_array_equal(f["omegaz"], pile.omega)
+    np.testing.assert_array_equal(f["type"], np.where(pile.fixed, 2, 1))
+    np.testing.assert_allclose(f["mass"], pile.mass, rtol=1e-15)      # LAMMPS' 4/3 pi r^3 rule
