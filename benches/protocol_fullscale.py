@@ -38,7 +38,7 @@ def diff(a: np.ndarray, b: np.ndarray, load: float) -> str:
 
 
 def line(name: str, r: P.LoadResponse) -> None:
-    print(f"  {name:<28} {r.steps:7d} steps {r.wall_s:6.1f} s  converged={r.relax['converged']}  "
+    print(f"  {name:<28} {r.steps:7d} steps {r.wall_s:5.1f} s ({r.cpu_s:4.1f} s CPU)  converged={r.relax['converged']}  "
           f"-sum dfz = {-r.dfz.sum():.5f}  peak |dfz| = {np.abs(r.dfz).max():.4f}  "
           f"max|F| {r.relax['max_force']:.1e}")
 
@@ -91,9 +91,9 @@ def main() -> None:
           f"({info['ramp_steps']} staircase) {time.perf_counter() - t1:6.1f} s  converged={info['converged']}")
 
     steps = [r.steps for r in (full, half, quarter, a, b, both, uv, uo)]
-    secs = [r.wall_s for r in (full, half, quarter, a, b, both, uv, uo)]
+    secs = [r.cpu_s for r in (full, half, quarter, a, b, both, uv, uo)]
     print(f"\nper loaded relaxation: {np.mean(steps):.0f} steps (range {min(steps)}-{max(steps)}), "
-          f"{np.mean(secs):.1f} s (range {min(secs):.1f}-{max(secs):.1f}); 110 loads: "
+          f"{np.mean(secs):.1f} s CPU (range {min(secs):.1f}-{max(secs):.1f}); 110 loads: "
           f"{110 * np.mean(secs) / 60:.1f} min")
     print("\nchecks on the floor response:")
     print(f"  convergence (default vs tight tolerances): {diff(tight.dfz, full.dfz, F0)}")

@@ -28,20 +28,27 @@ Choices made where the paper is silent (and why)
 - Deposition goes in *layers*: each layer is a random sequential adsorption of
   the next grains (radii pre-drawn, in order, so that rejection does not bias
   the size distribution) at random ``x``, horizontally disjoint from each other,
-  each released from rest ``drop_gap`` above the highest disk under it (in the
-  pile or still falling). The next layer goes in as soon as every grain of the
-  previous one has landed (touches something) or fallen by its own diameter:
-  grains never fall from more than about one diameter above the pile, and
-  several are in flight at once without overlapping.
-- Deposition runs with the physical dynamics (contact dashpots, ``dt = t_c/50``
-  by default); the final relaxation and every loaded relaxation use FIRE
-  (`granrs.Simulation.relax`), the engine's default.
+  each released from rest ``drop_gap`` (0.05 ``<d>``) above the highest disk
+  under it, in the pile or still falling. The next layer goes in as soon as 90%
+  (``clear_fraction``) of the previous one has landed (touched something) or
+  fallen by its own diameter; new grains go in above the stragglers (the height
+  rule sees them), so nothing overlaps on insertion, many grains are in flight
+  at once, and none falls from much more than a diameter above what is under
+  it. The last layer lands completely before the relaxation.
+- Deposition runs with the physical dynamics (contact dashpots) at a step of
+  ``t_c / 25`` for the lightest pair the radii allow (``deposit_dt_factor=2``:
+  half the steps; packing fraction and coordination stay within the
+  sample-to-sample scatter). The finished sample goes back to the engine's
+  default ``t_c / 50`` before the final relaxation; that one and every loaded
+  relaxation use FIRE (`granrs.Simulation.relax`), the engine's default.
 - The pile height ``h`` is the mean, over vertical lines spaced by ``<d>/4``,
   of the top of the highest disk crossing the line; the packing fraction is
   measured in the band ``2 <d> < z < h - 2 <d>`` (away from floor and surface).
-- Rattlers are free disks with fewer than 2 contacts, removed iteratively; the
+- Rattlers are free disks with fewer than 2 contacts, removed iteratively (under
+  gravity a static sample has none: a disk with fewer than 2 contacts falls); the
   coordination number is the mean number of contacts of the other free disks
-  (contacts with the floor included).
+  (contacts with the floor included). Sliding contacts are those at the Coulomb
+  bound (the engine's flag); the report also counts those at >= 95% of it.
 - Slow removal of a load (`remove_load`) is a staircase of ``stages`` equal
   decrements over ``ramp_time`` (the engine ramps loads up, not down).
 
@@ -242,9 +249,10 @@ def deposit(
     ``tries`` random ``x`` (from ``rng``) where it is horizontally clear of the grains
     already in this layer, and is released from rest ``drop_gap`` (default
     ``0.05 <d>``) above the highest disk under it; the first grain that finds no
-    room closes the layer. The run continues until every grain of the layer has
-    touched something or fallen by its own diameter (checked every ``check_every``
-    steps, default about ``0.05 sqrt(<d>/g)``), then the next layer goes in.
+    room closes the layer. The run continues until a fraction ``clear_fraction`` of
+    the layer (all of the last one) has touched something or fallen by its own
+    diameter (checked every ``check_every`` steps, default about ``0.05 sqrt(<d>/g)``;
+    at most ``max_wait_steps``), then the next layer goes in.
 
     Returns counters: layers, steps, time, wall_s.
     """
@@ -414,6 +422,9 @@ def sample_report(sim: Simulation, relax_info: dict | None = None) -> dict:
         "coordination_all": float(cnt_all[free].mean()) if free.any() else float("nan"),
         "n_rattlers": int(ratt.sum()),
         "n_sliding": int(np.sum(c["sliding"])),
+        # Contacts close to the Coulomb bound (|ft| >= 0.95 mu |fn|): those a load can make slide.
+        "n_near_sliding": int(np.sum(np.abs(c["ft"]) >= 0.95 * sim.params["mu"] * np.abs(c["fn"])))
+        if sim.params["mu"] > 0 else 0,
         "max_overlap_rel": float(np.max(c["overlap"] / r_small)) if len(i) else 0.0,
         "min_z_bulk": float(np.min(sim.positions[free, 1])) if free.any() else float("nan"),
         "floor_load_over_weight": float(-fz_floor.sum() / weight) if weight else float("nan"),
@@ -440,7 +451,8 @@ def format_report(rep: dict) -> str:
         f"  width {rep['width']:.4g} = {rep['width_d']:.2f} <d>, height {rep['height']:.4g} = "
         f"{rep['height_d']:.2f} <d> (aspect {rep['aspect_ratio']:.2f}), packing fraction {rep['packing_fraction']:.4f}",
         f"  {rep['n_contacts']} contacts, coordination {rep['coordination']:.3f} without rattlers "
-        f"({rep['coordination_all']:.3f} all), {rep['n_rattlers']} rattlers, {rep['n_sliding']} sliding contacts",
+        f"({rep['coordination_all']:.3f} all), {rep['n_rattlers']} rattlers, {rep['n_sliding']} sliding contacts "
+        f"({rep['n_near_sliding']} at >= 95% of the Coulomb bound)",
         f"  max overlap {rep['max_overlap_rel']:.2e} of the smaller radius; floor load / weight = "
         f"{rep['floor_load_over_weight']:.6f}",
     ]
@@ -452,8 +464,8 @@ def format_report(rep: dict) -> str:
     if "wall_s" in rep:
         t = rep["timings"]
         lines.append(
-            f"  wall time {rep['wall_s']:.1f} s (deposition {t['deposition_s']:.1f} s in "
-            f"{rep['deposition_steps']} steps, {rep['layers']} layers; relaxation {t['relaxation_s']:.1f} s)")
+            f"  wall time {rep['wall_s']:.1f} s, CPU {rep['cpu_s']:.1f} s (deposition {t['deposition_s']:.1f} s "
+            f"in {rep['deposition_steps']} steps, {rep['layers']} layers; relaxation {t['relaxation_s']:.1f} s)")
     return "\n".join(lines)
 
 
@@ -498,6 +510,23 @@ def prepare_sample(
     ``kn = 1.5e4``, ``kt = 0.5 kn``, ``mu = 0.5``, critical normal damping, and
     ``density = paper_density(r_min, r_max)`` (expected bulk mass 1).
 
+    Parameters
+    ----------
+    seed : seed of the NumPy generator (floor radii and gaps, bulk radii, drop positions).
+    n_bulk, n_floor : numbers of bulk grains and floor disks (the width follows from the floor).
+    r_max, r_min : bulk radii range (length unit; ``r_min`` defaults to ``r_max / 2``).
+    floor_radius_range : floor radii range, default ``(1.2 r_min, r_max)``.
+    floor_gap : floor gaps range in units of ``r_min`` (see `make_floor`).
+    gravity, kn, kt, mu, damping_ratio, density : the `granrs.Scene` parameters
+        (``kt`` defaults to ``0.5 kn``).
+    dt : step of the finished sample (default ``t_c / 50``, the engine's).
+    deposit_dt_factor : deposition step in units of ``t_c / 50`` of the lightest possible pair.
+    drop_gap, clear_fraction : see `deposit`.
+    tol_force, tol_velocity, relax_method, max_relax_steps : the final relaxation
+        (`granrs.Simulation.relax`); loads on this sample reuse them by default.
+    threads : engine threads (``None``: ``RAYON_NUM_THREADS`` / all cores).
+    progress : show tqdm bars.
+
     The sample report (`sample_report` plus timings and the deposition counters) is
     stored in ``sim.metadata["sample"]``; print it with
     ``print(granrs.format_report(sim.metadata["sample"]))``. ``progress`` shows a
@@ -511,12 +540,11 @@ def prepare_sample(
     >>> rep["n_bulk"], rep["n_floor"], rep["converged"]
     (300, 24, True)
     """
-    w_start = _time.perf_counter()
+    w_start, c_start = _time.perf_counter(), _time.process_time()
     n_bulk = _check_count("n_bulk", n_bulk, 1)
     n_floor = _check_count("n_floor", n_floor, 2)
     r_min, r_max = _radii_range(r_min, r_max)
-    if _check_positive("gravity", gravity) <= 0:
-        raise ValueError(f"gravity = {gravity}: deposition needs gravity > 0")
+    gravity = _check_positive("gravity", gravity)       # deposition needs it along -z
     kt = 0.5 * kn if kt is None else kt
     density = paper_density(r_min, r_max) if density is None else _check_positive("density", density)
     rng = np.random.default_rng(seed)
@@ -549,10 +577,10 @@ def prepare_sample(
     # From here on, the step of the finished scene: t_c / 50 of its lightest pair
     # (the engine's default), or the user's.
     sim.dt = sim.contact_time / 50 if dt is None else float(dt)
-    w_dep = _time.perf_counter()
+    w_dep, c_dep = _time.perf_counter(), _time.process_time()
     info = sim.relax(tol_force=tol_force, tol_velocity=tol_velocity, max_steps=max_relax_steps,
                      method=relax_method, progress=bool(progress))
-    w_relax = _time.perf_counter()
+    w_relax, c_relax = _time.perf_counter(), _time.process_time()
     rep = sample_report(sim, info)
     rep.update({
         "seed": int(seed) if isinstance(seed, (int, np.integer)) else repr(seed),
@@ -570,8 +598,10 @@ def prepare_sample(
         "r_max": r_max,
         "density": density,
         "timings": {"floor_s": w_floor - w_start, "deposition_s": w_dep - w_floor,
-                    "relaxation_s": w_relax - w_dep, "report_s": _time.perf_counter() - w_relax},
+                    "relaxation_s": w_relax - w_dep, "report_s": _time.perf_counter() - w_relax,
+                    "deposition_cpu_s": c_dep - c_start, "relaxation_cpu_s": c_relax - c_dep},
         "wall_s": _time.perf_counter() - w_start,
+        "cpu_s": _time.process_time() - c_start,
     })
     sim.metadata["sample"] = rep
     return sim
@@ -633,7 +663,8 @@ class LoadResponse:
 
     ``dfz = fz_loaded - fz_unloaded`` per floor disk (at ``x_floor``); for a vertical
     compressive load ``F0``, ``-dfz.sum() ≈ F0``. ``applied`` is the total external
-    force (x, z) at the end, ``relax`` the relaxation's dict, ``wall_s`` its time.
+    force (x, z) at the end, ``relax`` the relaxation's dict, ``wall_s`` and ``cpu_s``
+    its wall-clock and CPU (this process, all threads) seconds.
     """
 
     sim: Simulation
@@ -645,6 +676,7 @@ class LoadResponse:
     relax: dict
     ramp_time: float
     wall_s: float
+    cpu_s: float = float("nan")
     meta: dict = field(default_factory=dict)
 
     @property
@@ -698,15 +730,16 @@ def apply_load(
     fz = np.broadcast_to(np.asarray(fz, dtype=np.float64), ids.shape).copy()
     c0 = sample.contact_arrays()
     x_floor, fz0 = floor_forces(sample, c0)
-    w0 = _time.perf_counter()
+    w0, c0 = _time.perf_counter(), _time.process_time()
     sim = sample.copy() if copy else sample
     sim.apply_force(ids, fx, fz, ramp_time=ramp_time)
     info = sim.relax(tol_force=tol_force, tol_velocity=tol_velocity, max_steps=max_steps,
                      method=method, progress=progress)
-    wall = _time.perf_counter() - w0
+    wall, cpu = _time.perf_counter() - w0, _time.process_time() - c0
     _, fz1 = floor_forces(sim)
     return LoadResponse(sim=sim, ids=ids, force=np.stack([fx, fz], axis=1), x_floor=x_floor,
-                        fz_unloaded=fz0, fz_loaded=fz1, relax=info, ramp_time=ramp_time, wall_s=wall)
+                        fz_unloaded=fz0, fz_loaded=fz1, relax=info, ramp_time=ramp_time, wall_s=wall,
+                        cpu_s=cpu)
 
 
 def point_load(sample: Simulation, x: float, F0: float = 7.0, **kw) -> LoadResponse:
