@@ -9,9 +9,37 @@ The force of a pair ``(i, j)`` is the force by ``j`` on ``i``; stress is
 compressive positive.
 """
 
+from . import lammps
 from ._granrs import InstabilityError, __version__
 from ._scene import Scene
-from .cg import (KERNELS, contact_segments, density, density_from_arrays, floor_forces, floor_stress, floor_stress_derivatives, floor_stress_from_forces, kinetic_stress, kinetic_stress_from_arrays, stress, stress_from_contacts, stress_grid)
+from .cg import (
+    KERNELS,
+    contact_segments,
+    density,
+    density_from_arrays,
+    floor_forces,
+    floor_stress,
+    floor_stress_derivatives,
+    floor_stress_from_forces,
+    kinetic_stress,
+    kinetic_stress_from_arrays,
+    stress,
+    stress_from_contacts,
+    stress_grid,
+)
+from .protocol import (
+    LoadResponse,
+    apply_load,
+    format_report,
+    make_floor,
+    point_load,
+    prepare_sample,
+    remove_load,
+    sample_report,
+    top_disk,
+    top_layer,
+    uniform_load,
+)
 from .simulation import Simulation
 
 __all__ = [
@@ -20,4 +48,7 @@ __all__ = [
     "KERNELS", "contact_segments", "density", "density_from_arrays", "floor_forces", "floor_stress",
     "floor_stress_derivatives", "floor_stress_from_forces", "kinetic_stress", "kinetic_stress_from_arrays",
     "stress", "stress_from_contacts", "stress_grid",
+    # the paper's samples and loads (granrs.protocol); LAMMPS interop (granrs.lammps)
+    "lammps", "LoadResponse", "apply_load", "format_report", "make_floor", "point_load", "prepare_sample",
+    "remove_load", "sample_report", "top_disk", "top_layer", "uniform_load",
 ]
