@@ -12,5 +12,6 @@ compressive positive.
 from ._granrs import InstabilityError, __version__
 from ._scene import Scene
 from .simulation import Simulation
+from . import analysis
 
 __all__ = ["InstabilityError", "Scene", "Simulation", "__version__"]

@@ -1,0 +1,595 @@
+"""Ensemble statistics and fits of the floor response (SPEC section 6).
+
+Input is the **tidy table** of the ensemble: a ``polars.DataFrame`` with one row
+per (realization, position, width) and columns
+
+    sample (int), load (int, load index within the sample),
+    x (float, distance from the load in <d>, wrapped into [−l/2, l/2)),
+    w (float, CG width in <d>), sigma_zz (float, response in F0/l).
+
+:func:`ensemble_from_table` turns it into an :class:`Ensemble` of arrays
+``values[r, i_w, i_x]``; everything else works on that (or on plain arrays).
+
+Choices made here where the paper is silent:
+
+* **Realization order.** "The first ``N_e`` realizations" are taken in
+  *interleaved* order — sorted by (load, sample): load 0 of every sample, then
+  load 1 of every sample, ... — so that a small ``N_e`` spans as many
+  independent samples as possible. ``order="sample"`` gives sample-major order.
+* **Standard deviation** ``Δσ`` over the ensemble uses ``ddof=1`` (NaN for ``N_e = 1``).
+* **Stated uncertainties** are one standard error: from the curve_fit covariance
+  (scaled by the residuals unless absolute errors are given) for the Gaussian,
+  from ordinary least squares in log space for power laws and exponential
+  decays. Points at different ``w`` (or ``x``) come from the same realizations
+  and are correlated, so the OLS error of the fluctuation exponent is too small;
+  :func:`fluctuation_exponent` also offers a bootstrap over realizations.
+* Grid lookups (``x = 0``, ``w = 4 <d>``) take the nearest sampled value and
+  report the value used.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import polars as pl
+from scipy import optimize, stats
+
+from .derivatives import profile_derivatives
+from .plateau import plateau_width
+
+__all__ = [
+    "Ensemble",
+    "ensemble_from_table",
+    "nearest_index",
+    "gaussian",
+    "GaussianFit",
+    "fit_gaussian",
+    "ConvolutionCheck",
+    "convolution_check",
+    "PowerLawFit",
+    "fit_power_law",
+    "relative_std",
+    "fluctuation_exponent",
+    "decay_lengths",
+    "plateau_table",
+    "plateau_vs_ensemble_size",
+    "plateau_curvature_ratio",
+    "curvature_check",
+]
+
+_COLUMNS = ("sample", "load", "x", "w", "sigma_zz")
+
+
+# ---------------------------------------------------------------- the table
+
+
+@dataclass(frozen=True)
+class Ensemble:
+    """Responses of ``n_r`` realizations on a common (w, x) grid.
+
+    Attributes: ``w`` (n_w,), ``x`` (n_x,), ``values`` (n_r, n_w, n_x) in F0/l,
+    ``sample`` and ``load`` (n_r,) identifying each realization, in the order used
+    for "the first N_e".
+    """
+
+    w: np.ndarray
+    x: np.ndarray
+    values: np.ndarray
+    sample: np.ndarray
+    load: np.ndarray
+
+    @property
+    def n_e(self) -> int:
+        return self.values.shape[0]
+
+    def _take(self, n_e):
+        if n_e is None:
+            return self.values
+        if not (1 <= int(n_e) <= self.n_e):
+            raise ValueError(f"n_e must be in [1, {self.n_e}], got {n_e}")
+        return self.values[: int(n_e)]
+
+    def subset(self, idx) -> "Ensemble":
+        """The realizations with indices ``idx`` (in that order)."""
+        idx = np.asarray(idx, dtype=int)
+        return Ensemble(self.w, self.x, self.values[idx], self.sample[idx], self.load[idx])
+
+    def mean(self, n_e: int | None = None) -> np.ndarray:
+        """Mean response (n_w, n_x) over the first ``n_e`` realizations (all if None)."""
+        return self._take(n_e).mean(axis=0)
+
+    def std(self, n_e: int | None = None, ddof: int = 1) -> np.ndarray:
+        """Ensemble standard deviation ``Δσ`` (n_w, n_x); NaN when ``n_e <= ddof``."""
+        v = self._take(n_e)
+        if v.shape[0] <= ddof:
+            return np.full(v.shape[1:], np.nan)
+        return v.std(axis=0, ddof=ddof)
+
+    def to_table(self) -> pl.DataFrame:
+        """Back to the tidy table (rows sorted by sample, load, w, x)."""
+        n_r, n_w, n_x = self.values.shape
+        df = pl.DataFrame(
+            {
+                "sample": np.repeat(self.sample, n_w * n_x).astype(np.int64),
+                "load": np.repeat(self.load, n_w * n_x).astype(np.int64),
+                "x": np.tile(self.x, n_r * n_w),
+                "w": np.tile(np.repeat(self.w, n_x), n_r),
+                "sigma_zz": self.values.ravel(),
+            }
+        )
+        return df.sort(["sample", "load", "w", "x"])
+
+
+def ensemble_from_table(table, order: str = "interleaved") -> Ensemble:
+    """Arrays from the tidy table; every realization must cover the same (w, x) grid.
+
+    ``order``: ``"interleaved"`` (sorted by load then sample, the default; see module
+    doc) or ``"sample"`` (sorted by sample then load). An :class:`Ensemble` is
+    returned unchanged.
+
+    Example
+    -------
+    >>> t = pl.DataFrame({"sample": [0, 0, 1, 1], "load": [0, 0, 0, 0],
+    ...                   "x": [0.0, 1.0, 0.0, 1.0], "w": [2.0] * 4,
+    ...                   "sigma_zz": [1.0, 2.0, 3.0, 4.0]})
+    >>> e = ensemble_from_table(t)
+    >>> e.values.shape, e.mean().tolist()
+    ((2, 1, 2), [[2.0, 3.0]])
+    """
+    if isinstance(table, Ensemble):
+        return table
+    if not isinstance(table, pl.DataFrame):
+        raise ValueError(f"table must be a polars.DataFrame, got {type(table).__name__}")
+    missing = [c for c in _COLUMNS if c not in table.columns]
+    if missing:
+        raise ValueError(f"table lacks columns {missing}; needs {list(_COLUMNS)}")
+    if order not in ("interleaved", "sample"):
+        raise ValueError(f"order must be 'interleaved' or 'sample', got {order!r}")
+    if table.height == 0:
+        raise ValueError("table is empty")
+    keys = ["load", "sample"] if order == "interleaved" else ["sample", "load"]
+    t = table.select(list(_COLUMNS)).sort([*keys, "w", "x"])
+    w = np.unique(t["w"].to_numpy())
+    x = np.unique(t["x"].to_numpy())
+    real = t.select(keys).unique(maintain_order=True)
+    n_r = real.height
+    if t.height != n_r * w.size * x.size or t.select(["sample", "load", "w", "x"]).is_duplicated().any():
+        raise ValueError(
+            f"table is not a complete grid: {t.height} rows for {n_r} realizations x "
+            f"{w.size} widths x {x.size} positions (each realization needs every (w, x) once)"
+        )
+    values = t["sigma_zz"].to_numpy().astype(float).reshape(n_r, w.size, x.size)
+    return Ensemble(
+        w=w,
+        x=x,
+        values=values,
+        sample=real["sample"].to_numpy().astype(np.int64),
+        load=real["load"].to_numpy().astype(np.int64),
+    )
+
+
+def nearest_index(grid, value) -> np.ndarray:
+    """Index (or indices) of the grid point(s) nearest to ``value``."""
+    grid = np.asarray(grid, dtype=float)
+    v = np.asarray(value, dtype=float)
+    return np.abs(grid[:, None] - v.ravel()[None, :]).argmin(axis=0).reshape(v.shape)
+
+
+# ---------------------------------------------------------------- Gaussian fit
+
+
+def gaussian(x, A, W):
+    """``A exp(−x²/W²)`` (the paper's Gaussian, ``W`` a half-width, not a std)."""
+    return A * np.exp(-((np.asarray(x) / W) ** 2))
+
+
+@dataclass(frozen=True)
+class GaussianFit:
+    """``A exp(−x²/W²)`` fitted to a profile; ``*_err`` are one standard error."""
+
+    A: float
+    W: float
+    A_err: float
+    W_err: float
+    chi2_red: float
+    n: int
+
+
+def fit_gaussian(x, sigma, sigma_err=None, x_max: float | None = None) -> GaussianFit:
+    """Least-squares fit of ``A exp(−x²/W²)`` to ``sigma(x)``.
+
+    Parameters
+    ----------
+    x, sigma : (n,) positions from the load (<d>) and response (F0/l).
+    sigma_err : optional (n,) standard errors of ``sigma`` (e.g. ``Δσ/√N_e``);
+        when given they are taken as absolute, otherwise the covariance is scaled
+        by the residual variance.
+    x_max : fit only ``|x| ≤ x_max`` (the paper's Gaussian fails in the tail,
+        where the response turns negative).
+
+    Example
+    -------
+    >>> x = np.linspace(-60, 60, 121)
+    >>> f = fit_gaussian(x, gaussian(x, 8.0, 17.5) + 0.01 * np.cos(x))
+    >>> round(f.W, 1), round(f.A, 1)
+    (17.5, 8.0)
+    """
+    x = np.asarray(x, dtype=float)
+    sigma = np.asarray(sigma, dtype=float)
+    if x.shape != sigma.shape or x.ndim != 1:
+        raise ValueError(f"x {x.shape} and sigma {sigma.shape} must be 1-D of the same length")
+    keep = np.isfinite(sigma)
+    err = None
+    if sigma_err is not None:
+        err = np.asarray(sigma_err, dtype=float)
+        if err.shape != x.shape:
+            raise ValueError(f"sigma_err {err.shape} must match x {x.shape}")
+        keep &= np.isfinite(err) & (err > 0)
+    if x_max is not None:
+        if not x_max > 0:
+            raise ValueError(f"x_max must be positive, got {x_max}")
+        keep &= np.abs(x) <= x_max
+    if keep.sum() < 3:
+        raise ValueError(f"need at least 3 usable points to fit a Gaussian, got {int(keep.sum())}")
+    xs, ys = x[keep], sigma[keep]
+    es = None if err is None else err[keep]
+    A0 = ys[np.argmax(np.abs(ys))]
+    pos = np.clip(ys / A0, 0, None)
+    W0 = np.sqrt(2.0 * np.sum(pos * xs**2) / max(np.sum(pos), 1e-300)) or (np.ptp(xs) / 4)
+    popt, pcov = optimize.curve_fit(
+        gaussian, xs, ys, p0=[A0, W0], sigma=es, absolute_sigma=es is not None, maxfev=20000
+    )
+    resid = (ys - gaussian(xs, *popt)) / (1.0 if es is None else es)
+    dof = max(xs.size - 2, 1)
+    perr = np.sqrt(np.diag(pcov))
+    return GaussianFit(
+        A=float(popt[0]),
+        W=float(abs(popt[1])),
+        A_err=float(perr[0]),
+        W_err=float(perr[1]),
+        chi2_red=float(np.sum(resid**2) / dof),
+        n=int(xs.size),
+    )
+
+
+@dataclass(frozen=True)
+class ConvolutionCheck:
+    """Widths ``W(w)`` fitted at each CG width against ``√(W₀² + w²)``.
+
+    ``table`` has columns ``w, W, W_err, W_pred, rel_dev`` (``rel_dev = W/W_pred − 1``);
+    ``W0 ± W0_err`` is the intrinsic width fitted to all ``W(w)²``;
+    ``max_abs_rel_dev`` the worst relative deviation.
+    """
+
+    table: pl.DataFrame
+    W0: float
+    W0_err: float
+    max_abs_rel_dev: float
+
+
+def convolution_check(x, w, mean, x_max: float | None = None, mean_err=None) -> ConvolutionCheck:
+    """Check that coarse graining widens the Gaussian as ``√(W₀² + w²)``.
+
+    A Gaussian response of half-width ``W₀`` convolved with the floor kernel
+    ``exp(−x²/w²)/(√π w)`` is a Gaussian of half-width ``√(W₀² + w²)``.
+    Each row ``mean[i]`` (response at width ``w[i]``) is fitted by
+    :func:`fit_gaussian`; then ``W₀²`` is the weighted mean of ``W(w)² − w²``
+    (weights ``1/(2 W W_err)²``).
+
+    Parameters: ``x`` (n_x,), ``w`` (n_w,), ``mean`` (n_w, n_x), optional
+    ``mean_err`` (n_w, n_x) and ``x_max`` passed to :func:`fit_gaussian`.
+    """
+    x = np.asarray(x, dtype=float)
+    w = np.asarray(w, dtype=float)
+    mean = np.asarray(mean, dtype=float)
+    if mean.shape != (w.size, x.size):
+        raise ValueError(f"mean must have shape (len(w), len(x)) = {(w.size, x.size)}, got {mean.shape}")
+    if mean_err is not None and np.shape(mean_err) != mean.shape:
+        raise ValueError(f"mean_err {np.shape(mean_err)} must match mean {mean.shape}")
+    fits = [
+        fit_gaussian(x, mean[i], None if mean_err is None else np.asarray(mean_err)[i], x_max)
+        for i in range(w.size)
+    ]
+    W = np.array([f.W for f in fits])
+    We = np.array([f.W_err for f in fits])
+    var = (2 * W * We) ** 2
+    wt = np.where(var > 0, 1.0 / np.where(var > 0, var, 1.0), 0.0)
+    if not np.any(wt > 0):
+        wt = np.ones_like(W)
+    W0sq = float(np.sum(wt * (W**2 - w**2)) / np.sum(wt))
+    if W0sq <= 0:
+        raise ValueError(f"fitted widths are narrower than the CG widths (W0² = {W0sq:.3g})")
+    W0 = np.sqrt(W0sq)
+    W0sq_err = 1.0 / np.sqrt(np.sum(wt)) if np.any(var > 0) else np.std(W**2 - w**2, ddof=1) / np.sqrt(w.size)
+    W_pred = np.sqrt(W0sq + w**2)
+    rel = W / W_pred - 1.0
+    table = pl.DataFrame({"w": w, "W": W, "W_err": We, "W_pred": W_pred, "rel_dev": rel})
+    return ConvolutionCheck(table, float(W0), float(W0sq_err / (2 * W0)), float(np.max(np.abs(rel))))
+
+
+# ---------------------------------------------------------------- fluctuations
+
+
+@dataclass(frozen=True)
+class PowerLawFit:
+    """``y = prefactor · w^exponent`` fitted in log-log by ordinary least squares.
+
+    ``stderr`` is the OLS standard error of the exponent; ``bootstrap_stderr``
+    (NaN unless requested) the standard deviation of the exponent over bootstrap
+    resamples of the realizations; ``w_range`` the widths used.
+    """
+
+    exponent: float
+    stderr: float
+    prefactor: float
+    n: int
+    w_range: tuple[float, float]
+    bootstrap_stderr: float = float("nan")
+    extra: dict = field(default_factory=dict)
+
+
+def fit_power_law(w, y, w_min: float | None = None, w_max: float | None = None) -> PowerLawFit:
+    """Fit ``log y = log C + p log w`` on ``w_min ≤ w ≤ w_max`` (finite, positive y only).
+
+    Example
+    -------
+    >>> w = np.linspace(1, 10, 20)
+    >>> f = fit_power_law(w, 3 * w ** (-2 / 3))
+    >>> round(f.exponent, 6), round(f.prefactor, 6)
+    (-0.666667, 3.0)
+    """
+    w = np.asarray(w, dtype=float)
+    y = np.asarray(y, dtype=float)
+    if w.shape != y.shape or w.ndim != 1:
+        raise ValueError(f"w {w.shape} and y {y.shape} must be 1-D of the same length")
+    keep = np.isfinite(y) & (y > 0) & (w > 0)
+    if w_min is not None:
+        keep &= w >= w_min
+    if w_max is not None:
+        keep &= w <= w_max
+    if keep.sum() < 3:
+        raise ValueError(
+            f"need at least 3 positive points in [{w_min}, {w_max}] to fit a power law, got {int(keep.sum())}"
+        )
+    r = stats.linregress(np.log(w[keep]), np.log(y[keep]))
+    return PowerLawFit(
+        exponent=float(r.slope),
+        stderr=float(r.stderr),
+        prefactor=float(np.exp(r.intercept)),
+        n=int(keep.sum()),
+        w_range=(float(w[keep].min()), float(w[keep].max())),
+    )
+
+
+def relative_std(ens, x: float = 0.0, n_e: int | None = None):
+    """``(w, Δσ/|σ|)`` at the sampled position nearest to ``x``, over the first ``n_e``."""
+    ens = ensemble_from_table(ens)
+    ix = int(nearest_index(ens.x, x))
+    return ens.w, ens.std(n_e)[:, ix] / np.abs(ens.mean(n_e)[:, ix])
+
+
+def fluctuation_exponent(
+    ens,
+    x: float = 0.0,
+    n_e: int | None = None,
+    w_min: float | None = None,
+    w_max: float | None = None,
+    bootstrap: int = 0,
+    seed: int = 0,
+) -> PowerLawFit:
+    """Exponent of ``Δσ/σ ∝ w^p`` at ``x`` (paper: ``p ≈ −2/3`` at ``x = 0``).
+
+    ``bootstrap > 0`` resamples the realizations with replacement that many times
+    (``numpy.random.default_rng(seed)``) and reports the spread of the refitted
+    exponent as ``bootstrap_stderr`` — the honest error bar, since the OLS error
+    ignores the correlation between widths. ``extra`` holds ``x_used``.
+
+    Example
+    -------
+    >>> from granrs.synthetic import synthetic_ensemble
+    >>> t = synthetic_ensemble(exponent=-2/3, seed=1)
+    >>> round(fluctuation_exponent(t, w_min=1, w_max=10).exponent, 1)
+    -0.7
+    """
+    ens = ensemble_from_table(ens)
+    if bootstrap < 0:
+        raise ValueError(f"bootstrap must be >= 0, got {bootstrap}")
+    sub = ens.subset(np.arange(ens.n_e if n_e is None else int(n_e)))
+    if sub.n_e < 2:
+        raise ValueError(f"need at least 2 realizations for a standard deviation, got {sub.n_e}")
+    ix = int(nearest_index(sub.x, x))
+    w, rel = relative_std(sub, sub.x[ix])
+    fit = fit_power_law(w, rel, w_min, w_max)
+    boot = float("nan")
+    if bootstrap:
+        rng = np.random.default_rng(seed)
+        v = sub.values[:, :, ix]
+        exps = []
+        for _ in range(bootstrap):
+            b = v[rng.integers(0, sub.n_e, sub.n_e)]
+            r = b.std(axis=0, ddof=1) / np.abs(b.mean(axis=0))
+            try:
+                exps.append(fit_power_law(w, r, w_min, w_max).exponent)
+            except ValueError:
+                continue
+        boot = float(np.std(exps, ddof=1)) if len(exps) > 1 else float("nan")
+    return PowerLawFit(
+        fit.exponent, fit.stderr, fit.prefactor, fit.n, fit.w_range, boot, {"x_used": float(sub.x[ix])}
+    )
+
+
+def decay_lengths(
+    ens,
+    w_values=None,
+    n_e: int | None = None,
+    x_min: float = 0.0,
+    x_max: float | None = None,
+) -> pl.DataFrame:
+    """Exponential decay length of ``Δσ`` vs ``|x|``, one per CG width.
+
+    Fits ``log Δσ = log B − |x|/λ`` by OLS on ``x_min ≤ |x| ≤ x_max`` (both sides
+    of the load). Returns columns ``w, decay_length, decay_length_err, amplitude, n``
+    (``decay_length_err`` from the slope's standard error).
+
+    Example
+    -------
+    >>> from granrs.synthetic import synthetic_ensemble
+    >>> t = synthetic_ensemble(decay_length=12.0, seed=2)
+    >>> d = decay_lengths(t, w_values=[4.0], x_max=40)
+    >>> bool(abs(d["decay_length"][0] - 12) < 1.5)
+    True
+    """
+    ens = ensemble_from_table(ens)
+    iw = np.arange(ens.w.size) if w_values is None else np.unique(nearest_index(ens.w, w_values))
+    std = ens.std(n_e)
+    ax = np.abs(ens.x)
+    rows = []
+    for i in np.atleast_1d(iw):
+        keep = (ax >= x_min) & np.isfinite(std[i]) & (std[i] > 0)
+        if x_max is not None:
+            keep &= ax <= x_max
+        if keep.sum() < 3:
+            raise ValueError(f"need >= 3 positive Δσ values in |x| ∈ [{x_min}, {x_max}] at w={ens.w[i]}")
+        r = stats.linregress(ax[keep], np.log(std[i, keep]))
+        lam = -1.0 / r.slope
+        rows.append(
+            {
+                "w": float(ens.w[i]),
+                "decay_length": float(lam),
+                "decay_length_err": float(r.stderr / r.slope**2),
+                "amplitude": float(np.exp(r.intercept)),
+                "n": int(keep.sum()),
+            }
+        )
+    return pl.DataFrame(rows)
+
+
+# ---------------------------------------------------------------- plateaus of the ensemble
+
+
+def plateau_table(ens, eps: float = 0.05, n_e: int | None = None, x_values=None, **plateau_kw) -> pl.DataFrame:
+    """Plateau of the mean response at each position (all sampled x, or the nearest to ``x_values``).
+
+    Columns ``x, delta_w, w0, w_lo, w_hi, touches_lo, touches_hi``; keyword
+    arguments go to :func:`granrs.analysis.plateau_width` (``w0_max``, ``refine``, ...).
+    """
+    ens = ensemble_from_table(ens)
+    ix = np.arange(ens.x.size) if x_values is None else np.atleast_1d(nearest_index(ens.x, x_values))
+    p = plateau_width(ens.w, ens.mean(n_e)[:, ix], eps=eps, **plateau_kw)
+    return pl.DataFrame(
+        {
+            "x": ens.x[ix],
+            "delta_w": p.delta_w,
+            "w0": p.w0,
+            "w_lo": p.w_lo,
+            "w_hi": p.w_hi,
+            "touches_lo": p.touches_lo,
+            "touches_hi": p.touches_hi,
+        }
+    )
+
+
+def plateau_vs_ensemble_size(
+    ens,
+    n_e_values,
+    x_values=(0.0,),
+    eps: float = 0.05,
+    method: str = "first",
+    n_draws: int = 20,
+    seed: int = 0,
+    **plateau_kw,
+) -> pl.DataFrame:
+    """``Δw`` of the mean over sub-ensembles of size ``N_e`` (paper Fig. 3 inset).
+
+    ``method="first"``: the first ``N_e`` realizations (interleaved order, see
+    module doc); ``delta_w_std`` is NaN. ``method="random"``: ``n_draws`` random
+    subsets without replacement (``numpy.random.default_rng(seed)``); ``delta_w``
+    is the mean over draws and ``delta_w_std`` their standard deviation.
+
+    Returns columns ``n_e, x, delta_w, delta_w_std`` (one row per N_e and x).
+    """
+    ens = ensemble_from_table(ens)
+    if method not in ("first", "random"):
+        raise ValueError(f"method must be 'first' or 'random', got {method!r}")
+    n_e_values = [int(n) for n in np.atleast_1d(n_e_values)]
+    bad = [n for n in n_e_values if not 1 <= n <= ens.n_e]
+    if bad:
+        raise ValueError(f"n_e values {bad} outside [1, {ens.n_e}]")
+    if method == "random" and n_draws < 1:
+        raise ValueError(f"n_draws must be >= 1, got {n_draws}")
+    ix = np.atleast_1d(nearest_index(ens.x, x_values))
+    rng = np.random.default_rng(seed)
+    rows = []
+    for n in n_e_values:
+        if method == "first":
+            p = plateau_width(ens.w, ens.mean(n)[:, ix], eps=eps, **plateau_kw)
+            dw, sd = p.delta_w, np.full(ix.size, np.nan)
+        else:
+            draws = []
+            for _ in range(n_draws):
+                idx = rng.choice(ens.n_e, size=n, replace=False)
+                m = ens.values[idx][:, :, ix].mean(axis=0)
+                draws.append(plateau_width(ens.w, m, eps=eps, **plateau_kw).delta_w)
+            draws = np.array(draws)
+            dw = draws.mean(axis=0)
+            sd = draws.std(axis=0, ddof=1) if n_draws > 1 else np.full(ix.size, np.nan)
+        for k, i in enumerate(ix):
+            rows.append({"n_e": n, "x": float(ens.x[i]), "delta_w": float(dw[k]), "delta_w_std": float(sd[k])})
+    return pl.DataFrame(rows)
+
+
+def plateau_curvature_ratio(delta_w, d2sigma, sigma, eps: float = 0.05) -> np.ndarray:
+    """``(Δw)² |∂²σ/∂x²| / (ε |σ|)`` — the paper's relation says this is of order 1.
+
+    For a Gaussian response of half-width ``W`` at ``x = 0`` coarse grained from
+    ``w → 0`` the exact small-ε value is 8 (plateau from 0 to ``2W√ε`` around
+    ``w₀ = W√(2ε)``, curvature ``2σ/W²``), so "≈" means "up to a factor of order 1".
+
+    >>> float(plateau_curvature_ratio(2.0, 0.01, 1.0, eps=0.04))
+    1.0
+    """
+    if not (np.isfinite(eps) and eps > 0):
+        raise ValueError(f"eps must be positive, got {eps}")
+    delta_w, d2sigma, sigma = np.broadcast_arrays(
+        np.asarray(delta_w, float), np.asarray(d2sigma, float), np.asarray(sigma, float)
+    )
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return delta_w**2 * np.abs(d2sigma) / (eps * np.abs(sigma))
+
+
+def curvature_check(
+    ens, eps: float = 0.05, w_deriv: float = 4.0, n_e: int | None = None, derivatives=None, width=None, **plateau_kw
+) -> tuple[pl.DataFrame, dict]:
+    """Test ``(Δw)² |σ''| ≈ ε |σ|`` at every sampled x of the mean response.
+
+    ``derivatives``: optional ``(σ', σ'')`` at the ensemble's x (e.g. exact ones
+    from :func:`granrs.analysis.mean_floor_derivatives`); otherwise they are taken
+    from the sampled mean profile at the width nearest ``w_deriv`` with
+    :func:`granrs.analysis.profile_derivatives` (``width`` enables the spectral route).
+
+    Returns ``(table, summary)``: table columns ``x, delta_w, sigma, d1, d2, ratio``;
+    summary ``{"w_deriv_used", "median_ratio", "spearman_dw_vs_abs_d2", "spearman_dw_vs_abs_d1"}``
+    (the paper finds Δw anti-correlated with |σ''| rather than with |σ'|).
+    """
+    ens = ensemble_from_table(ens)
+    iw = int(nearest_index(ens.w, w_deriv))
+    mean = ens.mean(n_e)
+    s = mean[iw]
+    if derivatives is None:
+        d1, d2 = profile_derivatives(ens.x, s, width=width)
+    else:
+        d1, d2 = (np.asarray(a, dtype=float) for a in derivatives)
+        if d1.shape != ens.x.shape or d2.shape != ens.x.shape:
+            raise ValueError(f"derivatives must each have shape {ens.x.shape}")
+    p = plateau_width(ens.w, mean, eps=eps, **plateau_kw)
+    ratio = plateau_curvature_ratio(p.delta_w, d2, s, eps)
+    table = pl.DataFrame({"x": ens.x, "delta_w": p.delta_w, "sigma": s, "d1": d1, "d2": d2, "ratio": ratio})
+    fin = np.isfinite(ratio)
+    summary = {
+        "w_deriv_used": float(ens.w[iw]),
+        "median_ratio": float(np.median(ratio[fin])) if fin.any() else float("nan"),
+        "spearman_dw_vs_abs_d2": float(stats.spearmanr(p.delta_w, np.abs(d2)).statistic),
+        "spearman_dw_vs_abs_d1": float(stats.spearmanr(p.delta_w, np.abs(d1)).statistic),
+    }
+    return table, summary
