@@ -117,7 +117,8 @@ def synthetic_ensemble(
     W, kind, width : the mean response (:func:`mean_response`).
     noise, exponent : ``c`` and ``p`` of ``Δσ/σ = c w^p`` at ``x = 0`` (w in <d>).
     decay_length : ``λ`` of ``Δσ ∝ exp(−|x|/λ)`` (``inf`` for none).
-    corr_length : correlation length of the noise in x (0: white).
+    corr_length : correlation length ``ℓ`` of the noise in x; at width ``w`` the
+        noise has a Gaussian correlation of length ``√(ℓ² + w²)`` (as if coarse grained).
     seed : ``numpy.random.default_rng(seed)``.
 
     The noise field of each realization is ``cos θ(w) ξ₁(x) + sin θ(w) ξ₂(x)``
@@ -141,12 +142,17 @@ def synthetic_ensemble(
     theta = 0.5 * np.pi * (lw - lw.min()) / max(np.ptp(lw), 1e-300)
     dx = float(np.median(np.diff(x))) if x.size > 1 else 1.0
     n_r = n_samples * n_loads
+    k = 2 * np.pi * np.fft.fftfreq(x.size, d=dx)
+    # correlation length grows with the CG width, as coarse graining would make it
+    filt = np.exp(-(k[None, :] ** 2) * (corr_length**2 + w[:, None] ** 2) / 4)
+    filt /= np.sqrt(np.sum(filt**2, axis=1, keepdims=True) / x.size)
+    c, s_ = np.cos(theta)[:, None], np.sin(theta)[:, None]
     vals = np.empty((n_r, w.size, x.size))
     for r in range(n_r):
-        xi = np.cos(theta)[:, None] * _field(rng, x.size, dx, corr_length) + np.sin(theta)[:, None] * _field(
-            rng, x.size, dx, corr_length
-        )
-        vals[r] = m + amp * xi
+        wh = np.fft.fft(rng.standard_normal((2, x.size)), axis=-1)
+        xi1 = np.fft.ifft(wh[0][None, :] * filt, axis=-1).real
+        xi2 = np.fft.ifft(wh[1][None, :] * filt, axis=-1).real
+        vals[r] = m + amp * (c * xi1 + s_ * xi2)
     sample = np.repeat(np.arange(n_samples), n_loads)
     load = np.tile(np.arange(n_loads), n_samples)
     return pl.DataFrame(
