@@ -389,8 +389,9 @@ def fluctuation_exponent(
     -------
     >>> from granrs.synthetic import synthetic_ensemble
     >>> t = synthetic_ensemble(exponent=-2/3, seed=1)
-    >>> round(fluctuation_exponent(t, w_min=1, w_max=10).exponent, 1)
-    -0.7
+    >>> f = fluctuation_exponent(t, w_min=1, w_max=10, bootstrap=50)
+    >>> bool(abs(f.exponent + 2/3) < 3 * f.bootstrap_stderr)
+    True
     """
     ens = ensemble_from_table(ens)
     if bootstrap < 0:
