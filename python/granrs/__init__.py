@@ -41,6 +41,7 @@ from .protocol import (
     uniform_load,
 )
 from .simulation import Simulation
+from . import analysis
 
 __all__ = [
     "InstabilityError", "Scene", "Simulation", "__version__",
