@@ -22,7 +22,7 @@ Example
 -------
 >>> import numpy as np
 >>> s, d1, d2 = gaussian_floor_stress([0.0], [-1.0], np.array([0.0]), w=4.0, width=170.0, deriv=2)
->>> round(float(s[0] * np.sqrt(np.pi) * 4.0), 12), float(d1[0]), round(float(d2[0] / s[0]), 12)
+>>> round(float(s[0] * np.sqrt(np.pi) * 4.0), 12), abs(float(d1[0])), round(float(d2[0] / s[0]), 12)
 (1.0, 0.0, -0.125)
 """
 
@@ -33,10 +33,6 @@ from collections.abc import Iterable
 import numpy as np
 
 __all__ = ["gaussian_floor_stress", "mean_floor_derivatives", "profile_derivatives"]
-
-
-def _wrap(u, width):
-    return (u + 0.5 * width) % width - 0.5 * width
 
 
 def gaussian_floor_stress(
@@ -85,20 +81,16 @@ def gaussian_floor_stress(
         raise ValueError(f"F0 must be a non-zero force, got {F0}")
     if cutoff <= 0:
         raise ValueError(f"cutoff must be positive, got {cutoff}")
-    xs = x.ravel()
-    u0 = _wrap(xs[:, None] - (x_floor[None, :] - origin), width)
-    n_img = int(np.ceil(cutoff * w / width))
-    outs = [np.zeros(xs.size) for _ in range(deriv + 1)]
-    for k in range(-n_img, n_img + 1):
-        u = u0 + k * width
-        g = np.where(np.abs(u) <= cutoff * w, np.exp(-((u / w) ** 2)) / (np.sqrt(np.pi) * w), 0.0)
-        outs[0] -= g @ f_z
-        if deriv >= 1:
-            outs[1] -= (-2.0 * u / w**2 * g) @ f_z
-        if deriv >= 2:
-            outs[2] -= ((4.0 * u**2 / w**4 - 2.0 / w**2) * g) @ f_z
+    # The compiled floor coarse graining (granrs.cg) with its exact kernel derivatives.
+    from ..cg import floor_stress_from_forces
+
+    xs = (x.ravel() + origin) % width
     scale = 1.0 if F0 is None else width / F0
-    outs = [o.reshape(x.shape) * scale for o in outs]
+    outs = [
+        floor_stress_from_forces(x_floor, f_z, width, xs, float(w), cutoff=cutoff, derivative=k).reshape(x.shape)
+        * scale
+        for k in range(deriv + 1)
+    ]
     return outs[0] if deriv == 0 else tuple(outs)
 
 
