@@ -5,20 +5,15 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from pathlib import Path
 
 
 def _reproduce(args: argparse.Namespace) -> int:
-    from .demo import demo_run
+    from .reproduce import reproduce
 
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
-    summary = demo_run(quick=args.quick, out=out)
-    summary["wall_time_s"] = time.perf_counter() - t0
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    summary = reproduce(args.out, quick=args.quick, max_workers=args.workers, cache_dir=args.cache)
     print(json.dumps(summary, indent=2))
+    print(f"wrote fig1.png ... fig4.png, profiles.parquet, summary.json into {Path(args.out).resolve()}")
     return 0
 
 
@@ -37,6 +32,8 @@ def main(argv: list[str] | None = None) -> int:
     r = sub.add_parser("reproduce", help="run the paper's job (SPEC sections 4-7)")
     r.add_argument("--quick", action="store_true", help="small scene, minutes")
     r.add_argument("--out", default="out", help="output directory (default: out)")
+    r.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
+    r.add_argument("--cache", default=None, help="cache of samples and responses (default: OUT/cache)")
     r.set_defaults(func=_reproduce)
     b = sub.add_parser("bench", help="benchmarks")
     b.add_argument("what", choices=["engine"])

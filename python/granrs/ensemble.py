@@ -215,9 +215,10 @@ def run_ensemble(
     return EnsembleRun(spec=spec, cache=cache, timings=timings)
 
 
-def response_table(run: EnsembleRun, x_d, w_d, kind: str = "point", kernel: str = "gaussian"):
+def response_table(run: EnsembleRun, x_d, w_d, kind: str = "point", kernel: str = "gaussian", d: float | None = None):
     """The tidy polars table of floor-stress responses: columns ``sample, load, x, w,
-    sigma_zz`` with ``x`` from the load and ``w`` in ``<d>``, ``sigma_zz`` in ``F0 / l``."""
+    sigma_zz`` with ``x`` from the load and ``w`` in ``<d>`` (``d``: the length of
+    ``<d>``; default each sample's mean bulk diameter), ``sigma_zz`` in ``F0 / l``."""
     import polars as pl
 
     from .cg import floor_stress_from_forces
@@ -226,9 +227,9 @@ def response_table(run: EnsembleRun, x_d, w_d, kind: str = "point", kernel: str 
     w_d = np.asarray(w_d, dtype=float)
     frames = []
     for r in run.responses(kind):
-        d, width = float(r["d"]), float(r["width"])
-        x = (float(r["x_load"]) + x_d * d) % width
-        sig = floor_stress_from_forces(r["x_floor"], r["dfz"], width, x, w_d * d, kernel=kernel)
+        dd, width = float(r["d"] if d is None else d), float(r["width"])
+        x = (float(r["x_load"]) + x_d * dd) % width
+        sig = floor_stress_from_forces(r["x_floor"], r["dfz"], width, x, w_d * dd, kernel=kernel)
         sig = sig * width / run.spec.F0
         nw, nx = sig.shape
         frames.append(pl.DataFrame({
