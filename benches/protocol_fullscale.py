@@ -75,6 +75,10 @@ def main() -> None:
     line("point, x = l/4", a)
     b = P.point_load(sample, 0.75 * w, F0)
     line("point, x = 3l/4", b)
+    a2 = P.point_load(sample, 0.25 * w, F0 / 2)
+    line("point, x = l/4, F0/2", a2)
+    b2 = P.point_load(sample, 0.75 * w, F0 / 2)
+    line("point, x = 3l/4, F0/2", b2)
     both = P.apply_load(sample, [a.meta["disk"], b.meta["disk"]], 0.0, -F0)
     line("two points, l/4 and 3l/4", both)
     uv = P.uniform_load(sample, F0, 90.0)
@@ -90,15 +94,17 @@ def main() -> None:
     print(f"  {'slow removal':<28} {info['ramp_steps'] + info['steps']:7d} steps "
           f"({info['ramp_steps']} staircase) {time.perf_counter() - t1:6.1f} s  converged={info['converged']}")
 
-    steps = [r.steps for r in (full, half, quarter, a, b, both, uv, uo)]
-    secs = [r.cpu_s for r in (full, half, quarter, a, b, both, uv, uo)]
+    steps = [r.steps for r in (full, half, quarter, a, b, a2, b2, both, uv, uo)]
+    secs = [r.cpu_s for r in (full, half, quarter, a, b, a2, b2, both, uv, uo)]
     print(f"\nper loaded relaxation: {np.mean(steps):.0f} steps (range {min(steps)}-{max(steps)}), "
           f"{np.mean(secs):.1f} s CPU (range {min(secs):.1f}-{max(secs):.1f}); 110 loads: "
           f"{110 * np.mean(secs) / 60:.1f} min")
     print("\nchecks on the floor response:")
     print(f"  convergence (default vs tight tolerances): {diff(tight.dfz, full.dfz, F0)}")
-    print(f"  linearity (F0 vs 2 x F0/2):                {diff(full.dfz, 2 * half.dfz, F0)}")
-    print(f"  linearity (F0/2 vs 2 x F0/4):              {diff(half.dfz, 2 * quarter.dfz, F0 / 2)}")
+    print(f"  linearity at l/2 (F0 vs 2 x F0/2):         {diff(full.dfz, 2 * half.dfz, F0)}")
+    print(f"  linearity at l/2 (F0/2 vs 2 x F0/4):       {diff(half.dfz, 2 * quarter.dfz, F0 / 2)}")
+    print(f"  linearity at l/4 (F0 vs 2 x F0/2):         {diff(a.dfz, 2 * a2.dfz, F0)}")
+    print(f"  linearity at 3l/4 (F0 vs 2 x F0/2):        {diff(b.dfz, 2 * b2.dfz, F0)}")
     print(f"  superposition (both vs sum):               {diff(both.dfz, a.dfz + b.dfz, 2 * F0)}")
     back = fz_back - full.fz_unloaded
     print(f"  reversibility (after removal, vs unloaded): raw {np.abs(back).max() / np.abs(full.dfz).max():6.2%} "

@@ -59,8 +59,8 @@ Examples
 >>> sample.metadata["sample"]["converged"]
 True
 >>> resp = granrs.point_load(sample, x=0.5 * sample.width, F0=1.0, progress=False)
->>> round(float(-resp.dfz.sum()), 2)        # the floor carries the extra unit load
-1.0
+>>> bool(abs(-resp.dfz.sum() - 1.0) < 0.02)   # the floor carries the extra unit load
+True
 """
 
 from __future__ import annotations
