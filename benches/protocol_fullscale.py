@@ -87,12 +87,14 @@ def main() -> None:
     line(f"uniform 45 deg, n_t={uo.meta['n_t']}", uo)
     print(f"  (uniform 45 deg: -sum dfz should be F0 sin 45 = {F0 * math.sin(math.pi / 4):.5f})")
 
-    loaded = full.sim.copy()
-    t1 = time.perf_counter()
-    info = P.remove_load(loaded)
-    _, fz_back = P.floor_forces(loaded)
-    print(f"  {'slow removal':<28} {info['ramp_steps'] + info['steps']:7d} steps "
-          f"({info['ramp_steps']} staircase) {time.perf_counter() - t1:6.1f} s  converged={info['converged']}")
+    removals = {}
+    for name, r in (("l/2", full), ("l/4", a)):
+        loaded = r.sim.copy()
+        t1 = time.process_time()
+        info = P.remove_load(loaded)
+        removals[name] = P.floor_forces(loaded)[1] - r.fz_unloaded
+        print(f"  {'slow removal at ' + name:<28} {info['ramp_steps'] + info['steps']:7d} steps "
+              f"({info['ramp_steps']} staircase) {time.process_time() - t1:5.1f} s CPU  converged={info['converged']}")
 
     steps = [r.steps for r in (full, half, quarter, a, b, a2, b2, both, uv, uo)]
     secs = [r.cpu_s for r in (full, half, quarter, a, b, a2, b2, both, uv, uo)]
@@ -106,9 +108,10 @@ def main() -> None:
     print(f"  linearity at l/4 (F0 vs 2 x F0/2):         {diff(a.dfz, 2 * a2.dfz, F0)}")
     print(f"  linearity at 3l/4 (F0 vs 2 x F0/2):        {diff(b.dfz, 2 * b2.dfz, F0)}")
     print(f"  superposition (both vs sum):               {diff(both.dfz, a.dfz + b.dfz, 2 * F0)}")
-    back = fz_back - full.fz_unloaded
-    print(f"  reversibility (after removal, vs unloaded): raw {np.abs(back).max() / np.abs(full.dfz).max():6.2%} "
-          f"of peak, integrated {np.abs(np.cumsum(back)).max() / F0:6.2%} of load")
+    for name, r in (("l/2", full), ("l/4", a)):
+        back = removals[name]
+        print(f"  reversibility at {name:<4} (removed vs unloaded): raw {np.abs(back).max() / np.abs(r.dfz).max():6.2%} "
+              f"of peak, integrated {np.abs(np.cumsum(back)).max() / F0:6.2%} of load")
 
 
 if __name__ == "__main__":
