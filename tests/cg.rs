@@ -2,8 +2,8 @@
 
 use glam::DVec2;
 use granrs::cg::{
-    self, Boundary, Contacts, FloorKernel, Kernel, KernelKind, Segment, contact_segments,
-    floor_stress, stress_at, virial,
+    self, Boundary, Contacts, FloorKernel, Kernel, KernelKind, Segment, contact_segments, floor_stress, stress_at,
+    virial,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -61,11 +61,7 @@ fn quad_psi(phi: impl Fn(f64) -> f64, rho: f64, a: DVec2, b: DVec2, r: DVec2) ->
             let (mut lo, mut hi) = (s0, s1);
             for _ in 0..200 {
                 let mid = 0.5 * (lo + hi);
-                if dist(mid).signum() == dist(lo).signum() {
-                    lo = mid
-                } else {
-                    hi = mid
-                }
+                if dist(mid).signum() == dist(lo).signum() { lo = mid } else { hi = mid }
             }
             breaks.push(0.5 * (lo + hi));
         }
@@ -78,11 +74,7 @@ fn quad_psi(phi: impl Fn(f64) -> f64, rho: f64, a: DVec2, b: DVec2, r: DVec2) ->
 fn gaussian_phi(w: f64, c: f64) -> impl Fn(f64) -> f64 {
     let norm = 1.0 / (std::f64::consts::PI * w * w * -(-c * c).exp_m1());
     move |r2: f64| {
-        if r2 < c * c * w * w {
-            norm * (-r2 / (w * w)).exp()
-        } else {
-            0.0
-        }
+        if r2 < c * c * w * w { norm * (-r2 / (w * w)).exp() } else { 0.0 }
     }
 }
 
@@ -126,8 +118,7 @@ fn gaussian_line_integral_matches_quadrature() {
             let ang: f64 = rng.random_range(0.0..6.3);
             let b = a + len * DVec2::new(ang.cos(), ang.sin());
             let spread = [0.5, 2.0, 5.0][rng.random_range(0..3)] * w;
-            let r =
-                a + spread * DVec2::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
+            let r = a + spread * DVec2::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
             let got = k.line_integral(a, b, r);
             let want = quad_psi(&phi, c * w, a, b, r);
             if want == 0.0 {
@@ -136,10 +127,7 @@ fn gaussian_line_integral_matches_quadrature() {
                 worst = worst.max(rel(got, want));
             }
         }
-        assert!(
-            worst < 1e-12,
-            "w {w} cutoff {c}: worst relative error {worst}"
-        );
+        assert!(worst < 1e-12, "w {w} cutoff {c}: worst relative error {worst}");
     }
 }
 
@@ -150,12 +138,7 @@ fn gaussian_far_field_and_cutoff_edge() {
     let k = Kernel::new("gaussian", w, Some(c)).unwrap();
     let phi = gaussian_phi(w, c);
     let (a, b) = (DVec2::ZERO, DVec2::new(1.5, 0.0));
-    for r in [
-        DVec2::new(19.5, 0.0),
-        DVec2::new(-18.0, 0.2),
-        DVec2::new(0.7, 12.0),
-        DVec2::new(14.0, 9.0),
-    ] {
+    for r in [DVec2::new(19.5, 0.0), DVec2::new(-18.0, 0.2), DVec2::new(0.7, 12.0), DVec2::new(14.0, 9.0)] {
         let want = quad_psi(&phi, c * w, a, b, r);
         assert!(want > 0.0 && want < 1e-60);
         assert!(rel(k.line_integral(a, b, r), want) < 1e-12, "{r}");
@@ -180,25 +163,12 @@ fn gaussian_far_field_and_cutoff_edge() {
         // so ulp-level errors in the input (here 1/(2·10⁻⁶) = 5·10⁵ ulp) are amplified;
         // both the closed form and the quadrature's bisected breakpoints feel it.
         let d = r.y.abs();
-        let cond = if r.x > 0.0 && r.x < 1.5 {
-            d * d / (rc * rc - d * d)
-        } else {
-            1.0
-        };
-        assert!(
-            rel(got, want) < 1e-12 * cond.max(10.0),
-            "{r}: {got} vs {want}"
-        );
+        let cond = if r.x > 0.0 && r.x < 1.5 { d * d / (rc * rc - d * d) } else { 1.0 };
+        assert!(rel(got, want) < 1e-12 * cond.max(10.0), "{r}: {got} vs {want}");
     }
     // ... and exactly 0 just outside.
-    assert_eq!(
-        k.line_integral(a, b, DVec2::new(0.7, rc * (1.0 + 1e-12))),
-        0.0
-    );
-    assert_eq!(
-        k.line_integral(a, b, DVec2::new(1.5 + rc * (1.0 + 1e-12), 0.0)),
-        0.0
-    );
+    assert_eq!(k.line_integral(a, b, DVec2::new(0.7, rc * (1.0 + 1e-12))), 0.0);
+    assert_eq!(k.line_integral(a, b, DVec2::new(1.5 + rc * (1.0 + 1e-12), 0.0)), 0.0);
 }
 
 #[test]
@@ -235,10 +205,7 @@ fn short_segment_limit() {
         for len in [1e-14, 1e-10, 1e-6] {
             let psi = k.line_integral(DVec2::ZERO, DVec2::new(len, 0.0), r);
             // ψ − φ = O(L |∇φ|): below 2 L/w relative for this point
-            assert!(
-                rel(psi, phi) < 2.0 * len / 1.3 + 1e-15,
-                "{name} {len}: {psi} vs {phi}"
-            );
+            assert!(rel(psi, phi) < 2.0 * len / 1.3 + 1e-15, "{name} {len}: {psi} vs {phi}");
         }
     }
 }
@@ -286,22 +253,12 @@ fn periodic_seam_matches_sum_over_images() {
     let mut rng = ChaCha8Rng::seed_from_u64(4);
     let width = 12.0;
     let mut segs = random_bonds(&mut rng, 60, width, 6.0);
-    segs.push(Segment {
-        a: DVec2::new(0.2, 3.0),
-        b: DVec2::new(-0.9, 3.4),
-        force: DVec2::new(1.0, 0.5),
-    });
-    segs.push(Segment {
-        a: DVec2::new(11.7, 1.0),
-        b: DVec2::new(12.8, 1.2),
-        force: DVec2::new(-0.3, 1.0),
-    });
+    segs.push(Segment { a: DVec2::new(0.2, 3.0), b: DVec2::new(-0.9, 3.4), force: DVec2::new(1.0, 0.5) });
+    segs.push(Segment { a: DVec2::new(11.7, 1.0), b: DVec2::new(12.8, 1.2), force: DVec2::new(-0.3, 1.0) });
     for name in ["gaussian", "heaviside"] {
         // w = 1.8: the Gaussian's support (8.1) is wider than half the box
         let k = Kernel::new(name, 1.8, None).unwrap();
-        let pts: Vec<DVec2> = (0..200)
-            .map(|q| DVec2::new(-3.0 + 0.09 * q as f64, 0.5 + 0.025 * q as f64))
-            .collect();
+        let pts: Vec<DVec2> = (0..200).map(|q| DVec2::new(-3.0 + 0.09 * q as f64, 0.5 + 0.025 * q as f64)).collect();
         let got = stress_at(&segs, width, &pts, &k).unwrap();
         for (p, g) in pts.iter().zip(&got) {
             let mut want = [0.0; 4];
@@ -317,10 +274,7 @@ fn periodic_seam_matches_sum_over_images() {
                 }
             }
             for c in 0..4 {
-                assert!(
-                    (g[c] - want[c]).abs() < 1e-12,
-                    "{name} {p}: {g:?} vs {want:?}"
-                );
+                assert!((g[c] - want[c]).abs() < 1e-12, "{name} {p}: {g:?} vs {want:?}");
             }
         }
     }
@@ -340,19 +294,14 @@ fn stress_integrates_to_virial() {
     let hx = width / nx as f64;
     let (z0, z1) = (-4.5 * w - 2.5, 10.0 + 4.5 * w + 2.5);
     let nz = ((z1 - z0) / h).ceil() as usize;
-    let pts: Vec<DVec2> = (0..nz)
-        .flat_map(|iz| (0..nx).map(move |ix| DVec2::new(ix as f64 * hx, z0 + iz as f64 * h)))
-        .collect();
+    let pts: Vec<DVec2> =
+        (0..nz).flat_map(|iz| (0..nx).map(move |ix| DVec2::new(ix as f64 * hx, z0 + iz as f64 * h))).collect();
     let s = stress_at(&segs, width, &pts, &k).unwrap();
     let v = virial(&segs);
     let vmax = v.iter().fold(0.0f64, |m, x| m.max(x.abs()));
     for c in 0..4 {
         let integral: f64 = s.iter().map(|t| t[c]).sum::<f64>() * hx * h;
-        assert!(
-            (integral - v[c]).abs() < 1e-9 * vmax,
-            "{c}: {integral} vs {}",
-            v[c]
-        );
+        assert!((integral - v[c]).abs() < 1e-9 * vmax, "{c}: {integral} vs {}", v[c]);
     }
 }
 
@@ -365,15 +314,7 @@ fn contact_point_segments() {
     let radius = [0.6, 0.6];
     let fixed = [true, false];
     let f = DVec2::new(0.1, -2.0); // by 1 on 0
-    let c = Contacts {
-        width: 10.0,
-        positions: &pos,
-        radius: &radius,
-        fixed: &fixed,
-        i: &[0],
-        j: &[1],
-        force: &[f],
-    };
+    let c = Contacts { width: 10.0, positions: &pos, radius: &radius, fixed: &fixed, i: &[0], j: &[1], force: &[f] };
     let s = contact_segments(&c, Boundary::ContactPoint).unwrap();
     assert_eq!(s.len(), 1);
     let rji = DVec2::new(0.4, 1.0); // r_1 − r_0, minimum image across the seam
@@ -387,15 +328,8 @@ fn contact_point_segments() {
     assert!((s[0].a - s[0].b - (-rji)).length() < 1e-14);
     assert_eq!(s[0].force, f);
     // two fixed disks carry nothing as a boundary
-    let c2 = Contacts {
-        fixed: &[true, true],
-        ..c
-    };
-    assert!(
-        contact_segments(&c2, Boundary::ContactPoint)
-            .unwrap()
-            .is_empty()
-    );
+    let c2 = Contacts { fixed: &[true, true], ..c };
+    assert!(contact_segments(&c2, Boundary::ContactPoint).unwrap().is_empty());
 }
 
 fn random_floor(rng: &mut ChaCha8Rng, n: usize, width: f64) -> (Vec<f64>, Vec<f64>) {
@@ -420,17 +354,12 @@ fn floor_profile_integrates_to_total_force() {
         let s = floor_stress(&xs, &fs, width, &x, &[k], 0).unwrap();
         let integral = s.iter().sum::<f64>() * width / n as f64;
         let bound = (-20.25f64).exp() / std::f64::consts::PI.sqrt() / 8.0 * abs_sum;
-        assert!(
-            (integral - total).abs() < 2.0 * bound + 1e-12 * abs_sum,
-            "w {w}"
-        );
+        assert!((integral - total).abs() < 2.0 * bound + 1e-12 * abs_sum, "w {w}");
     }
     // Box of length L = w: the midpoint sum is off by at most h/L per force.
     let w = 3.3;
     let n = 100_003;
-    let x: Vec<f64> = (0..n)
-        .map(|q| (q as f64 + 0.5) * width / n as f64)
-        .collect();
+    let x: Vec<f64> = (0..n).map(|q| (q as f64 + 0.5) * width / n as f64).collect();
     let k = KernelKind::Heaviside.floor(w, None).unwrap();
     let s = floor_stress(&xs, &fs, width, &x, &[k], 0).unwrap();
     let integral = s.iter().sum::<f64>() * width / n as f64;
@@ -452,23 +381,12 @@ fn floor_derivatives_from_kernel() {
         let xx: Vec<f64> = x.iter().map(|v| v + dx).collect();
         floor_stress(&xs, &fs, width, &xx, &k, d).unwrap()
     };
-    let (f, d1, d2) = (
-        [
-            at(-2.0 * h, 0),
-            at(-h, 0),
-            at(0.0, 0),
-            at(h, 0),
-            at(2.0 * h, 0),
-        ],
-        at(0.0, 1),
-        at(0.0, 2),
-    );
+    let (f, d1, d2) = ([at(-2.0 * h, 0), at(-h, 0), at(0.0, 0), at(h, 0), at(2.0 * h, 0)], at(0.0, 1), at(0.0, 2));
     let m1 = d1.iter().fold(0.0f64, |m, v| m.max(v.abs()));
     let m2 = d2.iter().fold(0.0f64, |m, v| m.max(v.abs()));
     for q in 0..x.len() {
         let fd1 = (f[0][q] - 8.0 * f[1][q] + 8.0 * f[3][q] - f[4][q]) / (12.0 * h);
-        let fd2 = (-f[0][q] + 16.0 * f[1][q] - 30.0 * f[2][q] + 16.0 * f[3][q] - f[4][q])
-            / (12.0 * h * h);
+        let fd2 = (-f[0][q] + 16.0 * f[1][q] - 30.0 * f[2][q] + 16.0 * f[3][q] - f[4][q]) / (12.0 * h * h);
         // truncation (1e−3)⁴; round-off eps/h for d1 and eps/h² (≈1e−10) for d2
         assert!((fd1 - d1[q]).abs() < 1e-9 * m1);
         assert!((fd2 - d2[q]).abs() < 1e-5 * m2);
@@ -486,19 +404,14 @@ fn floor_fluctuations_scale_as_inverse_sqrt_w() {
     let mut rng = ChaCha8Rng::seed_from_u64(8);
     let (width, n) = (1000.0, 1000);
     let ws = [4.0, 8.0, 16.0, 32.0];
-    let kernels: Vec<FloorKernel> = ws
-        .iter()
-        .map(|&w| KernelKind::Gaussian.floor(w, None).unwrap())
-        .collect();
+    let kernels: Vec<FloorKernel> = ws.iter().map(|&w| KernelKind::Gaussian.floor(w, None).unwrap()).collect();
     let x: Vec<f64> = (0..250).map(|q| q as f64 * 4.0).collect();
     let mut var = vec![0.0; ws.len()];
     let reps = 100;
     for _ in 0..reps {
         let xs: Vec<f64> = (0..n).map(|_| rng.random_range(0.0..width)).collect();
         // uniform on [−√3, √3]: unit variance
-        let fs: Vec<f64> = (0..n)
-            .map(|_| rng.random_range(-1.732_050_8..1.732_050_8))
-            .collect();
+        let fs: Vec<f64> = (0..n).map(|_| rng.random_range(-1.732_050_8..1.732_050_8)).collect();
         let s = floor_stress(&xs, &fs, width, &x, &kernels, 0).unwrap();
         for (iw, row) in s.chunks(x.len()).enumerate() {
             var[iw] += row.iter().map(|v| v * v).sum::<f64>() / (x.len() * reps) as f64;
@@ -523,9 +436,7 @@ fn threads_give_identical_results() {
     let mut rng = ChaCha8Rng::seed_from_u64(9);
     let segs = random_bonds(&mut rng, 2000, 60.0, 20.0);
     let k = Kernel::new("gaussian", 1.5, None).unwrap();
-    let pts: Vec<DVec2> = (0..3000)
-        .map(|q| DVec2::new(q as f64 * 0.02, (q % 37) as f64 * 0.5))
-        .collect();
+    let pts: Vec<DVec2> = (0..3000).map(|q| DVec2::new(q as f64 * 0.02, (q % 37) as f64 * 0.5)).collect();
     let one = cg::with_threads(Some(1), || stress_at(&segs, 60.0, &pts, &k).unwrap()).unwrap();
     let two = cg::with_threads(Some(2), || stress_at(&segs, 60.0, &pts, &k).unwrap()).unwrap();
     assert_eq!(one, two);

@@ -93,7 +93,8 @@ def reproduce(out: str | os.PathLike, quick: bool = False, executor=None, max_wo
                                       mean[(ens.w >= 1) & (ens.w <= 8)])
     w_lo_fit, w_hi_fit = (1.0, 10.0)
     expo = analysis.fluctuation_exponent(ens, x=0.0, w_min=w_lo_fit, w_max=w_hi_fit, bootstrap=200, seed=0)
-    plateaus = analysis.plateau_table(ens, eps=0.05, x_values=[0, 5, 10, 15, 20, 25, 30])
+    x_plateau = [x for x in (0, 5, 10, 15, 20, 25, 30, 40) if x <= ens.x.max()]
+    plateaus = analysis.plateau_table(ens, eps=0.05, x_values=x_plateau)
     pl_records = [
         {"x_d": float(r["x"]), "delta_w_d": float(r["delta_w"]), "w0_d": float(r["w0"]),
          "w_lo_d": float(r["w_lo"]), "w_hi_d": float(r["w_hi"])}

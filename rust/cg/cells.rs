@@ -52,15 +52,7 @@ impl Cells {
         let ncx = ((width / s).floor() as usize).max(1);
         let sx = width / ncx as f64;
         let ncz = (((zmax - zmin) / s).floor() as usize + 1).max(1);
-        let mut cells = Self {
-            width,
-            ncx,
-            ncz,
-            sx,
-            sz: s,
-            z0: zmin,
-            start: vec![0; ncx * ncz + 1],
-        };
+        let mut cells = Self { width, ncx, ncz, sx, sz: s, z0: zmin, start: vec![0; ncx * ncz + 1] };
         let ids: Vec<usize> = centres.iter().map(|c| cells.cell_of(*c)).collect();
         for &c in &ids {
             cells.start[c + 1] += 1;

@@ -44,9 +44,7 @@ pub fn floor_stress(
         ));
     }
     if derivative > 2 {
-        return Err(invalid!(
-            "derivative = {derivative}: expected 0 (the stress), 1 or 2"
-        ));
+        return Err(invalid!("derivative = {derivative}: expected 0 (the stress), 1 or 2"));
     }
     if derivative > 0 && kernels.iter().any(|k| matches!(k, FloorKernel::Box(_))) {
         return Err(invalid!(
@@ -54,24 +52,14 @@ pub fn floor_stress(
              constant and its derivatives are Dirac deltas; use kernel=\"gaussian\""
         ));
     }
-    if let Some(k) = x_floor
-        .iter()
-        .zip(fz)
-        .position(|(a, b)| !(a.is_finite() && b.is_finite()))
-    {
-        return Err(invalid!(
-            "floor particle {k}: position and force must be finite"
-        ));
+    if let Some(k) = x_floor.iter().zip(fz).position(|(a, b)| !(a.is_finite() && b.is_finite())) {
+        return Err(invalid!("floor particle {k}: position and force must be finite"));
     }
     if let Some(k) = x.iter().position(|v| !v.is_finite()) {
         return Err(invalid!("x[{k}] = {}: must be finite", x[k]));
     }
     let bx = PeriodicBox::new(width);
-    let mut order: Vec<(f64, f64)> = x_floor
-        .iter()
-        .zip(fz)
-        .map(|(&xi, &f)| (bx.wrap_x(xi), f))
-        .collect();
+    let mut order: Vec<(f64, f64)> = x_floor.iter().zip(fz).map(|(&xi, &f)| (bx.wrap_x(xi), f)).collect();
     order.sort_by(|a, b| a.0.total_cmp(&b.0));
     let xs: Vec<f64> = order.iter().map(|p| p.0).collect();
     let fs: Vec<f64> = order.iter().map(|p| p.1).collect();
@@ -82,16 +70,7 @@ pub fn floor_stress(
     }
     out.par_chunks_mut(nx)
         .zip(kernels.par_iter())
-        .for_each(|(row, k)| {
-            k.dispatch(Row {
-                xs: &xs,
-                fs: &fs,
-                bx,
-                x,
-                row,
-                derivative,
-            })
-        });
+        .for_each(|(row, k)| k.dispatch(Row { xs: &xs, fs: &fs, bx, x, row, derivative }));
     Ok(out)
 }
 
@@ -110,30 +89,27 @@ impl WithFloorKernel for Row<'_> {
         let (xs, fs, bx, d) = (self.xs, self.fs, self.bx, self.derivative);
         let l = bx.width;
         let s = k.support();
-        self.row
-            .par_chunks_mut(X_CHUNK)
-            .zip(self.x.par_chunks(X_CHUNK))
-            .for_each(|(o, xq)| {
-                for (o, &x) in o.iter_mut().zip(xq) {
-                    let xw = bx.wrap_x(x);
-                    let k0 = ((xw - s) / l).floor() as i64;
-                    let k1 = ((xw + s) / l).floor() as i64;
-                    let mut acc = 0.0;
-                    for img in k0..=k1 {
-                        let base = xw - img as f64 * l;
-                        let lo = xs.partition_point(|&v| v < base - s);
-                        let hi = xs.partition_point(|&v| v <= base + s);
-                        for q in lo..hi {
-                            // `derivative` is validated above; the Gaussian never returns None.
-                            let kv = match d {
-                                0 => k.value(base - xs[q]),
-                                _ => k.derivative(base - xs[q], d).unwrap_or(0.0),
-                            };
-                            acc += fs[q] * kv;
-                        }
+        self.row.par_chunks_mut(X_CHUNK).zip(self.x.par_chunks(X_CHUNK)).for_each(|(o, xq)| {
+            for (o, &x) in o.iter_mut().zip(xq) {
+                let xw = bx.wrap_x(x);
+                let k0 = ((xw - s) / l).floor() as i64;
+                let k1 = ((xw + s) / l).floor() as i64;
+                let mut acc = 0.0;
+                for img in k0..=k1 {
+                    let base = xw - img as f64 * l;
+                    let lo = xs.partition_point(|&v| v < base - s);
+                    let hi = xs.partition_point(|&v| v <= base + s);
+                    for q in lo..hi {
+                        // `derivative` is validated above; the Gaussian never returns None.
+                        let kv = match d {
+                            0 => k.value(base - xs[q]),
+                            _ => k.derivative(base - xs[q], d).unwrap_or(0.0),
+                        };
+                        acc += fs[q] * kv;
                     }
-                    *o = -acc;
                 }
-            });
+                *o = -acc;
+            }
+        });
     }
 }

@@ -109,11 +109,7 @@ impl CgFunction for Gaussian {
     }
     #[inline(always)]
     fn point(&self, r2: f64) -> f64 {
-        if r2 < self.rc2 {
-            self.norm * (-r2 * self.inv_w2).exp()
-        } else {
-            0.0
-        }
+        if r2 < self.rc2 { self.norm * (-r2 * self.inv_w2).exp() } else { 0.0 }
     }
     #[inline(always)]
     fn line(&self, a: f64, d: f64, len: f64) -> f64 {
@@ -138,11 +134,7 @@ pub struct Heaviside {
 impl Heaviside {
     pub fn new(w: f64) -> Result<Self> {
         check_width(w)?;
-        Ok(Self {
-            w,
-            w2: w * w,
-            norm: 1.0 / (PI * w * w),
-        })
+        Ok(Self { w, w2: w * w, norm: 1.0 / (PI * w * w) })
     }
 }
 
@@ -179,13 +171,7 @@ pub struct Gaussian1d {
 impl Gaussian1d {
     pub fn new(w: f64, cutoff: f64) -> Result<Self> {
         let g = Gaussian::new(w, cutoff)?;
-        Ok(Self {
-            w,
-            cutoff,
-            inv_w2: g.inv_w2,
-            xc: g.rc,
-            norm: 1.0 / (SQRT_PI * w * libm::erf(cutoff)),
-        })
+        Ok(Self { w, cutoff, inv_w2: g.inv_w2, xc: g.rc, norm: 1.0 / (SQRT_PI * w * libm::erf(cutoff)) })
     }
 }
 
@@ -196,11 +182,7 @@ impl FloorFunction for Gaussian1d {
     }
     #[inline(always)]
     fn value(&self, x: f64) -> f64 {
-        if x.abs() < self.xc {
-            self.norm * (-x * x * self.inv_w2).exp()
-        } else {
-            0.0
-        }
+        if x.abs() < self.xc { self.norm * (-x * x * self.inv_w2).exp() } else { 0.0 }
     }
     #[inline(always)]
     fn derivative(&self, x: f64, k: u8) -> Option<f64> {
@@ -226,11 +208,7 @@ pub struct Box1d {
 impl Box1d {
     pub fn new(len: f64) -> Result<Self> {
         check_width(len)?;
-        Ok(Self {
-            len,
-            half: 0.5 * len,
-            inv: 1.0 / len,
-        })
+        Ok(Self { len, half: 0.5 * len, inv: 1.0 / len })
     }
 }
 
@@ -253,9 +231,7 @@ fn check_width(w: f64) -> Result<()> {
     if w.is_finite() && w > 0.0 {
         Ok(())
     } else {
-        Err(invalid!(
-            "w = {w}: the coarse-graining width must be a finite number > 0"
-        ))
+        Err(invalid!("w = {w}: the coarse-graining width must be a finite number > 0"))
     }
 }
 
@@ -272,9 +248,7 @@ impl KernelKind {
         match name {
             "gaussian" => Ok(Self::Gaussian),
             "heaviside" => Ok(Self::Heaviside),
-            _ => Err(invalid!(
-                "kernel = {name:?}: expected \"gaussian\" or \"heaviside\""
-            )),
+            _ => Err(invalid!("kernel = {name:?}: expected \"gaussian\" or \"heaviside\"")),
         }
     }
 
@@ -290,9 +264,7 @@ impl KernelKind {
     /// The floor (1-D) kernel of width `w` (box length `L = w` for the Heaviside).
     pub fn floor(self, w: f64, cutoff: Option<f64>) -> Result<FloorKernel> {
         Ok(match self {
-            Self::Gaussian => {
-                FloorKernel::Gaussian(Gaussian1d::new(w, cutoff.unwrap_or(DEFAULT_CUTOFF))?)
-            }
+            Self::Gaussian => FloorKernel::Gaussian(Gaussian1d::new(w, cutoff.unwrap_or(DEFAULT_CUTOFF))?),
             Self::Heaviside => FloorKernel::Box(Box1d::new(w)?),
         })
     }

@@ -27,12 +27,10 @@ pub mod stress;
 
 pub use floor::floor_stress;
 pub use kernel::{
-    Box1d, CgFunction, DEFAULT_CUTOFF, FloorFunction, FloorKernel, Gaussian, Gaussian1d, Heaviside,
-    Kernel, KernelKind,
+    Box1d, CgFunction, DEFAULT_CUTOFF, FloorFunction, FloorKernel, Gaussian, Gaussian1d, Heaviside, Kernel, KernelKind,
 };
 pub use stress::{
-    Boundary, Contacts, Segment, contact_force_sums, contact_segments, density_at,
-    kinetic_stress_at, stress_at, virial,
+    Boundary, Contacts, Segment, contact_force_sums, contact_segments, density_at, kinetic_stress_at, stress_at, virial,
 };
 
 use crate::error::Result;
@@ -43,9 +41,7 @@ use crate::invalid;
 pub fn with_threads<R: Send>(threads: Option<usize>, f: impl FnOnce() -> R + Send) -> Result<R> {
     match threads {
         None => Ok(f()),
-        Some(0) => Err(invalid!(
-            "threads = 0: expected at least 1 (or None for all cores)"
-        )),
+        Some(0) => Err(invalid!("threads = 0: expected at least 1 (or None for all cores)")),
         Some(n) => {
             let pool = rayon::ThreadPoolBuilder::new()
                 .num_threads(n)

@@ -94,10 +94,7 @@ impl Contacts<'_> {
     fn check(&self) -> Result<()> {
         let n = self.positions.len();
         if !(self.width.is_finite() && self.width > 0.0) {
-            return Err(invalid!(
-                "width = {}: must be a finite number > 0",
-                self.width
-            ));
+            return Err(invalid!("width = {}: must be a finite number > 0", self.width));
         }
         if self.radius.len() != n || self.fixed.len() != n {
             return Err(invalid!(
@@ -121,15 +118,10 @@ impl Contacts<'_> {
         }
         for (k, (&i, &j)) in self.i.iter().zip(self.j).enumerate() {
             if i >= n || j >= n || i == j {
-                return Err(invalid!(
-                    "contact {k}: (i, j) = ({i}, {j}) must be two different indices below {n}"
-                ));
+                return Err(invalid!("contact {k}: (i, j) = ({i}, {j}) must be two different indices below {n}"));
             }
             if !self.force[k].is_finite() {
-                return Err(invalid!(
-                    "contact {k}: force {} must be finite",
-                    self.force[k]
-                ));
+                return Err(invalid!("contact {k}: force {} must be finite", self.force[k]));
             }
         }
         Ok(())
@@ -152,11 +144,7 @@ pub fn contact_segments(c: &Contacts, boundary: Boundary) -> Result<Vec<Segment>
         let rij = bx.delta(ri, rj);
         let (fi, fj) = (c.fixed[i], c.fixed[j]);
         if boundary == Boundary::Centre || (!fi && !fj) {
-            out.push(Segment {
-                a: ri,
-                b: ri - rij,
-                force: f,
-            });
+            out.push(Segment { a: ri, b: ri - rij, force: f });
             continue;
         }
         if fi && fj {
@@ -164,27 +152,17 @@ pub fn contact_segments(c: &Contacts, boundary: Boundary) -> Result<Vec<Segment>
         }
         let d = rij.length();
         if d == 0.0 {
-            return Err(invalid!(
-                "contact {k}: disks {i} and {j} have the same centre, so no contact point"
-            ));
+            return Err(invalid!("contact {k}: disks {i} and {j} have the same centre, so no contact point"));
         }
         let n = rij / d; // from j to i
         let overlap = c.radius[i] + c.radius[j] - d;
         if fj {
             // free i on fixed j: from r_i towards j, to the middle of the overlap
             let arm = c.radius[i] - 0.5 * overlap;
-            out.push(Segment {
-                a: ri,
-                b: ri - arm * n,
-                force: f,
-            });
+            out.push(Segment { a: ri, b: ri - arm * n, force: f });
         } else {
             let arm = c.radius[j] - 0.5 * overlap;
-            out.push(Segment {
-                a: rj,
-                b: rj + arm * n,
-                force: -f,
-            });
+            out.push(Segment { a: rj, b: rj + arm * n, force: -f });
         }
     }
     Ok(out)
@@ -216,12 +194,7 @@ struct Bond {
 /// Eq. (1) at each point, `[σ_xx, σ_xz, σ_zx, σ_zz]` with `σ_αβ = Σ f_α (a − b)_β ψ`.
 /// Points may lie anywhere (x is periodic). Cost: one pass over the bonds within
 /// the kernel's support (plus half the longest bond) of each point.
-pub fn stress_at(
-    segments: &[Segment],
-    width: f64,
-    points: &[DVec2],
-    kernel: &Kernel,
-) -> Result<Vec<[f64; 4]>> {
+pub fn stress_at(segments: &[Segment], width: f64, points: &[DVec2], kernel: &Kernel) -> Result<Vec<[f64; 4]>> {
     check_points(points)?;
     for (k, s) in segments.iter().enumerate() {
         if !(s.a.is_finite() && s.b.is_finite() && s.force.is_finite()) {
@@ -244,23 +217,13 @@ pub fn stress_at(
             a: DVec2::new(s.a.x + shift, s.a.y),
             n: if len > 0.0 { e / len } else { DVec2::ZERO },
             len,
-            t: [
-                s.force.x * r.x,
-                s.force.x * r.y,
-                s.force.y * r.x,
-                s.force.y * r.y,
-            ],
+            t: [s.force.x * r.x, s.force.x * r.y, s.force.y * r.x, s.force.y * r.y],
         });
     }
     let reach = kernel.support() + half_max;
     let (cells, perm) = Cells::build(width, &mids, reach);
     let bonds: Vec<Bond> = perm.iter().map(|&k| bonds[k]).collect();
-    Ok(kernel.dispatch(StressJob {
-        bonds: &bonds,
-        cells: &cells,
-        reach,
-        points,
-    }))
+    Ok(kernel.dispatch(StressJob { bonds: &bonds, cells: &cells, reach, points }))
 }
 
 struct StressJob<'a> {
@@ -274,25 +237,17 @@ impl WithKernel for StressJob<'_> {
     type Output = Vec<[f64; 4]>;
     fn run<K: CgFunction>(self, k: K) -> Self::Output {
         let mut out = vec![[0.0; 4]; self.points.len()];
-        out.par_chunks_mut(POINT_CHUNK)
-            .zip(self.points.par_chunks(POINT_CHUNK))
-            .for_each(|(o, pts)| {
-                for (o, &r) in o.iter_mut().zip(pts) {
-                    *o = stress_point(&k, self.bonds, self.cells, self.reach, r);
-                }
-            });
+        out.par_chunks_mut(POINT_CHUNK).zip(self.points.par_chunks(POINT_CHUNK)).for_each(|(o, pts)| {
+            for (o, &r) in o.iter_mut().zip(pts) {
+                *o = stress_point(&k, self.bonds, self.cells, self.reach, r);
+            }
+        });
         out
     }
 }
 
 #[inline]
-fn stress_point<K: CgFunction>(
-    k: &K,
-    bonds: &[Bond],
-    cells: &Cells,
-    reach: f64,
-    r: DVec2,
-) -> [f64; 4] {
+fn stress_point<K: CgFunction>(k: &K, bonds: &[Bond], cells: &Cells, reach: f64, r: DVec2) -> [f64; 4] {
     let mut s = [0.0; 4];
     cells.visit(r, reach, |range, shift| {
         for b in &bonds[range] {
@@ -358,18 +313,8 @@ pub fn density_at(
     let reach = kernel.support();
     let (cells, perm) = Cells::build(width, &centres, reach);
     let centres: Vec<DVec2> = perm.iter().map(|&k| centres[k]).collect();
-    let vals: Vec<f64> = perm
-        .iter()
-        .flat_map(|&k| values[k * ncomp..(k + 1) * ncomp].iter().copied())
-        .collect();
-    Ok(kernel.dispatch(DensityJob {
-        centres: &centres,
-        values: &vals,
-        ncomp,
-        cells: &cells,
-        reach,
-        points,
-    }))
+    let vals: Vec<f64> = perm.iter().flat_map(|&k| values[k * ncomp..(k + 1) * ncomp].iter().copied()).collect();
+    Ok(kernel.dispatch(DensityJob { centres: &centres, values: &vals, ncomp, cells: &cells, reach, points }))
 }
 
 struct DensityJob<'a> {
@@ -386,26 +331,24 @@ impl WithKernel for DensityJob<'_> {
     fn run<K: CgFunction>(self, k: K) -> Self::Output {
         let nc = self.ncomp;
         let mut out = vec![0.0; self.points.len() * nc];
-        out.par_chunks_mut(POINT_CHUNK * nc)
-            .zip(self.points.par_chunks(POINT_CHUNK))
-            .for_each(|(o, pts)| {
-                for (o, &r) in o.chunks_mut(nc).zip(pts) {
-                    self.cells.visit(r, self.reach, |range, shift| {
-                        for q in range {
-                            let c = self.centres[q];
-                            let dx = r.x - c.x - shift;
-                            let dz = r.y - c.y;
-                            let phi = k.point(dx * dx + dz * dz);
-                            if phi != 0.0 {
-                                let v = &self.values[q * nc..(q + 1) * nc];
-                                for (o, v) in o.iter_mut().zip(v) {
-                                    *o += v * phi;
-                                }
+        out.par_chunks_mut(POINT_CHUNK * nc).zip(self.points.par_chunks(POINT_CHUNK)).for_each(|(o, pts)| {
+            for (o, &r) in o.chunks_mut(nc).zip(pts) {
+                self.cells.visit(r, self.reach, |range, shift| {
+                    for q in range {
+                        let c = self.centres[q];
+                        let dx = r.x - c.x - shift;
+                        let dz = r.y - c.y;
+                        let phi = k.point(dx * dx + dz * dz);
+                        if phi != 0.0 {
+                            let v = &self.values[q * nc..(q + 1) * nc];
+                            for (o, v) in o.iter_mut().zip(v) {
+                                *o += v * phi;
                             }
                         }
-                    });
-                }
-            });
+                    }
+                });
+            }
+        });
         out
     }
 }
@@ -431,16 +374,7 @@ pub fn kinetic_stress_at(
     let vals: Vec<f64> = mass
         .iter()
         .zip(velocities)
-        .flat_map(|(&m, v)| {
-            [
-                m,
-                m * v.x,
-                m * v.y,
-                m * v.x * v.x,
-                m * v.x * v.y,
-                m * v.y * v.y,
-            ]
-        })
+        .flat_map(|(&m, v)| [m, m * v.x, m * v.y, m * v.x * v.x, m * v.x * v.y, m * v.y * v.y])
         .collect();
     let d = density_at(width, positions, &vals, 6, points, kernel)?;
     Ok(d.chunks(6)
@@ -458,12 +392,7 @@ pub fn kinetic_stress_at(
 
 /// Total contact force on each particle (`F_i = Σ_j f_ij`, Newton's third law for
 /// the partner): the `F^contact` of the momentum balance, and the floor forces.
-pub fn contact_force_sums(
-    n: usize,
-    i: &[usize],
-    j: &[usize],
-    force: &[DVec2],
-) -> Result<Vec<DVec2>> {
+pub fn contact_force_sums(n: usize, i: &[usize], j: &[usize], force: &[DVec2]) -> Result<Vec<DVec2>> {
     if i.len() != j.len() || force.len() != i.len() {
         return Err(invalid!(
             "i, j and force must have the same length (got {}, {}, {})",
@@ -475,11 +404,7 @@ pub fn contact_force_sums(
     let mut f = vec![DVec2::ZERO; n];
     for k in 0..i.len() {
         if i[k] >= n || j[k] >= n || i[k] == j[k] {
-            return Err(invalid!(
-                "contact {k}: (i, j) = ({}, {}) must be two different indices below {n}",
-                i[k],
-                j[k]
-            ));
+            return Err(invalid!("contact {k}: (i, j) = ({}, {}) must be two different indices below {n}", i[k], j[k]));
         }
         f[i[k]] += force[k];
         f[j[k]] -= force[k];

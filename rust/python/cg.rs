@@ -14,25 +14,16 @@ use super::to_py;
 use crate::cg::{self, Boundary, Contacts, Kernel, KernelKind};
 
 fn slice<'a, T: numpy::Element>(a: &'a PyReadonlyArray1<'_, T>, name: &str) -> PyResult<&'a [T]> {
-    a.as_slice().map_err(|_| {
-        PyValueError::new_err(format!(
-            "{name}: the array must be contiguous (use np.ascontiguousarray)"
-        ))
-    })
+    a.as_slice()
+        .map_err(|_| PyValueError::new_err(format!("{name}: the array must be contiguous (use np.ascontiguousarray)")))
 }
 
 fn vec2_in(a: &PyReadonlyArray2<'_, f64>, name: &str) -> PyResult<Vec<DVec2>> {
     let v = a.as_array();
     if v.ncols() != 2 {
-        return Err(PyValueError::new_err(format!(
-            "{name}: expected shape (N, 2), got {:?}",
-            v.shape()
-        )));
+        return Err(PyValueError::new_err(format!("{name}: expected shape (N, 2), got {:?}", v.shape())));
     }
-    Ok(v.rows()
-        .into_iter()
-        .map(|r| DVec2::new(r[0], r[1]))
-        .collect())
+    Ok(v.rows().into_iter().map(|r| DVec2::new(r[0], r[1])).collect())
 }
 
 fn indices(a: &PyReadonlyArray1<'_, i64>, name: &str) -> PyResult<Vec<usize>> {
@@ -40,26 +31,20 @@ fn indices(a: &PyReadonlyArray1<'_, i64>, name: &str) -> PyResult<Vec<usize>> {
         .iter()
         .enumerate()
         .map(|(k, &v)| {
-            usize::try_from(v).map_err(|_| {
-                PyValueError::new_err(format!("{name}[{k}] = {v}: indices must be >= 0"))
-            })
+            usize::try_from(v).map_err(|_| PyValueError::new_err(format!("{name}[{k}] = {v}: indices must be >= 0")))
         })
         .collect()
 }
 
 fn vec2_out<'py>(py: Python<'py>, v: &[DVec2]) -> Bound<'py, PyArray2<f64>> {
     let flat: Vec<f64> = v.iter().flat_map(|p| [p.x, p.y]).collect();
-    Array2::from_shape_vec((v.len(), 2), flat)
-        .expect("shape")
-        .into_pyarray(py)
+    Array2::from_shape_vec((v.len(), 2), flat).expect("shape").into_pyarray(py)
 }
 
 fn tensor_out<'py>(py: Python<'py>, v: Vec<[f64; 4]>) -> Bound<'py, PyArray3<f64>> {
     let n = v.len();
     let flat: Vec<f64> = v.into_iter().flatten().collect();
-    Array3::from_shape_vec((n, 2, 2), flat)
-        .expect("shape")
-        .into_pyarray(py)
+    Array3::from_shape_vec((n, 2, 2), flat).expect("shape").into_pyarray(py)
 }
 
 /// Contact arrays held as owned core types, so the GIL can be released.
@@ -123,28 +108,15 @@ fn cg_floor_stress<'py>(
     threads: Option<usize>,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let kind = KernelKind::parse(kernel).map_err(to_py)?;
-    let kernels = slice(&w, "w")?
-        .iter()
-        .map(|&w| kind.floor(w, cutoff))
-        .collect::<crate::Result<Vec<_>>>()
-        .map_err(to_py)?;
-    let (xf, f, xs) = (
-        slice(&x_floor, "x_floor")?,
-        slice(&fz, "fz")?,
-        slice(&x, "x")?,
-    );
+    let kernels =
+        slice(&w, "w")?.iter().map(|&w| kind.floor(w, cutoff)).collect::<crate::Result<Vec<_>>>().map_err(to_py)?;
+    let (xf, f, xs) = (slice(&x_floor, "x_floor")?, slice(&fz, "fz")?, slice(&x, "x")?);
     let nx = xs.len();
     let out = py
-        .detach(|| {
-            cg::with_threads(threads, || {
-                cg::floor_stress(xf, f, width, xs, &kernels, derivative)
-            })
-        })
+        .detach(|| cg::with_threads(threads, || cg::floor_stress(xf, f, width, xs, &kernels, derivative)))
         .and_then(|r| r)
         .map_err(to_py)?;
-    Ok(Array2::from_shape_vec((kernels.len(), nx), out)
-        .expect("shape")
-        .into_pyarray(py))
+    Ok(Array2::from_shape_vec((kernels.len(), nx), out).expect("shape").into_pyarray(py))
 }
 
 /// The bonds of Eq. (1): (a, b, force) arrays of shape (S, 2) each.
@@ -161,11 +133,7 @@ fn cg_segments<'py>(
     j: PyReadonlyArray1<'py, i64>,
     force: PyReadonlyArray2<'py, f64>,
     boundary: &str,
-) -> PyResult<(
-    Bound<'py, PyArray2<f64>>,
-    Bound<'py, PyArray2<f64>>,
-    Bound<'py, PyArray2<f64>>,
-)> {
+) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>)> {
     let b = Boundary::parse(boundary).map_err(to_py)?;
     let c = OwnedContacts::new(width, &positions, &radius, &fixed, &i, &j, &force)?;
     let segs = cg::contact_segments(&c.view(), b).map_err(to_py)?;
@@ -241,16 +209,10 @@ fn cg_density<'py>(
     let vals: Vec<f64> = v.iter().copied().collect();
     let pts = vec2_in(&points, "points")?;
     let out = py
-        .detach(|| {
-            cg::with_threads(threads, || {
-                cg::density_at(width, &pos, &vals, ncomp, &pts, &k)
-            })
-        })
+        .detach(|| cg::with_threads(threads, || cg::density_at(width, &pos, &vals, ncomp, &pts, &k)))
         .and_then(|r| r)
         .map_err(to_py)?;
-    Ok(Array2::from_shape_vec((pts.len(), ncomp), out)
-        .expect("shape")
-        .into_pyarray(py))
+    Ok(Array2::from_shape_vec((pts.len(), ncomp), out).expect("shape").into_pyarray(py))
 }
 
 /// Kinetic stress `Σ m v'v' φ` (compressive positive); shape (P, 2, 2).
@@ -275,11 +237,7 @@ fn cg_kinetic_stress<'py>(
     let m = slice(&mass, "mass")?.to_vec();
     let pts = vec2_in(&points, "points")?;
     let out = py
-        .detach(|| {
-            cg::with_threads(threads, || {
-                cg::kinetic_stress_at(width, &pos, &vel, &m, &pts, &k)
-            })
-        })
+        .detach(|| cg::with_threads(threads, || cg::kinetic_stress_at(width, &pos, &vel, &m, &pts, &k)))
         .and_then(|r| r)
         .map_err(to_py)?;
     Ok(tensor_out(py, out))
@@ -300,11 +258,7 @@ fn cg_line_integral<'py>(
     let k = Kernel::new(kernel, w, cutoff).map_err(to_py)?;
     let (a, b) = (DVec2::new(a.0, a.1), DVec2::new(b.0, b.1));
     let pts = vec2_in(&points, "points")?;
-    Ok(pts
-        .iter()
-        .map(|&r| k.line_integral(a, b, r))
-        .collect::<Vec<f64>>()
-        .into_pyarray(py))
+    Ok(pts.iter().map(|&r| k.line_integral(a, b, r)).collect::<Vec<f64>>().into_pyarray(py))
 }
 
 /// `φ(R)` at each row of `points` (for checks).
@@ -319,11 +273,7 @@ fn cg_kernel<'py>(
 ) -> PyResult<Bound<'py, PyArray1<f64>>> {
     let k = Kernel::new(kernel, w, cutoff).map_err(to_py)?;
     let pts = vec2_in(&points, "points")?;
-    Ok(pts
-        .iter()
-        .map(|&r| k.point(r))
-        .collect::<Vec<f64>>()
-        .into_pyarray(py))
+    Ok(pts.iter().map(|&r| k.point(r)).collect::<Vec<f64>>().into_pyarray(py))
 }
 
 pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
