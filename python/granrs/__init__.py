@@ -41,7 +41,6 @@ from .protocol import (
     uniform_load,
 )
 from .simulation import Simulation
-from . import analysis
 
 __all__ = [
     "InstabilityError", "Scene", "Simulation", "__version__",
@@ -53,3 +52,18 @@ __all__ = [
     "lammps", "LoadResponse", "apply_load", "format_report", "make_floor", "point_load", "prepare_sample",
     "remove_load", "sample_report", "top_disk", "top_layer", "uniform_load",
 ]
+
+# Heavy subpackages (scipy, matplotlib) load on first use: `import granrs` stays fast.
+_LAZY = ("analysis", "ensemble", "figures", "reproduce", "synthetic", "bench")
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        import importlib
+
+        return importlib.import_module(f".{name}", __name__)
+    raise AttributeError(f"module 'granrs' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(list(globals()) + list(_LAZY))
