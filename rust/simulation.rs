@@ -49,6 +49,8 @@ pub struct Options {
     /// Below this many candidate pairs the force loop stays on the calling thread
     /// (thread start-up costs more than it saves). Results do not depend on it.
     pub parallel_min_pairs: usize,
+    /// Below this many free disks the integrator stays on the calling thread.
+    pub parallel_min_disks: usize,
 }
 
 impl Default for Options {
@@ -61,6 +63,7 @@ impl Default for Options {
             threads: None,
             max_overlap: 0.25,
             parallel_min_pairs: 4096,
+            parallel_min_disks: 16384,
         }
     }
 }
@@ -118,6 +121,7 @@ pub struct Simulation {
     finder: Finder,
     max_overlap: f64,
     parallel_min_pairs: usize,
+    parallel_min_disks: usize,
     pool: Option<Arc<rayon::ThreadPool>>,
     forces_stale: bool,
     /// The step follows the default `t_c / 50` when disks are added.
@@ -191,6 +195,7 @@ impl Simulation {
             finder: opts.finder,
             max_overlap: opts.max_overlap,
             parallel_min_pairs: opts.parallel_min_pairs,
+            parallel_min_disks: opts.parallel_min_disks,
             pool,
             forces_stale: true,
             auto_dt: opts.dt.is_none(),
@@ -522,16 +527,37 @@ impl Simulation {
 
     /// Gravity and loads: the starting value of each disk's net force.
     fn body_forces(&mut self) {
-        self.force.iter_mut().for_each(|f| *f = DVec2::ZERO);
-        if self.frictional {
-            self.torque.iter_mut().for_each(|t| *t = 0.0);
-        }
-        if self.gravity != 0.0 {
-            for &(s, e) in &self.d.free_runs {
-                for k in s..e {
-                    self.force[k].y -= self.mass[k] * self.gravity;
+        let parallel = self.parallel_disks();
+        let (g, frictional) = (self.gravity, self.frictional);
+        let Self { force, torque, mass, fixed, pool, .. } = self;
+        // Weight on free disks only; a scene without gravity adds nothing.
+        let fill = |f: &mut [DVec2], t: &mut [f64], m: &[f64], fx: &[bool]| {
+            if g != 0.0 {
+                for ((f, m), fx) in f.iter_mut().zip(m).zip(fx) {
+                    *f = if *fx { DVec2::ZERO } else { DVec2::new(0.0, -(m * g)) };
                 }
+            } else {
+                f.iter_mut().for_each(|f| *f = DVec2::ZERO);
             }
+            if frictional {
+                t.iter_mut().for_each(|t| *t = 0.0);
+            }
+        };
+        if parallel {
+            let mut body = || {
+                force
+                    .par_chunks_mut(CHUNK)
+                    .zip(torque.par_chunks_mut(CHUNK))
+                    .zip(mass.par_chunks(CHUNK))
+                    .zip(fixed.par_chunks(CHUNK))
+                    .for_each(|(((f, t), m), fx)| fill(f, t, m, fx));
+            };
+            match pool {
+                Some(p) => p.install(body),
+                None => body(),
+            }
+        } else {
+            fill(force, torque, mass, fixed);
         }
         for l in &self.loads {
             self.force[l.disk as usize] += l.force * l.factor(self.time);
@@ -679,54 +705,72 @@ impl Simulation {
     /// damping `F − α |F| sign(v)` per component (0: none). Returns false if a
     /// velocity became non-finite.
     pub(crate) fn kick(&mut self, h: f64, damp: f64) {
-        let Derived { free_runs, inv_mass, inv_inertia, .. } = &self.d;
+        let parallel = self.parallel_disks();
+        let frictional = self.frictional;
+        let Self { vel, omega, force, torque, d, pool, .. } = self;
+        let Derived { free_runs, inv_mass, inv_inertia, .. } = &*d;
         for &(s, e) in free_runs {
-            let (v, f, im) = (&mut self.vel[s..e], &self.force[s..e], &inv_mass[s..e]);
-            if damp > 0.0 {
-                for ((v, f), im) in v.iter_mut().zip(f).zip(im) {
-                    let fd = DVec2::new(f.x - damp * f.x.abs() * sign(v.x), f.y - damp * f.y.abs() * sign(v.y));
-                    *v += fd * (h * im);
+            let (v, f, im) = (&mut vel[s..e], &force[s..e], &inv_mass[s..e]);
+            let (w, t, ii) = (&mut omega[s..e], &torque[s..e], &inv_inertia[s..e]);
+            if parallel {
+                let mut body = || {
+                    v.par_chunks_mut(CHUNK)
+                        .zip(f.par_chunks(CHUNK))
+                        .zip(im.par_chunks(CHUNK))
+                        .zip(w.par_chunks_mut(CHUNK))
+                        .zip(t.par_chunks(CHUNK))
+                        .zip(ii.par_chunks(CHUNK))
+                        .for_each(|(((((v, f), im), w), t), ii)| kick_slice(v, f, im, w, t, ii, h, damp, frictional));
+                };
+                match pool {
+                    Some(p) => p.install(body),
+                    None => body(),
                 }
             } else {
-                // Branch-free, so that it vectorises.
-                for ((v, f), im) in v.iter_mut().zip(f).zip(im) {
-                    *v += *f * (h * im);
-                }
-            }
-            if self.frictional {
-                let (w, t, ii) = (&mut self.omega[s..e], &self.torque[s..e], &inv_inertia[s..e]);
-                for ((w, t), ii) in w.iter_mut().zip(t).zip(ii) {
-                    let td = if damp > 0.0 { t - damp * t.abs() * sign(*w) } else { *t };
-                    *w += td * (h * ii);
-                }
+                kick_slice(v, f, im, w, t, ii, h, damp, frictional);
             }
         }
+    }
+
+    /// Large scenes on several threads also integrate in parallel (elementwise, so
+    /// the results do not depend on it).
+    fn parallel_disks(&self) -> bool {
+        self.d.n_free >= self.parallel_min_disks && self.threads() > 1
     }
 
     /// `x += v h`, wrapped, and the predicted velocities for the dashpot. Returns
     /// the largest squared displacement since the last neighbour-list build, NaN if
     /// any position or velocity is not finite.
     fn drift(&mut self, h: f64) -> f64 {
-        let mut max2: f64 = 0.0;
-        let mut finite = true;
+        let parallel = self.parallel_disks();
         let bx = self.bx;
-        let half = 0.5 * h;
-        for &(s, e) in &self.d.free_runs {
-            let (pos, vel, vp) = (&mut self.pos[s..e], &self.vel[s..e], &mut self.vel_pred[s..e]);
-            let (f, im, rp) = (&self.force[s..e], &self.d.inv_mass[s..e], &self.ref_pos[s..e]);
-            for k in 0..pos.len() {
-                vp[k] = vel[k] + f[k] * (half * im[k]);
-                let mut p = pos[k] + vel[k] * h;
-                p.x = bx.wrap_x(p.x);
-                pos[k] = p;
-                let d2 = bx.delta(p, rp[k]).length_squared();
-                max2 = max2.max(d2);
-                // `max` drops NaN, so non-finite values are tracked on their own;
-                // ω only acts through positions, so this catches it a step later.
-                finite &= d2.is_finite();
-            }
+        let Self { pos, vel, vel_pred, force, ref_pos, d, pool, .. } = self;
+        let mut max2: f64 = 0.0;
+        for &(s, e) in &d.free_runs {
+            let (p, v, vp) = (&mut pos[s..e], &vel[s..e], &mut vel_pred[s..e]);
+            let (f, im, rp) = (&force[s..e], &d.inv_mass[s..e], &ref_pos[s..e]);
+            // The maximum is exact in any order; NaN is carried explicitly.
+            let m = if parallel {
+                let mut body = || {
+                    p.par_chunks_mut(CHUNK)
+                        .zip(v.par_chunks(CHUNK))
+                        .zip(vp.par_chunks_mut(CHUNK))
+                        .zip(f.par_chunks(CHUNK))
+                        .zip(im.par_chunks(CHUNK))
+                        .zip(rp.par_chunks(CHUNK))
+                        .map(|(((((p, v), vp), f), im), rp)| drift_slice(&bx, p, v, vp, f, im, rp, h))
+                        .reduce(|| 0.0, max_nan)
+                };
+                match pool {
+                    Some(pl) => pl.install(body),
+                    None => body(),
+                }
+            } else {
+                drift_slice(&bx, p, v, vp, f, im, rp, h)
+            };
+            max2 = max_nan(max2, m);
         }
-        if finite { max2 } else { f64::NAN }
+        max2
     }
 
     /// One velocity-Verlet step with optional local damping.
@@ -961,6 +1005,76 @@ fn sign(x: f64) -> f64 {
     } else {
         0.0
     }
+}
+
+/// `max` that propagates NaN (`f64::max` drops it).
+#[inline]
+fn max_nan(a: f64, b: f64) -> f64 {
+    if a.is_nan() || b.is_nan() { f64::NAN } else { a.max(b) }
+}
+
+/// `v += F/m h` and `ω += τ/I h` on a run of free disks; `damp` is Cundall's local
+/// damping `F − α |F| sign(v)` per component (0: none).
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn kick_slice(
+    v: &mut [DVec2],
+    f: &[DVec2],
+    im: &[f64],
+    w: &mut [f64],
+    t: &[f64],
+    ii: &[f64],
+    h: f64,
+    damp: f64,
+    frictional: bool,
+) {
+    if damp > 0.0 {
+        for ((v, f), im) in v.iter_mut().zip(f).zip(im) {
+            let fd = DVec2::new(f.x - damp * f.x.abs() * sign(v.x), f.y - damp * f.y.abs() * sign(v.y));
+            *v += fd * (h * im);
+        }
+    } else {
+        // Branch-free, so that it vectorises.
+        for ((v, f), im) in v.iter_mut().zip(f).zip(im) {
+            *v += *f * (h * im);
+        }
+    }
+    if frictional {
+        for ((w, t), ii) in w.iter_mut().zip(t).zip(ii) {
+            let td = if damp > 0.0 { t - damp * t.abs() * sign(*w) } else { *t };
+            *w += td * (h * ii);
+        }
+    }
+}
+
+/// The drift of a run of free disks (see [`Simulation::drift`]); returns the
+/// largest squared displacement since the last build, NaN if any is not finite.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn drift_slice(
+    bx: &PeriodicBox,
+    pos: &mut [DVec2],
+    vel: &[DVec2],
+    vp: &mut [DVec2],
+    f: &[DVec2],
+    im: &[f64],
+    rp: &[DVec2],
+    h: f64,
+) -> f64 {
+    let half = 0.5 * h;
+    let mut max2: f64 = 0.0;
+    let mut finite = true;
+    for k in 0..pos.len() {
+        vp[k] = vel[k] + f[k] * (half * im[k]);
+        let mut p = pos[k] + vel[k] * h;
+        p.x = bx.wrap_x(p.x);
+        pos[k] = p;
+        let d2 = bx.delta(p, rp[k]).length_squared();
+        max2 = max2.max(d2);
+        // ω only acts through positions, so a bad spin is caught a step later.
+        finite &= d2.is_finite();
+    }
+    if finite { max2 } else { f64::NAN }
 }
 
 /// Shortest contact time `t_c = π sqrt(m_eff,min / k_n)` and the stability limit

@@ -301,8 +301,8 @@ fn bit_identical_for_one_and_two_threads() {
                 s.add_disks(&x, &z, sim.radius(), Some(sim.mass()), sim.fixed()).unwrap();
                 s
             },
-            // parallel_min_pairs = 0: the parallel force path runs from the first step.
-            Options { threads: Some(threads), parallel_min_pairs: 0, ..Default::default() },
+            // Thresholds 0: the parallel force and integration paths run from the first step.
+            Options { threads: Some(threads), parallel_min_pairs: 0, parallel_min_disks: 0, ..Default::default() },
         )
         .unwrap();
         std::mem::swap(&mut sim, &mut sim2);
