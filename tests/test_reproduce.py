@@ -67,6 +67,10 @@ def test_an_interrupted_ensemble_resumes_without_recomputing(tmp_path):
     lost.unlink()
     second = run_ensemble(spec, tmp_path, executor=cf.ThreadPoolExecutor(1), progress=False)
     assert second.timings["prepare_s"] == []          # the sample was not prepared again
+    # another load on the same samples reuses them
+    other = run_ensemble(EnsembleSpec(**{**TINY, "n_samples": 1, "uniform_samples": 0, "F0": 3.5}), tmp_path,
+                         executor=cf.ThreadPoolExecutor(1), progress=False)
+    assert other.cache != cache and other.timings["prepare_s"] == []
     assert len(second.timings["point_s"]) == 1        # only the lost load was recomputed
     assert kept.stat().st_mtime_ns == before
     assert np.array_equal(np.load(lost)["dfz"], ref)  # and it came out the same

@@ -59,13 +59,22 @@ class EnsembleSpec:
             raise ValueError(f"uniform_samples = {self.uniform_samples}: must be in [0, n_samples]")
 
     def key(self) -> str:
-        """A short fingerprint of everything that changes the physics (for the cache)."""
+        """A short fingerprint of everything that changes the responses (for the cache)."""
         d = asdict(self)
         for k in ("n_samples", "n_loads", "uniform_samples", "uniform_angles"):
             d.pop(k)
-        import hashlib
+        return _fingerprint(d)
 
-        return hashlib.sha1(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:10]
+    def sample_key(self) -> str:
+        """A fingerprint of what changes the unloaded samples: ensembles that differ
+        only in their loads share their samples."""
+        return _fingerprint({"n_bulk": self.n_bulk, "n_floor": self.n_floor, "prepare_kw": self.prepare_kw})
+
+
+def _fingerprint(d: dict) -> str:
+    import hashlib
+
+    return hashlib.sha1(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:10]
 
 
 def load_positions(width: float, n_loads: int, offset: float = 0.0) -> np.ndarray:
@@ -83,7 +92,8 @@ def _atomic_savez(path: Path, **arrays) -> None:
 # --- tasks (module level, so that process pools can pickle them) -----------------------
 
 def _sample_path(cache: Path, seed: int) -> Path:
-    return cache / f"sample_{seed:04d}.npz"
+    """Samples live beside the responses' folder, in one keyed by `EnsembleSpec.sample_key`."""
+    return cache.parent / f"samples-{cache.name.split('@')[1]}" / f"sample_{seed:04d}.npz"
 
 
 def prepare_task(spec: EnsembleSpec, seed: int, cache: str) -> dict:
@@ -91,6 +101,7 @@ def prepare_task(spec: EnsembleSpec, seed: int, cache: str) -> dict:
     from .protocol import prepare_sample
 
     path = _sample_path(Path(cache), seed)
+    path.parent.mkdir(parents=True, exist_ok=True)
     if path.exists():
         return {"seed": seed, "cached": True, "wall_s": 0.0}
     t0 = time.perf_counter()
@@ -170,7 +181,8 @@ def run_ensemble(
     for many independent relaxations). Samples are prepared first; each sample's
     loads are submitted as soon as it is ready.
     """
-    cache = Path(cache_dir) / spec.key()
+    # responses in <key>@<sample key>/, samples in samples-<sample key>/
+    cache = Path(cache_dir) / f"{spec.key()}@{spec.sample_key()}"
     cache.mkdir(parents=True, exist_ok=True)
     (cache / "spec.json").write_text(json.dumps(asdict(spec), indent=1, default=str))
     own = executor is None
