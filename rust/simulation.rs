@@ -300,10 +300,7 @@ impl Simulation {
 
     /// Runs `f` on this simulation's thread pool.
     pub fn install<R: Send>(&self, f: impl FnOnce() -> R + Send) -> R {
-        match &self.pool {
-            Some(p) => p.install(f),
-            None => f(),
-        }
+        on_pool(&self.pool, f)
     }
 
     /// Changes the time step (checked against the stability limit unless forced).
@@ -544,7 +541,7 @@ impl Simulation {
             }
         };
         if parallel {
-            let mut body = || {
+            let body = || {
                 force
                     .par_chunks_mut(CHUNK)
                     .zip(torque.par_chunks_mut(CHUNK))
@@ -552,10 +549,7 @@ impl Simulation {
                     .zip(fixed.par_chunks(CHUNK))
                     .for_each(|(((f, t), m), fx)| fill(f, t, m, fx));
             };
-            match pool {
-                Some(p) => p.install(body),
-                None => body(),
-            }
+            on_pool(pool, body)
         } else {
             fill(force, torque, mass, fixed);
         }
@@ -615,7 +609,7 @@ impl Simulation {
         let vel_n = if predicted { &*vel_pred } else { &*vel };
         let parts = Particles { pos, vel, vel_n, omega, radius };
         let (bx, law, max_overlap) = (&*bx, &*law, *max_overlap);
-        let mut run = move || {
+        let run = move || {
             let excess = pairs
                 .par_chunks_mut(CHUNK)
                 .zip(pair_out.par_chunks_mut(CHUNK))
@@ -651,10 +645,7 @@ impl Simulation {
             });
             excess
         };
-        match pool {
-            Some(p) => p.install(run),
-            None => run(),
-        }
+        on_pool(pool, run)
     }
 
     fn overlap_error(&self) -> Error {
@@ -713,7 +704,7 @@ impl Simulation {
             let (v, f, im) = (&mut vel[s..e], &force[s..e], &inv_mass[s..e]);
             let (w, t, ii) = (&mut omega[s..e], &torque[s..e], &inv_inertia[s..e]);
             if parallel {
-                let mut body = || {
+                let body = || {
                     v.par_chunks_mut(CHUNK)
                         .zip(f.par_chunks(CHUNK))
                         .zip(im.par_chunks(CHUNK))
@@ -722,10 +713,7 @@ impl Simulation {
                         .zip(ii.par_chunks(CHUNK))
                         .for_each(|(((((v, f), im), w), t), ii)| kick_slice(v, f, im, w, t, ii, h, damp, frictional));
                 };
-                match pool {
-                    Some(p) => p.install(body),
-                    None => body(),
-                }
+                on_pool(pool, body)
             } else {
                 kick_slice(v, f, im, w, t, ii, h, damp, frictional);
             }
@@ -751,7 +739,7 @@ impl Simulation {
             let (f, im, rp) = (&force[s..e], &d.inv_mass[s..e], &ref_pos[s..e]);
             // The maximum is exact in any order; NaN is carried explicitly.
             let m = if parallel {
-                let mut body = || {
+                let body = || {
                     p.par_chunks_mut(CHUNK)
                         .zip(v.par_chunks(CHUNK))
                         .zip(vp.par_chunks_mut(CHUNK))
@@ -761,10 +749,7 @@ impl Simulation {
                         .map(|(((((p, v), vp), f), im), rp)| drift_slice(&bx, p, v, vp, f, im, rp, h))
                         .reduce(|| 0.0, max_nan)
                 };
-                match pool {
-                    Some(pl) => pl.install(body),
-                    None => body(),
-                }
+                on_pool(pool, body)
             } else {
                 drift_slice(&bx, p, v, vp, f, im, rp, h)
             };
@@ -779,7 +764,7 @@ impl Simulation {
         let h = 0.5 * self.dt;
         self.kick(h, damp);
         let max2 = self.drift(self.dt);
-        if !(max2 <= 0.25 * self.skin * self.skin) {
+        if max2.is_nan() || max2 > 0.25 * self.skin * self.skin {
             if !max2.is_finite() {
                 self.step += 1;
                 return Err(self.nonfinite_error());
@@ -1004,6 +989,14 @@ fn sign(x: f64) -> f64 {
         -1.0
     } else {
         0.0
+    }
+}
+
+/// Runs `f` on `pool`, or on rayon's global pool (`RAYON_NUM_THREADS`) if none.
+fn on_pool<R: Send>(pool: &Option<Arc<rayon::ThreadPool>>, f: impl FnOnce() -> R + Send) -> R {
+    match pool {
+        Some(p) => p.install(f),
+        None => f(),
     }
 }
 

@@ -13,7 +13,7 @@ use glam::DVec2;
 use super::kernel::CgFunction;
 
 /// `2/√π`.
-const TWO_OVER_SQRT_PI: f64 = 1.128_379_167_095_512_6;
+const TWO_OVER_SQRT_PI: f64 = std::f64::consts::FRAC_2_SQRT_PI;
 
 /// The part `[t0, t1]` of the segment `[0, len]` inside the disk of radius `rho`
 /// around the field point; `None` when it is empty.

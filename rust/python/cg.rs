@@ -10,21 +10,8 @@ use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3, PyReadonlyArray1, PyReado
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
-use super::to_py;
+use super::{slice, to_py, vec2_in};
 use crate::cg::{self, Boundary, Contacts, Kernel, KernelKind};
-
-fn slice<'a, T: numpy::Element>(a: &'a PyReadonlyArray1<'_, T>, name: &str) -> PyResult<&'a [T]> {
-    a.as_slice()
-        .map_err(|_| PyValueError::new_err(format!("{name}: the array must be contiguous (use np.ascontiguousarray)")))
-}
-
-fn vec2_in(a: &PyReadonlyArray2<'_, f64>, name: &str) -> PyResult<Vec<DVec2>> {
-    let v = a.as_array();
-    if v.ncols() != 2 {
-        return Err(PyValueError::new_err(format!("{name}: expected shape (N, 2), got {:?}", v.shape())));
-    }
-    Ok(v.rows().into_iter().map(|r| DVec2::new(r[0], r[1])).collect())
-}
 
 fn indices(a: &PyReadonlyArray1<'_, i64>, name: &str) -> PyResult<Vec<usize>> {
     slice(a, name)?

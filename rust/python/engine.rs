@@ -9,7 +9,7 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use super::to_py;
+use super::{slice, to_py, vec2_in};
 use crate::neighbor::Finder;
 use crate::relax::{FireParams, Method, RelaxOptions, Relaxer};
 use crate::scene::{ContactParams, Scene};
@@ -18,19 +18,6 @@ use crate::space::PeriodicBox;
 
 /// Wall time of one chunk of work between two returns to Python.
 const CHUNK_TIME: Duration = Duration::from_millis(100);
-
-fn slice<'a>(a: &'a PyReadonlyArray1<'_, f64>, name: &str) -> PyResult<&'a [f64]> {
-    a.as_slice()
-        .map_err(|_| PyValueError::new_err(format!("{name}: the array must be contiguous (use np.ascontiguousarray)")))
-}
-
-fn vec2_in(a: &PyReadonlyArray2<'_, f64>, name: &str) -> PyResult<Vec<DVec2>> {
-    let v = a.as_array();
-    if v.ncols() != 2 {
-        return Err(PyValueError::new_err(format!("{name}: expected shape (N, 2), got {:?}", v.shape())));
-    }
-    Ok(v.rows().into_iter().map(|r| DVec2::new(r[0], r[1])).collect())
-}
 
 fn vec2_out<'py>(py: Python<'py>, v: &[DVec2]) -> Bound<'py, PyArray2<f64>> {
     let flat: Vec<f64> = v.iter().flat_map(|p| [p.x, p.y]).collect();

@@ -6,6 +6,8 @@
 mod cg;
 mod engine;
 
+use glam::DVec2;
+use numpy::{PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::create_exception;
 use pyo3::exceptions::{PyException, PyKeyboardInterrupt, PyOSError, PyValueError};
 use pyo3::prelude::*;
@@ -18,6 +20,21 @@ create_exception!(
     PyException,
     "A run went numerically wrong (a non-finite value, or an overlap beyond the bound); the message names the step and the disk."
 );
+
+/// A contiguous 1-D array as a slice; a non-contiguous one is a clear error.
+pub(crate) fn slice<'a, T: numpy::Element>(a: &'a PyReadonlyArray1<'_, T>, name: &str) -> PyResult<&'a [T]> {
+    a.as_slice()
+        .map_err(|_| PyValueError::new_err(format!("{name}: the array must be contiguous (use np.ascontiguousarray)")))
+}
+
+/// An (N, 2) array as 2-vectors.
+pub(crate) fn vec2_in(a: &PyReadonlyArray2<'_, f64>, name: &str) -> PyResult<Vec<DVec2>> {
+    let v = a.as_array();
+    if v.ncols() != 2 {
+        return Err(PyValueError::new_err(format!("{name}: expected shape (N, 2), got {:?}", v.shape())));
+    }
+    Ok(v.rows().into_iter().map(|r| DVec2::new(r[0], r[1])).collect())
+}
 
 pub(crate) fn to_py(e: Error) -> PyErr {
     match e {
