@@ -8,8 +8,8 @@
 //! scatters pair by pair, which adds each particle's contributions in exactly that
 //! order; the parallel path gathers them per particle in the same order. Pairs
 //! that do not touch contribute nothing in either path (adding `+0.0` to a sum
-//! that started at `+0.0` changes no bit). Reductions (maxima, FIRE's sums) use
-//! fixed chunks, independent of the thread count.
+//! that started at `+0.0` changes no bit). Reductions are exact in any order
+//! (maxima) or run serially (FIRE's sums), so they do not depend on the threads.
 //!
 //! # Velocity Verlet
 //! `v += F/m Δt/2; x += v Δt; F = F(x, v); v += F/m Δt/2`. The force evaluation sees
