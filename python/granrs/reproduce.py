@@ -91,8 +91,15 @@ def reproduce(out: str | os.PathLike, quick: bool = False, executor=None, max_wo
     gfit = analysis.fit_gaussian(ens.x, mean[iw1])
     conv = analysis.convolution_check(ens.x, ens.w[(ens.w >= 1) & (ens.w <= 8)],
                                       mean[(ens.w >= 1) & (ens.w <= 8)])
-    w_lo_fit, w_hi_fit = (1.0, 10.0)
+    # The paper fits Δσ/σ ∝ w^p over its whole range of w; the sub-ranges show where
+    # the curve bends (recorded too).
+    w_lo_fit, w_hi_fit = (0.1, 10.0)
     expo = analysis.fluctuation_exponent(ens, x=0.0, w_min=w_lo_fit, w_max=w_hi_fit, bootstrap=200, seed=0)
+    expo_ranges = []
+    for lo, hi in ((0.1, 1.0), (1.0, 10.0)):
+        f = analysis.fluctuation_exponent(ens, x=0.0, w_min=lo, w_max=hi, bootstrap=200, seed=0)
+        expo_ranges.append({"w_min_d": lo, "w_max_d": hi, "exponent": float(f.exponent),
+                            "stderr": float(f.bootstrap_stderr)})
     x_plateau = [x for x in (0, 5, 10, 15, 20, 25, 30, 40) if x <= ens.x.max()]
     plateaus = analysis.plateau_table(ens, eps=0.05, x_values=x_plateau)
     pl_records = [
@@ -137,6 +144,7 @@ def reproduce(out: str | os.PathLike, quick: bool = False, executor=None, max_wo
         "fluctuation_exponent": float(expo.exponent),
         "fluctuation_exponent_stderr": float(expo.bootstrap_stderr),
         "fluctuation_fit_w_range_d": [w_lo_fit, w_hi_fit],
+        "fluctuation_exponent_by_range": expo_ranges,
         "plateau": pl_records,
         "linearity_rel_error": linearity,
         "point_load_steps_median": float(np.median(t["point_steps"])) if t["point_steps"] else None,
