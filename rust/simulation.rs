@@ -1073,20 +1073,23 @@ fn drift_slice(
 /// Shortest contact time `t_c = π sqrt(m_eff,min / k_n)` and the stability limit
 /// of velocity Verlet for the stiffest two-body contact.
 ///
-/// Normal mode: a damped oscillator `ω_n = sqrt(k_n/m_eff)`, damping ratio ζ, with
-/// the dashpot evaluated on the half-step velocity is stable for
-/// `ω_n Δt < 2 (sqrt(1+ζ²) − ζ)`. Tangential mode: the contact points of two solid
-/// disks see an inverse mass `3/m_eff` (translation plus rotation, `I = m R²/2`),
-/// so `ω_t = sqrt(3 k_t / m_eff)`, undamped: `ω_t Δt < 2`. Dense packings, where a
-/// disk has several contacts, are stiffer than this two-body bound: keep `Δt` well
-/// below it (the default `t_c/50` is 0.02 t_c; the limit is about 0.26 t_c for ζ = 1).
+/// Normal mode: a damped oscillator `ω_n = sqrt(k_n/m_eff)`, damping ratio ζ. With
+/// the dashpot on the predicted end-of-step velocity (see [`crate::contact`]) the
+/// amplification matrix of one step has spectral radius 1 at
+/// `ω_n Δt = 2 (sqrt(1 + 4ζ²) − 2ζ)` (the limit of the half-step dashpot at 2ζ:
+/// 2 for ζ = 0, 0.83 for ζ = 0.5, 0.47 for ζ = 1). Tangential mode: the contact
+/// points of two solid disks see an inverse mass `3/m_eff` (translation plus
+/// rotation, `I = m R²/2`), so `ω_t = sqrt(3 k_t / m_eff)`, undamped: `ω_t Δt < 2`.
+/// Both are checked empirically by a test. Dense packings, where a disk has
+/// several contacts, are stiffer than this two-body bound: keep `Δt` well below it
+/// (the default `t_c/50` is 0.02 t_c; the limit is 0.15 t_c for ζ = 1).
 pub fn stability(p: &ContactParams, m_eff_min: f64) -> (f64, f64) {
     if !m_eff_min.is_finite() {
         return (f64::INFINITY, f64::INFINITY);
     }
     let wn = (p.kn / m_eff_min).sqrt();
     let z = p.damping_ratio;
-    let limit_n = 2.0 * ((1.0 + z * z).sqrt() - z) / wn;
+    let limit_n = 2.0 * ((1.0 + 4.0 * z * z).sqrt() - 2.0 * z) / wn;
     let limit_t = if p.frictional() { 2.0 / (3.0 * p.kt / m_eff_min).sqrt() } else { f64::INFINITY };
     (std::f64::consts::PI / wn, limit_n.min(limit_t))
 }

@@ -430,3 +430,53 @@ fn frictionless_scene_keeps_no_history() {
     assert!(sim.omega().iter().all(|w| *w == 0.0));
     assert!(sim.pairs_history().iter().all(|h| h.2 == 0.0));
 }
+
+/// Two free disks pressed together by opposite loads, at their static overlap, with
+/// a small perturbation (and a spin, to excite the tangential mode).
+fn pressed_pair(zeta: f64, mu: f64, dt: f64) -> Simulation {
+    let mut s = Scene::new(20.0, 0.0, 1.0, params(mu, zeta)).unwrap();
+    let f = 2.0;
+    let d = 1.0 - f / s.contact.kn;
+    s.add_disks(&[5.0, 5.0 + d], &[1.0, 1.0], &[0.5, 0.5], None, &[false, false]).unwrap();
+    let mut sim = Simulation::new(&s, Options { dt: Some(dt), force_dt: true, ..Default::default() }).unwrap();
+    sim.apply_force(&[0, 1], &[DVec2::new(f, 0.0), DVec2::new(-f, 0.0)], 0.0).unwrap();
+    sim.set_velocities(&[DVec2::new(1e-3, 0.0), DVec2::new(-1e-3, 0.0)]).unwrap();
+    if mu > 0.0 {
+        sim.set_omega(&[1e-3, 0.0]).unwrap();
+    }
+    sim
+}
+
+#[test]
+fn empirical_stability_limit_matches_the_stated_one() {
+    // 5% below the stated limit a small perturbation of the pressed pair stays
+    // bounded (undamped) or dies out (damped) over 20,000 steps; 5% above it, it
+    // grows: the run stops with an instability error, or (damped: the growing
+    // oscillation opens the contact and settles into chatter) the relative speed
+    // stays at or above its initial value instead of decaying. Frictionless
+    // ζ = 0, 0.5, 1 probe the normal-mode formula. (The tangential one is not probed
+    // here: with friction the pressed pair buckles — a compressed dumbbell is
+    // unstable to rotation — which is physics, not the integrator.)
+    let v0 = 2e-3;
+    let speed = |s: &Simulation| (s.velocities()[0] - s.velocities()[1]).length() + (s.omega()[0] * 0.5).abs();
+    for (zeta, mu) in [(0.0, 0.0), (0.5, 0.0), (1.0, 0.0)] {
+        let limit = pressed_pair(zeta, mu, 1e-6).dt_limit();
+        let mut below = pressed_pair(zeta, mu, 0.95 * limit);
+        below.run(20_000).unwrap_or_else(|e| panic!("ζ {zeta}, μ {mu}: unstable below the limit: {e}"));
+        let vb = speed(&below);
+        if zeta > 0.0 {
+            assert!(vb < 1e-9 * v0, "ζ {zeta}, μ {mu}: perturbation did not decay below the limit ({vb})");
+        } else {
+            assert!(vb < 3.0 * v0, "ζ {zeta}, μ {mu}: perturbation grew below the limit ({vb})");
+        }
+        let mut above = pressed_pair(zeta, mu, 1.05 * limit);
+        match above.run(20_000) {
+            Err(granrs::Error::Instability { .. }) => {}
+            Err(e) => panic!("ζ {zeta}, μ {mu}: unexpected error {e}"),
+            Ok(()) => {
+                let va = speed(&above);
+                assert!(va > 0.5 * v0, "ζ {zeta}, μ {mu}: stable 5% above the stated limit ({va})");
+            }
+        }
+    }
+}
