@@ -144,4 +144,24 @@ def bench_engine(sizes=(3600, 25600, 102400), steps: int | None = None, threads=
             print(f"{n:>8} {t:>4} {ns:>17.1f} {row['steps_per_s']:>9.0f} {row['pairs_per_particle']:>8.2f}"
                   f" {row['contacts_per_particle']:>10.2f} {row['rebuilds']:>8} {builds['grid']:>13.2f}"
                   f" {builds['bvh']:>12.2f} {err_thr:>17.1e}", flush=True)
+    bench_skips(base, repeats=repeats)
     return rows
+
+
+def bench_skips(base: Simulation, steps: int = 2000, repeats: int = 3) -> dict:
+    """What the scene-chosen kernels save, on the 3,600-disk pile, one thread: the
+    frictional kernel against the frictionless one (no history, no torques, no spin
+    integration) and gravity on against off (same positions)."""
+    out = {}
+    pos = base.positions
+    print("\nskips (3,600-disk pile, 1 thread):")
+    for label, change in (("general (friction, gravity)", {}), ("frictionless (mu = 0)", {"mu": 0.0}),
+                          ("no gravity", {"gravity": 0.0})):
+        scene = Scene(**{**base.params, **change})
+        scene.add_disks(pos[:, 0], pos[:, 1], base.radius, mass=base.mass, fixed=base.fixed)
+        sim = Simulation(scene, dt=base.dt, threads=1)
+        sim.run(200)
+        wall = _time_run(sim, steps, repeats)
+        out[label] = wall / steps / len(sim) * 1e9
+        print(f"  {label:<30} {out[label]:6.1f} ns/particle-step  ({sim.neighbor_rebuilds} neighbour builds)")
+    return out
