@@ -10,6 +10,8 @@
 //! that do not touch contribute nothing in either path (adding `+0.0` to a sum
 //! that started at `+0.0` changes no bit). Reductions are exact in any order
 //! (maxima) or run serially (FIRE's sums), so they do not depend on the threads.
+//! Both paths evaluate the pairs with the same kernel ([`contact::block_forces`]),
+//! whose SIMD or scalar force pass is chosen per machine, never per thread.
 //!
 //! # Velocity Verlet
 //! `v += F/m Δt/2; x += v Δt; F = F(x, v); v += F/m Δt/2`. The force evaluation sees
@@ -51,6 +53,10 @@ pub struct Options {
     pub parallel_min_pairs: usize,
     /// Below this many free disks the integrator stays on the calling thread.
     pub parallel_min_disks: usize,
+    /// Evaluate the pair forces with the portable scalar kernel even where the
+    /// AVX2 + FMA one is available (results differ in the last bits; see
+    /// [`crate::contact::block_forces`]). For testing the fallback.
+    pub scalar_kernel: bool,
 }
 
 impl Default for Options {
@@ -64,6 +70,7 @@ impl Default for Options {
             max_overlap: 0.25,
             parallel_min_pairs: 4096,
             parallel_min_disks: 16384,
+            scalar_kernel: false,
         }
     }
 }
@@ -169,7 +176,7 @@ impl Simulation {
             gravity: scene.gravity,
             density: scene.density,
             params: scene.contact.clone(),
-            law: Law::new(&scene.contact),
+            law: Law { force_scalar: opts.scalar_kernel, ..Law::new(&scene.contact) },
             frictional: scene.contact.frictional(),
             vel: vec![DVec2::ZERO; n],
             vel_pred: vec![DVec2::ZERO; n],
@@ -301,6 +308,12 @@ impl Simulation {
     /// Runs `f` on this simulation's thread pool.
     pub fn install<R: Send>(&self, f: impl FnOnce() -> R + Send) -> R {
         on_pool(&self.pool, f)
+    }
+
+    /// Switches between the AVX2 + FMA pair kernel (where available; the default)
+    /// and the portable scalar one (see [`Options::scalar_kernel`]).
+    pub fn set_scalar_kernel(&mut self, scalar: bool) {
+        self.law.force_scalar = scalar;
     }
 
     /// Changes the time step (checked against the stability limit unless forced).

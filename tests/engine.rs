@@ -317,6 +317,44 @@ fn bit_identical_for_one_and_two_threads() {
 }
 
 #[test]
+fn scalar_kernel_agrees_with_the_simd_kernel() {
+    // A settling pile: touching, sliding and opening contacts with history.
+    let mut simd = pile(40, 600, 9, 0.5);
+    simd.run(6000).unwrap();
+    assert!(simd.contacts().iter().any(|c| c.sliding), "the pile should have sliding contacts");
+    let mut scalar = simd.clone();
+    scalar.set_scalar_kernel(true);
+    let scale = |sim: &mut Simulation| sim.net_forces().unwrap().iter().map(|f| f.length()).fold(0.0, f64::max);
+    let fscale = scale(&mut simd);
+    for steps in [1, 20] {
+        simd.run(steps).unwrap();
+        scalar.run(steps).unwrap();
+        let (fa, fb) = (simd.net_forces().unwrap().to_vec(), scalar.net_forces().unwrap().to_vec());
+        let (ta, tb) = (simd.net_torques().unwrap().to_vec(), scalar.net_torques().unwrap().to_vec());
+        for k in 0..simd.len() {
+            let r = simd.radius()[k];
+            assert!((fa[k] - fb[k]).length() <= 1e-12 * fscale, "force on {k}: {:?} vs {:?}", fa[k], fb[k]);
+            assert!((ta[k] - tb[k]).abs() <= 1e-12 * fscale * r, "torque on {k}: {} vs {}", ta[k], tb[k]);
+            let (pa, pb) = (simd.positions()[k], scalar.positions()[k]);
+            assert!((pa - pb).length() <= 1e-12 * pa.length(), "position of {k}: {pa:?} vs {pb:?}");
+            let (va, vb) = (simd.velocities()[k], scalar.velocities()[k]);
+            assert!((va - vb).length() <= 1e-12 * (fscale / simd.mass()[k]).max(va.length()), "velocity of {k}");
+        }
+        let (ha, hb) = (simd.contacts(), scalar.contacts());
+        assert_eq!(ha.len(), hb.len());
+        for (a, b) in ha.iter().zip(&hb) {
+            assert_eq!((a.i, a.j), (b.i, b.j));
+            assert!(
+                (a.xi - b.xi).abs() <= 1e-12 * (a.xi.abs() + a.overlap),
+                "history of {}-{}: {a:?} vs {b:?}",
+                a.i,
+                a.j
+            );
+        }
+    }
+}
+
+#[test]
 fn history_survives_rebuilds_and_is_cleared_when_contact_opens() {
     // Disk 1 rolls on disk 0 (fixed) with a loaded tangential spring; disk 2 is far
     // away. Run twice: once with disk 2 at rest (no rebuild), once with disk 2 flying
