@@ -163,8 +163,8 @@ fn avx2_fma() -> bool {
 /// dependencies between pairs), scatter (`sink`, in pair order).
 ///
 /// Two force passes: on x86-64 with AVX2 and FMA (detected at run time) four pairs
-/// at a time with fused multiply-adds ([`forces_avx2`]); elsewhere, or with
-/// [`Law::force_scalar`], the portable scalar pass ([`forces_scalar`]). The two
+/// at a time with fused multiply-adds (`forces_avx2`); elsewhere, or with
+/// [`Law::force_scalar`], the portable scalar pass (`forces_scalar`). The two
 /// round differently (the FMAs), so their results differ in the last bits; each is
 /// deterministic, and the choice is made per machine, never per thread or per
 /// block, so the serial and parallel paths (which both come here) agree bit for bit.
