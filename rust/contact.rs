@@ -13,12 +13,15 @@
 //! coefficient is only first-order accurate (1.2% off at ζ = 0.2, Δt = t_c/50);
 //! with the prediction it is second order.
 //!
-//! The pair kernel ([`block_forces`]) has two force passes: AVX2 + FMA, four pairs
-//! at a time, where the CPU has them (detected at run time), and a portable scalar
-//! one elsewhere (or with `Options::scalar_kernel`). They differ in the last bits
-//! (the fused multiply-adds round once); the choice is per machine, so the serial
-//! and parallel paths, and every thread count, still agree bit for bit. A test
-//! checks that the two passes agree to 1e−12 on a settling pile.
+//! The pair kernel ([`block_forces`]) has two force passes: AVX, four pairs at a
+//! time, where the CPU has it (detected at run time), and a portable scalar one
+//! elsewhere (or with `Options::scalar_kernel`). Both do the same IEEE operations
+//! in the same order (no fused multiply-add: it made the results differ in the last
+//! bits, and that was enough to change which prepared samples rearrange under a
+//! load), so they give the same bits for finite inputs, up to the sign of zero
+//! contributions (which no sum sees); only NaN propagation may differ. The serial
+//! and parallel paths, and every thread count, agree bit for bit either way (both
+//! paths call the same kernel). A test checks the two passes against each other.
 
 use glam::DVec2;
 
@@ -45,7 +48,7 @@ pub struct Law {
     pub inv_kt: f64,
     pub mu: f64,
     pub clamp_normal: bool,
-    /// Use the portable scalar kernel even where the AVX2 + FMA one is available
+    /// Use the portable scalar force pass even where the AVX one is available
     /// (see [`block_forces`]); for testing the fallback.
     pub force_scalar: bool,
 }
@@ -137,12 +140,12 @@ impl Lanes {
     }
 }
 
-/// Whether this CPU runs [`forces_avx2`] (the answer is cached by std).
+/// Whether this CPU runs [`forces_avx`] (the answer is cached by std).
 #[inline(always)]
-fn avx2_fma() -> bool {
+fn has_avx() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
-        is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma")
+        is_x86_feature_detected!("avx")
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
@@ -162,16 +165,16 @@ fn avx2_fma() -> bool {
 /// gather (the random loads of particle data, into lanes), forces (lane-wise, no
 /// dependencies between pairs), scatter (`sink`, in pair order).
 ///
-/// Two force passes: on x86-64 with AVX2 and FMA (detected at run time) four pairs
-/// at a time with fused multiply-adds (`forces_avx2`); elsewhere, or with
-/// [`Law::force_scalar`], the portable scalar pass (`forces_scalar`). The two
-/// round differently (the FMAs), so their results differ in the last bits; each is
-/// deterministic, and the choice is made per machine, never per thread or per
-/// block, so the serial and parallel paths (which both come here) agree bit for bit.
+/// Two force passes: on x86-64 with AVX (detected at run time) four pairs at a time
+/// (`forces_avx`); elsewhere, or with [`Law::force_scalar`], the portable scalar
+/// pass (`forces_scalar`). They do the same operations in the same order and give
+/// the same bits (see the module doc); the choice is made per machine, never per
+/// thread or per block, so the serial and parallel paths (which both come here)
+/// agree bit for bit in any case.
 ///
 /// The kernel has no data-dependent branch: about a fifth of the candidate pairs
 /// do not touch, and a mispredicted "touching?" branch cost more than evaluating
-/// them and multiplying by 0 (masking, in the AVX2 pass). The zero (possibly
+/// them and multiplying by 0 (masking, in the AVX pass). The zero (possibly
 /// `−0.0`) contributions leave every sum unchanged, since the sums start at `+0.0`
 /// and never become `−0.0`. Each pair's result depends on that pair alone, so
 /// blocking changes no bit.
@@ -185,7 +188,7 @@ pub fn block_forces<const FRICTION: bool>(
     max_overlap: f64,
     mut sink: impl FnMut(usize, &Pair, PairForce),
 ) {
-    let simd = !law.force_scalar && avx2_fma();
+    let simd = !law.force_scalar && has_avx();
     let mut l = Lanes::new();
     for (b, block) in pairs.chunks_mut(BLOCK).enumerate() {
         let m = block.len();
@@ -208,9 +211,9 @@ pub fn block_forces<const FRICTION: bool>(
         }
         #[cfg(target_arch = "x86_64")]
         if simd {
-            // SAFETY: `forces_avx2` needs AVX2 and FMA, which `avx2_fma` has just
-            // detected on this CPU.
-            unsafe { forces_avx2::<FRICTION>(&mut l, m, law, dt_hist, max_overlap) };
+            // SAFETY: `forces_avx` needs AVX, which `has_avx` has just detected on
+            // this CPU.
+            unsafe { forces_avx::<FRICTION>(&mut l, m, law, dt_hist, max_overlap) };
         } else {
             forces_scalar::<FRICTION>(&mut l, m, law, dt_hist, max_overlap);
         }
@@ -274,23 +277,25 @@ fn forces_scalar<const FRICTION: bool>(l: &mut Lanes, m: usize, law: &Law, dt_hi
     }
 }
 
-/// The force pass with AVX2 and FMA, four lanes at a time: lanes `0..m` rounded up
-/// to a multiple of 4 (lanes past `m` hold stale but finite-or-not numbers that
-/// nobody reads; `BLOCK` is a multiple of 4). The same law as [`forces_scalar`],
-/// with fused multiply-adds; selects and masks replace its branches:
+/// The force pass with AVX, four lanes at a time: lanes `0..m` rounded up to a
+/// multiple of 4 (lanes past `m` hold stale but finite-or-not numbers that nobody
+/// reads; `BLOCK` is a multiple of 4). Exactly the operations of [`forces_scalar`],
+/// in its order (no FMA, on purpose: see the module doc); masks and selects replace
+/// its branches and its multiplications by 0 or 1:
 /// `max(F_n, 0)` is blended in when `law.clamp_normal`, a pair that does not touch
 /// has its normal force and history masked to `+0.0`, and the sliding history is
 /// blended in lane by lane.
 ///
 /// # Safety
-/// The CPU must support AVX2 and FMA. (`unsafe` only for that: the loads and
-/// stores are of whole `[f64; 4]` sub-arrays, bounds-checked.)
+/// The CPU must support AVX. (`unsafe` only for that, and for the raw-pointer
+/// loads and stores the intrinsics take; those go through bounds-checked
+/// `[f64; 4]` sub-arrays.)
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn forces_avx2<const FRICTION: bool>(l: &mut Lanes, m: usize, law: &Law, dt_hist: f64, max_overlap: f64) {
+#[target_feature(enable = "avx")]
+unsafe fn forces_avx<const FRICTION: bool>(l: &mut Lanes, m: usize, law: &Law, dt_hist: f64, max_overlap: f64) {
     use std::arch::x86_64::*;
     const _: () = assert!(BLOCK % 4 == 0);
-    // SAFETY: the intrinsics need AVX2 and FMA (the caller's promise); every load
+    // SAFETY: the intrinsics need AVX (the caller's promise); every load
     // and store goes through a bounds-checked `&[f64; 4]` / `&mut [f64; 4]`.
     unsafe {
         let ld = |a: &[f64; BLOCK], k: usize| -> __m256d {
@@ -315,24 +320,27 @@ unsafe fn forces_avx2<const FRICTION: bool>(l: &mut Lanes, m: usize, law: &Law, 
         let clamp = _mm256_castsi256_pd(_mm256_set1_epi64x(if law.clamp_normal { -1 } else { 0 }));
         for k in (0..m.div_ceil(4) * 4).step_by(4) {
             let (dx, dz, rs) = (ld(&l.dx, k), ld(&l.dz, k), ld(&l.rs, k));
-            let r2 = _mm256_fmadd_pd(dx, dx, _mm256_mul_pd(dz, dz));
+            let r2 = _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dz, dz));
             let on = _mm256_cmp_pd::<_CMP_LT_OQ>(r2, _mm256_mul_pd(rs, rs));
             let dist = _mm256_sqrt_pd(r2);
             // Coincident centres give n = 0 (no force) instead of NaN.
             let inv_d = _mm256_div_pd(one, _mm256_max_pd(dist, tiny));
             let (nx, nz) = (_mm256_mul_pd(dx, inv_d), _mm256_mul_pd(dz, inv_d));
             let overlap = _mm256_sub_pd(rs, dist);
-            let vn = _mm256_fmadd_pd(ld(&l.dvnx, k), nx, _mm256_mul_pd(ld(&l.dvnz, k), nz));
-            let fnorm = _mm256_fnmadd_pd(ld(&l.gamma, k), vn, _mm256_mul_pd(kn, overlap));
+            let vn = _mm256_add_pd(_mm256_mul_pd(ld(&l.dvnx, k), nx), _mm256_mul_pd(ld(&l.dvnz, k), nz));
+            let fnorm = _mm256_sub_pd(_mm256_mul_pd(kn, overlap), _mm256_mul_pd(ld(&l.gamma, k), vn));
             // `max_pd(x, 0)` gives 0 for NaN, like `f64::max`.
             let fnorm = _mm256_blendv_pd(fnorm, _mm256_max_pd(fnorm, zero), clamp);
             let fnorm = _mm256_and_pd(fnorm, on);
             // Negative for pairs that do not touch, so needs no mask.
-            st(&mut l.excess, k, _mm256_fnmadd_pd(max_ov, ld(&l.rmin, k), overlap));
+            st(&mut l.excess, k, _mm256_sub_pd(overlap, _mm256_mul_pd(max_ov, ld(&l.rmin, k))));
             if FRICTION {
                 // t = (−n_z, n_x): v_t = Δv_z n_x − Δv_x n_z − (R_i ω_i + R_j ω_j).
-                let vt = _mm256_fmsub_pd(ld(&l.dvz, k), nx, _mm256_fmadd_pd(ld(&l.dvx, k), nz, ld(&l.w, k)));
-                let xi = _mm256_fmadd_pd(vt, dt, ld(&l.xi, k));
+                let vt = _mm256_sub_pd(
+                    _mm256_sub_pd(_mm256_mul_pd(ld(&l.dvz, k), nx), _mm256_mul_pd(ld(&l.dvx, k), nz)),
+                    ld(&l.w, k),
+                );
+                let xi = _mm256_add_pd(ld(&l.xi, k), _mm256_mul_pd(vt, dt));
                 let ft_trial = _mm256_mul_pd(neg_kt, xi);
                 let limit = _mm256_mul_pd(mu, _mm256_andnot_pd(sign, fnorm));
                 let ft = _mm256_min_pd(_mm256_max_pd(ft_trial, _mm256_xor_pd(limit, sign)), limit);
@@ -340,8 +348,8 @@ unsafe fn forces_avx2<const FRICTION: bool>(l: &mut Lanes, m: usize, law: &Law, 
                 let sliding = _mm256_cmp_pd::<_CMP_GT_OQ>(_mm256_andnot_pd(sign, ft_trial), limit);
                 let xi = _mm256_blendv_pd(xi, _mm256_mul_pd(neg_inv_kt, ft), sliding);
                 st(&mut l.xi, k, _mm256_and_pd(xi, on));
-                st(&mut l.fx, k, _mm256_fnmadd_pd(nz, ft, _mm256_mul_pd(nx, fnorm)));
-                st(&mut l.fz, k, _mm256_fmadd_pd(nx, ft, _mm256_mul_pd(nz, fnorm)));
+                st(&mut l.fx, k, _mm256_sub_pd(_mm256_mul_pd(nx, fnorm), _mm256_mul_pd(nz, ft)));
+                st(&mut l.fz, k, _mm256_add_pd(_mm256_mul_pd(nz, fnorm), _mm256_mul_pd(nx, ft)));
                 st(&mut l.ft, k, ft);
             } else {
                 st(&mut l.fx, k, _mm256_mul_pd(nx, fnorm));

@@ -53,9 +53,9 @@ pub struct Options {
     pub parallel_min_pairs: usize,
     /// Below this many free disks the integrator stays on the calling thread.
     pub parallel_min_disks: usize,
-    /// Evaluate the pair forces with the portable scalar kernel even where the
-    /// AVX2 + FMA one is available (results differ in the last bits; see
-    /// [`crate::contact::block_forces`]). For testing the fallback.
+    /// Evaluate the pair forces with the portable scalar pass even where the AVX
+    /// one is available (same results; see [`crate::contact::block_forces`]).
+    /// For testing the fallback.
     pub scalar_kernel: bool,
 }
 
@@ -310,8 +310,8 @@ impl Simulation {
         on_pool(&self.pool, f)
     }
 
-    /// Switches between the AVX2 + FMA pair kernel (where available; the default)
-    /// and the portable scalar one (see [`Options::scalar_kernel`]).
+    /// Switches between the AVX pair kernel (where available; the default) and the
+    /// portable scalar one (see [`Options::scalar_kernel`]).
     pub fn set_scalar_kernel(&mut self, scalar: bool) {
         self.law.force_scalar = scalar;
     }

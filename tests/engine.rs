@@ -318,40 +318,24 @@ fn bit_identical_for_one_and_two_threads() {
 
 #[test]
 fn scalar_kernel_agrees_with_the_simd_kernel() {
-    // A settling pile: touching, sliding and opening contacts with history.
+    // A pile that falls and settles: touching, sliding and opening contacts with
+    // history. The SIMD force pass (where the CPU has it) and the scalar fallback
+    // do the same operations in the same order, so they agree exactly (`==` also
+    // takes −0.0 for 0.0, the one difference the passes may have).
     let mut simd = pile(40, 600, 9, 0.5);
-    simd.run(6000).unwrap();
-    assert!(simd.contacts().iter().any(|c| c.sliding), "the pile should have sliding contacts");
     let mut scalar = simd.clone();
     scalar.set_scalar_kernel(true);
-    let scale = |sim: &mut Simulation| sim.net_forces().unwrap().iter().map(|f| f.length()).fold(0.0, f64::max);
-    let fscale = scale(&mut simd);
-    for steps in [1, 20] {
-        simd.run(steps).unwrap();
-        scalar.run(steps).unwrap();
-        let (fa, fb) = (simd.net_forces().unwrap().to_vec(), scalar.net_forces().unwrap().to_vec());
-        let (ta, tb) = (simd.net_torques().unwrap().to_vec(), scalar.net_torques().unwrap().to_vec());
-        for k in 0..simd.len() {
-            let r = simd.radius()[k];
-            assert!((fa[k] - fb[k]).length() <= 1e-12 * fscale, "force on {k}: {:?} vs {:?}", fa[k], fb[k]);
-            assert!((ta[k] - tb[k]).abs() <= 1e-12 * fscale * r, "torque on {k}: {} vs {}", ta[k], tb[k]);
-            let (pa, pb) = (simd.positions()[k], scalar.positions()[k]);
-            assert!((pa - pb).length() <= 1e-12 * pa.length(), "position of {k}: {pa:?} vs {pb:?}");
-            let (va, vb) = (simd.velocities()[k], scalar.velocities()[k]);
-            assert!((va - vb).length() <= 1e-12 * (fscale / simd.mass()[k]).max(va.length()), "velocity of {k}");
-        }
-        let (ha, hb) = (simd.contacts(), scalar.contacts());
-        assert_eq!(ha.len(), hb.len());
-        for (a, b) in ha.iter().zip(&hb) {
-            assert_eq!((a.i, a.j), (b.i, b.j));
-            assert!(
-                (a.xi - b.xi).abs() <= 1e-12 * (a.xi.abs() + a.overlap),
-                "history of {}-{}: {a:?} vs {b:?}",
-                a.i,
-                a.j
-            );
-        }
+    for _ in 0..3 {
+        simd.run(2000).unwrap();
+        scalar.run(2000).unwrap();
+        assert_eq!(simd.positions(), scalar.positions());
+        assert_eq!(simd.velocities(), scalar.velocities());
+        assert_eq!(simd.omega(), scalar.omega());
+        assert_eq!(simd.net_forces().unwrap(), scalar.net_forces().unwrap());
+        assert_eq!(simd.net_torques().unwrap(), scalar.net_torques().unwrap());
+        assert_eq!(simd.contacts(), scalar.contacts());
     }
+    assert!(simd.contacts().iter().any(|c| c.sliding), "the pile should have sliding contacts");
 }
 
 #[test]
