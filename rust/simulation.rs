@@ -68,7 +68,7 @@ impl Default for Options {
             finder: Finder::Grid,
             threads: None,
             max_overlap: 0.25,
-            parallel_min_pairs: 4096,
+            parallel_min_pairs: 16384,
             parallel_min_disks: 16384,
             scalar_kernel: false,
         }
