@@ -9,7 +9,7 @@ import numpy as np
 
 from . import _granrs
 
-__all__ = ["Scene"]
+__all__ = ["Scene", "disk_arrays"]
 
 
 def _finite(name: str, value: float, *, positive: bool = False, nonneg: bool = False) -> float:
@@ -18,6 +18,23 @@ def _finite(name: str, value: float, *, positive: bool = False, nonneg: bool = F
         need = "> 0" if positive else ">= 0" if nonneg else "finite"
         raise ValueError(f"{name} = {value!r}: must be a finite number {need}".replace("number finite", "number"))
     return v
+
+
+def disk_arrays(x, z, radius, mass=None, fixed=False):
+    """Broadcasts the per-disk inputs against each other into contiguous 1-D arrays:
+    ``(x, z, radius, mass or None, fixed)``."""
+    x, z, radius = np.broadcast_arrays(
+        np.atleast_1d(np.asarray(x, dtype=np.float64)),
+        np.atleast_1d(np.asarray(z, dtype=np.float64)),
+        np.atleast_1d(np.asarray(radius, dtype=np.float64)),
+    )
+    if x.ndim != 1:
+        raise ValueError(f"x, z, radius must be 1-D (got shape {x.shape})")
+    n = len(x)
+    fixed_a = np.ascontiguousarray(np.broadcast_to(np.asarray(fixed, dtype=bool), (n,)))
+    mass_a = None if mass is None else np.ascontiguousarray(np.broadcast_to(np.asarray(mass, dtype=np.float64), (n,)))
+    x, z, radius = (np.ascontiguousarray(a) for a in (x, z, radius))
+    return x, z, radius, mass_a, fixed_a
 
 
 @dataclass
@@ -85,20 +102,8 @@ class Scene:
         Fixed disks are never integrated and count as infinitely heavy in contacts.
         Nothing is added if any value is rejected (``ValueError`` names it).
         """
-        x, z, radius = np.broadcast_arrays(
-            np.atleast_1d(np.asarray(x, dtype=np.float64)),
-            np.atleast_1d(np.asarray(z, dtype=np.float64)),
-            np.atleast_1d(np.asarray(radius, dtype=np.float64)),
-        )
+        x, z, radius, mass_a, fixed_a = disk_arrays(x, z, radius, mass, fixed)
         n = len(x)
-        if x.ndim != 1:
-            raise ValueError(f"x, z, radius must be 1-D (got shape {x.shape})")
-        fixed_a = np.ascontiguousarray(np.broadcast_to(np.asarray(fixed, dtype=bool), (n,)))
-        if mass is None:
-            mass_a = None
-        else:
-            mass_a = np.ascontiguousarray(np.broadcast_to(np.asarray(mass, dtype=np.float64), (n,)))
-        x, z, radius = (np.ascontiguousarray(a) for a in (x, z, radius))
         _granrs.validate_disks(self.width, x, z, radius, mass_a, fixed_a, first_id=len(self))
         if mass_a is None:
             mass_a = self.density * np.pi * radius**2

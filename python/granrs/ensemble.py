@@ -251,4 +251,7 @@ def response_table(run: EnsembleRun, x_d, w_d, kind: str = "point", kernel: str 
             "w": np.repeat(w_d, nx),
             "sigma_zz": sig.ravel(),
         }))
+    if not frames:
+        schema = {"sample": pl.Int64, "load": pl.Int64, "x": pl.Float64, "w": pl.Float64, "sigma_zz": pl.Float64}
+        return pl.DataFrame(schema=schema)
     return pl.concat(frames)

@@ -28,7 +28,7 @@ QUICK = dict(n_samples=6, n_loads=4, n_bulk=900, n_floor=40, uniform_samples=2)
 PAPER = dict(n_samples=10, n_loads=11, n_bulk=3600, n_floor=160, uniform_samples=3)
 
 
-def _grids(spec: EnsembleSpec, half_width_d: float):
+def _grids(half_width_d: float):
     """The shared grids: x every 1 <d> over the narrowest box, w from 0.1 to 20 <d>."""
     x_d = np.arange(-math.floor(half_width_d), math.floor(half_width_d) + 1e-9, 1.0)
     w_d = np.round(np.concatenate([np.arange(0.1, 5.0, 0.1), np.arange(5.0, 20.01, 0.25)]), 10)
@@ -60,7 +60,7 @@ def reproduce(out: str | os.PathLike, quick: bool = False, executor=None, max_wo
     r_min = spec.prepare_kw.get("r_min") or r_max / 2
     d = r_max + r_min  # <d>: the mean diameter of radii uniform in (r_min, r_max)
     widths = np.array([s.width for s in samples])
-    x_d, w_d = _grids(spec, widths.min() / d / 2 - 0.5)
+    x_d, w_d = _grids(widths.min() / d / 2 - 0.5)
     table = response_table(run, x_d, w_d, d=d)
     table.write_parquet(out / "profiles.parquet")
     uni = response_table(run, x_d, w_d, kind="uniform", d=d)
@@ -123,7 +123,7 @@ def reproduce(out: str | os.PathLike, quick: bool = False, executor=None, max_wo
     log["linearity_check_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    figures.all_figures(table, out, uniform=uni, derivatives=(d1, d2))
+    figures.all_figures(table, out, uniform=uni if uni.height else None, derivatives=(d1, d2))
     log["figures_s"] = time.perf_counter() - t0
 
     t = run.timings

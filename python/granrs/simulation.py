@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from . import _granrs
-from ._scene import Scene
+from ._scene import Scene, disk_arrays
 
 __all__ = ["Simulation", "SAVE_FORMAT_VERSION"]
 
@@ -211,14 +211,10 @@ class Simulation:
         """Adds disks at rest to the running simulation (e.g. for sequential
         deposition); returns their indices. Existing disks keep their indices and
         contact history. ``mass=None`` gives ``density * pi * r**2``."""
-        x, z, radius = (np.ascontiguousarray(np.atleast_1d(np.asarray(a, dtype=np.float64))) for a in (x, z, radius))
-        x, z, radius = (np.ascontiguousarray(a) for a in np.broadcast_arrays(x, z, radius))
+        x, z, radius, mass_a, fixed_a = disk_arrays(x, z, radius, mass, fixed)
         n = len(x)
-        fixed_a = np.ascontiguousarray(np.broadcast_to(np.asarray(fixed, dtype=bool), (n,)))
-        if mass is None:
+        if mass_a is None:
             mass_a = self._scene_params["density"] * np.pi * radius**2
-        else:
-            mass_a = np.ascontiguousarray(np.broadcast_to(np.asarray(mass, dtype=np.float64), (n,)))
         first = self._engine.add_disks(x, z, radius, mass_a, fixed_a)
         a = self._scene_arrays
         a["x"] = np.concatenate([a["x"], x])

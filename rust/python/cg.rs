@@ -10,7 +10,7 @@ use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3, PyReadonlyArray1, PyReado
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
-use super::{slice, to_py, vec2_in};
+use super::{slice, to_py, vec2_in, vec2_out};
 use crate::cg::{self, Boundary, Contacts, Kernel, KernelKind};
 
 fn indices(a: &PyReadonlyArray1<'_, i64>, name: &str) -> PyResult<Vec<usize>> {
@@ -21,11 +21,6 @@ fn indices(a: &PyReadonlyArray1<'_, i64>, name: &str) -> PyResult<Vec<usize>> {
             usize::try_from(v).map_err(|_| PyValueError::new_err(format!("{name}[{k}] = {v}: indices must be >= 0")))
         })
         .collect()
-}
-
-fn vec2_out<'py>(py: Python<'py>, v: &[DVec2]) -> Bound<'py, PyArray2<f64>> {
-    let flat: Vec<f64> = v.iter().flat_map(|p| [p.x, p.y]).collect();
-    Array2::from_shape_vec((v.len(), 2), flat).expect("shape").into_pyarray(py)
 }
 
 fn tensor_out<'py>(py: Python<'py>, v: Vec<[f64; 4]>) -> Bound<'py, PyArray3<f64>> {

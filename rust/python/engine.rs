@@ -9,7 +9,7 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use super::{slice, to_py, vec2_in};
+use super::{slice, to_py, vec2_in, vec2_out};
 use crate::neighbor::Finder;
 use crate::relax::{FireParams, Method, RelaxOptions, Relaxer};
 use crate::scene::{ContactParams, Scene};
@@ -18,15 +18,6 @@ use crate::space::PeriodicBox;
 
 /// Wall time of one chunk of work between two returns to Python.
 const CHUNK_TIME: Duration = Duration::from_millis(100);
-
-fn vec2_out<'py>(py: Python<'py>, v: &[DVec2]) -> Bound<'py, PyArray2<f64>> {
-    let flat: Vec<f64> = v.iter().flat_map(|p| [p.x, p.y]).collect();
-    Array2::from_shape_vec((v.len(), 2), flat).expect("shape").into_pyarray(py)
-}
-
-fn f64_out<'py>(py: Python<'py>, v: Vec<f64>) -> Bound<'py, PyArray1<f64>> {
-    v.into_pyarray(py)
-}
 
 /// Validates disks for a scene of the given width; raises ValueError naming the value.
 #[pyfunction]
@@ -45,7 +36,7 @@ pub fn validate_disks(
         Some(m) => Some(slice(m, "mass")?),
         None => None,
     };
-    let fixed = fixed.as_slice().map_err(|_| PyValueError::new_err("fixed: must be contiguous"))?;
+    let fixed = slice(&fixed, "fixed")?;
     s.add_disks(slice(&x, "x")?, slice(&z, "z")?, slice(&radius, "radius")?, m, fixed)
         .map_err(|e| to_py(renumber(e, first_id)))?;
     Ok(())
@@ -151,7 +142,7 @@ impl Engine {
     ) -> PyResult<Self> {
         let params = ContactParams { kn, kt, mu, damping_ratio, clamp_normal };
         let mut scene = Scene::new(width, gravity, density, params).map_err(to_py)?;
-        let fixed = fixed.as_slice().map_err(|_| PyValueError::new_err("fixed: must be contiguous"))?;
+        let fixed = slice(&fixed, "fixed")?;
         scene
             .add_disks(slice(&x, "x")?, slice(&z, "z")?, slice(&radius, "radius")?, Some(slice(&mass, "mass")?), fixed)
             .map_err(to_py)?;
@@ -256,15 +247,15 @@ impl Engine {
     }
     #[getter]
     fn omega<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        f64_out(py, self.sim.omega().to_vec())
+        self.sim.omega().to_vec().into_pyarray(py)
     }
     #[getter]
     fn radius<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        f64_out(py, self.sim.radius().to_vec())
+        self.sim.radius().to_vec().into_pyarray(py)
     }
     #[getter]
     fn mass<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        f64_out(py, self.sim.mass().to_vec())
+        self.sim.mass().to_vec().into_pyarray(py)
     }
     #[getter]
     fn fixed<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<bool>> {
@@ -352,7 +343,7 @@ impl Engine {
             Some(m) => Some(slice(m, "mass")?),
             None => None,
         };
-        let fixed = fixed.as_slice().map_err(|_| PyValueError::new_err("fixed: must be contiguous"))?;
+        let fixed = slice(&fixed, "fixed")?;
         self.sim.add_disks(slice(&x, "x")?, slice(&z, "z")?, slice(&radius, "radius")?, m, fixed).map_err(to_py)
     }
 
@@ -364,7 +355,7 @@ impl Engine {
         fz: PyReadonlyArray1<'_, f64>,
         ramp_time: f64,
     ) -> PyResult<()> {
-        let ids = ids.as_slice().map_err(|_| PyValueError::new_err("ids: must be contiguous"))?;
+        let ids = slice(&ids, "ids")?;
         let mut disks = Vec::with_capacity(ids.len());
         for &i in ids {
             if i < 0 {
@@ -392,7 +383,7 @@ impl Engine {
     }
     fn net_torques<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let t = self.sim.net_torques().map_err(to_py)?.to_vec();
-        Ok(f64_out(py, t))
+        Ok(t.into_pyarray(py))
     }
 
     /// Touching pairs as a dict of 1-D arrays (see `granrs.Simulation.contacts`).
@@ -440,9 +431,9 @@ impl Engine {
         let d = PyDict::new(py);
         d.set_item("positions", vec2_out(py, &s.pos))?;
         d.set_item("velocities", vec2_out(py, &s.vel))?;
-        d.set_item("omega", f64_out(py, s.omega))?;
+        d.set_item("omega", s.omega.into_pyarray(py))?;
         d.set_item("force", vec2_out(py, &s.force))?;
-        d.set_item("torque", f64_out(py, s.torque))?;
+        d.set_item("torque", s.torque.into_pyarray(py))?;
         d.set_item("history_i", s.history.iter().map(|h| h.0 as i64).collect::<Vec<_>>().into_pyarray(py))?;
         d.set_item("history_j", s.history.iter().map(|h| h.1 as i64).collect::<Vec<_>>().into_pyarray(py))?;
         d.set_item("history_xi", s.history.iter().map(|h| h.2).collect::<Vec<_>>().into_pyarray(py))?;

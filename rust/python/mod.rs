@@ -7,7 +7,8 @@ mod cg;
 mod engine;
 
 use glam::DVec2;
-use numpy::{PyReadonlyArray1, PyReadonlyArray2};
+use numpy::ndarray::Array2;
+use numpy::{IntoPyArray, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::create_exception;
 use pyo3::exceptions::{PyException, PyKeyboardInterrupt, PyOSError, PyValueError};
 use pyo3::prelude::*;
@@ -34,6 +35,12 @@ pub(crate) fn vec2_in(a: &PyReadonlyArray2<'_, f64>, name: &str) -> PyResult<Vec
         return Err(PyValueError::new_err(format!("{name}: expected shape (N, 2), got {:?}", v.shape())));
     }
     Ok(v.rows().into_iter().map(|r| DVec2::new(r[0], r[1])).collect())
+}
+
+/// 2-vectors as an (N, 2) array.
+pub(crate) fn vec2_out<'py>(py: Python<'py>, v: &[DVec2]) -> Bound<'py, PyArray2<f64>> {
+    let flat: Vec<f64> = v.iter().flat_map(|p| [p.x, p.y]).collect();
+    Array2::from_shape_vec((v.len(), 2), flat).expect("shape").into_pyarray(py)
 }
 
 pub(crate) fn to_py(e: Error) -> PyErr {
