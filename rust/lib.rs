@@ -32,4 +32,4 @@ mod python;
 
 pub use error::{Error, Result};
 pub use scene::{ContactParams, Scene};
-pub use simulation::{Options, Simulation};
+pub use simulation::{Options, Simulation, Skips};

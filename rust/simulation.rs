@@ -57,6 +57,40 @@ pub struct Options {
     /// one is available (same results; see [`crate::contact::block_forces`]).
     /// For testing the fallback.
     pub scalar_kernel: bool,
+    /// The work the scene lets the engine skip (all on by default).
+    pub skips: Skips,
+}
+
+/// Work a scene lets the engine skip. Each skip is chosen once from the scene, by
+/// picking a specialised loop (no per-contact or per-disk branch in the hot
+/// loops). Turning one off runs the general path instead, which gives the same
+/// results bit for bit: for checking the skips and measuring what they save.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Skips {
+    /// A frictionless scene (`mu = 0`) runs the normal-only kernel: no tangential
+    /// history, no torques, no spin integration.
+    pub friction: bool,
+    /// A scene without gravity has no weight pass.
+    pub gravity: bool,
+    /// Fixed disks are never integrated (the integrator walks the runs of free
+    /// disks; off: every disk, fixed ones with zero inverse mass).
+    pub fixed: bool,
+    /// The neighbour list is rebuilt only once a disk has moved half the skin, so a
+    /// packing at rest never rebuilds (off: every step).
+    pub rebuild: bool,
+}
+
+impl Skips {
+    /// Every skip on: what a scene gets by default.
+    pub const ALL: Self = Self { friction: true, gravity: true, fixed: true, rebuild: true };
+    /// The general path everywhere.
+    pub const NONE: Self = Self { friction: false, gravity: false, fixed: false, rebuild: false };
+}
+
+impl Default for Skips {
+    fn default() -> Self {
+        Self::ALL
+    }
 }
 
 impl Default for Options {
@@ -71,6 +105,7 @@ impl Default for Options {
             parallel_min_pairs: 16384,
             parallel_min_disks: 16384,
             scalar_kernel: false,
+            skips: Skips::ALL,
         }
     }
 }
@@ -133,6 +168,7 @@ pub struct Simulation {
     forces_stale: bool,
     /// The step follows the default `t_c / 50` when disks are added.
     auto_dt: bool,
+    skips: Skips,
     /// Everything that follows from the masses, radii and fixed flags.
     d: Derived,
 }
@@ -177,7 +213,7 @@ impl Simulation {
             density: scene.density,
             params: scene.contact.clone(),
             law: Law { force_scalar: opts.scalar_kernel, ..Law::new(&scene.contact) },
-            frictional: scene.contact.frictional(),
+            frictional: scene.contact.frictional() || !opts.skips.friction,
             vel: vec![DVec2::ZERO; n],
             vel_pred: vec![DVec2::ZERO; n],
             omega: vec![0.0; n],
@@ -206,6 +242,7 @@ impl Simulation {
             pool,
             forces_stale: true,
             auto_dt: opts.dt.is_none(),
+            skips: opts.skips,
             d,
         };
         sim.rebuild();
@@ -286,8 +323,13 @@ impl Simulation {
     pub fn n_free(&self) -> usize {
         self.d.n_free
     }
+    /// Whether the frictional kernel runs (the scene has friction, or the
+    /// frictionless skip is off).
     pub fn frictional(&self) -> bool {
         self.frictional
+    }
+    pub fn skips(&self) -> Skips {
+        self.skips
     }
     pub fn threads(&self) -> usize {
         self.pool.as_ref().map_or_else(rayon::current_num_threads, |p| p.current_num_threads())
@@ -539,10 +581,11 @@ impl Simulation {
     fn body_forces(&mut self) {
         let parallel = self.parallel_disks();
         let (g, frictional) = (self.gravity, self.frictional);
+        let weigh = g != 0.0 || !self.skips.gravity;
         let Self { force, torque, mass, fixed, pool, .. } = self;
         // Weight on free disks only; a scene without gravity adds nothing.
         let fill = |f: &mut [DVec2], t: &mut [f64], m: &[f64], fx: &[bool]| {
-            if g != 0.0 {
+            if weigh {
                 for ((f, m), fx) in f.iter_mut().zip(m).zip(fx) {
                     *f = if *fx { DVec2::ZERO } else { DVec2::new(0.0, -(m * g)) };
                 }
@@ -711,9 +754,11 @@ impl Simulation {
     pub(crate) fn kick(&mut self, h: f64, damp: f64) {
         let parallel = self.parallel_disks();
         let frictional = self.frictional;
-        let Self { vel, omega, force, torque, d, pool, .. } = self;
+        let all = [(0, self.len())];
+        let Self { vel, omega, force, torque, d, pool, skips, .. } = self;
         let Derived { free_runs, inv_mass, inv_inertia, .. } = &*d;
-        for &(s, e) in free_runs {
+        let runs: &[(usize, usize)] = if skips.fixed { free_runs } else { &all };
+        for &(s, e) in runs {
             let (v, f, im) = (&mut vel[s..e], &force[s..e], &inv_mass[s..e]);
             let (w, t, ii) = (&mut omega[s..e], &torque[s..e], &inv_inertia[s..e]);
             if parallel {
@@ -745,9 +790,11 @@ impl Simulation {
     fn drift(&mut self, h: f64) -> f64 {
         let parallel = self.parallel_disks();
         let bx = self.bx;
-        let Self { pos, vel, vel_pred, force, ref_pos, d, pool, .. } = self;
+        let all = [(0, self.len())];
+        let Self { pos, vel, vel_pred, force, ref_pos, d, pool, skips, .. } = self;
+        let runs: &[(usize, usize)] = if skips.fixed { &d.free_runs } else { &all };
         let mut max2: f64 = 0.0;
-        for &(s, e) in &d.free_runs {
+        for &(s, e) in runs {
             let (p, v, vp) = (&mut pos[s..e], &vel[s..e], &mut vel_pred[s..e]);
             let (f, im, rp) = (&force[s..e], &d.inv_mass[s..e], &ref_pos[s..e]);
             // The maximum is exact in any order; NaN is carried explicitly.
@@ -777,7 +824,7 @@ impl Simulation {
         let h = 0.5 * self.dt;
         self.kick(h, damp);
         let max2 = self.drift(self.dt);
-        if max2.is_nan() || max2 > 0.25 * self.skin * self.skin {
+        if max2.is_nan() || max2 > 0.25 * self.skin * self.skin || !self.skips.rebuild {
             if !max2.is_finite() {
                 self.step += 1;
                 return Err(self.nonfinite_error());

@@ -48,6 +48,7 @@ class Engine:
         finder: str = "grid",
         threads: int | None = None,
         max_overlap: float = 0.25,
+        disable_skips: list[str] = ...,
     ) -> None: ...
     def run(self, steps: int, progress: Callable[[int, int], Any] | None = None) -> None: ...
     def relax(
@@ -169,6 +170,7 @@ def cg_stress(
     cutoff: float | None = None,
     boundary: str = "contact",
     threads: int | None = None,
+    cull: bool = True,
 ) -> npt.NDArray[np.float64]: ...
 def cg_density(
     width: float,

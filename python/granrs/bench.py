@@ -25,6 +25,7 @@ import numpy as np
 
 from . import _granrs
 from ._scene import Scene
+from .bench_skips import bench_skips
 from .simulation import Simulation
 
 _CACHE = Path(os.environ.get("GRANRS_CACHE", Path.home() / ".cache" / "granrs"))
@@ -147,21 +148,3 @@ def bench_engine(sizes=(3600, 25600, 102400), steps: int | None = None, threads=
     bench_skips(base, repeats=repeats)
     return rows
 
-
-def bench_skips(base: Simulation, steps: int = 2000, repeats: int = 3) -> dict:
-    """What the scene-chosen kernels save, on the 3,600-disk pile, one thread: the
-    frictional kernel against the frictionless one (no history, no torques, no spin
-    integration) and gravity on against off (same positions)."""
-    out = {}
-    pos = base.positions
-    print("\nskips (3,600-disk pile, 1 thread):")
-    for label, change in (("general (friction, gravity)", {}), ("frictionless (mu = 0)", {"mu": 0.0}),
-                          ("no gravity", {"gravity": 0.0})):
-        scene = Scene(**{**base.params, **change})
-        scene.add_disks(pos[:, 0], pos[:, 1], base.radius, mass=base.mass, fixed=base.fixed)
-        sim = Simulation(scene, dt=base.dt, threads=1)
-        sim.run(200)
-        wall = _time_run(sim, steps, repeats)
-        out[label] = wall / steps / len(sim) * 1e9
-        print(f"  {label:<30} {out[label]:6.1f} ns/particle-step  ({sim.neighbor_rebuilds} neighbour builds)")
-    return out

@@ -221,14 +221,15 @@ def floor_stress_derivatives(
 
 
 # --- 2-D fields ------------------------------------------------------------------------------
-def _stress_raw(width, positions, radius, fixed, i, j, force, points, w, kernel, cutoff, boundary, threads):
+def _stress_raw(width, positions, radius, fixed, i, j, force, points, w, kernel, cutoff, boundary, threads,
+                cull=True):
     kernel = _kernel(kernel)
     boundary = _boundary(boundary)
     ws, scalar = _widths(w)
     pts = _points(points)
     out = [
         _granrs.cg_stress(float(width), positions, radius, fixed, i, j, force, pts, float(wk), kernel,
-                          _cutoff(cutoff), boundary, threads)
+                          _cutoff(cutoff), boundary, threads, bool(cull))
         for wk in ws
     ]
     return out[0] if scalar else np.stack(out)
@@ -247,7 +248,7 @@ def _disk_arrays(positions, radius, fixed, n_hint=None):
 def stress_from_contacts(
     positions, i, j, force, width: float, points, w, kernel: str = "gaussian", *,
     radius=None, fixed=None, cutoff: float | None = None, boundary: str = "contact",
-    threads: int | None = None,
+    threads: int | None = None, cull: bool = True,
 ) -> np.ndarray:
     """Eq. (1) contact stress from raw arrays (e.g. a LAMMPS dump).
 
@@ -262,12 +263,12 @@ def stress_from_contacts(
     ii = np.ascontiguousarray(np.asarray(i, dtype=np.int64).ravel())
     jj = np.ascontiguousarray(np.asarray(j, dtype=np.int64).ravel())
     f = _vec2(force, "force", len(ii))
-    return _stress_raw(width, pos, r, fx, ii, jj, f, points, w, kernel, cutoff, boundary, threads)
+    return _stress_raw(width, pos, r, fx, ii, jj, f, points, w, kernel, cutoff, boundary, threads, cull)
 
 
 def stress(
     sim, points, w, kernel: str = "gaussian", *,
-    cutoff: float | None = None, boundary: str = "contact", threads: int | None = None,
+    cutoff: float | None = None, boundary: str = "contact", threads: int | None = None, cull: bool = True,
 ) -> np.ndarray:
     """Eq. (1) contact stress of a `granrs.Simulation` at ``points`` ((P, 2): x, z).
 
@@ -275,6 +276,9 @@ def stress(
     compressive positive, with the closed-form line integrals. Returns ``(P, 2, 2)``
     ``sigma[p, a, b]``, ``a, b`` in ``(x, z)``; for an array ``w``, ``(len(w), P, 2, 2)``.
     ``kernel``: ``"gaussian"`` | ``"heaviside"``. See the module doc for ``boundary``.
+    Each point visits only the contacts within the kernel's support (binned);
+    ``cull=False`` visits every contact instead (the same field up to round-off in
+    the order of the sums; for checking and measuring the binning).
 
     Examples
     --------
@@ -289,7 +293,7 @@ def stress(
     c = _contacts_of(sim)
     pos, r, fx = _disk_arrays(sim.positions, sim.radius, sim.fixed)
     return _stress_raw(sim.width, pos, r, fx, c["i"], c["j"], c["force"], points, w, kernel, cutoff,
-                       boundary, threads)
+                       boundary, threads, cull)
 
 
 def stress_grid(sim, x, z, w, kernel: str = "gaussian", **kw) -> np.ndarray:

@@ -18,6 +18,7 @@ import os
 import sys
 import zipfile
 from pathlib import Path
+from collections.abc import Iterable
 from typing import Any
 
 import numpy as np
@@ -48,6 +49,23 @@ def _progress_bar(progress: Any, total: int | None, desc: str, unit: str):
     return bar, bar.close
 
 
+SKIPS = ("friction", "gravity", "fixed", "rebuild")
+
+
+def _skip_names(disable: Iterable[str] | bool) -> list[str]:
+    if disable is True:
+        return list(SKIPS)
+    if disable is False:
+        return []
+    if isinstance(disable, str):
+        disable = [disable]
+    names = list(disable)
+    for name in names:
+        if name not in SKIPS:
+            raise ValueError(f"disable_skips: unknown skip {name!r}; expected some of {SKIPS} (or True for all)")
+    return names
+
+
 class Simulation:
     """A scene in motion: velocity Verlet with the Cundall–Strack law (SPEC sections 2–3).
 
@@ -62,6 +80,12 @@ class Simulation:
     threads : worker threads (``None``: ``RAYON_NUM_THREADS`` / all cores).
     max_overlap : overlap, as a fraction of the smaller radius, beyond which a run
         stops with `granrs.InstabilityError`.
+    disable_skips : names of the work-saving skips to turn off, for checking and
+        measuring them (the results are the same, bit for bit): ``"friction"`` (a
+        frictionless scene runs the normal-only kernel: no history, no torques),
+        ``"gravity"`` (no weight pass without gravity), ``"fixed"`` (fixed disks are
+        not integrated), ``"rebuild"`` (the neighbour list is rebuilt only when a disk
+        has moved half the skin; off: every step). ``True`` turns all off.
 
     Examples
     --------
@@ -85,6 +109,7 @@ class Simulation:
         finder: str = "grid",
         threads: int | None = None,
         max_overlap: float = 0.25,
+        disable_skips: Iterable[str] | bool = (),
     ) -> None:
         if not isinstance(scene, Scene):
             raise TypeError(f"scene must be a granrs.Scene, got {type(scene).__name__}")
@@ -93,6 +118,7 @@ class Simulation:
         self._options = {
             "dt": dt, "force_dt": bool(force_dt), "skin": skin, "finder": finder,
             "threads": threads, "max_overlap": float(max_overlap),
+            "disable_skips": _skip_names(disable_skips),
         }
         self._engine = self._make_engine()
         #: Free-form JSON-serialisable notes (e.g. how a sample was prepared); saved with the simulation.
@@ -107,7 +133,7 @@ class Simulation:
             np.ascontiguousarray(a["radius"], dtype=np.float64), np.ascontiguousarray(a["mass"], dtype=np.float64),
             np.ascontiguousarray(a["fixed"], dtype=bool),
             dt=o["dt"], force_dt=o["force_dt"], skin=o["skin"], finder=o["finder"], threads=o["threads"],
-            max_overlap=o["max_overlap"],
+            max_overlap=o["max_overlap"], disable_skips=list(o.get("disable_skips", [])),
         )
 
     # --- state -----------------------------------------------------------------------

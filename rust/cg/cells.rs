@@ -69,6 +69,14 @@ impl Cells {
         (cells, perm)
     }
 
+    /// One cell holding every item, seen through every periodic image a query can
+    /// reach: the unculled general path (each query visits all items), for checking
+    /// and measuring what the binning saves.
+    pub fn everything(width: f64, n: usize) -> (Self, Vec<usize>) {
+        let cells = Self { width, ncx: 1, ncz: 1, sx: width, sz: f64::INFINITY, z0: 0.0, start: vec![0, n] };
+        (cells, (0..n).collect())
+    }
+
     fn cell_of(&self, c: DVec2) -> usize {
         let ix = ((c.x / self.sx) as usize).min(self.ncx - 1);
         let iz = (((c.y - self.z0) / self.sz) as usize).min(self.ncz - 1);

@@ -30,7 +30,8 @@ pub use kernel::{
     Box1d, CgFunction, DEFAULT_CUTOFF, FloorFunction, FloorKernel, Gaussian, Gaussian1d, Heaviside, Kernel, KernelKind,
 };
 pub use stress::{
-    Boundary, Contacts, Segment, contact_force_sums, contact_segments, density_at, kinetic_stress_at, stress_at, virial,
+    Boundary, Contacts, Segment, contact_force_sums, contact_segments, density_at, kinetic_stress_at, stress_at,
+    stress_at_with, virial,
 };
 
 use crate::error::Result;

@@ -195,6 +195,19 @@ struct Bond {
 /// Points may lie anywhere (x is periodic). Cost: one pass over the bonds within
 /// the kernel's support (plus half the longest bond) of each point.
 pub fn stress_at(segments: &[Segment], width: f64, points: &[DVec2], kernel: &Kernel) -> Result<Vec<[f64; 4]>> {
+    stress_at_with(segments, width, points, kernel, true)
+}
+
+/// [`stress_at`] with the binning switchable: `cull = false` visits every bond
+/// from every point (the general path; the same field up to the order of the
+/// sums, for checking and measuring what the binning saves).
+pub fn stress_at_with(
+    segments: &[Segment],
+    width: f64,
+    points: &[DVec2],
+    kernel: &Kernel,
+    cull: bool,
+) -> Result<Vec<[f64; 4]>> {
     check_points(points)?;
     for (k, s) in segments.iter().enumerate() {
         if !(s.a.is_finite() && s.b.is_finite() && s.force.is_finite()) {
@@ -221,7 +234,7 @@ pub fn stress_at(segments: &[Segment], width: f64, points: &[DVec2], kernel: &Ke
         });
     }
     let reach = kernel.support() + half_max;
-    let (cells, perm) = Cells::build(width, &mids, reach);
+    let (cells, perm) = if cull { Cells::build(width, &mids, reach) } else { Cells::everything(width, mids.len()) };
     let bonds: Vec<Bond> = perm.iter().map(|&k| bonds[k]).collect();
     Ok(kernel.dispatch(StressJob { bonds: &bonds, cells: &cells, reach, points }))
 }

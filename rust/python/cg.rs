@@ -128,7 +128,7 @@ fn cg_segments<'py>(
 /// Eq. (1) contact stress at points; shape (P, 2, 2), sigma[p, a, b] with a, b in (x, z).
 #[pyfunction]
 #[pyo3(signature = (width, positions, radius, fixed, i, j, force, points, w, kernel="gaussian",
-                    cutoff=None, boundary="contact", threads=None))]
+                    cutoff=None, boundary="contact", threads=None, cull=true))]
 #[allow(clippy::too_many_arguments)]
 fn cg_stress<'py>(
     py: Python<'py>,
@@ -145,6 +145,7 @@ fn cg_stress<'py>(
     cutoff: Option<f64>,
     boundary: &str,
     threads: Option<usize>,
+    cull: bool,
 ) -> PyResult<Bound<'py, PyArray3<f64>>> {
     let k = Kernel::new(kernel, w, cutoff).map_err(to_py)?;
     let b = Boundary::parse(boundary).map_err(to_py)?;
@@ -154,7 +155,7 @@ fn cg_stress<'py>(
         .detach(|| {
             cg::with_threads(threads, || {
                 let segs = cg::contact_segments(&c.view(), b)?;
-                cg::stress_at(&segs, width, &pts, &k)
+                cg::stress_at_with(&segs, width, &pts, &k, cull)
             })
         })
         .and_then(|r| r)

@@ -13,7 +13,7 @@ use super::{slice, to_py, vec2_in, vec2_out};
 use crate::neighbor::Finder;
 use crate::relax::{FireParams, Method, RelaxOptions, Relaxer};
 use crate::scene::{ContactParams, Scene};
-use crate::simulation::{Load, Options, Simulation, StateArrays};
+use crate::simulation::{Load, Options, Simulation, Skips, StateArrays};
 use crate::space::PeriodicBox;
 
 /// Wall time of one chunk of work between two returns to Python.
@@ -90,6 +90,25 @@ fn parse_finder(s: &str) -> PyResult<Finder> {
     }
 }
 
+/// The skips named in `disable_skips` turned off (the general path runs instead).
+fn parse_skips(disable: &[String]) -> PyResult<Skips> {
+    let mut skips = Skips::ALL;
+    for name in disable {
+        match name.as_str() {
+            "friction" => skips.friction = false,
+            "gravity" => skips.gravity = false,
+            "fixed" => skips.fixed = false,
+            "rebuild" => skips.rebuild = false,
+            _ => {
+                return Err(PyValueError::new_err(format!(
+                    "disable_skips: unknown skip {name:?}; expected \"friction\", \"gravity\", \"fixed\" or \"rebuild\""
+                )));
+            }
+        }
+    }
+    Ok(skips)
+}
+
 fn parse_method(s: &str, alpha: f64) -> PyResult<Method> {
     match s {
         "fire" => Ok(Method::Fire),
@@ -116,7 +135,8 @@ pub struct Engine {
 impl Engine {
     #[new]
     #[pyo3(signature = (width, gravity, density, kn, kt, mu, damping_ratio, clamp_normal, x, z, radius, mass, fixed,
-                        dt=None, force_dt=false, skin=None, finder="grid", threads=None, max_overlap=0.25))]
+                        dt=None, force_dt=false, skin=None, finder="grid", threads=None, max_overlap=0.25,
+                        disable_skips=Vec::new()))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -139,6 +159,7 @@ impl Engine {
         finder: &str,
         threads: Option<usize>,
         max_overlap: f64,
+        disable_skips: Vec<String>,
     ) -> PyResult<Self> {
         let params = ContactParams { kn, kt, mu, damping_ratio, clamp_normal };
         let mut scene = Scene::new(width, gravity, density, params).map_err(to_py)?;
@@ -146,8 +167,17 @@ impl Engine {
         scene
             .add_disks(slice(&x, "x")?, slice(&z, "z")?, slice(&radius, "radius")?, Some(slice(&mass, "mass")?), fixed)
             .map_err(to_py)?;
-        let opts =
-            Options { dt, force_dt, skin, finder: parse_finder(finder)?, threads, max_overlap, ..Options::default() };
+        let skips = parse_skips(&disable_skips)?;
+        let opts = Options {
+            dt,
+            force_dt,
+            skin,
+            finder: parse_finder(finder)?,
+            threads,
+            max_overlap,
+            skips,
+            ..Options::default()
+        };
         let sim = py.detach(|| Simulation::new(&scene, opts)).map_err(to_py)?;
         Ok(Self { sim })
     }
