@@ -7,8 +7,9 @@ on the *integrated* response ``C(x) = sum_{x_i < x} dfz_i`` (the share of the lo
 carried left of x, the quantity every coarse graining inherits), as a fraction of
 the load, at about three times what this sample measures: a frictional packing
 relaxed with FIRE is path dependent, so these are physics with a small,
-measured irreversibility, not identities. Measured on this sample (seed 0):
-linearity F0 = 2 vs 1: 0.015; superposition: 0.004; slow removal: 0.019.
+measured irreversibility, not identities; they are judged by the median over ten
+samples (see `reversibility`). Medians measured over seeds 0-19: linearity F0 = 2
+vs 1: 0.011; superposition: 0.005; slow removal: 0.015.
 """
 
 from __future__ import annotations
@@ -227,36 +228,61 @@ def test_uniform_load_applies_what_was_asked(sample, angle):
     assert abs(fx_on_floor(r.sim, c1) - fx_on_floor(sample, c0) - 7.0 * math.cos(a)) < 2 * 300 * 1e-4
 
 
-def test_response_is_linear_in_the_load(sample):
-    full = granrs.point_load(sample, 0.5 * sample.width, F0=2.0)
-    half = granrs.point_load(sample, 0.5 * sample.width, F0=1.0)
-    assert full.meta["disk"] == half.meta["disk"]
-    assert np.abs(_cum(full.dfz) - 2 * _cum(half.dfz)).max() < 0.05 * 2.0
-    assert np.corrcoef(full.dfz, half.dfz)[0, 1] > 0.97
+# Linearity, superposition and slow removal are measured on several samples and
+# judged by their median: on one 300-disk sample a 1-2 <m>g point load rearranges
+# some contacts in about one sample in five (measured over seeds 0-19: the
+# integrated linearity error is about 0.01 of the load without a rearrangement,
+# up to 0.055 with one; slow removal leaves 0.015 behind, up to 0.48), so a single
+# sample tests which way its last bits fell, not the physics. A regression (a
+# wrong load, a wrong floor force) moves every sample, and the median with it. Each
+# tolerance is exceeded by 2-3 of those 20 samples, so the median of ten fails
+# only if about half of them rearrange (under 1% for a change of the last bits).
+REVERSIBILITY_SEEDS = range(10)
 
 
-def test_two_loads_superpose(sample):
-    w = sample.width
-    a = granrs.point_load(sample, 0.25 * w, F0=1.0)
-    b = granrs.point_load(sample, 0.75 * w, F0=1.0)
-    both = granrs.apply_load(sample, [a.meta["disk"], b.meta["disk"]], 0.0, -1.0)
-    assert np.abs(_cum(both.dfz) - _cum(a.dfz + b.dfz)).max() < 0.02 * 2.0
-    # Per floor disk, a single frictional sample superposes only up to the small
-    # rearrangements each load causes (measured: 6.8% of the peak at one disk for
-    # this seed); the same criterion as the linearity test: the profiles must agree
-    # in shape.
-    assert np.corrcoef(both.dfz, a.dfz + b.dfz)[0, 1] > 0.97
+@pytest.fixture(scope="module")
+def reversibility(sample) -> dict[str, np.ndarray]:
+    rows = []
+    for seed in REVERSIBILITY_SEEDS:
+        s = sample if seed == 0 else granrs.prepare_sample(seed=seed, n_bulk=300, n_floor=20, progress=False)
+        w = s.width
+        full = granrs.point_load(s, 0.5 * w, F0=2.0)
+        half = granrs.point_load(s, 0.5 * w, F0=1.0)
+        assert full.meta["disk"] == half.meta["disk"]
+        a = granrs.point_load(s, 0.25 * w, F0=1.0)
+        b = granrs.point_load(s, 0.75 * w, F0=1.0)
+        both = granrs.apply_load(s, [a.meta["disk"], b.meta["disk"]], 0.0, -1.0)
+        info = granrs.remove_load(full.sim)
+        assert info["converged"] and info["ramp_steps"] > 10_000
+        assert not np.any(full.sim.external_forces())
+        _, fz = granrs.protocol.floor_fz(full.sim)
+        back = fz - full.fz_unloaded
+        rows.append(dict(
+            linearity=np.abs(_cum(full.dfz) - 2 * _cum(half.dfz)).max() / 2.0,
+            linearity_corr=np.corrcoef(full.dfz, half.dfz)[0, 1],
+            superposition=np.abs(_cum(both.dfz) - _cum(a.dfz + b.dfz)).max() / 2.0,
+            superposition_corr=np.corrcoef(both.dfz, a.dfz + b.dfz)[0, 1],
+            removal=np.abs(_cum(back)).max() / 2.0,
+            removal_peak=np.abs(back).max() / np.abs(full.dfz).max(),
+        ))
+    return {k: np.array([r[k] for r in rows]) for k in rows[0]}
 
 
-def test_slow_removal_returns_to_the_unloaded_floor(sample):
-    r = granrs.point_load(sample, 0.5 * sample.width, F0=2.0)
-    info = granrs.remove_load(r.sim)
-    assert info["converged"] and info["ramp_steps"] > 10_000
-    assert not np.any(r.sim.external_forces())
-    _, fz = granrs.protocol.floor_fz(r.sim)
-    back = fz - r.fz_unloaded
-    assert np.abs(_cum(back)).max() < 0.06 * 2.0
-    assert np.abs(back).max() < 0.3 * np.abs(r.dfz).max()
+def test_response_is_linear_in_the_load(reversibility):
+    # F0 = 2 against 2 x (F0 = 1) on the same disk: the integrated profiles agree to
+    # a few percent of the load and the profiles in shape.
+    assert np.median(reversibility["linearity"]) < 0.04, reversibility["linearity"]
+    assert np.median(reversibility["linearity_corr"]) > 0.98, reversibility["linearity_corr"]
+
+
+def test_two_loads_superpose(reversibility):
+    assert np.median(reversibility["superposition"]) < 0.02, reversibility["superposition"]
+    assert np.median(reversibility["superposition_corr"]) > 0.99, reversibility["superposition_corr"]
+
+
+def test_slow_removal_returns_to_the_unloaded_floor(reversibility):
+    assert np.median(reversibility["removal"]) < 0.06, reversibility["removal"]
+    assert np.median(reversibility["removal_peak"]) < 0.3, reversibility["removal_peak"]
 
 
 def test_load_rejects_bad_values(sample):
