@@ -54,6 +54,30 @@ fn check_nonneg(name: &str, v: f64) -> Result<()> {
     Ok(())
 }
 
+/// Checks that no pair of disks can touch through two periodic images at once:
+/// the minimum image gives a pair one separation, so the width must be at least
+/// `2 (R_a + R_b)` for the largest free disk `a` and the largest other disk `b`
+/// (two fixed disks never interact). A narrower box would silently drop one of the
+/// two contacts.
+pub fn check_width(width: f64, radius: &[f64], fixed: &[bool]) -> Result<()> {
+    let Some(a) = (0..radius.len()).filter(|&k| !fixed[k]).max_by(|&p, &q| radius[p].total_cmp(&radius[q])) else {
+        return Ok(());
+    };
+    let Some(b) = (0..radius.len()).filter(|&k| k != a).max_by(|&p, &q| radius[p].total_cmp(&radius[q])) else {
+        return Ok(());
+    };
+    let need = 2.0 * (radius[a] + radius[b]);
+    if width < need {
+        return Err(invalid!(
+            "width = {width}: disks {a} and {b} (radii {} and {}) could touch through two periodic images at once; \
+             the periodic width must be at least 2 (R_a + R_b) = {need}",
+            radius[a],
+            radius[b]
+        ));
+    }
+    Ok(())
+}
+
 /// A scene: box, gravity, contact law, disks. Lengths, masses and forces are in
 /// the user's units; the paper uses `<m> = g = R_max = 1`.
 #[derive(Clone, Debug)]

@@ -145,6 +145,7 @@ impl Simulation {
         if !(opts.max_overlap > 0.0 && opts.max_overlap.is_finite()) {
             return Err(invalid!("max_overlap = {}: must be a finite fraction > 0", opts.max_overlap));
         }
+        crate::scene::check_width(scene.width, &scene.radius, &scene.fixed)?;
         let pos: Vec<DVec2> = (0..n).map(|k| DVec2::new(bx.wrap_x(scene.x[k]), scene.z[k])).collect();
         let d = Derived::of(&scene.contact, &scene.mass, &scene.radius, &scene.fixed);
         let dt = match opts.dt {
@@ -436,6 +437,7 @@ impl Simulation {
         mass_all.extend_from_slice(&scene.mass[first..]);
         let mut fixed_all = self.fixed.clone();
         fixed_all.extend_from_slice(fixed);
+        crate::scene::check_width(self.bx.width, &radius_all, &fixed_all)?;
         let d = Derived::of(&self.params, &mass_all, &radius_all, &fixed_all);
         if self.auto_dt {
             self.dt = d.default_dt();
