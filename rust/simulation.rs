@@ -46,7 +46,10 @@ pub struct Options {
     /// Worker threads; `None` uses rayon's global pool (`RAYON_NUM_THREADS`).
     pub threads: Option<usize>,
     /// Largest accepted overlap as a fraction of the smaller radius of the pair;
-    /// beyond it a run stops with an instability error.
+    /// beyond it a run stops with an instability error. It also bounds how far a
+    /// disk may move in one step, `max_overlap · R_min` (smallest radius of the
+    /// scene): a faster disk could pass the bound, or tunnel through another disk,
+    /// between two force evaluations, and the run stops with an instability error.
     pub max_overlap: f64,
     /// Below this many candidate pairs the force loop stays on the calling thread
     /// (thread start-up costs more than it saves). Results do not depend on it.
@@ -705,6 +708,29 @@ impl Simulation {
         }
     }
 
+    /// A disk moved more than the overlap bound in one step: a collision at that
+    /// speed would pass the bound (or tunnel through) between two force evaluations.
+    fn too_fast_error(&self, bound: f64) -> Error {
+        let k = (0..self.len())
+            .filter(|&k| !self.fixed[k])
+            .max_by(|&a, &b| self.vel[a].length_squared().total_cmp(&self.vel[b].length_squared()))
+            .unwrap_or(0);
+        let v = self.vel[k].length();
+        Error::Instability {
+            step: self.step,
+            particle: k,
+            cause: format!(
+                "moved {:.3e} in one step (speed {v:.3e}, dt = {:.3e}), more than the overlap bound {} × R_min = {bound:.3e}: \
+                 a collision at this speed is not resolved (it would pass the bound or tunnel through within one step); \
+                 the step is too large (limit {:.3e}) or the disk was launched too fast",
+                v * self.dt,
+                self.dt,
+                self.max_overlap,
+                self.d.dt_limit
+            ),
+        }
+    }
+
     // ----- integration -------------------------------------------------------------------
 
     /// `v += F/m h` (and ω) on the free disks; `damp` applies Cundall's local
@@ -742,17 +768,18 @@ impl Simulation {
     }
 
     /// `x += v h`, wrapped, and the predicted velocities for the dashpot. Returns
-    /// the largest squared displacement since the last neighbour-list build, NaN if
-    /// any position or velocity is not finite.
-    fn drift(&mut self, h: f64) -> f64 {
+    /// the largest squared displacement since the last neighbour-list build (NaN if
+    /// any position or velocity is not finite) and the largest squared speed.
+    fn drift(&mut self, h: f64) -> (f64, f64) {
         let parallel = self.parallel_disks();
         let bx = self.bx;
         let Self { pos, vel, vel_pred, force, ref_pos, d, pool, .. } = self;
-        let mut max2: f64 = 0.0;
+        let (mut max2, mut maxv2): (f64, f64) = (0.0, 0.0);
+        let both = |a: (f64, f64), b: (f64, f64)| (max_nan(a.0, b.0), a.1.max(b.1));
         for &(s, e) in &d.free_runs {
             let (p, v, vp) = (&mut pos[s..e], &vel[s..e], &mut vel_pred[s..e]);
             let (f, im, rp) = (&force[s..e], &d.inv_mass[s..e], &ref_pos[s..e]);
-            // The maximum is exact in any order; NaN is carried explicitly.
+            // The maxima are exact in any order; NaN is carried explicitly.
             let m = if parallel {
                 let body = || {
                     p.par_chunks_mut(CHUNK)
@@ -762,15 +789,15 @@ impl Simulation {
                         .zip(im.par_chunks(CHUNK))
                         .zip(rp.par_chunks(CHUNK))
                         .map(|(((((p, v), vp), f), im), rp)| drift_slice(&bx, p, v, vp, f, im, rp, h))
-                        .reduce(|| 0.0, max_nan)
+                        .reduce(|| (0.0, 0.0), both)
                 };
                 on_pool(pool, body)
             } else {
                 drift_slice(&bx, p, v, vp, f, im, rp, h)
             };
-            max2 = max_nan(max2, m);
+            (max2, maxv2) = both((max2, maxv2), m);
         }
-        max2
+        (max2, maxv2)
     }
 
     /// One velocity-Verlet step with optional local damping.
@@ -778,13 +805,18 @@ impl Simulation {
         self.ensure_forces()?;
         let h = 0.5 * self.dt;
         self.kick(h, damp);
-        let max2 = self.drift(self.dt);
+        let (max2, maxv2) = self.drift(self.dt);
         if max2.is_nan() || max2 > 0.25 * self.skin * self.skin {
             if !max2.is_finite() {
                 self.step += 1;
                 return Err(self.nonfinite_error());
             }
             self.rebuild();
+        }
+        let bound = self.max_overlap * self.d.r_min;
+        if maxv2 * self.dt * self.dt > bound * bound {
+            self.step += 1;
+            return Err(self.too_fast_error(bound));
         }
         self.time += self.dt;
         self.step += 1;
@@ -922,6 +954,8 @@ struct Derived {
     n_free: usize,
     mean_free_mass: f64,
     mean_diameter: f64,
+    /// Smallest radius of all disks (infinite without disks).
+    r_min: f64,
     t_contact: f64,
     dt_limit: f64,
 }
@@ -957,7 +991,8 @@ impl Derived {
             _ => free_mass[0] * free_mass[1] / (free_mass[0] + free_mass[1]),
         };
         let (t_contact, dt_limit) = stability(p, m_eff_min);
-        Self { inv_mass, inv_inertia, free_runs, n_free, mean_free_mass, mean_diameter, t_contact, dt_limit }
+        let r_min = radius.iter().copied().fold(f64::INFINITY, f64::min);
+        Self { inv_mass, inv_inertia, free_runs, n_free, mean_free_mass, mean_diameter, r_min, t_contact, dt_limit }
     }
 
     fn default_dt(&self) -> f64 {
@@ -1056,7 +1091,8 @@ fn kick_slice(
 }
 
 /// The drift of a run of free disks (see [`Simulation::drift`]); returns the
-/// largest squared displacement since the last build, NaN if any is not finite.
+/// largest squared displacement since the last build (NaN if any is not finite) and
+/// the largest squared speed.
 #[allow(clippy::too_many_arguments)]
 #[inline]
 fn drift_slice(
@@ -1068,9 +1104,9 @@ fn drift_slice(
     im: &[f64],
     rp: &[DVec2],
     h: f64,
-) -> f64 {
+) -> (f64, f64) {
     let half = 0.5 * h;
-    let mut max2: f64 = 0.0;
+    let (mut max2, mut maxv2): (f64, f64) = (0.0, 0.0);
     let mut finite = true;
     for k in 0..pos.len() {
         vp[k] = vel[k] + f[k] * (half * im[k]);
@@ -1079,10 +1115,11 @@ fn drift_slice(
         pos[k] = p;
         let d2 = bx.delta(p, rp[k]).length_squared();
         max2 = max2.max(d2);
+        maxv2 = maxv2.max(vel[k].length_squared());
         // ω only acts through positions, so a bad spin is caught a step later.
         finite &= d2.is_finite();
     }
-    if finite { max2 } else { f64::NAN }
+    (if finite { max2 } else { f64::NAN }, maxv2)
 }
 
 /// Shortest contact time `t_c = π sqrt(m_eff,min / k_n)` and the stability limit

@@ -61,7 +61,9 @@ class Simulation:
     finder : candidate-pair search, ``"grid"`` (cell list, default) or ``"bvh"`` (parry).
     threads : worker threads (``None``: ``RAYON_NUM_THREADS`` / all cores).
     max_overlap : overlap, as a fraction of the smaller radius, beyond which a run
-        stops with `granrs.InstabilityError`.
+        stops with `granrs.InstabilityError`; a disk that moves more than
+        ``max_overlap * R_min`` in one step (``R_min``: the smallest radius) stops it
+        too, since a collision at that speed is not resolved.
 
     Examples
     --------
