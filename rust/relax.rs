@@ -39,6 +39,7 @@ impl Method {
 
 /// FIRE parameters (Bitzek et al. 2006, their recommended values; `dt_max` as a
 /// multiple of the simulation's step: 2 measured stable on dense packings, 5 blew up).
+/// The step never grows past half the two-body stability limit.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct FireParams {
     pub dt_max_factor: f64,
@@ -298,7 +299,11 @@ impl Relaxer {
             }
             self.n_positive += 1;
             if self.n_positive > fp.n_min {
-                let dt = (sim.dt() * fp.f_inc).min(self.dt0 * fp.dt_max_factor);
+                // Never past half the two-body stability limit (unless the step
+                // itself is): dense packings, stiffer than one contact, were measured
+                // unstable between 0.5 and 0.7 of it (tests/stress.rs).
+                let cap = (self.dt0 * fp.dt_max_factor).min((0.5 * sim.dt_limit()).max(self.dt0));
+                let dt = (sim.dt() * fp.f_inc).min(cap);
                 sim.set_dt_unchecked(dt);
                 self.alpha *= fp.f_alpha;
             }
