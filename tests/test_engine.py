@@ -278,3 +278,18 @@ def test_frictionless_scene_keeps_no_spin():
     sim.run(3000)
     assert not sim.omega.any()
     assert not sim.contact_arrays()["xi"].any()
+
+
+def test_step_above_half_the_two_body_limit_warns_of_packings():
+    import warnings
+
+    scene = granrs.Scene(width=10.0, gravity=0.0)
+    scene.add_disks([2.0, 4.0], [1.0, 1.0], 0.5)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        sim = granrs.Simulation(scene)              # t_c/50: far below, silent
+        sim.dt = 0.45 * sim.dt_limit
+    with pytest.warns(RuntimeWarning, match="dense packing"):
+        sim.dt = 0.6 * sim.dt_limit
+    with pytest.warns(RuntimeWarning, match="0.90 of the two-body stability limit"):
+        granrs.Simulation(scene, dt=0.9 * sim.dt_limit)

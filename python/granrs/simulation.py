@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import os
 import sys
+import warnings
 import zipfile
 from pathlib import Path
 from collections.abc import Iterable
@@ -50,6 +51,12 @@ def _progress_bar(progress: Any, total: int | None, desc: str, unit: str):
 
 
 SKIPS = ("friction", "gravity", "fixed", "rebuild")
+
+#: Fraction of the two-body stability limit (`Simulation.dt_limit`) above which a
+#: step draws a warning: a disk pressed by several neighbours has a higher top
+#: frequency than one contact, and whole piles measured unstable from 0.55 (damped)
+#: to 0.80 (undamped) of the two-body limit.
+PACKING_LIMIT_FRACTION = 0.5
 
 
 def _skip_names(disable: Iterable[str] | bool) -> list[str]:
@@ -123,6 +130,7 @@ class Simulation:
             "disable_skips": _skip_names(disable_skips),
         }
         self._engine = self._make_engine()
+        self._warn_packing_limit()
         #: Free-form JSON-serialisable notes (e.g. how a sample was prepared); saved with the simulation.
         self.metadata: dict = {}
 
@@ -182,6 +190,16 @@ class Simulation:
     @dt.setter
     def dt(self, value: float) -> None:
         self._engine.dt = float(value)
+        self._warn_packing_limit()
+
+    def _warn_packing_limit(self) -> None:
+        ratio = self.dt / self.dt_limit
+        if ratio > PACKING_LIMIT_FRACTION:
+            warnings.warn(
+                f"dt = {self.dt:.4g} is {ratio:.2f} of the two-body stability limit {self.dt_limit:.4g}: a "
+                f"dense packing, stiffer than one contact, is unstable above about {PACKING_LIMIT_FRACTION} of it "
+                "(measured thresholds 0.55-0.8, benches/stress_long.py); runs may rattle and relax() may not "
+                "converge", RuntimeWarning, stacklevel=3)
 
     @property
     def dt_limit(self) -> float:
