@@ -210,6 +210,12 @@ impl Relaxer {
             _ => 0.0,
         };
         let loads_done_at = sim.loads_complete_at();
+        if sim.n_free() == 0 {
+            // Nothing can move: static as it stands, without a step.
+            self.converged = true;
+            self.finish(sim);
+            return Ok(true);
+        }
         for _ in 0..chunk {
             if self.steps >= self.opts.max_steps {
                 self.finish(sim);

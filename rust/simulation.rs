@@ -577,7 +577,9 @@ impl Simulation {
         };
         self.forces_stale = false;
         if excess > 0.0 {
-            return Err(self.overlap_error());
+            // An evaluation that neither advances the history nor uses predicted
+            // velocities is of a state as given (initial, edited or added disks).
+            return Err(self.overlap_error(dt_hist == 0.0 && !predicted));
         }
         Ok(())
     }
@@ -709,7 +711,7 @@ impl Simulation {
         on_pool(pool, run)
     }
 
-    fn overlap_error(&self) -> Error {
+    fn overlap_error(&self, as_given: bool) -> Error {
         let mut worst = (0.0, 0usize, 0usize);
         for p in &self.pairs {
             let (i, j) = (p.i as usize, p.j as usize);
@@ -721,20 +723,21 @@ impl Simulation {
         }
         let (ratio, i, j) = worst;
         let particle = if self.fixed[i] { j } else { i };
-        Error::Instability {
-            step: self.step,
-            particle,
-            cause: format!(
-                "overlap with disk {} reached {:.3} of the smaller radius (bound {}); the step is too large \
-                 (dt = {:.3e}, limit {:.3e}) or the load too strong for kn = {}",
-                if particle == i { j } else { i },
-                ratio,
-                self.max_overlap,
-                self.dt,
-                self.d.dt_limit,
-                self.params.kn
-            ),
-        }
+        let other = if particle == i { j } else { i };
+        let cause = if as_given {
+            format!(
+                "the disks as given overlap: disk {particle} and disk {other} by {ratio:.3} of the smaller radius \
+                 (bound max_overlap = {}); move them apart or raise max_overlap",
+                self.max_overlap
+            )
+        } else {
+            format!(
+                "overlap with disk {other} reached {ratio:.3} of the smaller radius (bound {}); the step is too \
+                 large (dt = {:.3e}, limit {:.3e}) or the load too strong for kn = {}",
+                self.max_overlap, self.dt, self.d.dt_limit, self.params.kn
+            )
+        };
+        Error::Instability { step: self.step, particle, cause }
     }
 
     fn nonfinite_error(&self) -> Error {

@@ -124,7 +124,9 @@ fn empirical_limit_of_one_contact_matches_the_stated_one_across_zeta_and_kt() {
             if unstable(&p, mid) { hi = mid } else { lo = mid }
         }
         let ratio = 0.5 * (lo + hi) / stated;
-        eprintln!("contact limit: ζ {zeta:4}, kt/kn {ktr:4}, kn {kn:8.1e} ({binding:10}): empirical / stated = {ratio:.5}");
+        eprintln!(
+            "contact limit: ζ {zeta:4}, kt/kn {ktr:4}, kn {kn:8.1e} ({binding:10}): empirical / stated = {ratio:.5}"
+        );
         assert!((ratio - 1.0).abs() < 5e-3, "ζ {zeta}, kt/kn {ktr}, kn {kn}: empirical / stated limit = {ratio}");
     }
 }
@@ -178,8 +180,13 @@ fn beyond_the_limit_a_step_is_refused_or_the_run_stops_with_an_error_naming_step
                 }
                 Err(e) => panic!("unexpected error {e}"),
                 Ok(()) => {
-                    eprintln!("beyond: ζ {zeta}, kt/kn {ktr}, {factor} × limit: no error, z = {}", sim.positions()[2].y);
-                    assert!(sim.positions().iter().all(|q| q.is_finite()) && sim.velocities().iter().all(|v| v.is_finite()));
+                    eprintln!(
+                        "beyond: ζ {zeta}, kt/kn {ktr}, {factor} × limit: no error, z = {}",
+                        sim.positions()[2].y
+                    );
+                    assert!(
+                        sim.positions().iter().all(|q| q.is_finite()) && sim.velocities().iter().all(|v| v.is_finite())
+                    );
                 }
             }
         }
@@ -221,7 +228,8 @@ fn pile(p: ContactParams, n_floor: usize, n_free: usize, r_min: f64, r_max: f64,
 fn floor_balance(sim: &mut Simulation) -> (f64, f64, f64) {
     let fixed = sim.fixed().to_vec();
     let weight: f64 = (0..sim.len()).filter(|&k| !fixed[k]).map(|k| sim.mass()[k] * sim.gravity()).sum();
-    let on_floor: f64 = -sim.net_forces().unwrap().iter().zip(&fixed).filter(|(_, f)| **f).map(|(f, _)| f.y).sum::<f64>();
+    let on_floor: f64 =
+        -sim.net_forces().unwrap().iter().zip(&fixed).filter(|(_, f)| **f).map(|(f, _)| f.y).sum::<f64>();
     let r = sim.radius().to_vec();
     let worst = sim.contacts().iter().map(|c| c.overlap / r[c.i as usize].min(r[c.j as usize])).fold(0.0, f64::max);
     (weight, on_floor, worst)
@@ -262,8 +270,8 @@ fn piles_settle_for_every_stiffness_ratio_and_four_decades_of_stiffness() {
             let mu = if ktr > 0.0 { 0.5 } else { 0.0 };
             let p = ContactParams { kn, kt: ktr * kn, mu, damping_ratio: 1.0, clamp_normal: false };
             let mut sim = Simulation::new(&pile(p, 8, 16, 0.5, 1.0, 11), Options::default()).unwrap();
-            let rep = relax::relax(&mut sim, RelaxOptions::default())
-                .unwrap_or_else(|e| panic!("kn {kn}, kt/kn {ktr}: {e}"));
+            let rep =
+                relax::relax(&mut sim, RelaxOptions::default()).unwrap_or_else(|e| panic!("kn {kn}, kt/kn {ktr}: {e}"));
             assert!(rep.converged, "kn {kn}, kt/kn {ktr}: {rep:?}");
             let (weight, floor, worst) = floor_balance(&mut sim);
             eprintln!(
@@ -307,7 +315,8 @@ fn size_ratio_ten_gives_exact_pair_sets_and_a_stable_settle() {
         let bx = PeriodicBox::new(width);
         let pos: Vec<DVec2> =
             (0..n).map(|_| DVec2::new(rng.random_range(0.0..width), rng.random_range(-10.0..30.0))).collect();
-        let radius: Vec<f64> = (0..n).map(|_| if rng.random_bool(0.1) { 1.0 } else { rng.random_range(0.1..1.0) }).collect();
+        let radius: Vec<f64> =
+            (0..n).map(|_| if rng.random_bool(0.1) { 1.0 } else { rng.random_range(0.1..1.0) }).collect();
         let fixed: Vec<bool> = (0..n).map(|_| rng.random_bool(0.1)).collect();
         let skin = 0.05;
         let grid = Finder::Grid.find(&bx, &pos, &radius, &fixed, skin);
@@ -332,7 +341,11 @@ fn size_ratio_ten_gives_exact_pair_sets_and_a_stable_settle() {
     let mut sim = Simulation::new(&pile(p, 8, 40, 0.1, 1.0, 5), Options::default()).unwrap();
     let rep = relax::relax(&mut sim, RelaxOptions::default()).unwrap();
     let (weight, floor, worst) = floor_balance(&mut sim);
-    eprintln!("size ratio 10: {} steps, floor/weight − 1 = {:+.1e}, max overlap/R = {worst:.2e}", rep.steps, floor / weight - 1.0);
+    eprintln!(
+        "size ratio 10: {} steps, floor/weight − 1 = {:+.1e}, max overlap/R = {worst:.2e}",
+        rep.steps,
+        floor / weight - 1.0
+    );
     assert!(rep.converged, "{rep:?}");
     assert!((floor / weight - 1.0).abs() < 2e-4, "floor {floor} vs weight {weight}");
     assert_eq!(touching(&sim), touching_brute_force(&sim));
@@ -355,7 +368,8 @@ fn boosted_gas(n: usize, boost: f64, skin: Option<f64>, seed: u64) -> Simulation
     }
     s.add_disks(&x, &z, &r, None, &vec![false; n]).unwrap();
     let mut sim = Simulation::new(&s, Options { skin, ..Default::default() }).unwrap();
-    let v: Vec<DVec2> = (0..n).map(|_| DVec2::new(boost + rng.random_range(-5.0..5.0), rng.random_range(-5.0..5.0))).collect();
+    let v: Vec<DVec2> =
+        (0..n).map(|_| DVec2::new(boost + rng.random_range(-5.0..5.0), rng.random_range(-5.0..5.0))).collect();
     sim.set_velocities(&v).unwrap();
     sim.set_omega(&(0..n).map(|_| rng.random_range(-1.0..1.0)).collect::<Vec<_>>()).unwrap();
     sim
@@ -373,7 +387,8 @@ fn fast_disks_across_the_seam_never_miss_a_contact() {
     // touching pairs themselves). Non-touching candidates add exact zeros, and all
     // runs sum in the same pair order. Brute force agrees on the contacts throughout.
     let (n, boost, steps) = (40, 300.0, 6000);
-    let mut runs: Vec<Simulation> = [None, Some(12.0), Some(0.0)].iter().map(|&s| boosted_gas(n, boost, s, 9)).collect();
+    let mut runs: Vec<Simulation> =
+        [None, Some(12.0), Some(0.0)].iter().map(|&s| boosted_gas(n, boost, s, 9)).collect();
     let mut contacts_seen = 0;
     for _ in 0..steps / 10 {
         for sim in runs.iter_mut() {
@@ -414,8 +429,7 @@ fn fast_disks_across_the_seam_never_miss_a_contact() {
 #[test]
 fn all_fixed_scene_runs_relaxes_at_once_and_has_no_contacts() {
     // Overlapping fixed disks: nothing is integrated, pairs of fixed disks are not
-    // contacts, every energy is zero, and relaxation converges on its first checks
-    // (`hold` checks `check_every` steps apart: 30 steps).
+    // contacts, every energy is zero, and relaxation converges without a step.
     let mut s = Scene::new(20.0, 1.0, 1.0, ContactParams::default()).unwrap();
     s.add_disks(&[1.0, 1.8, 3.0], &[0.0, 0.0, 0.5], &[0.5, 0.5, 0.9], None, &[true; 3]).unwrap();
     let mut sim = Simulation::new(&s, Options::default()).unwrap();
@@ -427,7 +441,7 @@ fn all_fixed_scene_runs_relaxes_at_once_and_has_no_contacts() {
     assert!(sim.contacts().is_empty());
     assert_eq!(sim.kinetic_energy() + sim.elastic_energy() + sim.potential_energy(), 0.0);
     let rep = relax::relax(&mut sim, RelaxOptions::default()).unwrap();
-    assert!(rep.converged && rep.steps == 30, "{rep:?}");
+    assert!(rep.converged && rep.steps == 0, "{rep:?}");
     assert_eq!(sim.positions(), &before[..]);
 }
 
@@ -449,7 +463,10 @@ fn single_disk_falls_as_z0_minus_half_g_t_squared_and_wraps_across_the_seam() {
     let x = (1.0 + vx * t).rem_euclid(7.0);
     let eps = f64::EPSILON;
     let (ez, ex) = ((sim.positions()[0].y - z).abs(), (sim.positions()[0].x - x).abs());
-    eprintln!("free fall over {n} steps (t = {t:.2}, {:.0} seam crossings): |Δz| = {ez:.1e}, |Δx| = {ex:.1e}", vx * t / 7.0);
+    eprintln!(
+        "free fall over {n} steps (t = {t:.2}, {:.0} seam crossings): |Δz| = {ez:.1e}, |Δx| = {ex:.1e}",
+        vx * t / 7.0
+    );
     assert!(ez < 4.0 * n as f64 * eps * z.abs(), "z {} vs {z}", sim.positions()[0].y);
     assert!(ex < 4.0 * n as f64 * eps * 7.0, "x {} vs {x}", sim.positions()[0].x);
     assert!((sim.velocities()[0].y + t).abs() < 4.0 * n as f64 * eps * t);

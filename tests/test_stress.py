@@ -112,8 +112,8 @@ def test_width_where_a_pair_could_touch_through_two_images_is_refused():
 
 
 def test_all_fixed_and_empty_scenes():
-    """Nothing to integrate: runs advance the clock only, relax converges on its first
-    checks, tables are empty but typed, energies are zero."""
+    """Nothing to integrate: runs advance the clock only, relax converges without a
+    step, tables are empty but typed, energies are zero."""
     scene = granrs.Scene(width=10.0)
     scene.add_disks([1.0, 1.9], 0.0, 0.5, fixed=True)
     empty = granrs.Scene(width=10.0)
@@ -124,7 +124,7 @@ def test_all_fixed_and_empty_scenes():
         assert sim.step_count == 100
         np.testing.assert_array_equal(sim.positions, before)
         info = sim.relax()
-        assert info["converged"] and info["steps"] <= 30
+        assert info["converged"] and info["steps"] == 0
         assert sim.contacts().height == 0 and "fz" in sim.contacts().columns
         assert sim.energies() == {"kinetic": 0.0, "elastic": 0.0, "potential": 0.0}
 
@@ -141,3 +141,14 @@ def test_single_disk_free_fall_is_exact():
     z = 50.0 - 0.5 * 2.0 * t * t
     assert math.isclose(sim.time, t, rel_tol=4 * n * 2.2e-16)
     assert abs(sim.positions[0, 1] - z) < 4 * n * 2.2e-16 * abs(z)
+
+
+def test_overlapping_input_is_named_as_such():
+    """Disks placed overlapping beyond max_overlap: the error says the input overlaps
+    (not that the step is too large) and names the disks."""
+    scene = granrs.Scene(width=10.0, gravity=0.0)
+    scene.add_disks([2.0, 2.6, 6.0], 1.0, 0.5)
+    sim = granrs.Simulation(scene)
+    with pytest.raises(granrs.InstabilityError, match=r"as given overlap: disk 0 and disk 1 by 0\.800"):
+        sim.run(1)
+    assert sim.step_count == 0
