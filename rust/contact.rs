@@ -31,6 +31,7 @@ use crate::space::PeriodicBox;
 /// One candidate pair of the neighbour list with its per-pair constants and the
 /// contact history.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[repr(C)]
 pub struct Pair {
     pub i: u32,
     pub j: u32,
@@ -88,8 +89,14 @@ pub struct PairForce {
     pub excess: f64,
 }
 
-/// Pairs evaluated together by [`block_forces`].
+/// Pairs evaluated together by the scalar pass of [`block_forces`].
 const BLOCK: usize = 64;
+
+/// Groups of four pairs evaluated together by the AVX pass of [`block_forces`]
+/// (its geometry pass, with the square roots and divisions, runs over all of
+/// them before the force pass).
+#[cfg(target_arch = "x86_64")]
+const AVX_GROUPS: usize = 8;
 
 /// One block of pairs as lanes (structure of arrays): the gathered inputs and
 /// the per-pair results of the force passes.
@@ -140,7 +147,7 @@ impl Lanes {
     }
 }
 
-/// Whether this CPU runs [`forces_avx`] (the answer is cached by std).
+/// Whether this CPU runs [`pairs_avx`] (the answer is cached by std).
 #[inline(always)]
 fn has_avx() -> bool {
     #[cfg(target_arch = "x86_64")]
@@ -153,7 +160,7 @@ fn has_avx() -> bool {
     }
 }
 
-/// Evaluates a run of pairs and hands each result to `sink(index, pair, force)`
+/// Evaluates a run of pairs and hands each result to `sink.put(index, pair, force)`
 /// in pair order. A pair that does not touch contributes a zero force and has its
 /// history cleared (a contact that opens forgets its spring). `dt_hist` is the step
 /// used for the history increment (0 evaluates without advancing it).
@@ -161,12 +168,14 @@ fn has_avx() -> bool {
 ///
 /// Why blocks: per pair the critical path runs sqrt → divide → normal force →
 /// Coulomb clamp, longer than the out-of-order window can hide when pairs are
-/// evaluated one after another. A block of pairs is evaluated in three passes:
-/// gather (the random loads of particle data, into lanes), forces (lane-wise, no
-/// dependencies between pairs), scatter (`sink`, in pair order).
+/// evaluated one after another. The scalar pass evaluates a block of pairs in three
+/// passes: gather (the random loads of particle data, into lanes), forces
+/// (lane-wise, no dependencies between pairs), scatter (`sink`, in pair order). The
+/// AVX pass gathers straight into registers and splits each block into a geometry
+/// pass (with the square roots and divisions) and a force-and-scatter pass.
 ///
 /// Two force passes: on x86-64 with AVX (detected at run time) four pairs at a time
-/// (`forces_avx`); elsewhere, or with [`Law::force_scalar`], the portable scalar
+/// (`pairs_avx`); elsewhere, or with [`Law::force_scalar`], the portable scalar
 /// pass (`forces_scalar`). They do the same operations in the same order and give
 /// the same bits (see the module doc); the choice is made per machine, never per
 /// thread or per block, so the serial and parallel paths (which both come here)
@@ -186,9 +195,54 @@ pub fn block_forces<const FRICTION: bool>(
     law: &Law,
     dt_hist: f64,
     max_overlap: f64,
-    mut sink: impl FnMut(usize, &Pair, PairForce),
+    sink: &mut impl Sink,
 ) {
-    let simd = !law.force_scalar && has_avx();
+    #[cfg(target_arch = "x86_64")]
+    if !law.force_scalar && has_avx() {
+        let done = pairs.len() / 4 * 4;
+        let (head, tail) = pairs.split_at_mut(done);
+        // SAFETY: `pairs_avx` needs AVX, which `has_avx` has just detected on this CPU.
+        unsafe { pairs_avx::<FRICTION>(head, p, bx, law, dt_hist, max_overlap, sink) };
+        // The last few pairs through the scalar pass, which gives the same bits.
+        lanes_forces::<FRICTION>(tail, p, bx, law, dt_hist, max_overlap, &mut Offset { sink, by: done });
+        return;
+    }
+    lanes_forces::<FRICTION>(pairs, p, bx, law, dt_hist, max_overlap, sink);
+}
+
+/// Where [`block_forces`] hands the result of each pair, in pair order. (A trait
+/// with inlined methods rather than a closure: the AVX pass is large enough that a
+/// closure sink was left out of line, a call per pair.)
+pub trait Sink {
+    /// Pair number `k` of the run (its history already advanced) and its force.
+    fn put(&mut self, k: usize, pair: &Pair, pf: PairForce);
+}
+
+/// A sink seen from a later start: pair `k` of a sub-run is pair `k + by` of the run.
+struct Offset<'a, S: Sink> {
+    sink: &'a mut S,
+    by: usize,
+}
+
+impl<S: Sink> Sink for Offset<'_, S> {
+    #[inline(always)]
+    fn put(&mut self, k: usize, pair: &Pair, pf: PairForce) {
+        self.sink.put(k + self.by, pair, pf);
+    }
+}
+
+/// [`block_forces`] with the portable scalar force pass: gather into lanes,
+/// forces, scatter, a block of `BLOCK` pairs at a time.
+#[inline(always)]
+fn lanes_forces<const FRICTION: bool>(
+    pairs: &mut [Pair],
+    p: &Particles,
+    bx: &PeriodicBox,
+    law: &Law,
+    dt_hist: f64,
+    max_overlap: f64,
+    sink: &mut impl Sink,
+) {
     let mut l = Lanes::new();
     for (b, block) in pairs.chunks_mut(BLOCK).enumerate() {
         let m = block.len();
@@ -209,25 +263,13 @@ pub fn block_forces<const FRICTION: bool>(
                 l.xi[k] = pair.xi;
             }
         }
-        #[cfg(target_arch = "x86_64")]
-        if simd {
-            // SAFETY: `forces_avx` needs AVX, which `has_avx` has just detected on
-            // this CPU.
-            unsafe { forces_avx::<FRICTION>(&mut l, m, law, dt_hist, max_overlap) };
-        } else {
-            forces_scalar::<FRICTION>(&mut l, m, law, dt_hist, max_overlap);
-        }
-        #[cfg(not(target_arch = "x86_64"))]
-        {
-            let _ = simd;
-            forces_scalar::<FRICTION>(&mut l, m, law, dt_hist, max_overlap);
-        }
+        forces_scalar::<FRICTION>(&mut l, m, law, dt_hist, max_overlap);
         for (k, pair) in block.iter_mut().enumerate() {
             if FRICTION {
                 pair.xi = l.xi[k];
             }
             let pf = PairForce { f: DVec2::new(l.fx[k], l.fz[k]), ft: l.ft[k], excess: l.excess[k] };
-            sink(b * BLOCK + k, pair, pf);
+            sink.put(b * BLOCK + k, pair, pf);
         }
     }
 }
@@ -277,39 +319,58 @@ fn forces_scalar<const FRICTION: bool>(l: &mut Lanes, m: usize, law: &Law, dt_hi
     }
 }
 
-/// The force pass with AVX, four lanes at a time: lanes `0..m` rounded up to a
-/// multiple of 4 (lanes past `m` hold stale but finite-or-not numbers that nobody
-/// reads; `BLOCK` is a multiple of 4). Exactly the operations of [`forces_scalar`],
-/// in its order (no FMA, on purpose: see the module doc); masks and selects replace
-/// its branches and its multiplications by 0 or 1:
-/// `max(F_n, 0)` is blended in when `law.clamp_normal`, a pair that does not touch
-/// has its normal force and history masked to `+0.0`, and the sliding history is
-/// blended in lane by lane.
+/// [`block_forces`] with AVX, four pairs at a time straight from the particle
+/// arrays (`pairs.len()` must be a multiple of 4). Exactly the operations of
+/// [`lanes_forces`] with [`forces_scalar`], in their order (no FMA, on purpose: see
+/// the module doc); masks and selects replace their branches and their
+/// multiplications by 0 or 1: the minimum image is two blends, `max(F_n, 0)` is
+/// blended in when `law.clamp_normal`, a pair that does not touch has its normal
+/// force and history masked to `+0.0`, and the sliding history is blended in lane
+/// by lane.
+///
+/// The particle data of a pair (position, velocities, radius and spin of both
+/// disks) is loaded as 128-bit pairs, subtracted where the kernel wants a
+/// difference, and transposed into four-lane vectors in registers; the results are
+/// transposed back for the sink. Compared with gathering into lanes in memory this
+/// saves most of the stores, which limited the gather (one store per cycle).
 ///
 /// # Safety
 /// The CPU must support AVX. (`unsafe` only for that, and for the raw-pointer
-/// loads and stores the intrinsics take; those go through bounds-checked
-/// `[f64; 4]` sub-arrays.)
+/// loads and stores the intrinsics take; every pointer comes from a reference to
+/// the value it reads or writes, obtained with bounds-checked indexing.)
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx")]
-unsafe fn forces_avx<const FRICTION: bool>(l: &mut Lanes, m: usize, law: &Law, dt_hist: f64, max_overlap: f64) {
+unsafe fn pairs_avx<const FRICTION: bool>(
+    pairs: &mut [Pair],
+    p: &Particles,
+    bx: &PeriodicBox,
+    law: &Law,
+    dt_hist: f64,
+    max_overlap: f64,
+    sink: &mut impl Sink,
+) {
     use std::arch::x86_64::*;
-    const _: () = assert!(BLOCK % 4 == 0);
-    // SAFETY: the intrinsics need AVX (the caller's promise); every load
-    // and store goes through a bounds-checked `&[f64; 4]` / `&mut [f64; 4]`.
+    // SAFETY: the intrinsics need AVX (the caller's promise); the loads read a
+    // `DVec2` (`repr(C)`: x, y), two `f64`s behind references, or `Pair::gamma`
+    // and the `Pair::xi` right behind it (`repr(C)`, checked below) through a
+    // pointer to the whole pair; the stores write `[f64; 4]` and `DVec2` locals.
     unsafe {
-        let ld = |a: &[f64; BLOCK], k: usize| -> __m256d {
-            let c: &[f64; 4] = a[k..k + 4].try_into().unwrap();
-            _mm256_loadu_pd(c.as_ptr())
-        };
-        let st = |a: &mut [f64; BLOCK], k: usize, v: __m256d| {
-            let c: &mut [f64; 4] = (&mut a[k..k + 4]).try_into().unwrap();
-            _mm256_storeu_pd(c.as_mut_ptr(), v)
+        const _: () = assert!(std::mem::offset_of!(Pair, xi) == std::mem::offset_of!(Pair, gamma) + 8);
+        let vec2 = |v: &DVec2| _mm_loadu_pd(v as *const DVec2 as *const f64);
+        let two = |a: &f64, b: &f64| _mm_loadh_pd(_mm_load_sd(a), b);
+        // Four (x, y) into (x₀, x₁, x₂, x₃), (y₀, y₁, y₂, y₃).
+        let transpose = |a: [__m128d; 4]| {
+            let lo = _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(a[0]), a[2]);
+            let hi = _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(a[1]), a[3]);
+            (_mm256_unpacklo_pd(lo, hi), _mm256_unpackhi_pd(lo, hi))
         };
         let zero = _mm256_setzero_pd();
         let sign = _mm256_set1_pd(-0.0);
         let tiny = _mm256_set1_pd(f64::MIN_POSITIVE);
         let one = _mm256_set1_pd(1.0);
+        let width = _mm256_set1_pd(bx.width);
+        let half = _mm256_set1_pd(0.5 * bx.width);
+        let neg_half = _mm256_set1_pd(-(0.5 * bx.width));
         let kn = _mm256_set1_pd(law.kn);
         let neg_kt = _mm256_set1_pd(-law.kt);
         let neg_inv_kt = _mm256_set1_pd(-law.inv_kt);
@@ -318,43 +379,102 @@ unsafe fn forces_avx<const FRICTION: bool>(l: &mut Lanes, m: usize, law: &Law, d
         let max_ov = _mm256_set1_pd(max_overlap);
         // All ones where `max(F_n, 0)` applies.
         let clamp = _mm256_castsi256_pd(_mm256_set1_epi64x(if law.clamp_normal { -1 } else { 0 }));
-        for k in (0..m.div_ceil(4) * 4).step_by(4) {
-            let (dx, dz, rs) = (ld(&l.dx, k), ld(&l.dz, k), ld(&l.rs, k));
-            let r2 = _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dz, dz));
-            let on = _mm256_cmp_pd::<_CMP_LT_OQ>(r2, _mm256_mul_pd(rs, rs));
-            let dist = _mm256_sqrt_pd(r2);
-            // Coincident centres give n = 0 (no force) instead of NaN.
-            let inv_d = _mm256_div_pd(one, _mm256_max_pd(dist, tiny));
-            let (nx, nz) = (_mm256_mul_pd(dx, inv_d), _mm256_mul_pd(dz, inv_d));
-            let overlap = _mm256_sub_pd(rs, dist);
-            let vn = _mm256_add_pd(_mm256_mul_pd(ld(&l.dvnx, k), nx), _mm256_mul_pd(ld(&l.dvnz, k), nz));
-            let fnorm = _mm256_sub_pd(_mm256_mul_pd(kn, overlap), _mm256_mul_pd(ld(&l.gamma, k), vn));
-            // `max_pd(x, 0)` gives 0 for NaN, like `f64::max`.
-            let fnorm = _mm256_blendv_pd(fnorm, _mm256_max_pd(fnorm, zero), clamp);
-            let fnorm = _mm256_and_pd(fnorm, on);
-            // Negative for pairs that do not touch, so needs no mask.
-            st(&mut l.excess, k, _mm256_sub_pd(overlap, _mm256_mul_pd(max_ov, ld(&l.rmin, k))));
-            if FRICTION {
-                // t = (−n_z, n_x): v_t = Δv_z n_x − Δv_x n_z − (R_i ω_i + R_j ω_j).
-                let vt = _mm256_sub_pd(
-                    _mm256_sub_pd(_mm256_mul_pd(ld(&l.dvz, k), nx), _mm256_mul_pd(ld(&l.dvx, k), nz)),
-                    ld(&l.w, k),
-                );
-                let xi = _mm256_add_pd(ld(&l.xi, k), _mm256_mul_pd(vt, dt));
-                let ft_trial = _mm256_mul_pd(neg_kt, xi);
-                let limit = _mm256_mul_pd(mu, _mm256_andnot_pd(sign, fnorm));
-                let ft = _mm256_min_pd(_mm256_max_pd(ft_trial, _mm256_xor_pd(limit, sign)), limit);
-                // Sliding: the spring is reset to what the Coulomb force stretches it to.
-                let sliding = _mm256_cmp_pd::<_CMP_GT_OQ>(_mm256_andnot_pd(sign, ft_trial), limit);
-                let xi = _mm256_blendv_pd(xi, _mm256_mul_pd(neg_inv_kt, ft), sliding);
-                st(&mut l.xi, k, _mm256_and_pd(xi, on));
-                st(&mut l.fx, k, _mm256_sub_pd(_mm256_mul_pd(nx, fnorm), _mm256_mul_pd(nz, ft)));
-                st(&mut l.fz, k, _mm256_add_pd(_mm256_mul_pd(nz, fnorm), _mm256_mul_pd(nx, ft)));
-                st(&mut l.ft, k, ft);
-            } else {
-                st(&mut l.fx, k, _mm256_mul_pd(nx, fnorm));
-                st(&mut l.fz, k, _mm256_mul_pd(nz, fnorm));
-                st(&mut l.ft, k, zero);
+        let z2 = _mm_setzero_pd();
+        let z4 = _mm256_setzero_pd();
+        // Pass 1's results for pass 2 (set up once: filling it per block was a
+        // measurable memset).
+        let mut geo = [[z4; 4]; AVX_GROUPS];
+        for (b, block) in pairs.chunks_mut(4 * AVX_GROUPS).enumerate() {
+            // Pass 1, geometry: n, the overlap and the touching mask of every group.
+            for (g, quad) in block.chunks_exact(4).enumerate() {
+                let (mut d, mut r) = ([z2; 4], [z2; 4]);
+                for (k, pair) in quad.iter().enumerate() {
+                    let (i, j) = (pair.i as usize, pair.j as usize);
+                    d[k] = _mm_sub_pd(vec2(&p.pos[i]), vec2(&p.pos[j]));
+                    r[k] = two(&p.radius[i], &p.radius[j]);
+                }
+                let (dx, dz) = transpose(d);
+                let dx = _mm256_blendv_pd(dx, _mm256_sub_pd(dx, width), _mm256_cmp_pd::<_CMP_GT_OQ>(dx, half));
+                let dx = _mm256_blendv_pd(dx, _mm256_add_pd(dx, width), _mm256_cmp_pd::<_CMP_LT_OQ>(dx, neg_half));
+                let (ri, rj) = transpose(r);
+                let rs = _mm256_add_pd(ri, rj);
+                let r2 = _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dz, dz));
+                let on = _mm256_cmp_pd::<_CMP_LT_OQ>(r2, _mm256_mul_pd(rs, rs));
+                let dist = _mm256_sqrt_pd(r2);
+                // Coincident centres give n = 0 (no force) instead of NaN.
+                let inv_d = _mm256_div_pd(one, _mm256_max_pd(dist, tiny));
+                geo[g] = [_mm256_mul_pd(dx, inv_d), _mm256_mul_pd(dz, inv_d), _mm256_sub_pd(rs, dist), on];
+            }
+            // Pass 2, forces and scatter.
+            for (g, quad) in block.chunks_exact_mut(4).enumerate() {
+                let [nx, nz, overlap, on] = geo[g];
+                let (mut dvn, mut dv, mut r, mut w, mut gx) = ([z2; 4], [z2; 4], [z2; 4], [z2; 4], [z2; 4]);
+                for (k, pair) in quad.iter().enumerate() {
+                    let (i, j) = (pair.i as usize, pair.j as usize);
+                    dvn[k] = _mm_sub_pd(vec2(&p.vel_n[i]), vec2(&p.vel_n[j]));
+                    r[k] = two(&p.radius[i], &p.radius[j]);
+                    if FRICTION {
+                        dv[k] = _mm_sub_pd(vec2(&p.vel[i]), vec2(&p.vel[j]));
+                        w[k] = two(&p.omega[i], &p.omega[j]);
+                        let gamma = (pair as *const Pair as *const u8).add(std::mem::offset_of!(Pair, gamma));
+                        gx[k] = _mm_loadu_pd(gamma as *const f64);
+                    } else {
+                        gx[k] = _mm_load_sd(&pair.gamma);
+                    }
+                }
+                let (dvnx, dvnz) = transpose(dvn);
+                let (ri, rj) = transpose(r);
+                let (gamma, xi_in) = transpose(gx);
+                let vn = _mm256_add_pd(_mm256_mul_pd(dvnx, nx), _mm256_mul_pd(dvnz, nz));
+                let fnorm = _mm256_sub_pd(_mm256_mul_pd(kn, overlap), _mm256_mul_pd(gamma, vn));
+                // `max_pd(x, 0)` gives 0 for NaN, like `f64::max`.
+                let fnorm = _mm256_blendv_pd(fnorm, _mm256_max_pd(fnorm, zero), clamp);
+                let fnorm = _mm256_and_pd(fnorm, on);
+                // Negative for pairs that do not touch, so needs no mask.
+                let excess = _mm256_sub_pd(overlap, _mm256_mul_pd(max_ov, _mm256_min_pd(ri, rj)));
+                let (fx, fz, ft, xi) = if FRICTION {
+                    let (dvx, dvz) = transpose(dv);
+                    let (wi, wj) = transpose(w);
+                    let w = _mm256_add_pd(_mm256_mul_pd(ri, wi), _mm256_mul_pd(rj, wj));
+                    // t = (−n_z, n_x): v_t = Δv_z n_x − Δv_x n_z − (R_i ω_i + R_j ω_j).
+                    let vt = _mm256_sub_pd(_mm256_sub_pd(_mm256_mul_pd(dvz, nx), _mm256_mul_pd(dvx, nz)), w);
+                    let xi = _mm256_add_pd(xi_in, _mm256_mul_pd(vt, dt));
+                    let ft_trial = _mm256_mul_pd(neg_kt, xi);
+                    let limit = _mm256_mul_pd(mu, _mm256_andnot_pd(sign, fnorm));
+                    let ft = _mm256_min_pd(_mm256_max_pd(ft_trial, _mm256_xor_pd(limit, sign)), limit);
+                    // Sliding: the spring is reset to what the Coulomb force stretches it to.
+                    let sliding = _mm256_cmp_pd::<_CMP_GT_OQ>(_mm256_andnot_pd(sign, ft_trial), limit);
+                    let xi = _mm256_blendv_pd(xi, _mm256_mul_pd(neg_inv_kt, ft), sliding);
+                    let fx = _mm256_sub_pd(_mm256_mul_pd(nx, fnorm), _mm256_mul_pd(nz, ft));
+                    let fz = _mm256_add_pd(_mm256_mul_pd(nz, fnorm), _mm256_mul_pd(nx, ft));
+                    (fx, fz, ft, _mm256_and_pd(xi, on))
+                } else {
+                    (_mm256_mul_pd(nx, fnorm), _mm256_mul_pd(nz, fnorm), zero, zero)
+                };
+                // Scatter, in pair order.
+                let (lo, hi) = (_mm256_unpacklo_pd(fx, fz), _mm256_unpackhi_pd(fx, fz));
+                let mut f = [DVec2::ZERO; 4];
+                for (k, v) in [
+                    _mm256_castpd256_pd128(lo),
+                    _mm256_castpd256_pd128(hi),
+                    _mm256_extractf128_pd::<1>(lo),
+                    _mm256_extractf128_pd::<1>(hi),
+                ]
+                .into_iter()
+                .enumerate()
+                {
+                    _mm_storeu_pd(&mut f[k] as *mut DVec2 as *mut f64, v);
+                }
+                let (mut fto, mut xio, mut exo) = ([0.0f64; 4], [0.0f64; 4], [0.0f64; 4]);
+                _mm256_storeu_pd(fto.as_mut_ptr(), ft);
+                _mm256_storeu_pd(xio.as_mut_ptr(), xi);
+                _mm256_storeu_pd(exo.as_mut_ptr(), excess);
+                for (k, pair) in quad.iter_mut().enumerate() {
+                    if FRICTION {
+                        pair.xi = xio[k];
+                    }
+                    sink.put(4 * (AVX_GROUPS * b + g) + k, pair, PairForce { f: f[k], ft: fto[k], excess: exo[k] });
+                }
             }
         }
     }

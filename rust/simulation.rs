@@ -6,7 +6,12 @@
 //! per pair (independently, in parallel or not) and summed per particle in one
 //! fixed order — the order of the pair list, sorted by `(i, j)`. The serial path
 //! scatters pair by pair, which adds each particle's contributions in exactly that
-//! order; the parallel path gathers them per particle in the same order. Pairs
+//! order. The parallel path splits the pair list into row blocks (fixed by the pair
+//! list, not by the threads) that scatter at the same time, each into its own
+//! disks, after adding the few pairs that reach them from earlier blocks: again
+//! each particle's pairs in pair order (see [`crate::neighbor::blocks`]). Where
+//! such pairs are not few (a disk order without spatial coherence) it evaluates
+//! every pair into a buffer and gathers per particle, in the same order. Pairs
 //! that do not touch contribute nothing in either path (adding `+0.0` to a sum
 //! that started at `+0.0` changes no bit). Reductions are exact in any order
 //! (maxima) or run serially (FIRE's sums), so they do not depend on the threads.
@@ -23,10 +28,11 @@ use std::sync::Arc;
 use glam::DVec2;
 use rayon::prelude::*;
 
-use crate::contact::{self, ContactReport, Law, Pair, PairForce, Particles};
+use crate::contact::{self, ContactReport, Law, Pair, PairForce, Particles, Sink};
 use crate::error::{Error, Result};
 use crate::invalid;
 use crate::neighbor::Finder;
+use crate::neighbor::blocks::RowBlocks;
 use crate::scene::{ContactParams, Scene};
 use crate::space::PeriodicBox;
 
@@ -119,6 +125,11 @@ pub struct Simulation {
     in_pairs: Vec<u32>,
     ref_pos: Vec<DVec2>,
     pair_out: Vec<PairForce>,
+    /// Row blocks of the pair list for the parallel force loop, and its buffers:
+    /// copies of the cross pairs and their forces.
+    blocks: RowBlocks,
+    cross_pairs: Vec<Pair>,
+    cross_out: Vec<PairForce>,
     pub(crate) rebuilds: u64,
 
     pub(crate) dt: f64,
@@ -194,6 +205,9 @@ impl Simulation {
             in_start: vec![0; n + 1],
             in_pairs: vec![],
             pair_out: vec![],
+            blocks: RowBlocks::default(),
+            cross_pairs: vec![],
+            cross_out: vec![],
             rebuilds: 0,
             dt,
             time: 0.0,
@@ -503,6 +517,9 @@ impl Simulation {
             *s += 1;
         }
         self.pair_out = vec![PairForce::default(); pairs.len()];
+        self.blocks = RowBlocks::new(n, &pairs);
+        self.cross_pairs = vec![Pair::default(); self.blocks.cross.len()];
+        self.cross_out = vec![PairForce::default(); self.blocks.cross.len()];
         self.pairs = pairs;
         self.ref_pos.copy_from_slice(&self.pos);
         self.rebuilds += 1;
@@ -525,6 +542,10 @@ impl Simulation {
         let excess = match (self.frictional, parallel) {
             (true, false) => self.forces_serial::<true>(dt_hist, predicted),
             (false, false) => self.forces_serial::<false>(dt_hist, predicted),
+            (true, true) if self.blocks.worthwhile(self.pairs.len()) => self.forces_blocks::<true>(dt_hist, predicted),
+            (false, true) if self.blocks.worthwhile(self.pairs.len()) => {
+                self.forces_blocks::<false>(dt_hist, predicted)
+            }
             (true, true) => self.forces_parallel::<true>(dt_hist, predicted),
             (false, true) => self.forces_parallel::<false>(dt_hist, predicted),
         };
@@ -575,8 +596,14 @@ impl Simulation {
         self.body_forces();
         let vel_n = if predicted { &self.vel_pred } else { &self.vel };
         let parts = Particles { pos: &self.pos, vel: &self.vel, vel_n, omega: &self.omega, radius: &self.radius };
-        let mut excess = f64::NEG_INFINITY;
-        let (force, torque, radius) = (&mut self.force, &mut self.torque, &self.radius);
+        let mut sink = Scatter::<FRICTION> {
+            force: &mut self.force,
+            torque: &mut self.torque,
+            radius: &self.radius,
+            r0: 0,
+            end: usize::MAX,
+            excess: f64::NEG_INFINITY,
+        };
         contact::block_forces::<FRICTION>(
             &mut self.pairs,
             &parts,
@@ -584,20 +611,83 @@ impl Simulation {
             &self.law,
             dt_hist,
             self.max_overlap,
-            |_, pair, pf| {
-                let (i, j) = (pair.i as usize, pair.j as usize);
-                force[i] += pf.f;
-                force[j] -= pf.f;
-                if FRICTION {
-                    torque[i] -= radius[i] * pf.ft;
-                    torque[j] -= radius[j] * pf.ft;
-                }
-                excess = excess.max(pf.excess);
-            },
+            &mut sink,
         );
-        excess
+        sink.excess
     }
 
+    /// The parallel force loop over row blocks (see [`crate::neighbor::blocks`]):
+    /// first the cross pairs, evaluated into a buffer; then every block on its own
+    /// slice of the force arrays, adding the incoming cross pairs and then its own
+    /// pairs in pair order, exactly as the serial loop does. A block evaluates its
+    /// cross pairs again (the same inputs give the same bits) for their force on
+    /// `i` and their history.
+    fn forces_blocks<const FRICTION: bool>(&mut self, dt_hist: f64, predicted: bool) -> f64 {
+        self.body_forces();
+        let Self {
+            pos,
+            vel,
+            vel_pred,
+            omega,
+            radius,
+            bx,
+            law,
+            max_overlap,
+            pairs,
+            blocks,
+            cross_pairs,
+            cross_out,
+            force,
+            torque,
+            pool,
+            ..
+        } = self;
+        let vel_n = if predicted { &*vel_pred } else { &*vel };
+        let parts = Particles { pos, vel, vel_n, omega, radius };
+        let (bx, law, max_overlap) = (&*bx, &*law, *max_overlap);
+        for (c, &k) in cross_pairs.iter_mut().zip(&blocks.cross) {
+            *c = pairs[k as usize];
+        }
+        // Each block's own slices of the pairs and of the force arrays.
+        let mut work = Vec::with_capacity(blocks.len());
+        let (mut ps, mut fs, mut ts) = (&mut pairs[..], &mut force[..], &mut torque[..]);
+        for b in 0..blocks.len() {
+            let (p, rest) = ps.split_at_mut(blocks.pairs[b + 1] - blocks.pairs[b]);
+            let (f, frest) = fs.split_at_mut(blocks.rows[b + 1] - blocks.rows[b]);
+            let (t, trest) = ts.split_at_mut(if FRICTION { f.len() } else { 0 });
+            work.push((b, p, f, t));
+            (ps, fs, ts) = (rest, frest, trest);
+        }
+        let run = move || {
+            cross_pairs.par_chunks_mut(CHUNK).zip(cross_out.par_chunks_mut(CHUNK)).for_each(|(ps, out)| {
+                let mut sink = Store { out, excess: f64::NEG_INFINITY };
+                contact::block_forces::<FRICTION>(ps, &parts, bx, law, dt_hist, max_overlap, &mut sink);
+            });
+            let (cross_pairs, cross_out, radius) = (&*cross_pairs, &*cross_out, parts.radius);
+            work.into_par_iter()
+                .map(|(b, ps, fs, ts)| {
+                    let r0 = blocks.rows[b];
+                    let end = blocks.rows[b + 1];
+                    for &c in &blocks.cross_in[blocks.cross_in_start[b]..blocks.cross_in_start[b + 1]] {
+                        let (pf, j) = (&cross_out[c as usize], cross_pairs[c as usize].j as usize);
+                        fs[j - r0] -= pf.f;
+                        if FRICTION {
+                            ts[j - r0] -= radius[j] * pf.ft;
+                        }
+                    }
+                    let mut sink =
+                        Scatter::<FRICTION> { force: fs, torque: ts, radius, r0, end, excess: f64::NEG_INFINITY };
+                    contact::block_forces::<FRICTION>(ps, &parts, bx, law, dt_hist, max_overlap, &mut sink);
+                    sink.excess
+                })
+                .reduce(|| f64::NEG_INFINITY, f64::max)
+        };
+        on_pool(pool, run)
+    }
+
+    /// The parallel force loop for a pair list with many cross pairs (a disk order
+    /// without spatial coherence): every pair into a per-pair buffer, then every disk
+    /// gathers its pairs in pair order.
     fn forces_parallel<const FRICTION: bool>(&mut self, dt_hist: f64, predicted: bool) -> f64 {
         self.body_forces();
         let Self {
@@ -626,13 +716,10 @@ impl Simulation {
             let excess = pairs
                 .par_chunks_mut(CHUNK)
                 .zip(pair_out.par_chunks_mut(CHUNK))
-                .map(|(ps, os)| {
-                    let mut ex = f64::NEG_INFINITY;
-                    contact::block_forces::<FRICTION>(ps, &parts, bx, law, dt_hist, max_overlap, |k, _, pf| {
-                        os[k] = pf;
-                        ex = ex.max(pf.excess);
-                    });
-                    ex
+                .map(|(ps, out)| {
+                    let mut sink = Store { out, excess: f64::NEG_INFINITY };
+                    contact::block_forces::<FRICTION>(ps, &parts, bx, law, dt_hist, max_overlap, &mut sink);
+                    sink.excess
                 })
                 .reduce(|| f64::NEG_INFINITY, f64::max);
             let out = &*pair_out;
@@ -1005,6 +1092,52 @@ fn sign(x: f64) -> f64 {
     }
 }
 
+/// Adds each pair's force to its two disks, in pair order: the serial force loop,
+/// and one row block of the parallel one. `force[0]` and `torque[0]` are disk
+/// `r0`'s; the force on a `j` at or beyond `end` (a cross pair of the block) is left
+/// to the block that holds `j`.
+struct Scatter<'a, const FRICTION: bool> {
+    force: &'a mut [DVec2],
+    torque: &'a mut [f64],
+    radius: &'a [f64],
+    r0: usize,
+    end: usize,
+    /// The largest overlap excess seen (see [`PairForce::excess`]).
+    excess: f64,
+}
+
+impl<const FRICTION: bool> Sink for Scatter<'_, FRICTION> {
+    #[inline(always)]
+    fn put(&mut self, _: usize, pair: &Pair, pf: PairForce) {
+        let (i, j) = (pair.i as usize, pair.j as usize);
+        self.force[i - self.r0] += pf.f;
+        if FRICTION {
+            self.torque[i - self.r0] -= self.radius[i] * pf.ft;
+        }
+        if j < self.end {
+            self.force[j - self.r0] -= pf.f;
+            if FRICTION {
+                self.torque[j - self.r0] -= self.radius[j] * pf.ft;
+            }
+        }
+        self.excess = self.excess.max(pf.excess);
+    }
+}
+
+/// Stores each pair's force in a per-pair buffer (of the run handed to the kernel).
+struct Store<'a> {
+    out: &'a mut [PairForce],
+    excess: f64,
+}
+
+impl Sink for Store<'_> {
+    #[inline(always)]
+    fn put(&mut self, k: usize, _: &Pair, pf: PairForce) {
+        self.out[k] = pf;
+        self.excess = self.excess.max(pf.excess);
+    }
+}
+
 /// Runs `f` on `pool`, or on rayon's global pool (`RAYON_NUM_THREADS`) if none.
 fn on_pool<R: Send>(pool: &Option<Arc<rayon::ThreadPool>>, f: impl FnOnce() -> R + Send) -> R {
     match pool {
@@ -1105,4 +1238,66 @@ pub fn stability(p: &ContactParams, m_eff_min: f64) -> (f64, f64) {
     let limit_n = 2.0 * ((1.0 + 4.0 * z * z).sqrt() - 2.0 * z) / wn;
     let limit_t = if p.frictional() { 2.0 / (3.0 * p.kt / m_eff_min).sqrt() } else { f64::INFINITY };
     (std::f64::consts::PI / wn, limit_n.min(limit_t))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A 100 × 100 square lattice of unit disks, 0.05 apart, periodic in x, no
+    /// gravity, random velocities (so that contacts open, close and slide); the
+    /// disks in a random order when `shuffle`.
+    fn lattice(shuffle: bool, threads: usize) -> Simulation {
+        let (nx, nz) = (100usize, 100usize);
+        let mut idx: Vec<usize> = (0..nx * nz).collect();
+        let mut state = 12345u64;
+        let mut next = || {
+            // xorshift: deterministic and good enough for a permutation and speeds.
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        if shuffle {
+            for k in (1..idx.len()).rev() {
+                idx.swap(k, (next() * (k + 1) as f64) as usize);
+            }
+        }
+        let x: Vec<f64> = idx.iter().map(|&k| 1.025 + 2.05 * (k % nx) as f64).collect();
+        let z: Vec<f64> = idx.iter().map(|&k| 1.025 + 2.05 * (k / nx) as f64).collect();
+        let params = ContactParams { mu: 0.5, damping_ratio: 0.3, ..ContactParams::default() };
+        let mut s = Scene::new(2.05 * nx as f64, 0.0, 1.0, params).unwrap();
+        s.add_disks(&x, &z, &vec![1.0; nx * nz], None, &vec![false; nx * nz]).unwrap();
+        let opts =
+            Options { threads: Some(threads), parallel_min_pairs: 0, parallel_min_disks: 0, ..Default::default() };
+        let mut sim = Simulation::new(&s, opts).unwrap();
+        let v: Vec<DVec2> = (0..nx * nz).map(|_| DVec2::new(next() - 0.5, next() - 0.5) * 2.0).collect();
+        sim.set_velocities(&v).unwrap();
+        sim
+    }
+
+    /// Positions, velocities, spins, net forces and the contact history.
+    type State = (Vec<DVec2>, Vec<DVec2>, Vec<f64>, Vec<DVec2>, Vec<(u32, u32, f64)>);
+
+    fn state(sim: &mut Simulation) -> State {
+        let f = sim.net_forces().unwrap().to_vec();
+        (sim.positions().to_vec(), sim.velocities().to_vec(), sim.omega().to_vec(), f, sim.pairs_history())
+    }
+
+    /// Both parallel force loops (row blocks for a spatially ordered scene, the
+    /// per-pair buffer for a shuffled one) give the serial loop's bits.
+    #[test]
+    fn parallel_force_loops_match_the_serial_one() {
+        for shuffle in [false, true] {
+            let (mut one, mut two) = (lattice(shuffle, 1), lattice(shuffle, 2));
+            assert!(one.blocks.len() > 3, "several row blocks expected");
+            assert_eq!(two.blocks.worthwhile(two.pairs.len()), !shuffle, "which parallel loop runs");
+            one.run(400).unwrap();
+            two.run(400).unwrap();
+            assert!(one.contacts().iter().any(|c| c.sliding), "the run should have sliding contacts");
+            assert!(one.rebuild_count() > 1, "the run should rebuild its neighbour list");
+            assert_eq!(two.blocks.worthwhile(two.pairs.len()), !shuffle);
+            assert!(state(&mut one) == state(&mut two), "1 and 2 threads differ (shuffled: {shuffle})");
+        }
+    }
 }

@@ -9,6 +9,7 @@
 //! ([`grid`], the default, faster at every size measured) and parry's BVH
 //! ([`bvh`], kept as an independent oracle for tests).
 
+pub mod blocks;
 pub mod bvh;
 pub mod grid;
 
