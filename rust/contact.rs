@@ -39,6 +39,9 @@ pub struct Pair {
     pub gamma: f64,
     /// Accumulated tangential displacement ξ (the history); 0 when not touching.
     pub xi: f64,
+    /// Coulomb coefficient of this pair (the scene's `mu`, or `mu_fixed` for a pair
+    /// with a fixed disk).
+    pub mu: f64,
 }
 
 /// Contact-law constants in the form the kernel wants.
@@ -47,7 +50,6 @@ pub struct Law {
     pub kn: f64,
     pub kt: f64,
     pub inv_kt: f64,
-    pub mu: f64,
     pub clamp_normal: bool,
     /// Use the portable scalar force pass even where the AVX one is available
     /// (see [`block_forces`]); for testing the fallback.
@@ -60,7 +62,6 @@ impl Law {
             kn: p.kn,
             kt: p.kt,
             inv_kt: if p.kt > 0.0 { 1.0 / p.kt } else { 0.0 },
-            mu: p.mu,
             clamp_normal: p.clamp_normal,
             force_scalar: false,
         }
@@ -118,6 +119,8 @@ struct Lanes {
     w: [f64; BLOCK],
     /// The history in, the advanced history out; frictional kernel only.
     xi: [f64; BLOCK],
+    /// The pair's Coulomb coefficient; frictional kernel only.
+    mu: [f64; BLOCK],
     fx: [f64; BLOCK],
     fz: [f64; BLOCK],
     ft: [f64; BLOCK],
@@ -139,6 +142,7 @@ impl Lanes {
             dvz: z,
             w: z,
             xi: z,
+            mu: z,
             fx: z,
             fz: z,
             ft: z,
@@ -261,6 +265,7 @@ fn lanes_forces<const FRICTION: bool>(
                 l.dvz[k] = p.vel[i].y - p.vel[j].y;
                 l.w[k] = ri * p.omega[i] + rj * p.omega[j];
                 l.xi[k] = pair.xi;
+                l.mu[k] = pair.mu;
             }
         }
         forces_scalar::<FRICTION>(&mut l, m, law, dt_hist, max_overlap);
@@ -305,7 +310,7 @@ fn forces_scalar<const FRICTION: bool>(l: &mut Lanes, m: usize, law: &Law, dt_hi
             let vt = DVec2::new(l.dvx[k], l.dvz[k]).dot(t) - l.w[k];
             let xi = l.xi[k] + vt * dt_hist;
             let ft_trial = -law.kt * xi;
-            let limit = law.mu * fnorm.abs();
+            let limit = l.mu[k] * fnorm.abs();
             let ft = ft_trial.max(-limit).min(limit);
             // Sliding: the spring is reset to what the Coulomb force stretches it to.
             let xi = if ft_trial.abs() > limit { -ft * law.inv_kt } else { xi };
@@ -374,7 +379,6 @@ unsafe fn pairs_avx<const FRICTION: bool>(
         let kn = _mm256_set1_pd(law.kn);
         let neg_kt = _mm256_set1_pd(-law.kt);
         let neg_inv_kt = _mm256_set1_pd(-law.inv_kt);
-        let mu = _mm256_set1_pd(law.mu);
         let dt = _mm256_set1_pd(dt_hist);
         let max_ov = _mm256_set1_pd(max_overlap);
         // All ones where `max(F_n, 0)` applies.
@@ -435,6 +439,7 @@ unsafe fn pairs_avx<const FRICTION: bool>(
                 let (fx, fz, ft, xi) = if FRICTION {
                     let (dvx, dvz) = transpose(dv);
                     let (wi, wj) = transpose(w);
+                    let mu = _mm256_set_pd(quad[3].mu, quad[2].mu, quad[1].mu, quad[0].mu);
                     let w = _mm256_add_pd(_mm256_mul_pd(ri, wi), _mm256_mul_pd(rj, wj));
                     // t = (−n_z, n_x): v_t = Δv_z n_x − Δv_x n_z − (R_i ω_i + R_j ω_j).
                     let vt = _mm256_sub_pd(_mm256_sub_pd(_mm256_mul_pd(dvz, nx), _mm256_mul_pd(dvx, nz)), w);
@@ -513,7 +518,7 @@ pub fn report(pair: &Pair, p: &Particles, bx: &PeriodicBox, law: &Law, frictiona
         fnorm = fnorm.max(0.0);
     }
     let (ft, sliding) = if frictional {
-        let limit = law.mu * fnorm.abs();
+        let limit = pair.mu * fnorm.abs();
         let trial = -law.kt * pair.xi;
         // `>=`: a contact whose spring sits exactly at the Coulomb bound is sliding.
         (trial.max(-limit).min(limit), trial.abs() >= limit * (1.0 - 1e-12) && limit > 0.0)

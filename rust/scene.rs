@@ -15,6 +15,9 @@ pub struct ContactParams {
     pub kt: f64,
     /// Coulomb friction coefficient (static = dynamic).
     pub mu: f64,
+    /// Coulomb coefficient of contacts between a free and a fixed disk (a floor or
+    /// wall of another material); `None`: `mu`.
+    pub mu_fixed: Option<f64>,
     /// Normal dashpot as a fraction of critical, per pair: `γ_n = 2 ζ sqrt(k_n m_eff)`.
     pub damping_ratio: f64,
     /// Clamp the normal force at zero (no attraction from the dashpot).
@@ -24,7 +27,7 @@ pub struct ContactParams {
 impl Default for ContactParams {
     /// The paper's values in units `<m> = g = R_max = 1`.
     fn default() -> Self {
-        Self { kn: 1.5e4, kt: 0.75e4, mu: 0.5, damping_ratio: 1.0, clamp_normal: false }
+        Self { kn: 1.5e4, kt: 0.75e4, mu: 0.5, mu_fixed: None, damping_ratio: 1.0, clamp_normal: false }
     }
 }
 
@@ -32,7 +35,12 @@ impl ContactParams {
     /// True when the tangential spring can carry force: the scene then keeps
     /// contact history and torques.
     pub fn frictional(&self) -> bool {
-        self.mu > 0.0 && self.kt > 0.0
+        (self.mu > 0.0 || self.mu_of_fixed() > 0.0) && self.kt > 0.0
+    }
+
+    /// The Coulomb coefficient of contacts with a fixed disk.
+    pub fn mu_of_fixed(&self) -> f64 {
+        self.mu_fixed.unwrap_or(self.mu)
     }
 
     pub fn validate(&self) -> Result<()> {
@@ -42,6 +50,9 @@ impl ContactParams {
         }
         check_nonneg("kt", self.kt)?;
         check_nonneg("mu", self.mu)?;
+        if let Some(m) = self.mu_fixed {
+            check_nonneg("mu_fixed", m)?;
+        }
         check_nonneg("damping_ratio", self.damping_ratio)?;
         Ok(())
     }

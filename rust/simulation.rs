@@ -536,6 +536,7 @@ impl Simulation {
         let old = std::mem::take(&mut self.pairs);
         let zeta2 = 2.0 * self.params.damping_ratio;
         let kn = self.params.kn;
+        let (mu, mu_fixed) = (self.params.mu, self.params.mu_of_fixed());
         let mut pairs = Vec::with_capacity(cand.len());
         let mut k = 0;
         for (i, j) in cand {
@@ -544,7 +545,8 @@ impl Simulation {
             }
             let xi = if k < old.len() && old[k].i == i && old[k].j == j { old[k].xi } else { 0.0 };
             let inv = self.d.inv_mass[i as usize] + self.d.inv_mass[j as usize];
-            pairs.push(Pair { i, j, gamma: zeta2 * (kn / inv).sqrt(), xi });
+            let mu = if self.fixed[i as usize] || self.fixed[j as usize] { mu_fixed } else { mu };
+            pairs.push(Pair { i, j, gamma: zeta2 * (kn / inv).sqrt(), xi, mu });
         }
         self.row_start.iter_mut().for_each(|s| *s = 0);
         self.in_start.iter_mut().for_each(|s| *s = 0);

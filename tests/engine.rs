@@ -502,3 +502,38 @@ fn empirical_stability_limit_matches_the_stated_one() {
         }
     }
 }
+
+#[test]
+fn friction_with_fixed_disks_can_differ_from_friction_between_grains() {
+    // `mu_fixed` sets the friction of contacts with fixed disks only. A disk that
+    // would roll on the fixed disk (tan θ < 3 μ) slides without friction when
+    // mu_fixed = 0: acceleration g sin θ, no spin. Two free disks in the same scene
+    // keep their friction: rolling contact, spin picked up.
+    let (mu, theta) = (0.5f64, 0.3f64);
+    let (big, r) = (2000.0, 0.5);
+    let p = ContactParams { mu, mu_fixed: Some(0.0), ..ContactParams::default() };
+    let mut s = Scene::new(1e5, 1.0, 1.0, p).unwrap();
+    let m = std::f64::consts::PI * r * r;
+    let d = big + r - m * theta.cos() / s.contact.kn;
+    s.add_disks(&[5e4, 5e4 + d * theta.sin()], &[-big, -big + d * theta.cos()], &[big, r], None, &[true, false])
+        .unwrap();
+    // A free pair far away: disk 3 pressed sideways onto disk 2 while spinning.
+    s.add_disks(&[1e3, 1e3 + 0.999], &[500.0, 500.0], &[0.5, 0.5], None, &[false, false]).unwrap();
+    let mut sim = Simulation::new(&s, Options::default()).unwrap();
+    assert!(sim.frictional());
+    let mut w = vec![0.0; 4];
+    w[3] = 5.0;
+    sim.set_omega(&w).unwrap();
+    sim.run((0.5 / sim.dt()) as u64).unwrap();
+    let along = sim.velocities()[1].dot(DVec2::new(theta.cos(), -theta.sin()));
+    let expected = theta.sin() * sim.time();
+    assert!((along - expected).abs() < 1e-3 * expected, "frictionless floor: v {along}, expected {expected}");
+    assert_eq!(sim.omega()[1], 0.0, "no torque from a frictionless contact");
+    // Free fall of the pair (no floor under it) with friction between them: the
+    // spinning disk drags its neighbour's spin the other way.
+    assert!(sim.omega()[2] != 0.0, "grain-grain friction must act");
+    // Validation names the value.
+    s.contact.mu_fixed = Some(-1.0);
+    let err = Simulation::new(&s, Options::default()).err().expect("a negative mu_fixed must be refused");
+    assert!(err.to_string().contains("mu_fixed = -1"), "{err}");
+}

@@ -16,7 +16,7 @@ use rand_chacha::ChaCha8Rng;
 
 fn params(kn: f64, kt_ratio: f64, zeta: f64) -> ContactParams {
     let mu = if kt_ratio > 0.0 { 0.5 } else { 0.0 };
-    ContactParams { kn, kt: kt_ratio * kn, mu, damping_ratio: zeta, clamp_normal: false }
+    ContactParams { kn, kt: kt_ratio * kn, mu, damping_ratio: zeta, ..ContactParams::default() }
 }
 
 fn forced(dt: f64) -> Options {
@@ -268,7 +268,7 @@ fn piles_settle_for_every_stiffness_ratio_and_four_decades_of_stiffness() {
         let ratios: &[f64] = if kn < 1e6 { &[0.0, 0.25, 0.5, 1.0] } else { &[0.0, 1.0] };
         for &ktr in ratios {
             let mu = if ktr > 0.0 { 0.5 } else { 0.0 };
-            let p = ContactParams { kn, kt: ktr * kn, mu, damping_ratio: 1.0, clamp_normal: false };
+            let p = ContactParams { kn, kt: ktr * kn, mu, damping_ratio: 1.0, ..ContactParams::default() };
             let mut sim = Simulation::new(&pile(p, 8, 16, 0.5, 1.0, 11), Options::default()).unwrap();
             let rep =
                 relax::relax(&mut sim, RelaxOptions::default()).unwrap_or_else(|e| panic!("kn {kn}, kt/kn {ktr}: {e}"));

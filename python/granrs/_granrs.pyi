@@ -49,6 +49,7 @@ class Engine:
         threads: int | None = None,
         max_overlap: float = 0.25,
         disable_skips: list[str] = ...,
+        mu_fixed: float | None = None,
     ) -> None: ...
     def run(self, steps: int, progress: Callable[[int, int], Any] | None = None) -> None: ...
     def relax(

@@ -54,6 +54,8 @@ class Scene:
     damping_ratio : normal dashpot as a fraction of critical, per pair.
     density : areal density giving masses ``density * pi * r**2`` when none are given.
     clamp_normal : clamp the normal force at zero (default: not clamped, as LAMMPS).
+    mu_fixed : Coulomb friction of contacts between a free and a fixed disk (a floor
+        or wall of another material); ``None`` (default): ``mu``.
 
     Examples
     --------
@@ -72,6 +74,7 @@ class Scene:
     damping_ratio: float = 1.0
     density: float = 1.0
     clamp_normal: bool = False
+    mu_fixed: float | None = None
     x: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
     z: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
     radius: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
@@ -86,6 +89,8 @@ class Scene:
         self.mu = _finite("mu", self.mu, nonneg=True)
         self.damping_ratio = _finite("damping_ratio", self.damping_ratio, nonneg=True)
         self.density = _finite("density", self.density, positive=True)
+        if self.mu_fixed is not None:
+            self.mu_fixed = _finite("mu_fixed", self.mu_fixed, nonneg=True)
 
     def __len__(self) -> int:
         return len(self.x)
@@ -126,4 +131,5 @@ class Scene:
             "damping_ratio": self.damping_ratio,
             "density": self.density,
             "clamp_normal": bool(self.clamp_normal),
+            "mu_fixed": self.mu_fixed,
         }

@@ -488,6 +488,7 @@ def prepare_sample(
     mu: float = 0.5,
     damping_ratio: float = 1.0,
     density: float | None = None,
+    mu_fixed: float | None = None,
     dt: float | None = None,
     deposit_dt_factor: float = 2.0,
     drop_gap: float | None = None,
@@ -518,8 +519,9 @@ def prepare_sample(
     r_max, r_min : bulk radii range (length unit; ``r_min`` defaults to ``r_max / 2``).
     floor_radius_range : floor radii range, default ``(1.2 r_min, r_max)``.
     floor_gap : floor gaps range in units of ``r_min`` (see `make_floor`).
-    gravity, kn, kt, mu, damping_ratio, density : the `granrs.Scene` parameters
-        (``kt`` defaults to ``0.5 kn``).
+    gravity, kn, kt, mu, damping_ratio, density, mu_fixed : the `granrs.Scene`
+        parameters (``kt`` defaults to ``0.5 kn``; ``mu_fixed``, the friction between
+        grains and floor, to ``mu``).
     dt : step of the finished sample (default ``t_c / 50``, the engine's).
     deposit_dt_factor : deposition step in units of ``t_c / 50`` of the lightest possible pair.
     drop_gap, clear_fraction : see `deposit`.
@@ -553,7 +555,7 @@ def prepare_sample(
                        floor_gap=floor_gap, rng=rng)
     radii = rng.uniform(r_min, r_max, n_bulk)
     scene = Scene(width=floor.width, gravity=gravity, kn=kn, kt=kt, mu=mu,
-                  damping_ratio=damping_ratio, density=density)
+                  damping_ratio=damping_ratio, density=density, mu_fixed=mu_fixed)
     scene.add_disks(floor.x, np.zeros(n_floor), floor.radius, fixed=True)
     # The skin follows the bulk grains, not the floor (the scene has no free disk yet).
     sim = Simulation(scene, dt=None, skin=0.1 * (r_min + r_max), threads=threads)

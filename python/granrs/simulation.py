@@ -143,7 +143,7 @@ class Simulation:
             np.ascontiguousarray(a["radius"], dtype=np.float64), np.ascontiguousarray(a["mass"], dtype=np.float64),
             np.ascontiguousarray(a["fixed"], dtype=bool),
             dt=o["dt"], force_dt=o["force_dt"], skin=o["skin"], finder=o["finder"], threads=o["threads"],
-            max_overlap=o["max_overlap"], disable_skips=list(o.get("disable_skips", [])),
+            max_overlap=o["max_overlap"], disable_skips=list(o.get("disable_skips", [])), mu_fixed=p.get("mu_fixed"),
         )
 
     # --- state -----------------------------------------------------------------------

@@ -136,7 +136,7 @@ impl Engine {
     #[new]
     #[pyo3(signature = (width, gravity, density, kn, kt, mu, damping_ratio, clamp_normal, x, z, radius, mass, fixed,
                         dt=None, force_dt=false, skin=None, finder="grid", threads=None, max_overlap=0.25,
-                        disable_skips=Vec::new()))]
+                        disable_skips=Vec::new(), mu_fixed=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -160,8 +160,9 @@ impl Engine {
         threads: Option<usize>,
         max_overlap: f64,
         disable_skips: Vec<String>,
+        mu_fixed: Option<f64>,
     ) -> PyResult<Self> {
-        let params = ContactParams { kn, kt, mu, damping_ratio, clamp_normal };
+        let params = ContactParams { kn, kt, mu, mu_fixed, damping_ratio, clamp_normal };
         let mut scene = Scene::new(width, gravity, density, params).map_err(to_py)?;
         let fixed = slice(&fixed, "fixed")?;
         scene
