@@ -345,6 +345,54 @@ class Simulation:
 
     __copy__ = copy
 
+    def with_options(
+        self,
+        *,
+        skin: float | None = None,
+        finder: str | None = None,
+        threads: int | None = None,
+        max_overlap: float | None = None,
+    ) -> "Simulation":
+        """A new simulation in the same state (positions, velocities, contact history,
+        loads, time, step and metadata) with other engine options; ``None`` keeps the
+        current value of that option. The step ``dt`` is kept as it is.
+
+        The neighbour list is built afresh for the new ``skin``/``finder``: the
+        contacts and their forces are the same, so a run continues as the original
+        would, up to the order in which pair forces are summed.
+
+        >>> import granrs
+        >>> scene = granrs.Scene(width=10.0, gravity=0.0, mu=0.0)
+        >>> _ = scene.add_disks([4.0, 5.9], [0.0, 0.0], 1.0)
+        >>> sim = granrs.Simulation(scene)
+        >>> wide = sim.with_options(skin=0.5)
+        >>> wide.skin, bool((wide.positions == sim.positions).all())
+        (0.5, True)
+        """
+        new = object.__new__(Simulation)
+        new._scene_params = dict(self._scene_params)
+        new._scene_arrays = {k: v.copy() for k, v in self._scene_arrays.items()}
+        opts = {**self._options, "dt": self.dt, "force_dt": True}
+        for key, value in (("skin", skin), ("finder", finder), ("threads", threads), ("max_overlap", max_overlap)):
+            if value is not None:
+                opts[key] = value
+        if skin is None:
+            opts["skin"] = self.skin
+        new._options = opts
+        new._engine = new._make_engine()
+        state = self._engine.export_state()
+        st = {k: np.ascontiguousarray(state[k]) for k in _STATE_KEYS}
+        st["load_force"] = st["load_force"].reshape(-1, 2)
+        new._engine.import_state(**st, time=float(state["time"]), step=int(state["step"]),
+                                 forces_stale=bool(state["forces_stale"]))
+        new.metadata = json.loads(json.dumps(self.metadata))
+        return new
+
+    @property
+    def skin(self) -> float:
+        """Verlet skin of the neighbour list (a length)."""
+        return self._engine.skin
+
     def __deepcopy__(self, memo) -> "Simulation":
         return self.copy()
 
