@@ -1,4 +1,5 @@
-"""Command line: ``python -m granrs reproduce [--quick] [--out DIR]`` and ``python -m granrs bench engine``."""
+"""Command line: ``python -m granrs reproduce [--quick] [--out DIR]``, ``python -m granrs bench engine``
+and ``python -m granrs bench accuracy [--quick] [--out DIR]``."""
 
 from __future__ import annotations
 
@@ -23,7 +24,12 @@ def _bench(args: argparse.Namespace) -> int:
 
         bench_engine(sizes=args.sizes, steps=args.steps, threads=args.threads)
         return 0
-    raise SystemExit(f"unknown benchmark {args.what!r}; expected 'engine'")
+    if args.what == "accuracy":
+        from .bench_accuracy import bench_accuracy
+
+        bench_accuracy(args.out, "quick" if args.quick else "full", seed=args.seed, knobs=args.knobs)
+        return 0
+    raise SystemExit(f"unknown benchmark {args.what!r}; expected 'engine' or 'accuracy'")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -36,10 +42,15 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--cache", default=None, help="cache of samples and responses (default: OUT/cache)")
     r.set_defaults(func=_reproduce)
     b = sub.add_parser("bench", help="benchmarks")
-    b.add_argument("what", choices=["engine"])
-    b.add_argument("--sizes", type=int, nargs="+", default=[3600, 25600, 102400])
-    b.add_argument("--steps", type=int, default=None, help="steps per timing (default: scaled to size)")
-    b.add_argument("--threads", type=int, nargs="+", default=None, help="thread counts (default: 1 and all)")
+    b.add_argument("what", choices=["engine", "accuracy"])
+    b.add_argument("--sizes", type=int, nargs="+", default=[3600, 25600, 102400], help="engine: pile sizes")
+    b.add_argument("--steps", type=int, default=None, help="engine: steps per timing (default: scaled to size)")
+    b.add_argument("--threads", type=int, nargs="+", default=None, help="engine: thread counts (default: 1 and all)")
+    b.add_argument("--quick", action="store_true", help="accuracy: 900 bulk disks on 40 (default: the paper's 3,600 on 160)")
+    b.add_argument("--out", default="out_accuracy", help="accuracy: output directory (default: out_accuracy)")
+    b.add_argument("--seed", type=int, default=0, help="accuracy: sample seed (default: 0)")
+    b.add_argument("--knobs", nargs="+", default=None,
+                   help="accuracy: a subset of dt, tolerance, dissipation, skin, cutoff_floor, cutoff_field")
     b.set_defaults(func=_bench)
     args = p.parse_args(argv)
     return args.func(args)
