@@ -269,7 +269,7 @@ def _value_label(knob: str, value: Any) -> str:
     if knob == "dt":
         return f"t_c/{value:g}"
     if knob == "tolerance":
-        return f"{value:g}/{value / 10:g}"
+        return f"{value:.0e}/{value / 10:.0e}"
     if knob == "dissipation":
         m, dtm, a = value
         return {"fire": f"fire {dtm:g}dt", "local": f"local a={a:g}", "viscous": "viscous"}[m]
@@ -557,12 +557,13 @@ def plot_pareto(doc: dict, knob: str, path: str | Path) -> None:
     floor = (min(pos) / 10) if pos else 1e-16
     ys = [e if e > 0 else floor for e in errs]
     xs = [r["cpu_s"] for r in ok]
-    for r, x, y in zip(ok, xs, ys):
+    for n, (r, x, y) in enumerate(zip(ok, xs, ys)):
         marker, size = ("*", 160) if r["default"] else ("o", 36)
         color = "C3" if r["default"] else ("C0" if r["status"] == "ok" else "C1")
         ax.scatter([x], [y], marker=marker, s=size, color=color, zorder=3)
         lab = r["label"] + ("" if r["error"] > 0 else " (error 0)") + ("" if r["status"] == "ok" else f" ({r['status']})")
-        ax.annotate(lab, (x, y), textcoords="offset points", xytext=(4, 4), fontsize=7)
+        # staggered, so that values of about the same cost stay readable
+        ax.annotate(lab, (x, y), textcoords="offset points", xytext=(4, 4 - 9 * (n % 3)), fontsize=7)
     # Pareto front: sorted by time, keep points more accurate than every faster one.
     front, best = [], math.inf
     for x, y in sorted(zip(xs, ys)):
@@ -571,19 +572,19 @@ def plot_pareto(doc: dict, knob: str, path: str | Path) -> None:
             best = y
     if len(front) > 1:
         ax.plot(*zip(*front), color="0.6", lw=1, zorder=1, label="Pareto front")
-        ax.legend(fontsize=7, loc="upper right")
+        ax.legend(fontsize=7, loc="best")
     if knob == "tolerance":
         same = [(r["cpu_s"], r["error_same_path"]) for r in ok if r.get("error_same_path")]
         if same:
             ax.scatter(*zip(*same), marker="s", s=30, facecolors="none", edgecolors="C2", zorder=2,
                        label="vs same step, reference tolerances")
-            ax.legend(fontsize=7, loc="upper right")
+            ax.legend(fontsize=7, loc="best")
     pert = [r for r in doc["records"] if r["knob"] == "reference" and r["value"] != "reference"
             and r.get("error")]
     if pert and knob in ("dt", "tolerance", "dissipation"):
         ax.axhline(pert[0]["error"], color="C1", ls="--", lw=1,
                    label=f"path sensitivity: reference with {pert[0]['value']}")
-        ax.legend(fontsize=7, loc="upper right")
+        ax.legend(fontsize=7, loc="best")
     ax.set_xscale("log")
     ax.set_yscale("log")
     unit = "CG call" if knob.startswith("cutoff") else "load relaxation"
