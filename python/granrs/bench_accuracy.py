@@ -566,27 +566,32 @@ def plot_pareto(doc: dict, knob: str, path: str | Path) -> None:
         ax.annotate(lab, (x, y), textcoords="offset points", xytext=(4, 4 - 9 * (n % 3)), fontsize=7)
     # Pareto front: sorted by time, keep points more accurate than every faster one.
     front, best = [], math.inf
-    for x, y in sorted(zip(xs, ys)):
+    for x, y in sorted((x, y) for r, x, y in zip(ok, xs, ys) if r["status"] == "ok"):
         if y < best:
             front.append((x, y))
             best = y
     if len(front) > 1:
         ax.plot(*zip(*front), color="0.6", lw=1, zorder=1, label="Pareto front")
-        ax.legend(fontsize=7, loc="best")
+        ax.legend(fontsize=7, loc="lower left")
     if knob == "tolerance":
         same = [(r["cpu_s"], r["error_same_path"]) for r in ok if r.get("error_same_path")]
         if same:
             ax.scatter(*zip(*same), marker="s", s=30, facecolors="none", edgecolors="C2", zorder=2,
                        label="vs same step, reference tolerances")
-            ax.legend(fontsize=7, loc="best")
+            ax.legend(fontsize=7, loc="lower left")
     pert = [r for r in doc["records"] if r["knob"] == "reference" and r["value"] != "reference"
             and r.get("error")]
     if pert and knob in ("dt", "tolerance", "dissipation"):
         ax.axhline(pert[0]["error"], color="C1", ls="--", lw=1,
                    label=f"path sensitivity: reference with {pert[0]['value']}")
-        ax.legend(fontsize=7, loc="best")
+        ax.legend(fontsize=7, loc="lower left")
     ax.set_xscale("log")
     ax.set_yscale("log")
+    # short tick labels: "2" rather than "2 x 10^0", so that minor ticks do not collide
+    from matplotlib.ticker import FormatStrFormatter
+
+    ax.xaxis.set_major_formatter(FormatStrFormatter("%g"))
+    ax.xaxis.set_minor_formatter(FormatStrFormatter("%g"))
     unit = "CG call" if knob.startswith("cutoff") else "load relaxation"
     ax.set_xlabel(f"CPU seconds per {unit}")
     what = doc["errors"]["error"] if not knob.startswith("cutoff") else "max |s - s_ref| / max |s_ref|"
