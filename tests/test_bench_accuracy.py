@@ -64,6 +64,10 @@ def test_the_json_file_matches(doc):
     assert on_disk["machine"] and on_disk["reference"]["dt"] == "t_c/200"
     keys = {"knob", "value", "wall_s", "cpu_s", "steps", "error"}
     assert all(keys <= set(r) for r in on_disk["records"])
+    n_floor = on_disk["scene"]["n_floor"]
+    assert len(on_disk["reference"]["dfz"]) == len(on_disk["scene"]["x_floor"]) == n_floor
+    # the response carries the load: -sum dfz = F0 (static state, vertical load)
+    assert abs(-sum(on_disk["reference"]["dfz"]) - 7.0) < 1e-3
 
 
 def test_the_reference_run_again_has_error_zero(doc):

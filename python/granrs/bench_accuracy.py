@@ -48,6 +48,8 @@ Errors (dimensionless; the reference is `REFERENCE`):
 - ``error_contacts``: the static contact forces of the loaded state, matched by
   pair ``(i, j)`` (a pair missing on one side counts with force 0), relative L2;
 - ``error_floor``: the static floor forces ``fz`` of the loaded state, relative L2.
+Each loaded record keeps its response ``dfz`` (per floor disk, at ``scene.x_floor``),
+and ``reference.dfz`` the reference's, for other comparisons.
 For the cutoff knobs ``error`` is the CG error described above.
 
 Times: ``wall_s`` (wall clock) and ``cpu_s`` (CPU of this process, all threads)
@@ -409,6 +411,7 @@ def bench_accuracy(
             "steps": run.steps, "rebuilds": run.rebuilds,
             "ns_per_particle_step": (run.cpu_s / run.steps / unloaded.n_disks * 1e9) if run.steps else None,
             **errs, "baseline": baseline, "setting": setting.describe(),
+            "dfz": None if run.dfz is None else [float(v) for v in run.dfz],
         }
 
     if check_reference:
@@ -465,8 +468,10 @@ def bench_accuracy(
                   "width_d": unloaded.width / d, "mean_diameter": d, "contact_time": unloaded.contact_time,
                   "dt_limit": unloaded.dt_limit, "dt_limit_fraction": unloaded.contact_time / unloaded.dt_limit,
                   "load": {"F0": F0, "disk": b.disk, "x": 0.5 * unloaded.width, "ramp_time": b.ramp_time},
+                  "x_floor": [float(v) for v in x_floor],
                   "preparation": prep},
         "reference": {**REFERENCE.describe(), "steps": ref.steps, "wall_s": ref.wall_s, "cpu_s": ref.cpu_s,
+                      "dfz": [float(v) for v in ref.dfz],
                       "cutoff_reference_w": REFERENCE.cutoff,
                       "note": "every loaded run starts from the sample relaxed with the reference settings; "
                               "errors are against the reference run's response and loaded state"},
