@@ -19,7 +19,7 @@ Knobs (one varies, the others stay at the defaults, `DEFAULTS`):
 
 - ``dt``: the step, ``t_c / k`` (``t_c`` = `Simulation.contact_time`); a step
   above the stability limit is recorded as *refused*, a run that blows up as
-  *unstable*, one that does not reach the static state in 15 times the simulated
+  *unstable*, one that does not reach the static state in 20 times the simulated
   time of the reference as *not converged*;
 - ``tolerance``: the static criterion, ``tol_force`` with ``tol_velocity =
   tol_force / 10`` (the defaults' ratio);
@@ -309,7 +309,7 @@ def bench_accuracy(
     check_reference: bool = True,
     path_sensitivity: float | None = 1e-6,
     max_steps: int = 3_000_000,
-    max_time_factor: float = 15.0,
+    max_time_factor: float = 20.0,
     plots: bool = True,
     log: Callable[[str], None] | None = _print,
 ) -> dict:
@@ -472,7 +472,8 @@ def bench_accuracy(
                   "preparation": prep},
         "reference": {**REFERENCE.describe(), "steps": ref.steps, "wall_s": ref.wall_s, "cpu_s": ref.cpu_s,
                       "dfz": [float(v) for v in ref.dfz],
-                      "cutoff_reference_w": REFERENCE.cutoff,
+                      "cutoff_reference_w": REFERENCE.cutoff, "max_time_factor": max_time_factor,
+                      "max_time": b.max_time,
                       "note": "every loaded run starts from the sample relaxed with the reference settings; "
                               "errors are against the reference run's response and loaded state"},
         "defaults": DEFAULTS.describe(),
