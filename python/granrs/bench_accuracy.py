@@ -22,13 +22,17 @@ Knobs (one varies, the others stay at the defaults, `DEFAULTS`):
   *unstable*, one that does not reach the static state in 20 times the simulated
   time of the reference as *not converged*;
 - ``tolerance``: the static criterion, ``tol_force`` with ``tol_velocity =
-  tol_force / 10`` (the defaults' ratio);
+  tol_force / 10`` (the defaults' ratio). At the default step and method every
+  tolerance follows one trajectory and stops it sooner or later, so the records
+  also carry ``error_same_path``, against that trajectory's tight end (the
+  reference tolerances at the default step): the tolerance's own error;
 - ``dissipation``: how the static state is reached: FIRE with its largest step
   ``fire_dt_max * dt``, Cundall's local damping with ``alpha``, or the contact
-  dashpots alone (``viscous``). A frictional packing's static state depends on
-  the path to it, so this error is largely *path dependence*, not a convergence
-  error: a different method gives another static state, equally valid, not a
-  worse approximation of the reference one;
+  dashpots alone (``viscous``, the paper's dynamics). A frictional packing's
+  static state depends on the path to it, so this error is largely *path
+  dependence*, not a convergence error: another method reaches another static
+  state, not a worse approximation of the reference one, and one sample cannot
+  tell which is closer to the paper's;
 - ``skin``: the Verlet skin of the neighbour list (a new `Simulation` through
   `Simulation.with_options`). The neighbour list is exact for any skin, so the
   error is measured against the default-skin run and should be zero or round-off;
@@ -51,6 +55,11 @@ Errors (dimensionless; the reference is `REFERENCE`):
 Each loaded record keeps its response ``dfz`` (per floor disk, at ``scene.x_floor``),
 and ``reference.dfz`` the reference's, for other comparisons.
 For the cutoff knobs ``error`` is the CG error described above.
+
+Two records of knob ``reference`` calibrate the rest: the reference run again
+(its error is 0 when the engine is deterministic) and the reference with the load
+scaled by ``1 + 1e-6`` (response scaled back), whose error is the floor below which
+a difference between two runs says nothing about a knob.
 
 Times: ``wall_s`` (wall clock) and ``cpu_s`` (CPU of this process, all threads)
 of the load relaxation alone (or of the CG evaluation); the engine runs on one
