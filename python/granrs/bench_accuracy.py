@@ -80,7 +80,7 @@ import numpy as np
 from . import _granrs
 from .bench import machine
 from .cg import floor_stress_from_forces, stress
-from .protocol import default_ramp_time, floor_fz, prepare_sample, top_disk
+from .protocol import LOAD_FIRE_DT_MAX, default_ramp_time, floor_fz, prepare_sample, top_disk
 from .simulation import Simulation
 
 __all__ = [
@@ -114,8 +114,8 @@ class Setting:
                 "cutoff_w": self.cutoff}
 
 
-#: The engine's and protocol's current defaults.
-DEFAULTS = Setting()
+#: The engine's and protocol's current defaults (FIRE's largest step that of the loads).
+DEFAULTS = Setting(fire_dt_max=LOAD_FIRE_DT_MAX)
 #: The tight reference every run is compared with (same sample, same unloaded state).
 REFERENCE = Setting(dt_fraction=200.0, tol_force=1e-7, tol_velocity=1e-8, cutoff=10.0)
 
@@ -142,7 +142,7 @@ QUICK_SWEEPS: dict[str, tuple] = {
 TINY_SWEEPS: dict[str, tuple] = {
     "dt": (10, 25, 50, 100),
     "tolerance": (1e-2, 1e-4, 1e-6),
-    "dissipation": (("fire", 2.0, 0.3), ("local", 2.0, 0.3)),
+    "dissipation": (("fire", 1.0, 0.3), ("fire", 2.0, 0.3), ("local", 2.0, 0.3)),
     "skin": (0.05, 0.1, 0.3),
     "cutoff_floor": (2.0, 4.5, 6.0),
     "cutoff_field": (2.0, 4.5, 6.0),

@@ -115,6 +115,15 @@ PAPER: dict[str, Any] = {
 }
 
 
+#: FIRE's largest step, in units of ``dt``, when a load is relaxed. The floor
+#: response's error is set by FIRE's largest step, not by ``dt`` alone
+#: (``python -m granrs bench accuracy``, paper scene, against t_c/200 and
+#: tolerances 1e-7/1e-8): up to 2 dt it is 1.06% of the response's peak, up to 1 dt
+#: 0.46%, for 2.1x the steps. SPEC section 3 asks for well under 1% of the peak.
+#: The preparation keeps FIRE's own default (2 dt): it only picks the sample.
+LOAD_FIRE_DT_MAX = 1.0
+
+
 def _check_positive(name: str, value: float) -> float:
     v = float(value)
     if not math.isfinite(v) or v <= 0:
@@ -707,14 +716,16 @@ def apply_load(
     tol_velocity: float | None = None,
     max_steps: int = 2_000_000,
     method: str | None = None,
+    fire_dt_max: float = LOAD_FIRE_DT_MAX,
     copy: bool = True,
     progress: bool | None = None,
 ) -> LoadResponse:
     """Loads a copy of ``sample`` (``copy=False``: the sample itself) with forces
     ``(fx, fz)`` on disks ``ids`` (scalars or one per id), ramped linearly from 0 over
     ``ramp_time`` (default `default_ramp_time`), relaxes to the static state with the
-    tolerances and method of the sample's preparation (unless given), and returns the
-    `LoadResponse` (floor forces of the loaded minus the unloaded state)."""
+    tolerances and method of the sample's preparation (unless given; FIRE's step up
+    to ``fire_dt_max * dt``, see `LOAD_FIRE_DT_MAX`), and returns the `LoadResponse`
+    (floor forces of the loaded minus the unloaded state)."""
     prep = sample.metadata.get("sample", {})
     tol_force = prep.get("tol_force", 1e-4) if tol_force is None else tol_force
     tol_velocity = prep.get("tol_velocity", 1e-5) if tol_velocity is None else tol_velocity
@@ -730,7 +741,7 @@ def apply_load(
     sim = sample.copy() if copy else sample
     sim.apply_force(ids, fx, fz, ramp_time=ramp_time)
     info = sim.relax(tol_force=tol_force, tol_velocity=tol_velocity, max_steps=max_steps,
-                     method=method, progress=progress)
+                     method=method, fire_dt_max=fire_dt_max, progress=progress)
     wall, cpu = _time.perf_counter() - w0, _time.process_time() - c0
     _, fz1 = floor_fz(sim)
     return LoadResponse(sim=sim, ids=ids, force=np.stack([fx, fz], axis=1), x_floor=x_floor,
@@ -770,6 +781,7 @@ def remove_load(
     tol_velocity: float = 1e-5,
     max_steps: int = 2_000_000,
     method: str = "fire",
+    fire_dt_max: float = LOAD_FIRE_DT_MAX,
     progress: bool | None = None,
 ) -> dict:
     """Slow removal of the external loads on ``ids`` (default: every loaded disk) of
@@ -790,6 +802,6 @@ def remove_load(
         if s < stages:
             sim.run(per_stage)
     info = sim.relax(tol_force=tol_force, tol_velocity=tol_velocity, max_steps=max_steps,
-                     method=method, progress=progress)
+                     method=method, fire_dt_max=fire_dt_max, progress=progress)
     info["ramp_steps"] = per_stage * (stages - 1)
     return info
