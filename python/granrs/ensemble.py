@@ -28,6 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .protocol import LOAD_FIRE_DT_MAX
+
 __all__ = ["EnsembleSpec", "run_ensemble", "response_table", "load_positions"]
 
 
@@ -63,6 +65,8 @@ class EnsembleSpec:
         d = asdict(self)
         for k in ("n_samples", "n_loads", "uniform_samples", "uniform_angles"):
             d.pop(k)
+        # Protocol defaults that change a response without appearing in the spec.
+        d["load_fire_dt_max"] = d["load_kw"].get("fire_dt_max", LOAD_FIRE_DT_MAX)
         return _fingerprint(d)
 
     def sample_key(self) -> str:
