@@ -56,7 +56,7 @@ from .simulation import Simulation
 __all__ = ["write_data", "read_data", "read_data_simulation", "write_dump", "read_dump"]
 
 _TITLE = "LAMMPS data file written by granrs (atom_style sphere, 2d; granrs z is LAMMPS y)"
-_SCENE_KEYS = ("width", "gravity", "kn", "kt", "mu", "damping_ratio", "density", "clamp_normal")
+_SCENE_KEYS = ("width", "gravity", "kn", "kt", "mu", "damping_ratio", "density", "clamp_normal", "mu_fixed")
 
 
 def _arrays(obj):
