@@ -585,6 +585,13 @@ impl Simulation {
     /// tangential springs (0 leaves the history as it is); `predicted` makes the
     /// normal dashpot use the predicted velocities of a step in progress.
     pub(crate) fn compute_forces(&mut self, dt_hist: f64, predicted: bool) -> Result<()> {
+        self.body_forces(false);
+        self.pair_forces(dt_hist, predicted)
+    }
+
+    /// [`Self::compute_forces`] on net forces that already start at the body forces
+    /// (see [`Self::body_forces`]): the pair forces added, in pair order.
+    fn pair_forces(&mut self, dt_hist: f64, predicted: bool) -> Result<()> {
         let parallel = self.threads() > 1 && self.pairs.len() >= self.parallel_min_pairs;
         let excess = match (self.frictional, parallel) {
             (true, false) => self.forces_serial::<true>(dt_hist, predicted),
@@ -605,12 +612,15 @@ impl Simulation {
         Ok(())
     }
 
-    /// Gravity and loads: the starting value of each disk's net force.
-    fn body_forces(&mut self) {
-        let parallel = self.parallel_disks();
+    /// Gravity and loads: the starting value of each disk's net force. With
+    /// `started`, the integrator's pass has already set the weights and zeroed the
+    /// torques of the disks it walks (see [`Self::kick_drift`]), and only the disks
+    /// it does not walk (fixed ones) and the loads remain.
+    fn body_forces(&mut self, started: bool) {
+        let parallel = self.parallel_disks() && !started;
         let (g, frictional) = (self.gravity, self.frictional);
         let weigh = g != 0.0 || !self.skips.gravity;
-        let Self { force, torque, mass, fixed, pool, .. } = self;
+        let Self { force, torque, mass, fixed, pool, d, .. } = self;
         // Weight on free disks only; a scene without gravity adds nothing.
         let fill = |f: &mut [DVec2], t: &mut [f64], m: &[f64], fx: &[bool]| {
             if weigh {
@@ -624,7 +634,17 @@ impl Simulation {
                 t.iter_mut().for_each(|t| *t = 0.0);
             }
         };
-        if parallel {
+        if started {
+            // The gaps between the free runs: fixed disks, whose net force starts at 0.
+            let mut s = 0;
+            for &(a, b) in d.free_runs.iter().chain([&(force.len(), force.len())]) {
+                force[s..a].iter_mut().for_each(|f| *f = DVec2::ZERO);
+                if frictional {
+                    torque[s..a].iter_mut().for_each(|t| *t = 0.0);
+                }
+                s = b;
+            }
+        } else if parallel {
             let body = || {
                 force
                     .par_chunks_mut(CHUNK)
@@ -643,7 +663,6 @@ impl Simulation {
     }
 
     fn forces_serial<const FRICTION: bool>(&mut self, dt_hist: f64, predicted: bool) -> f64 {
-        self.body_forces();
         let vel_n = if predicted { &self.vel_pred } else { &self.vel };
         let parts = Particles { pos: &self.pos, vel: &self.vel, vel_n, omega: &self.omega, radius: &self.radius };
         let mut sink = Scatter::<FRICTION> {
@@ -673,7 +692,6 @@ impl Simulation {
     /// cross pairs again (the same inputs give the same bits) for their force on
     /// `i` and their history.
     fn forces_blocks<const FRICTION: bool>(&mut self, dt_hist: f64, predicted: bool) -> f64 {
-        self.body_forces();
         let Self {
             pos,
             vel,
@@ -739,7 +757,6 @@ impl Simulation {
     /// without spatial coherence): every pair into a per-pair buffer, then every disk
     /// gathers its pairs in pair order.
     fn forces_parallel<const FRICTION: bool>(&mut self, dt_hist: f64, predicted: bool) -> f64 {
-        self.body_forces();
         let Self {
             pos,
             vel,
@@ -902,47 +919,60 @@ impl Simulation {
         self.d.n_free >= self.parallel_min_disks && self.threads() > 1
     }
 
-    /// `x += v h`, wrapped, and the predicted velocities for the dashpot. Returns
-    /// the largest squared displacement since the last neighbour-list build (NaN if
-    /// any position or velocity is not finite) and the largest squared speed.
-    fn drift(&mut self, h: f64) -> (f64, f64) {
+    /// The first half of a step in one pass over the disks: the half-kick
+    /// `v += F/m Δt/2` (and ω, with local damping `damp`), the drift `x += v Δt`
+    /// (wrapped), the predicted velocities for the dashpot, and the start of the
+    /// next force evaluation: the net force of each disk walked set to its weight
+    /// (0 without gravity) and its torque to 0. Returns the largest squared
+    /// displacement since the last neighbour-list build (NaN if any position or
+    /// velocity is not finite) and the largest squared speed.
+    ///
+    /// One pass rather than three (kick, drift, weights) reads each disk once; per
+    /// disk it does the operations of the three passes in their order, so the
+    /// results are the same bits. The forces no longer hold the net forces
+    /// afterwards: `forces_stale` says so until the evaluation completes them.
+    fn kick_drift(&mut self, damp: f64) -> (f64, f64) {
         let parallel = self.parallel_disks();
+        let c = StepConsts {
+            h: 0.5 * self.dt,
+            dt: self.dt,
+            damp,
+            frictional: self.frictional,
+            weight: (self.gravity != 0.0 || !self.skips.gravity).then_some(self.gravity),
+            simd: !self.law.force_scalar,
+        };
         let bx = self.bx;
         let all = [(0, self.len())];
-        let Self { pos, vel, vel_pred, force, ref_pos, d, pool, skips, .. } = self;
+        let Self { pos, vel, vel_pred, omega, force, torque, mass, fixed, ref_pos, d, pool, skips, .. } = self;
         let runs: &[(usize, usize)] = if skips.fixed { &d.free_runs } else { &all };
-        let (mut max2, mut maxv2): (f64, f64) = (0.0, 0.0);
-        let both = |a: (f64, f64), b: (f64, f64)| (max_nan(a.0, b.0), a.1.max(b.1));
+        let mut m = (0.0, 0.0);
         for &(s, e) in runs {
-            let (p, v, vp) = (&mut pos[s..e], &vel[s..e], &mut vel_pred[s..e]);
-            let (f, im, rp) = (&force[s..e], &d.inv_mass[s..e], &ref_pos[s..e]);
-            // The maxima are exact in any order; NaN is carried explicitly.
-            let m = if parallel {
-                let body = || {
-                    p.par_chunks_mut(CHUNK)
-                        .zip(v.par_chunks(CHUNK))
-                        .zip(vp.par_chunks_mut(CHUNK))
-                        .zip(f.par_chunks(CHUNK))
-                        .zip(im.par_chunks(CHUNK))
-                        .zip(rp.par_chunks(CHUNK))
-                        .map(|(((((p, v), vp), f), im), rp)| drift_slice(&bx, p, v, vp, f, im, rp, h))
-                        .reduce(|| (0.0, 0.0), both)
-                };
-                on_pool(pool, body)
-            } else {
-                drift_slice(&bx, p, v, vp, f, im, rp, h)
+            let run = RunArrays {
+                pos: &mut pos[s..e],
+                vel: &mut vel[s..e],
+                vel_pred: &mut vel_pred[s..e],
+                omega: &mut omega[s..e],
+                force: &mut force[s..e],
+                torque: &mut torque[s..e],
+                inv_mass: &d.inv_mass[s..e],
+                inv_inertia: &d.inv_inertia[s..e],
+                mass: &mass[s..e],
+                ref_pos: &ref_pos[s..e],
+                fixed: (!skips.fixed).then(|| &fixed[s..e]),
             };
-            (max2, maxv2) = both((max2, maxv2), m);
+            let mr =
+                if parallel { on_pool(pool, || kick_drift_par(&bx, &c, run)) } else { kick_drift_slice(&bx, &c, run) };
+            m = max_both(m, mr);
         }
-        (max2, maxv2)
+        self.forces_stale = true;
+        m
     }
 
     /// One velocity-Verlet step with optional local damping.
     pub(crate) fn step_once(&mut self, damp: f64) -> Result<()> {
         self.ensure_forces()?;
         let h = 0.5 * self.dt;
-        self.kick(h, damp);
-        let (max2, maxv2) = self.drift(self.dt);
+        let (max2, maxv2) = self.kick_drift(damp);
         if max2.is_nan() || max2 > 0.25 * self.skin * self.skin || !self.skips.rebuild {
             if !max2.is_finite() {
                 self.step += 1;
@@ -957,7 +987,8 @@ impl Simulation {
         }
         self.time += self.dt;
         self.step += 1;
-        self.compute_forces(self.dt, true)?;
+        self.body_forces(true);
+        self.pair_forces(self.dt, true)?;
         self.kick(h, damp);
         Ok(())
     }
@@ -1273,36 +1304,272 @@ fn kick_slice(
     }
 }
 
-/// The drift of a run of free disks (see [`Simulation::drift`]); returns the
-/// largest squared displacement since the last build (NaN if any is not finite) and
-/// the largest squared speed.
-#[allow(clippy::too_many_arguments)]
-#[inline]
-fn drift_slice(
-    bx: &PeriodicBox,
-    pos: &mut [DVec2],
-    vel: &[DVec2],
-    vp: &mut [DVec2],
-    f: &[DVec2],
-    im: &[f64],
-    rp: &[DVec2],
+/// The constants of the first half of a step (see [`Simulation::kick_drift`]).
+#[derive(Clone, Copy, Debug)]
+struct StepConsts {
+    /// The half step `Δt/2`, of the half-kick and of the dashpot's prediction.
     h: f64,
-) -> (f64, f64) {
-    let half = 0.5 * h;
-    let (mut max2, mut maxv2): (f64, f64) = (0.0, 0.0);
-    let mut finite = true;
-    for k in 0..pos.len() {
-        vp[k] = vel[k] + f[k] * (half * im[k]);
-        let mut p = pos[k] + vel[k] * h;
-        p.x = bx.wrap_x(p.x);
-        pos[k] = p;
-        let d2 = bx.delta(p, rp[k]).length_squared();
-        max2 = max2.max(d2);
-        maxv2 = maxv2.max(vel[k].length_squared());
-        // ω only acts through positions, so a bad spin is caught a step later.
-        finite &= d2.is_finite();
+    dt: f64,
+    /// Cundall's local damping (0: none).
+    damp: f64,
+    frictional: bool,
+    /// Gravity where the weight pass runs; `None`: net forces start at 0.
+    weight: Option<f64>,
+    /// Run the AVX pass where the CPU has it (see [`Options::scalar_kernel`]).
+    simd: bool,
+}
+
+/// One run of disks, as [`Simulation::kick_drift`] walks it.
+struct RunArrays<'a> {
+    pos: &'a mut [DVec2],
+    vel: &'a mut [DVec2],
+    vel_pred: &'a mut [DVec2],
+    omega: &'a mut [f64],
+    force: &'a mut [DVec2],
+    torque: &'a mut [f64],
+    inv_mass: &'a [f64],
+    inv_inertia: &'a [f64],
+    mass: &'a [f64],
+    ref_pos: &'a [DVec2],
+    /// The fixed flags where the run may hold fixed disks (`None`: all are free).
+    fixed: Option<&'a [bool]>,
+}
+
+impl<'a> RunArrays<'a> {
+    fn len(&self) -> usize {
+        self.pos.len()
     }
-    (if finite { max2 } else { f64::NAN }, maxv2)
+
+    /// The disks before `mid` and those from `mid` on.
+    fn split_at(self, mid: usize) -> (Self, Self) {
+        let (pos, pos2) = self.pos.split_at_mut(mid);
+        let (vel, vel2) = self.vel.split_at_mut(mid);
+        let (vel_pred, vel_pred2) = self.vel_pred.split_at_mut(mid);
+        let (omega, omega2) = self.omega.split_at_mut(mid);
+        let (force, force2) = self.force.split_at_mut(mid);
+        let (torque, torque2) = self.torque.split_at_mut(mid);
+        let (inv_mass, inv_mass2) = self.inv_mass.split_at(mid);
+        let (inv_inertia, inv_inertia2) = self.inv_inertia.split_at(mid);
+        let (mass, mass2) = self.mass.split_at(mid);
+        let (ref_pos, ref_pos2) = self.ref_pos.split_at(mid);
+        let (fixed, fixed2) = match self.fixed {
+            Some(f) => {
+                let (a, b) = f.split_at(mid);
+                (Some(a), Some(b))
+            }
+            None => (None, None),
+        };
+        (
+            Self { pos, vel, vel_pred, omega, force, torque, inv_mass, inv_inertia, mass, ref_pos, fixed },
+            Self {
+                pos: pos2,
+                vel: vel2,
+                vel_pred: vel_pred2,
+                omega: omega2,
+                force: force2,
+                torque: torque2,
+                inv_mass: inv_mass2,
+                inv_inertia: inv_inertia2,
+                mass: mass2,
+                ref_pos: ref_pos2,
+                fixed: fixed2,
+            },
+        )
+    }
+}
+
+/// The maxima of two parts of a run: exact in any order; NaN is carried explicitly.
+fn max_both(a: (f64, f64), b: (f64, f64)) -> (f64, f64) {
+    (max_nan(a.0, b.0), a.1.max(b.1))
+}
+
+/// [`kick_drift_slice`] on `CHUNK`-sized pieces of a run, in parallel (by halving,
+/// which allocates nothing). Each disk is handled on its own and the maxima are
+/// exact, so the results do not depend on how the run is cut.
+fn kick_drift_par(bx: &PeriodicBox, c: &StepConsts, run: RunArrays) -> (f64, f64) {
+    let n = run.len();
+    if n <= CHUNK {
+        return kick_drift_slice(bx, c, run);
+    }
+    let (a, b) = run.split_at((n / CHUNK).div_ceil(2) * CHUNK);
+    let (ma, mb) = rayon::join(|| kick_drift_par(bx, c, a), || kick_drift_par(bx, c, b));
+    max_both(ma, mb)
+}
+
+/// The maxima as a pass accumulates them: the largest squared displacement and
+/// speed, and whether every displacement was finite.
+#[derive(Clone, Copy)]
+struct Maxima {
+    disp2: f64,
+    speed2: f64,
+    finite: bool,
+}
+
+/// The fused half-kick, drift and weight of a run of disks (see
+/// [`Simulation::kick_drift`]); returns the largest squared displacement since the
+/// last build (NaN if any is not finite) and the largest squared speed.
+///
+/// On x86-64 with AVX, undamped runs of free disks go two disks at a time through
+/// [`kick_drift_avx`], which does the same IEEE operations as the scalar
+/// [`kick_drift_one`] (no fused multiply-add, the same order, the same wrap), so
+/// the choice changes no bit; `tests` check this on wrapped, edge and non-finite
+/// positions.
+#[inline]
+fn kick_drift_slice(bx: &PeriodicBox, c: &StepConsts, mut run: RunArrays) -> (f64, f64) {
+    let mut acc = Maxima { disp2: 0.0, speed2: 0.0, finite: true };
+    let mut done = 0;
+    #[cfg(target_arch = "x86_64")]
+    if c.simd && c.damp == 0.0 && run.fixed.is_none() && is_x86_feature_detected!("avx") {
+        // SAFETY: AVX has just been detected on this CPU.
+        (done, acc) = unsafe { kick_drift_avx(bx, c, &mut run) };
+    }
+    for k in done..run.len() {
+        kick_drift_one(bx, c, &mut run, k, &mut acc);
+    }
+    (if acc.finite { acc.disp2 } else { f64::NAN }, acc.speed2)
+}
+
+/// Disk `k` of a run: the reference for the operations of the fused pass (those
+/// of the separate kick, drift and weight passes it replaces, in their order).
+#[inline(always)]
+fn kick_drift_one(bx: &PeriodicBox, c: &StepConsts, r: &mut RunArrays, k: usize, acc: &mut Maxima) {
+    let (h, damp, im) = (c.h, c.damp, r.inv_mass[k]);
+    let f = r.force[k];
+    // Half-kick.
+    if damp > 0.0 {
+        let v = r.vel[k];
+        let fd = DVec2::new(f.x - damp * f.x.abs() * sign(v.x), f.y - damp * f.y.abs() * sign(v.y));
+        r.vel[k] += fd * (h * im);
+    } else {
+        r.vel[k] += f * (h * im);
+    }
+    if c.frictional {
+        let (t, w) = (r.torque[k], r.omega[k]);
+        let td = if damp > 0.0 { t - damp * t.abs() * sign(w) } else { t };
+        r.omega[k] += td * (h * r.inv_inertia[k]);
+        r.torque[k] = 0.0;
+    }
+    // Drift.
+    let v = r.vel[k];
+    r.vel_pred[k] = v + f * (h * im);
+    let mut p = r.pos[k] + v * c.dt;
+    p.x = bx.wrap_x(p.x);
+    r.pos[k] = p;
+    let d2 = bx.delta(p, r.ref_pos[k]).length_squared();
+    acc.disp2 = acc.disp2.max(d2);
+    acc.speed2 = acc.speed2.max(v.length_squared());
+    // ω only acts through positions, so a bad spin is caught a step later.
+    acc.finite &= d2.is_finite();
+    // The start of the next net force.
+    r.force[k] = match c.weight {
+        Some(g) if !r.fixed.is_some_and(|fx| fx[k]) => DVec2::new(0.0, -(r.mass[k] * g)),
+        _ => DVec2::ZERO,
+    };
+}
+
+/// [`kick_drift_one`] on disks `[0, 2⌊n/2⌋)` of an undamped run of free disks, two
+/// at a time (one AVX register holds `x, z` of two disks). Returns how many disks
+/// it did and the maxima so far.
+///
+/// Every lane does the scalar operations: products and sums are rounded one by one
+/// (AVX without FMA), `x² + z²` is one horizontal add (in the scalar order), and
+/// the minimum image is two compare-and-select steps as in
+/// [`PeriodicBox::min_image_x`]. The wrap keeps a position in `[0, width)` as it
+/// is; the rare one outside goes through [`PeriodicBox::wrap_x`] itself. The maxima
+/// take `vmaxpd` with the running maximum second, which keeps it where the new
+/// value is NaN as `f64::max` does; non-finite displacements are counted apart.
+///
+/// # Safety
+/// The CPU must have AVX.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+unsafe fn kick_drift_avx(bx: &PeriodicBox, c: &StepConsts, r: &mut RunArrays) -> (usize, Maxima) {
+    use std::arch::x86_64::*;
+    let n2 = r.len() / 2 * 2;
+    // DVec2 is `repr(C)` `{x, y}`: the disks' coordinates as a flat f64 array.
+    let pos = r.pos.as_mut_ptr() as *mut f64;
+    let vel = r.vel.as_mut_ptr() as *mut f64;
+    let vel_pred = r.vel_pred.as_mut_ptr() as *mut f64;
+    let force = r.force.as_mut_ptr() as *mut f64;
+    let ref_pos = r.ref_pos.as_ptr() as *const f64;
+    let (im, mass) = (r.inv_mass.as_ptr(), r.mass.as_ptr());
+    let (omega, torque, ii) = (r.omega.as_mut_ptr(), r.torque.as_mut_ptr(), r.inv_inertia.as_ptr());
+    let (w, half) = (bx.width, 0.5 * bx.width);
+    let inf = f64::INFINITY;
+    let hv = _mm256_set1_pd(c.h);
+    let dtv = _mm256_set1_pd(c.dt);
+    let zero = _mm256_setzero_pd();
+    let width = _mm256_set1_pd(w);
+    // The minimum image acts on x only: the z lanes compare against ±∞, never true.
+    let half_hi = _mm256_setr_pd(half, inf, half, inf);
+    let half_lo = _mm256_setr_pd(-half, -inf, -half, -inf);
+    let infv = _mm256_set1_pd(inf);
+    let sign_bit = _mm256_set1_pd(-0.0);
+    let g = _mm256_set1_pd(c.weight.unwrap_or(0.0));
+    let h2 = _mm_set1_pd(c.h);
+    let (mut disp2, mut speed2, mut bad) = (zero, zero, zero);
+    let mut k = 0;
+    while k < n2 {
+        // SAFETY (all loads and stores): k + 1 < n2 <= len of every array of the run.
+        unsafe {
+            let x2 = 2 * k;
+            // [m_k, m_k, m_k+1, m_k+1] from two adjacent scalars.
+            let dup = |p: *const f64| {
+                let a = _mm_loadu_pd(p);
+                _mm256_set_m128d(_mm_unpackhi_pd(a, a), _mm_unpacklo_pd(a, a))
+            };
+            let f = _mm256_loadu_pd(force.add(x2));
+            let fc = _mm256_mul_pd(f, _mm256_mul_pd(hv, dup(im.add(k))));
+            let v = _mm256_add_pd(_mm256_loadu_pd(vel.add(x2)), fc);
+            _mm256_storeu_pd(vel.add(x2), v);
+            _mm256_storeu_pd(vel_pred.add(x2), _mm256_add_pd(v, fc));
+            let mut p = _mm256_add_pd(_mm256_loadu_pd(pos.add(x2)), _mm256_mul_pd(v, dtv));
+            let inside = _mm256_and_pd(_mm256_cmp_pd(p, zero, _CMP_GE_OQ), _mm256_cmp_pd(p, width, _CMP_LT_OQ));
+            if _mm256_movemask_pd(inside) & 0b0101 != 0b0101 {
+                let mut l = [0.0; 4];
+                _mm256_storeu_pd(l.as_mut_ptr(), p);
+                l[0] = bx.wrap_x(l[0]);
+                l[2] = bx.wrap_x(l[2]);
+                p = _mm256_loadu_pd(l.as_ptr());
+            }
+            _mm256_storeu_pd(pos.add(x2), p);
+            let mut dx = _mm256_sub_pd(p, _mm256_loadu_pd(ref_pos.add(x2)));
+            dx = _mm256_blendv_pd(dx, _mm256_sub_pd(dx, width), _mm256_cmp_pd(dx, half_hi, _CMP_GT_OQ));
+            dx = _mm256_blendv_pd(dx, _mm256_add_pd(dx, width), _mm256_cmp_pd(dx, half_lo, _CMP_LT_OQ));
+            let sq = _mm256_mul_pd(dx, dx);
+            let d2 = _mm256_hadd_pd(sq, sq);
+            disp2 = _mm256_max_pd(d2, disp2);
+            bad = _mm256_or_pd(bad, _mm256_cmp_pd(d2, infv, _CMP_NLT_UQ));
+            let vv = _mm256_mul_pd(v, v);
+            speed2 = _mm256_max_pd(_mm256_hadd_pd(vv, vv), speed2);
+            // Weight `(0, −m g)`, the sign flipped as `-` does; x lanes 0.
+            let fw = if c.weight.is_some() {
+                _mm256_blend_pd(_mm256_xor_pd(_mm256_mul_pd(dup(mass.add(k)), g), sign_bit), zero, 0b0101)
+            } else {
+                zero
+            };
+            _mm256_storeu_pd(force.add(x2), fw);
+            if c.frictional {
+                let t = _mm_loadu_pd(torque.add(k));
+                let wk = _mm_add_pd(_mm_loadu_pd(omega.add(k)), _mm_mul_pd(t, _mm_mul_pd(h2, _mm_loadu_pd(ii.add(k)))));
+                _mm_storeu_pd(omega.add(k), wk);
+                _mm_storeu_pd(torque.add(k), _mm_setzero_pd());
+            }
+        }
+        k += 2;
+    }
+    let mut l = [[0.0; 4]; 2];
+    // SAFETY: stores into local arrays of four.
+    unsafe {
+        _mm256_storeu_pd(l[0].as_mut_ptr(), disp2);
+        _mm256_storeu_pd(l[1].as_mut_ptr(), speed2);
+    }
+    let acc = Maxima {
+        disp2: l[0].iter().copied().fold(0.0, f64::max),
+        speed2: l[1].iter().copied().fold(0.0, f64::max),
+        finite: _mm256_movemask_pd(bad) == 0,
+    };
+    (n2, acc)
 }
 
 /// Shortest contact time `t_c = π sqrt(m_eff,min / k_n)` and the stability limit
@@ -1388,5 +1655,89 @@ mod tests {
             assert_eq!(two.blocks.worthwhile(two.pairs.len()), !shuffle);
             assert!(state(&mut one) == state(&mut two), "1 and 2 threads differ (shuffled: {shuffle})");
         }
+    }
+
+    /// The AVX pass of the fused kick and drift gives the scalar pass's bits: for
+    /// disks that stay inside, cross the seam either way, land on the edges (a tiny
+    /// negative `x`, one just below the width), move far from their reference
+    /// position either way round, and have non-finite values; with and without
+    /// friction and weight, and an odd count (the last disk goes through the scalar
+    /// pass in both).
+    #[test]
+    fn fused_drift_avx_matches_scalar() {
+        let bx = PeriodicBox::new(10.0);
+        let mut state = 987654321u64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let n = 1001;
+        let mut pos: Vec<DVec2> = (0..n).map(|_| DVec2::new(10.0 * next(), 5.0 * next() - 1.0)).collect();
+        let mut vel: Vec<DVec2> = (0..n).map(|_| DVec2::new(next() - 0.5, next() - 0.5)).collect();
+        let force: Vec<DVec2> = (0..n).map(|_| DVec2::new(next() - 0.5, next() - 0.5) * 100.0).collect();
+        let mut ref_pos: Vec<DVec2> = pos.iter().map(|p| *p + DVec2::new(next() - 0.5, next() - 0.5)).collect();
+        let edges = [0.0, -0.0, -1e-18, 1e-300, 10.0 - 1e-15, 9.999_999, 10.0, 10.5, -0.5, 25.0, -13.0];
+        for (k, &x) in edges.iter().enumerate() {
+            pos[3 * k] = DVec2::new(x, 1.0);
+            vel[3 * k] = DVec2::ZERO;
+            // Just beyond half the width from the reference, both ways round.
+            ref_pos[3 * k + 1] = DVec2::new(pos[3 * k + 1].x + if k % 2 == 0 { 5.000_001 } else { -5.000_001 }, 0.0);
+        }
+        pos[40] = DVec2::new(f64::NAN, 1.0);
+        vel[43] = DVec2::new(f64::INFINITY, 0.0);
+        vel[47] = DVec2::new(0.0, f64::NAN);
+        let omega: Vec<f64> = (0..n).map(|_| next() - 0.5).collect();
+        let torque: Vec<f64> = (0..n).map(|_| next() - 0.5).collect();
+        let mass: Vec<f64> = (0..n).map(|_| 0.5 + next()).collect();
+        let inv_mass: Vec<f64> = mass.iter().map(|m| 1.0 / m).collect();
+        let inv_inertia: Vec<f64> = mass.iter().map(|m| 2.0 / m).collect();
+        for finite_only in [true, false] {
+            for frictional in [false, true] {
+                for weight in [None, Some(1.0)] {
+                    let run = |simd: bool| {
+                        let c = StepConsts { h: 0.05, dt: 0.1, damp: 0.0, frictional, weight, simd };
+                        let (mut p, mut v, mut vp) = (pos.clone(), vel.clone(), vec![DVec2::ZERO; n]);
+                        let (mut w, mut f, mut t) = (omega.clone(), force.clone(), torque.clone());
+                        if finite_only {
+                            for k in [40, 43, 47] {
+                                p[k] = DVec2::ONE;
+                                v[k] = DVec2::ONE;
+                            }
+                        }
+                        let r = RunArrays {
+                            pos: &mut p,
+                            vel: &mut v,
+                            vel_pred: &mut vp,
+                            omega: &mut w,
+                            force: &mut f,
+                            torque: &mut t,
+                            inv_mass: &inv_mass,
+                            inv_inertia: &inv_inertia,
+                            mass: &mass,
+                            ref_pos: &ref_pos,
+                            fixed: None,
+                        };
+                        let m = kick_drift_slice(&bx, &c, r);
+                        let bits2 =
+                            |a: &[DVec2]| a.iter().flat_map(|d| [d.x.to_bits(), d.y.to_bits()]).collect::<Vec<_>>();
+                        let bits = |a: &[f64]| a.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                        (m.0.to_bits(), m.1.to_bits(), bits2(&p), bits2(&v), bits2(&vp), bits2(&f), bits(&w), bits(&t))
+                    };
+                    let (simd, scalar) = (run(true), run(false));
+                    assert!(
+                        simd == scalar,
+                        "AVX and scalar passes differ (finite {finite_only}, friction {frictional}, weight {weight:?})"
+                    );
+                    assert_eq!(
+                        f64::from_bits(scalar.0).is_nan(),
+                        !finite_only,
+                        "NaN displacement iff a disk is not finite"
+                    );
+                }
+            }
+        }
+        assert!(pos.iter().zip(&vel).any(|(p, v)| !(0.0..10.0).contains(&(p.x + 0.1 * v.x))), "some disk must wrap");
     }
 }
