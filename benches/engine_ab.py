@@ -1,9 +1,11 @@
 """A/B timing of the engine on the bench pile: ns per particle-step, medians.
 
-    python benches/engine_ab.py [--sizes 3600,26320,105280] [--threads 1,2] [--repeats 5]
+    python benches/engine_ab.py [--sizes 3600,26320,105280] [--threads 1,2] [--repeats 5] [--force-parallel]
 
 Each (size, threads) case builds the tiled pile as ``granrs.bench`` does, warms up
 200 steps and prints the median and the minimum of ``repeats`` timed runs.
+``--force-parallel`` runs the parallel loops at every size (a build without the
+``parallel_min_*`` options does not take it).
 """
 import argparse
 import statistics
@@ -18,12 +20,14 @@ def main():
     ap.add_argument("--threads", default="1,2")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--work", type=float, default=3e6, help="particle-steps per timed run")
+    ap.add_argument("--force-parallel", action="store_true")
     a = ap.parse_args()
     base = base_pile(progress=False)
     nb = int((~base.fixed).sum())
     for size in map(int, a.sizes.split(",")):
         for t in map(int, a.threads.split(",")):
-            sim = tiled(base, max(1, round(size / nb)), threads=t)
+            copies = max(1, round(size / nb))
+            sim = tiled(base, copies, threads=t, force_parallel=True) if a.force_parallel else tiled(base, copies, t)
             n = len(sim)
             sim.run(200)
             steps = max(100, int(a.work / n))

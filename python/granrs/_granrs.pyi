@@ -49,6 +49,8 @@ class Engine:
         threads: int | None = None,
         max_overlap: float = 0.25,
         disable_skips: list[str] = ...,
+        parallel_min_pairs: int | None = None,
+        parallel_min_disks: int | None = None,
     ) -> None: ...
     def run(self, steps: int, progress: Callable[[int, int], Any] | None = None) -> None: ...
     def relax(

@@ -78,13 +78,17 @@ def base_pile(progress: bool = True) -> Simulation:
     return sim
 
 
-def tiled(base: Simulation, copies: int, threads: int | None) -> Simulation:
-    """`copies` side-by-side copies of `base` in a box `copies` times as wide."""
+def tiled(base: Simulation, copies: int, threads: int | None, force_parallel: bool = False) -> Simulation:
+    """`copies` side-by-side copies of `base` in a box `copies` times as wide. With
+    `force_parallel`, several threads run the parallel loops at any size (serial
+    thresholds 0; the results are the same)."""
     pos, w = base.positions, base.width
     scene = Scene(**{k: v for k, v in base.params.items() if k != "width"}, width=w * copies)
     for c in range(copies):
         scene.add_disks(pos[:, 0] + c * w, pos[:, 1], base.radius, mass=base.mass, fixed=base.fixed)
-    return Simulation(scene, dt=base.dt, threads=threads)
+    serial_below = 0 if force_parallel else None
+    return Simulation(scene, dt=base.dt, threads=threads, parallel_min_pairs=serial_below,
+                      parallel_min_disks=serial_below)
 
 
 def _time_run(sim: Simulation, steps: int, repeats: int) -> float:
@@ -96,7 +100,11 @@ def _time_run(sim: Simulation, steps: int, repeats: int) -> float:
     return statistics.median(times)
 
 
-def bench_engine(sizes=(3600, 25600, 102400), steps: int | None = None, threads=None, repeats: int = 3) -> list[dict]:
+def bench_engine(sizes=(3600, 25600, 102400), steps: int | None = None, threads=None, repeats: int = 3,
+                 force_parallel: bool = False) -> list[dict]:
+    """Times the piles (see the module doc). `force_parallel` runs the parallel
+    loops on several threads at every size; by default scenes below the serial
+    thresholds (`Simulation`'s ``parallel_min_pairs``) stay on one thread."""
     base = base_pile()
     n_base_bulk = int((~base.fixed).sum())
     all_threads = os.cpu_count() or 1
@@ -106,7 +114,8 @@ def bench_engine(sizes=(3600, 25600, 102400), steps: int | None = None, threads=
     weight = float(base.mass[~fixed].sum() * base.gravity)
     balance = abs(floor - weight) / weight
     print(f"machine: {machine()}")
-    print(f"dt = {base.dt:.4g} (t_c/50), skin = 0.1 <d>, median of {repeats} runs")
+    print(f"dt = {base.dt:.4g} (t_c/50), skin = 0.1 <d>, median of {repeats} runs"
+          + (", parallel loops at every size" if force_parallel else ""))
     print(f"relaxed 3,600-disk pile: floor force vs total weight, relative error {balance:.2e} "
           f"(tol_force 1e-4 <m>g per disk)\n")
     header = (f"{'disks':>8} {'thr':>4} {'ns/particle-step':>17} {'steps/s':>9} {'pairs/p':>8} {'contacts/p':>10}"
@@ -117,7 +126,7 @@ def bench_engine(sizes=(3600, 25600, 102400), steps: int | None = None, threads=
         copies = max(1, round(size / n_base_bulk))
         ref_pos = None
         for t in thread_counts:
-            sim = tiled(base, copies, threads=t)
+            sim = tiled(base, copies, threads=t, force_parallel=force_parallel)
             n = len(sim)
             sim.run(200)
             nsteps = steps or max(200, int(3e6 / n))

@@ -21,7 +21,7 @@ def _bench(args: argparse.Namespace) -> int:
     if args.what == "engine":
         from .bench import bench_engine
 
-        bench_engine(sizes=args.sizes, steps=args.steps, threads=args.threads)
+        bench_engine(sizes=args.sizes, steps=args.steps, threads=args.threads, force_parallel=args.force_parallel)
         return 0
     raise SystemExit(f"unknown benchmark {args.what!r}; expected 'engine'")
 
@@ -40,6 +40,8 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument("--sizes", type=int, nargs="+", default=[3600, 25600, 102400])
     b.add_argument("--steps", type=int, default=None, help="steps per timing (default: scaled to size)")
     b.add_argument("--threads", type=int, nargs="+", default=None, help="thread counts (default: 1 and all)")
+    b.add_argument("--force-parallel", action="store_true",
+                   help="run the parallel loops at every size (default: small scenes stay on one thread)")
     b.set_defaults(func=_bench)
     args = p.parse_args(argv)
     return args.func(args)

@@ -73,6 +73,15 @@ def _skip_names(disable: Iterable[str] | bool) -> list[str]:
     return names
 
 
+def _threshold(name: str, value: int | None) -> int | None:
+    """A serial threshold: ``None`` (the engine's default) or a count >= 0."""
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+        raise ValueError(f"{name} = {value!r}: expected a count >= 0 (or None for the default)")
+    return int(value)
+
+
 class Simulation:
     """A scene in motion: velocity Verlet with the Cundall–Strack law (SPEC sections 2–3).
 
@@ -95,6 +104,12 @@ class Simulation:
         ``"gravity"`` (no weight pass without gravity), ``"fixed"`` (fixed disks are
         not integrated), ``"rebuild"`` (the neighbour list is rebuilt only when a disk
         has moved half the skin; off: every step). ``True`` turns all off.
+    parallel_min_pairs : below this many candidate pairs the force loop stays on the
+        calling thread, where starting threads costs more than it saves (``None``:
+        16384, about 4,000 disks of a dense pile). Results do not depend on it, bit
+        for bit; 0 runs every scene in parallel when ``threads`` is above 1.
+    parallel_min_disks : the same for the integrator's passes, in free disks
+        (``None``: 16384).
 
     Examples
     --------
@@ -119,6 +134,8 @@ class Simulation:
         threads: int | None = None,
         max_overlap: float = 0.25,
         disable_skips: Iterable[str] | bool = (),
+        parallel_min_pairs: int | None = None,
+        parallel_min_disks: int | None = None,
     ) -> None:
         if not isinstance(scene, Scene):
             raise TypeError(f"scene must be a granrs.Scene, got {type(scene).__name__}")
@@ -128,6 +145,8 @@ class Simulation:
             "dt": dt, "force_dt": bool(force_dt), "skin": skin, "finder": finder,
             "threads": threads, "max_overlap": float(max_overlap),
             "disable_skips": _skip_names(disable_skips),
+            "parallel_min_pairs": _threshold("parallel_min_pairs", parallel_min_pairs),
+            "parallel_min_disks": _threshold("parallel_min_disks", parallel_min_disks),
         }
         self._engine = self._make_engine()
         self._warn_packing_limit()
@@ -144,6 +163,7 @@ class Simulation:
             np.ascontiguousarray(a["fixed"], dtype=bool),
             dt=o["dt"], force_dt=o["force_dt"], skin=o["skin"], finder=o["finder"], threads=o["threads"],
             max_overlap=o["max_overlap"], disable_skips=list(o.get("disable_skips", [])),
+            parallel_min_pairs=o.get("parallel_min_pairs"), parallel_min_disks=o.get("parallel_min_disks"),
         )
 
     # --- state -----------------------------------------------------------------------

@@ -136,7 +136,7 @@ impl Engine {
     #[new]
     #[pyo3(signature = (width, gravity, density, kn, kt, mu, damping_ratio, clamp_normal, x, z, radius, mass, fixed,
                         dt=None, force_dt=false, skin=None, finder="grid", threads=None, max_overlap=0.25,
-                        disable_skips=Vec::new()))]
+                        disable_skips=Vec::new(), parallel_min_pairs=None, parallel_min_disks=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -160,6 +160,8 @@ impl Engine {
         threads: Option<usize>,
         max_overlap: f64,
         disable_skips: Vec<String>,
+        parallel_min_pairs: Option<usize>,
+        parallel_min_disks: Option<usize>,
     ) -> PyResult<Self> {
         let params = ContactParams { kn, kt, mu, damping_ratio, clamp_normal };
         let mut scene = Scene::new(width, gravity, density, params).map_err(to_py)?;
@@ -168,6 +170,7 @@ impl Engine {
             .add_disks(slice(&x, "x")?, slice(&z, "z")?, slice(&radius, "radius")?, Some(slice(&mass, "mass")?), fixed)
             .map_err(to_py)?;
         let skips = parse_skips(&disable_skips)?;
+        let d = Options::default();
         let opts = Options {
             dt,
             force_dt,
@@ -176,7 +179,10 @@ impl Engine {
             threads,
             max_overlap,
             skips,
-            ..Options::default()
+            // The serial thresholds: `None` keeps the core's defaults.
+            parallel_min_pairs: parallel_min_pairs.unwrap_or(d.parallel_min_pairs),
+            parallel_min_disks: parallel_min_disks.unwrap_or(d.parallel_min_disks),
+            ..d
         };
         let sim = py.detach(|| Simulation::new(&scene, opts)).map_err(to_py)?;
         Ok(Self { sim })
