@@ -177,6 +177,28 @@ def test_threads_give_bit_identical_results():
     assert np.array_equal(a.omega, b.omega)
 
 
+def test_serial_thresholds_do_not_change_results(tmp_path):
+    # Thresholds 0: the small pile runs the parallel force and integrator loops on
+    # two threads; the default keeps it on the calling thread.
+    serial = small_pile(threads=2)
+    scene = granrs.Scene(width=serial.width, mu=0.5)
+    scene.add_disks(serial.positions[:, 0], serial.positions[:, 1], serial.radius, fixed=serial.fixed)
+    forced = granrs.Simulation(scene, threads=2, parallel_min_pairs=0, parallel_min_disks=0)
+    serial.run(3000)
+    forced.run(3000)
+    assert np.array_equal(serial.positions, forced.positions)
+    assert np.array_equal(serial.velocities, forced.velocities)
+    assert np.array_equal(serial.omega, forced.omega)
+    assert np.array_equal(serial.net_forces(), forced.net_forces())
+    path = tmp_path / "forced.npz"
+    forced.save(path)
+    again = granrs.Simulation.load(path)
+    assert again._options["parallel_min_pairs"] == 0 and again._options["parallel_min_disks"] == 0
+    for bad in (-1, 2.5, True):
+        with pytest.raises(ValueError, match="parallel_min_pairs"):
+            granrs.Simulation(scene, parallel_min_pairs=bad)
+
+
 def test_copy_is_independent():
     sim = small_pile()
     sim.run(500)
