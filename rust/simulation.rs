@@ -1467,17 +1467,25 @@ fn kick_drift_one(bx: &PeriodicBox, c: &StepConsts, r: &mut RunArrays, k: usize,
     };
 }
 
-/// [`kick_drift_one`] on disks `[0, 2⌊n/2⌋)` of an undamped run of free disks, two
-/// at a time (one AVX register holds `x, z` of two disks). Returns how many disks
-/// it did and the maxima so far.
+/// [`kick_drift_one`] on disks `[0, 4⌊n/4⌋)` of an undamped run of free disks,
+/// four at a time (an AVX register holds `x, z` of two disks). Returns how many
+/// disks it did and the maxima so far.
 ///
 /// Every lane does the scalar operations: products and sums are rounded one by one
 /// (AVX without FMA), `x² + z²` is one horizontal add (in the scalar order), and
-/// the minimum image is two compare-and-select steps as in
-/// [`PeriodicBox::min_image_x`]. The wrap keeps a position in `[0, width)` as it
-/// is; the rare one outside goes through [`PeriodicBox::wrap_x`] itself. The maxima
-/// take `vmaxpd` with the running maximum second, which keeps it where the new
-/// value is NaN as `f64::max` does; non-finite displacements are counted apart.
+/// the minimum image is [`PeriodicBox::min_image_x`]'s two compare-and-select
+/// steps. Two rare cases leave the straight path, for four disks at once: a disk
+/// outside `[0, width)` after the drift goes through [`PeriodicBox::wrap_x`]
+/// itself (which keeps an `x` inside as it is), and the compare-and-select runs
+/// only where a separation from the reference position exceeds half the width (a
+/// disk that crossed the seam since the last build; elsewhere it selects nothing).
+/// The maxima take `vmaxpd` with the running maximum second, which keeps it where
+/// the new value is NaN as `f64::max` does; non-finite displacements are counted
+/// apart.
+///
+/// Four disks rather than two: one branch for the rare cases, and the horizontal
+/// adds and maxima of four disks in one register, on a core that splits 256-bit
+/// operations in halves (two disks at a time took 1.5 times as long).
 ///
 /// # Safety
 /// The CPU must have AVX.
@@ -1485,7 +1493,7 @@ fn kick_drift_one(bx: &PeriodicBox, c: &StepConsts, r: &mut RunArrays, k: usize,
 #[target_feature(enable = "avx")]
 unsafe fn kick_drift_avx(bx: &PeriodicBox, c: &StepConsts, r: &mut RunArrays) -> (usize, Maxima) {
     use std::arch::x86_64::*;
-    let n2 = r.len() / 2 * 2;
+    let n4 = r.len() / 4 * 4;
     // DVec2 is `repr(C)` `{x, y}`: the disks' coordinates as a flat f64 array.
     let pos = r.pos.as_mut_ptr() as *mut f64;
     let vel = r.vel.as_mut_ptr() as *mut f64;
@@ -1506,57 +1514,85 @@ unsafe fn kick_drift_avx(bx: &PeriodicBox, c: &StepConsts, r: &mut RunArrays) ->
     let infv = _mm256_set1_pd(inf);
     let sign_bit = _mm256_set1_pd(-0.0);
     let g = _mm256_set1_pd(c.weight.unwrap_or(0.0));
-    let h2 = _mm_set1_pd(c.h);
     let (mut disp2, mut speed2, mut bad) = (zero, zero, zero);
-    let mut k = 0;
-    while k < n2 {
-        // SAFETY (all loads and stores): k + 1 < n2 <= len of every array of the run.
+    // Two disks of a register, `x, z` each, with `h / m` of both: `[h/m_k, h/m_k, h/m_k+1, h/m_k+1]`.
+    let step = |k: usize, fc: __m256d| {
+        // SAFETY (all loads and stores): k + 1 < n4 <= len of every array of the run.
         unsafe {
             let x2 = 2 * k;
-            // [m_k, m_k, m_k+1, m_k+1] from two adjacent scalars.
-            let dup = |p: *const f64| {
-                let a = _mm_loadu_pd(p);
-                _mm256_set_m128d(_mm_unpackhi_pd(a, a), _mm_unpacklo_pd(a, a))
-            };
-            let f = _mm256_loadu_pd(force.add(x2));
-            let fc = _mm256_mul_pd(f, _mm256_mul_pd(hv, dup(im.add(k))));
             let v = _mm256_add_pd(_mm256_loadu_pd(vel.add(x2)), fc);
             _mm256_storeu_pd(vel.add(x2), v);
             _mm256_storeu_pd(vel_pred.add(x2), _mm256_add_pd(v, fc));
-            let mut p = _mm256_add_pd(_mm256_loadu_pd(pos.add(x2)), _mm256_mul_pd(v, dtv));
+            let p = _mm256_add_pd(_mm256_loadu_pd(pos.add(x2)), _mm256_mul_pd(v, dtv));
             let inside = _mm256_and_pd(_mm256_cmp_pd(p, zero, _CMP_GE_OQ), _mm256_cmp_pd(p, width, _CMP_LT_OQ));
-            if _mm256_movemask_pd(inside) & 0b0101 != 0b0101 {
-                let mut l = [0.0; 4];
-                _mm256_storeu_pd(l.as_mut_ptr(), p);
-                l[0] = bx.wrap_x(l[0]);
-                l[2] = bx.wrap_x(l[2]);
-                p = _mm256_loadu_pd(l.as_ptr());
+            (v, p, inside)
+        }
+    };
+    let mut k = 0;
+    while k < n4 {
+        // SAFETY (all loads and stores): k + 3 < n4 <= len of every array of the run.
+        unsafe {
+            // [h/m_k, h/m_k, h/m_k+1, h/m_k+1] from two adjacent scalars (`h · im` as the scalar pass).
+            let spread = |p: *const f64| _mm256_permute_pd(_mm256_broadcast_pd(&*(p as *const __m128d)), 0b1100);
+            let (xa, xb) = (2 * k, 2 * k + 4);
+            let fa = _mm256_loadu_pd(force.add(xa));
+            let fb = _mm256_loadu_pd(force.add(xb));
+            let fca = _mm256_mul_pd(fa, _mm256_mul_pd(hv, spread(im.add(k))));
+            let fcb = _mm256_mul_pd(fb, _mm256_mul_pd(hv, spread(im.add(k + 2))));
+            let (va, mut pa, ina) = step(k, fca);
+            let (vb, mut pb, inb) = step(k + 2, fcb);
+            if _mm256_movemask_pd(_mm256_and_pd(ina, inb)) & 0b0101 != 0b0101 {
+                // A disk leaves the box: `wrap_x` itself (which keeps an x inside as it is).
+                let mut l = [0.0; 8];
+                _mm256_storeu_pd(l.as_mut_ptr(), pa);
+                _mm256_storeu_pd(l.as_mut_ptr().add(4), pb);
+                for x in l.iter_mut().step_by(2) {
+                    *x = bx.wrap_x(*x);
+                }
+                pa = _mm256_loadu_pd(l.as_ptr());
+                pb = _mm256_loadu_pd(l.as_ptr().add(4));
             }
-            _mm256_storeu_pd(pos.add(x2), p);
-            let mut dx = _mm256_sub_pd(p, _mm256_loadu_pd(ref_pos.add(x2)));
-            dx = _mm256_blendv_pd(dx, _mm256_sub_pd(dx, width), _mm256_cmp_pd(dx, half_hi, _CMP_GT_OQ));
-            dx = _mm256_blendv_pd(dx, _mm256_add_pd(dx, width), _mm256_cmp_pd(dx, half_lo, _CMP_LT_OQ));
-            let sq = _mm256_mul_pd(dx, dx);
-            let d2 = _mm256_hadd_pd(sq, sq);
+            _mm256_storeu_pd(pos.add(xa), pa);
+            _mm256_storeu_pd(pos.add(xb), pb);
+            let mut da = _mm256_sub_pd(pa, _mm256_loadu_pd(ref_pos.add(xa)));
+            let mut db = _mm256_sub_pd(pb, _mm256_loadu_pd(ref_pos.add(xb)));
+            let far = |d| _mm256_or_pd(_mm256_cmp_pd(d, half_hi, _CMP_GT_OQ), _mm256_cmp_pd(d, half_lo, _CMP_LT_OQ));
+            if _mm256_movemask_pd(_mm256_or_pd(far(da), far(db))) != 0 {
+                // The minimum image of a disk that crossed the seam since the last build.
+                let image = |mut d| {
+                    d = _mm256_blendv_pd(d, _mm256_sub_pd(d, width), _mm256_cmp_pd(d, half_hi, _CMP_GT_OQ));
+                    _mm256_blendv_pd(d, _mm256_add_pd(d, width), _mm256_cmp_pd(d, half_lo, _CMP_LT_OQ))
+                };
+                (da, db) = (image(da), image(db));
+            }
+            // Lanes [k, k+2, k+1, k+3] (the order does not matter to the maxima).
+            let d2 = _mm256_hadd_pd(_mm256_mul_pd(da, da), _mm256_mul_pd(db, db));
             disp2 = _mm256_max_pd(d2, disp2);
             bad = _mm256_or_pd(bad, _mm256_cmp_pd(d2, infv, _CMP_NLT_UQ));
-            let vv = _mm256_mul_pd(v, v);
-            speed2 = _mm256_max_pd(_mm256_hadd_pd(vv, vv), speed2);
-            // Weight `(0, −m g)`, the sign flipped as `-` does; x lanes 0.
-            let fw = if c.weight.is_some() {
-                _mm256_blend_pd(_mm256_xor_pd(_mm256_mul_pd(dup(mass.add(k)), g), sign_bit), zero, 0b0101)
+            speed2 = _mm256_max_pd(_mm256_hadd_pd(_mm256_mul_pd(va, va), _mm256_mul_pd(vb, vb)), speed2);
+            // Weights `(0, −m g)`, the sign flipped as `-` does: [w_k, w_k+1, w_k+2, w_k+3]
+            // interleaved with the zero x components, two disks per 128-bit store.
+            let (lo, hi) = if c.weight.is_some() {
+                let wk = _mm256_xor_pd(_mm256_mul_pd(_mm256_loadu_pd(mass.add(k)), g), sign_bit);
+                (_mm256_unpacklo_pd(zero, wk), _mm256_unpackhi_pd(zero, wk))
             } else {
-                zero
+                (zero, zero)
             };
-            _mm256_storeu_pd(force.add(x2), fw);
+            _mm_storeu_pd(force.add(xa), _mm256_castpd256_pd128(lo));
+            _mm_storeu_pd(force.add(xa + 2), _mm256_castpd256_pd128(hi));
+            _mm_storeu_pd(force.add(xb), _mm256_extractf128_pd(lo, 1));
+            _mm_storeu_pd(force.add(xb + 2), _mm256_extractf128_pd(hi, 1));
             if c.frictional {
-                let t = _mm_loadu_pd(torque.add(k));
-                let wk = _mm_add_pd(_mm_loadu_pd(omega.add(k)), _mm_mul_pd(t, _mm_mul_pd(h2, _mm_loadu_pd(ii.add(k)))));
-                _mm_storeu_pd(omega.add(k), wk);
-                _mm_storeu_pd(torque.add(k), _mm_setzero_pd());
+                let t = _mm256_loadu_pd(torque.add(k));
+                let wk = _mm256_add_pd(
+                    _mm256_loadu_pd(omega.add(k)),
+                    _mm256_mul_pd(t, _mm256_mul_pd(hv, _mm256_loadu_pd(ii.add(k)))),
+                );
+                _mm256_storeu_pd(omega.add(k), wk);
+                _mm256_storeu_pd(torque.add(k), zero);
             }
         }
-        k += 2;
+        k += 4;
     }
     let mut l = [[0.0; 4]; 2];
     // SAFETY: stores into local arrays of four.
@@ -1569,7 +1605,7 @@ unsafe fn kick_drift_avx(bx: &PeriodicBox, c: &StepConsts, r: &mut RunArrays) ->
         speed2: l[1].iter().copied().fold(0.0, f64::max),
         finite: _mm256_movemask_pd(bad) == 0,
     };
-    (n2, acc)
+    (n4, acc)
 }
 
 /// Shortest contact time `t_c = π sqrt(m_eff,min / k_n)` and the stability limit
