@@ -931,12 +931,13 @@ impl Simulation {
     /// disk it does the operations of the three passes in their order, so the
     /// results are the same bits. The forces no longer hold the net forces
     /// afterwards: `forces_stale` says so until the evaluation completes them.
-    fn kick_drift(&mut self, damp: f64) -> (f64, f64) {
+    fn kick_drift(&mut self, damp: f64, pending: bool) -> (f64, f64) {
         let parallel = self.parallel_disks();
         let c = StepConsts {
             h: 0.5 * self.dt,
             dt: self.dt,
             damp,
+            pending,
             frictional: self.frictional,
             weight: (self.gravity != 0.0 || !self.skips.gravity).then_some(self.gravity),
             simd: !self.law.force_scalar,
@@ -970,9 +971,17 @@ impl Simulation {
 
     /// One velocity-Verlet step with optional local damping.
     pub(crate) fn step_once(&mut self, damp: f64) -> Result<()> {
+        self.step_to_forces(damp, false)?;
+        self.kick(0.5 * self.dt, damp);
+        Ok(())
+    }
+
+    /// A step up to its second half-kick, which is left to the caller: the
+    /// next step's pass does it with `pending` (see [`StepConsts::pending`]), or
+    /// [`Self::kick`] after the last step.
+    fn step_to_forces(&mut self, damp: f64, pending: bool) -> Result<()> {
         self.ensure_forces()?;
-        let h = 0.5 * self.dt;
-        let (max2, maxv2) = self.kick_drift(damp);
+        let (max2, maxv2) = self.kick_drift(damp, pending);
         if max2.is_nan() || max2 > 0.25 * self.skin * self.skin || !self.skips.rebuild {
             if !max2.is_finite() {
                 self.step += 1;
@@ -988,20 +997,22 @@ impl Simulation {
         self.time += self.dt;
         self.step += 1;
         self.body_forces(true);
-        self.pair_forces(self.dt, true)?;
-        self.kick(h, damp);
-        Ok(())
+        self.pair_forces(self.dt, true)
     }
 
     /// Advances `steps` steps. On an instability the state is rolled back to
     /// what it was before this call and the error names the step and the disk.
     pub fn run(&mut self, steps: u64) -> Result<()> {
         let backup = self.clone();
-        for _ in 0..steps {
-            if let Err(e) = self.step_once(0.0) {
+        // Each step's second half-kick is done by the next step's first pass.
+        for s in 0..steps {
+            if let Err(e) = self.step_to_forces(0.0, s > 0) {
                 *self = backup;
                 return Err(e);
             }
+        }
+        if steps > 0 {
+            self.kick(0.5 * self.dt, 0.0);
         }
         Ok(())
     }
@@ -1312,6 +1323,10 @@ struct StepConsts {
     dt: f64,
     /// Cundall's local damping (0: none).
     damp: f64,
+    /// The previous step's second half-kick is still to be done: the pass does it
+    /// first, with the same forces and step, as [`Simulation::kick`] would have
+    /// (one pass less per step in [`Simulation::run`]).
+    pending: bool,
     frictional: bool,
     /// Gravity where the weight pass runs; `None`: net forces start at 0.
     weight: Option<f64>,
@@ -1435,18 +1450,22 @@ fn kick_drift_slice(bx: &PeriodicBox, c: &StepConsts, mut run: RunArrays) -> (f6
 fn kick_drift_one(bx: &PeriodicBox, c: &StepConsts, r: &mut RunArrays, k: usize, acc: &mut Maxima) {
     let (h, damp, im) = (c.h, c.damp, r.inv_mass[k]);
     let f = r.force[k];
-    // Half-kick.
-    if damp > 0.0 {
-        let v = r.vel[k];
-        let fd = DVec2::new(f.x - damp * f.x.abs() * sign(v.x), f.y - damp * f.y.abs() * sign(v.y));
-        r.vel[k] += fd * (h * im);
-    } else {
-        r.vel[k] += f * (h * im);
+    // The pending half-kick of the previous step, then this step's.
+    for _ in 0..1 + c.pending as usize {
+        if damp > 0.0 {
+            let v = r.vel[k];
+            let fd = DVec2::new(f.x - damp * f.x.abs() * sign(v.x), f.y - damp * f.y.abs() * sign(v.y));
+            r.vel[k] += fd * (h * im);
+        } else {
+            r.vel[k] += f * (h * im);
+        }
+        if c.frictional {
+            let (t, w) = (r.torque[k], r.omega[k]);
+            let td = if damp > 0.0 { t - damp * t.abs() * sign(w) } else { t };
+            r.omega[k] += td * (h * r.inv_inertia[k]);
+        }
     }
     if c.frictional {
-        let (t, w) = (r.torque[k], r.omega[k]);
-        let td = if damp > 0.0 { t - damp * t.abs() * sign(w) } else { t };
-        r.omega[k] += td * (h * r.inv_inertia[k]);
         r.torque[k] = 0.0;
     }
     // Drift.
@@ -1515,12 +1534,17 @@ unsafe fn kick_drift_avx(bx: &PeriodicBox, c: &StepConsts, r: &mut RunArrays) ->
     let sign_bit = _mm256_set1_pd(-0.0);
     let g = _mm256_set1_pd(c.weight.unwrap_or(0.0));
     let (mut disp2, mut speed2, mut bad) = (zero, zero, zero);
+    let pending = c.pending;
     // Two disks of a register, `x, z` each, with `h / m` of both: `[h/m_k, h/m_k, h/m_k+1, h/m_k+1]`.
     let step = |k: usize, fc: __m256d| {
         // SAFETY (all loads and stores): k + 1 < n4 <= len of every array of the run.
         unsafe {
             let x2 = 2 * k;
-            let v = _mm256_add_pd(_mm256_loadu_pd(vel.add(x2)), fc);
+            let mut v = _mm256_loadu_pd(vel.add(x2));
+            if pending {
+                v = _mm256_add_pd(v, fc);
+            }
+            let v = _mm256_add_pd(v, fc);
             _mm256_storeu_pd(vel.add(x2), v);
             _mm256_storeu_pd(vel_pred.add(x2), _mm256_add_pd(v, fc));
             let p = _mm256_add_pd(_mm256_loadu_pd(pos.add(x2)), _mm256_mul_pd(v, dtv));
@@ -1583,11 +1607,12 @@ unsafe fn kick_drift_avx(bx: &PeriodicBox, c: &StepConsts, r: &mut RunArrays) ->
             _mm_storeu_pd(force.add(xb), _mm256_extractf128_pd(lo, 1));
             _mm_storeu_pd(force.add(xb + 2), _mm256_extractf128_pd(hi, 1));
             if c.frictional {
-                let t = _mm256_loadu_pd(torque.add(k));
-                let wk = _mm256_add_pd(
-                    _mm256_loadu_pd(omega.add(k)),
-                    _mm256_mul_pd(t, _mm256_mul_pd(hv, _mm256_loadu_pd(ii.add(k)))),
-                );
+                let tc = _mm256_mul_pd(_mm256_loadu_pd(torque.add(k)), _mm256_mul_pd(hv, _mm256_loadu_pd(ii.add(k))));
+                let mut wk = _mm256_loadu_pd(omega.add(k));
+                if pending {
+                    wk = _mm256_add_pd(wk, tc);
+                }
+                let wk = _mm256_add_pd(wk, tc);
                 _mm256_storeu_pd(omega.add(k), wk);
                 _mm256_storeu_pd(torque.add(k), zero);
             }
@@ -1693,12 +1718,27 @@ mod tests {
         }
     }
 
+    /// `run` leaves each step's second half-kick to the next step's pass: one run
+    /// of many steps, runs of one step and whole steps one by one give the same bits.
+    #[test]
+    fn deferred_half_kick_gives_the_same_steps() {
+        let (mut long, mut short, mut whole) = (lattice(false, 1), lattice(false, 1), lattice(false, 1));
+        long.run(300).unwrap();
+        for _ in 0..300 {
+            short.run(1).unwrap();
+            whole.step_once(0.0).unwrap();
+        }
+        assert!(long.rebuild_count() > 1, "the run should rebuild its neighbour list");
+        let s = state(&mut long);
+        assert!(s == state(&mut short), "run(300) and 300 × run(1) differ");
+        assert!(s == state(&mut whole), "run(300) and 300 whole steps differ");
+    }
     /// The AVX pass of the fused kick and drift gives the scalar pass's bits: for
     /// disks that stay inside, cross the seam either way, land on the edges (a tiny
     /// negative `x`, one just below the width), move far from their reference
     /// position either way round, and have non-finite values; with and without
     /// friction and weight, and an odd count (the last disk goes through the scalar
-    /// pass in both).
+    /// pass in both), with and without the previous step's pending half-kick.
     #[test]
     fn fused_drift_avx_matches_scalar() {
         let bx = PeriodicBox::new(10.0);
@@ -1731,9 +1771,9 @@ mod tests {
         let inv_inertia: Vec<f64> = mass.iter().map(|m| 2.0 / m).collect();
         for finite_only in [true, false] {
             for frictional in [false, true] {
-                for weight in [None, Some(1.0)] {
+                for (weight, pending) in [(None, false), (Some(1.0), false), (None, true), (Some(1.0), true)] {
                     let run = |simd: bool| {
-                        let c = StepConsts { h: 0.05, dt: 0.1, damp: 0.0, frictional, weight, simd };
+                        let c = StepConsts { h: 0.05, dt: 0.1, damp: 0.0, pending, frictional, weight, simd };
                         let (mut p, mut v, mut vp) = (pos.clone(), vel.clone(), vec![DVec2::ZERO; n]);
                         let (mut w, mut f, mut t) = (omega.clone(), force.clone(), torque.clone());
                         if finite_only {
@@ -1764,7 +1804,7 @@ mod tests {
                     let (simd, scalar) = (run(true), run(false));
                     assert!(
                         simd == scalar,
-                        "AVX and scalar passes differ (finite {finite_only}, friction {frictional}, weight {weight:?})"
+                        "AVX and scalar passes differ (finite {finite_only}, friction {frictional}, weight {weight:?}, pending {pending})"
                     );
                     assert_eq!(
                         f64::from_bits(scalar.0).is_nan(),
