@@ -4,7 +4,11 @@ change of the engine leaves every bit as it was:
 
     python benches/bits_check.py > before.txt   # on the old build
     python benches/bits_check.py | diff before.txt -
+
+``--force-parallel`` runs the parallel loops on two threads at every size (the
+3,760-disk pile included); its lines must equal the default's.
 """
+import argparse
 import hashlib
 
 import numpy as np
@@ -22,10 +26,13 @@ def digest(sim) -> str:
 
 
 def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--force-parallel", action="store_true")
+    a = ap.parse_args()
     base = base_pile(progress=False)
     for copies, steps in ((1, 3000), (7, 400)):
         for t in (1, 2):
-            sim = tiled(base, copies, threads=t)
+            sim = tiled(base, copies, threads=t, force_parallel=True) if a.force_parallel else tiled(base, copies, t)
             # Stir the pile so that contacts open, close and slide.
             rng = np.random.default_rng(1)
             v = rng.normal(0, 0.3, sim.positions.shape)

@@ -22,6 +22,12 @@
 //! `v += F/m Δt/2; x += v Δt; F = F(x, v); v += F/m Δt/2`. The force evaluation sees
 //! the half-step velocities (see [`crate::contact`]). Fixed disks are never
 //! integrated: the integrator walks only the contiguous runs of free disks.
+//!
+//! The integrator reads each disk once per step: one pass does the previous
+//! step's second half-kick (in [`Simulation::run`], which leaves it to the next
+//! step), the first half-kick, the drift, and starts the next net forces at the
+//! weights ([`Simulation::kick_drift`]). Per disk it does the operations of the
+//! separate passes in their order, so fusing them changes no bit.
 
 use std::sync::Arc;
 
