@@ -952,25 +952,25 @@ impl Simulation {
         let all = [(0, self.len())];
         let Self { pos, vel, vel_pred, omega, force, torque, mass, fixed, ref_pos, d, pool, skips, .. } = self;
         let runs: &[(usize, usize)] = if skips.fixed { &d.free_runs } else { &all };
-        let mut m = (0.0, 0.0);
-        for &(s, e) in runs {
-            let run = RunArrays {
-                pos: &mut pos[s..e],
-                vel: &mut vel[s..e],
-                vel_pred: &mut vel_pred[s..e],
-                omega: &mut omega[s..e],
-                force: &mut force[s..e],
-                torque: &mut torque[s..e],
-                inv_mass: &d.inv_mass[s..e],
-                inv_inertia: &d.inv_inertia[s..e],
-                mass: &mass[s..e],
-                ref_pos: &ref_pos[s..e],
-                fixed: (!skips.fixed).then(|| &fixed[s..e]),
-            };
-            let mr =
-                if parallel { on_pool(pool, || kick_drift_par(&bx, &c, run)) } else { kick_drift_slice(&bx, &c, run) };
-            m = max_both(m, mr);
-        }
+        let every = RunArrays {
+            pos,
+            vel,
+            vel_pred,
+            omega,
+            force,
+            torque,
+            inv_mass: &d.inv_mass,
+            inv_inertia: &d.inv_inertia,
+            mass,
+            ref_pos,
+            fixed: (!skips.fixed).then_some(&fixed[..]),
+        };
+        // All runs in one parallel region (a tiled pile has a run per tile).
+        let m = if parallel {
+            on_pool(pool, || kick_drift_runs(&bx, &c, every, 0, runs, true))
+        } else {
+            kick_drift_runs(&bx, &c, every, 0, runs, false)
+        };
         self.forces_stale = true;
         m
     }
@@ -1417,6 +1417,47 @@ fn kick_drift_par(bx: &PeriodicBox, c: &StepConsts, run: RunArrays) -> (f64, f64
     max_both(ma, mb)
 }
 
+/// [`kick_drift_slice`] on `runs` (sorted, disjoint `[start, end)`) of `arrays`,
+/// which hold the disks from `first` on; in parallel (split between runs, and
+/// within a run by [`kick_drift_par`]) or not. The disks between runs are not
+/// touched.
+fn kick_drift_runs(
+    bx: &PeriodicBox,
+    c: &StepConsts,
+    arrays: RunArrays,
+    first: usize,
+    runs: &[(usize, usize)],
+    parallel: bool,
+) -> (f64, f64) {
+    match runs {
+        [] => (0.0, 0.0),
+        &[(s, e)] => {
+            let run = arrays.split_at(s - first).1.split_at(e - s).0;
+            if parallel { kick_drift_par(bx, c, run) } else { kick_drift_slice(bx, c, run) }
+        }
+        _ if !parallel => {
+            let mut rest = (arrays, first);
+            let mut m = (0.0, 0.0);
+            for &(s, e) in runs {
+                let (_, tail) = rest.0.split_at(s - rest.1);
+                let (run, tail) = tail.split_at(e - s);
+                m = max_both(m, kick_drift_slice(bx, c, run));
+                rest = (tail, e);
+            }
+            m
+        }
+        _ => {
+            let (left, right) = runs.split_at(runs.len() / 2);
+            let (a, b) = arrays.split_at(right[0].0 - first);
+            let (ma, mb) = rayon::join(
+                || kick_drift_runs(bx, c, a, first, left, true),
+                || kick_drift_runs(bx, c, b, right[0].0, right, true),
+            );
+            max_both(ma, mb)
+        }
+    }
+}
+
 /// The maxima as a pass accumulates them: the largest squared displacement and
 /// speed, and whether every displacement was finite.
 #[derive(Clone, Copy)]
@@ -1724,6 +1765,41 @@ mod tests {
         }
     }
 
+    /// The integrator's parallel pass over several runs of free disks (between rows
+    /// of fixed disks, each run longer than a chunk) gives the serial pass's bits,
+    /// under gravity.
+    #[test]
+    fn parallel_integrator_over_runs_matches_the_serial_one() {
+        let run = |threads: usize| {
+            let (nx, nz) = (100usize, 100usize);
+            let fixed: Vec<bool> = (0..nx * nz).map(|k| (k / nx) % 25 == 0).collect();
+            let x: Vec<f64> = (0..nx * nz).map(|k| 1.025 + 2.05 * (k % nx) as f64).collect();
+            let z: Vec<f64> = (0..nx * nz).map(|k| 1.025 + 2.05 * (k / nx) as f64).collect();
+            let params = ContactParams { mu: 0.5, damping_ratio: 0.3, ..ContactParams::default() };
+            let mut s = Scene::new(2.05 * nx as f64, 1.0, 1.0, params).unwrap();
+            s.add_disks(&x, &z, &vec![1.0; nx * nz], None, &fixed).unwrap();
+            let opts =
+                Options { threads: Some(threads), parallel_min_pairs: 0, parallel_min_disks: 0, ..Default::default() };
+            let mut sim = Simulation::new(&s, opts).unwrap();
+            let v: Vec<DVec2> =
+                (0..nx * nz)
+                    .map(|k| {
+                        if fixed[k] {
+                            DVec2::ZERO
+                        } else {
+                            DVec2::new((k % 7) as f64 - 3.0, (k % 5) as f64 - 2.0) * 0.3
+                        }
+                    })
+                    .collect();
+            sim.set_velocities(&v).unwrap();
+            assert!(sim.free_runs().len() == 4 && sim.free_runs().iter().all(|r| r.1 - r.0 > CHUNK));
+            sim.run(300).unwrap();
+            sim
+        };
+        let (mut one, mut two) = (run(1), run(2));
+        assert!(one.rebuild_count() > 1, "the run should rebuild its neighbour list");
+        assert!(state(&mut one) == state(&mut two), "1 and 2 threads differ");
+    }
     /// `run` leaves each step's second half-kick to the next step's pass: one run
     /// of many steps, runs of one step and whole steps one by one give the same bits.
     #[test]
