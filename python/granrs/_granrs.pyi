@@ -49,6 +49,7 @@ class Engine:
         threads: int | None = None,
         max_overlap: float = 0.25,
         disable_skips: list[str] = ...,
+        mu_fixed: float | None = None,
         parallel_min_pairs: int | None = None,
         parallel_min_disks: int | None = None,
     ) -> None: ...

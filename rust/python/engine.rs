@@ -136,7 +136,7 @@ impl Engine {
     #[new]
     #[pyo3(signature = (width, gravity, density, kn, kt, mu, damping_ratio, clamp_normal, x, z, radius, mass, fixed,
                         dt=None, force_dt=false, skin=None, finder="grid", threads=None, max_overlap=0.25,
-                        disable_skips=Vec::new(), parallel_min_pairs=None, parallel_min_disks=None))]
+                        disable_skips=Vec::new(), mu_fixed=None, parallel_min_pairs=None, parallel_min_disks=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -160,10 +160,11 @@ impl Engine {
         threads: Option<usize>,
         max_overlap: f64,
         disable_skips: Vec<String>,
+        mu_fixed: Option<f64>,
         parallel_min_pairs: Option<usize>,
         parallel_min_disks: Option<usize>,
     ) -> PyResult<Self> {
-        let params = ContactParams { kn, kt, mu, damping_ratio, clamp_normal };
+        let params = ContactParams { kn, kt, mu, mu_fixed, damping_ratio, clamp_normal };
         let mut scene = Scene::new(width, gravity, density, params).map_err(to_py)?;
         let fixed = slice(&fixed, "fixed")?;
         scene
