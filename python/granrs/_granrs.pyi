@@ -50,6 +50,8 @@ class Engine:
         max_overlap: float = 0.25,
         disable_skips: list[str] = ...,
         mu_fixed: float | None = None,
+        parallel_min_pairs: int | None = None,
+        parallel_min_disks: int | None = None,
     ) -> None: ...
     def run(self, steps: int, progress: Callable[[int, int], Any] | None = None) -> None: ...
     def relax(

@@ -22,7 +22,7 @@ def _bench(args: argparse.Namespace) -> int:
     if args.what == "engine":
         from .bench import bench_engine
 
-        bench_engine(sizes=args.sizes, steps=args.steps, threads=args.threads)
+        bench_engine(sizes=args.sizes, steps=args.steps, threads=args.threads, force_parallel=args.force_parallel)
         return 0
     if args.what == "accuracy":
         from .bench_accuracy import bench_accuracy
@@ -51,6 +51,8 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument("--seed", type=int, default=0, help="accuracy: sample seed (default: 0)")
     b.add_argument("--knobs", nargs="+", default=None,
                    help="accuracy: a subset of dt, tolerance, dissipation, skin, cutoff_floor, cutoff_field")
+    b.add_argument("--force-parallel", action="store_true",
+                   help="engine: run the parallel loops at every size (default: small scenes stay on one thread)")
     b.set_defaults(func=_bench)
     args = p.parse_args(argv)
     return args.func(args)
