@@ -117,8 +117,8 @@ impl Default for Options {
             finder: Finder::Grid,
             threads: None,
             max_overlap: 0.25,
-            parallel_min_pairs: 16384,
-            parallel_min_disks: 16384,
+            parallel_min_pairs: 4096,
+            parallel_min_disks: 2048,
             scalar_kernel: false,
             skips: Skips::ALL,
         }

@@ -106,10 +106,11 @@ class Simulation:
         has moved half the skin; off: every step). ``True`` turns all off.
     parallel_min_pairs : below this many candidate pairs the force loop stays on the
         calling thread, where starting threads costs more than it saves (``None``:
-        16384, about 4,000 disks of a dense pile). Results do not depend on it, bit
+        4096, about 2,000 disks of a dense pile; the 3,760-disk bench pile, 7,800
+        pairs, runs 1.23x faster on 2 threads). Results do not depend on it, bit
         for bit; 0 runs every scene in parallel when ``threads`` is above 1.
     parallel_min_disks : the same for the integrator's passes, in free disks
-        (``None``: 16384).
+        (``None``: 2048).
 
     Examples
     --------
