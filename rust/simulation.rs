@@ -892,8 +892,8 @@ impl Simulation {
     // ----- integration -------------------------------------------------------------------
 
     /// `v += F/m h` (and ω) on the free disks; `damp` applies Cundall's local
-    /// damping `F − α |F| sign(v)` per component (0: none). Returns false if a
-    /// velocity became non-finite.
+    /// damping `F − α |F| sign(v)` per component (0: none). A non-finite velocity
+    /// is caught by the next drift.
     pub(crate) fn kick(&mut self, h: f64, damp: f64) {
         let parallel = self.parallel_disks();
         let frictional = self.frictional;
