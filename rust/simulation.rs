@@ -627,7 +627,7 @@ impl Simulation {
     fn body_forces(&mut self, started: bool) {
         let parallel = self.parallel_disks() && !started;
         let (g, frictional) = (self.gravity, self.frictional);
-        let weigh = g != 0.0 || !self.skips.gravity;
+        let weigh = self.weighs();
         let Self { force, torque, mass, fixed, pool, d, .. } = self;
         // Weight on free disks only; a scene without gravity adds nothing.
         let fill = |f: &mut [DVec2], t: &mut [f64], m: &[f64], fx: &[bool]| {
@@ -897,11 +897,9 @@ impl Simulation {
     pub(crate) fn kick(&mut self, h: f64, damp: f64) {
         let parallel = self.parallel_disks();
         let frictional = self.frictional;
-        let all = [(0, self.len())];
         let Self { vel, omega, force, torque, d, pool, skips, .. } = self;
-        let Derived { free_runs, inv_mass, inv_inertia, .. } = &*d;
-        let runs: &[(usize, usize)] = if skips.fixed { free_runs } else { &all };
-        for &(s, e) in runs {
+        let Derived { inv_mass, inv_inertia, .. } = &*d;
+        for &(s, e) in d.walked(skips.fixed) {
             let (v, f, im) = (&mut vel[s..e], &force[s..e], &inv_mass[s..e]);
             let (w, t, ii) = (&mut omega[s..e], &torque[s..e], &inv_inertia[s..e]);
             if parallel {
@@ -919,6 +917,11 @@ impl Simulation {
                 kick_slice(v, f, im, w, t, ii, h, damp, frictional);
             }
         }
+    }
+
+    /// Whether the weight pass runs: with gravity, or with the gravity skip off.
+    fn weighs(&self) -> bool {
+        self.gravity != 0.0 || !self.skips.gravity
     }
 
     /// Large scenes on several threads also integrate in parallel (elementwise, so
@@ -947,13 +950,12 @@ impl Simulation {
             damp,
             pending,
             frictional: self.frictional,
-            weight: (self.gravity != 0.0 || !self.skips.gravity).then_some(self.gravity),
+            weight: self.weighs().then_some(self.gravity),
             simd: !self.law.force_scalar,
         };
         let bx = self.bx;
-        let all = [(0, self.len())];
         let Self { pos, vel, vel_pred, omega, force, torque, mass, fixed, ref_pos, d, pool, skips, .. } = self;
-        let runs: &[(usize, usize)] = if skips.fixed { &d.free_runs } else { &all };
+        let runs = d.walked(skips.fixed);
         let every = RunArrays {
             pos,
             vel,
@@ -1138,6 +1140,8 @@ struct Derived {
     inv_inertia: Vec<f64>,
     /// Contiguous runs `[start, end)` of free disks.
     free_runs: Vec<(usize, usize)>,
+    /// The one run of every disk, for the integrator's general path.
+    every_run: [(usize, usize); 1],
     n_free: usize,
     mean_free_mass: f64,
     mean_diameter: f64,
@@ -1148,6 +1152,12 @@ struct Derived {
 }
 
 impl Derived {
+    /// The runs of disks the integrator walks: the free ones, or every disk when
+    /// the fixed-disk skip is off (fixed ones have zero inverse mass).
+    fn walked(&self, skip_fixed: bool) -> &[(usize, usize)] {
+        if skip_fixed { &self.free_runs } else { &self.every_run }
+    }
+
     fn of(p: &ContactParams, mass: &[f64], radius: &[f64], fixed: &[bool]) -> Self {
         let n = mass.len();
         let inv_mass = (0..n).map(|k| if fixed[k] { 0.0 } else { 1.0 / mass[k] }).collect();
@@ -1179,7 +1189,18 @@ impl Derived {
         };
         let (t_contact, dt_limit) = stability(p, m_eff_min);
         let r_min = radius.iter().copied().fold(f64::INFINITY, f64::min);
-        Self { inv_mass, inv_inertia, free_runs, n_free, mean_free_mass, mean_diameter, r_min, t_contact, dt_limit }
+        Self {
+            inv_mass,
+            inv_inertia,
+            free_runs,
+            every_run: [(0, n)],
+            n_free,
+            mean_free_mass,
+            mean_diameter,
+            r_min,
+            t_contact,
+            dt_limit,
+        }
     }
 
     fn default_dt(&self) -> f64 {
