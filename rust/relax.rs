@@ -18,7 +18,7 @@
 
 use crate::error::Result;
 use crate::invalid;
-use crate::simulation::Simulation;
+use crate::simulation::{PACKING_LIMIT_FRACTION, Simulation};
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Method {
@@ -305,10 +305,10 @@ impl Relaxer {
             }
             self.n_positive += 1;
             if self.n_positive > fp.n_min {
-                // Never past half the two-body stability limit (unless the step
-                // itself is): dense packings, stiffer than one contact, were measured
+                // Never past the packing's share of the two-body stability limit
+                // (unless the step itself is): dense packings, stiffer than one contact, were measured
                 // unstable between 0.5 and 0.7 of it (tests/stress.rs).
-                let cap = (self.dt0 * fp.dt_max_factor).min((0.5 * sim.dt_limit()).max(self.dt0));
+                let cap = (self.dt0 * fp.dt_max_factor).min((PACKING_LIMIT_FRACTION * sim.dt_limit()).max(self.dt0));
                 let dt = (sim.dt() * fp.f_inc).min(cap);
                 sim.set_dt_unchecked(dt);
                 self.alpha *= fp.f_alpha;

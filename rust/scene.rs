@@ -6,6 +6,19 @@
 use crate::error::Result;
 use crate::invalid;
 
+/// Gravity `g` of a scene that does not name one: the paper's, in units `<m> = g = R_max = 1`.
+pub const DEFAULT_GRAVITY: f64 = 1.0;
+/// Areal density of a scene that does not name one.
+pub const DEFAULT_DENSITY: f64 = 1.0;
+
+/// The mass of a disk of radius `r` at areal density `density`: `ρ π R²` (the one
+/// place this is computed; evaluated as `(ρ π) (R R)`, the order NumPy's
+/// `density * np.pi * r**2` has, so either side gives the same bits).
+#[inline]
+pub fn disk_mass(density: f64, r: f64) -> f64 {
+    density * std::f64::consts::PI * (r * r)
+}
+
 /// Parameters of the linear Cundall–Strack contact law (SPEC section 2).
 #[derive(Clone, Debug, PartialEq)]
 pub struct ContactParams {
@@ -178,7 +191,7 @@ impl Scene {
         self.radius.extend_from_slice(radius);
         match mass {
             Some(m) => self.mass.extend_from_slice(m),
-            None => self.mass.extend(radius.iter().map(|r| self.density * std::f64::consts::PI * r * r)),
+            None => self.mass.extend(radius.iter().map(|&r| disk_mass(self.density, r))),
         }
         self.fixed.extend_from_slice(fixed);
         Ok(first)

@@ -96,6 +96,30 @@ pub struct Skips {
 }
 
 impl Skips {
+    /// The names of the skips, as options and messages spell them.
+    pub const NAMES: [&'static str; 4] = ["friction", "gravity", "fixed", "rebuild"];
+
+    /// Every skip on except those named in `disable` (the general path runs instead);
+    /// an unknown name is an error that lists the known ones.
+    pub fn disabling<S: AsRef<str>>(disable: &[S]) -> Result<Self> {
+        let mut skips = Self::ALL;
+        for name in disable {
+            match name.as_ref() {
+                "friction" => skips.friction = false,
+                "gravity" => skips.gravity = false,
+                "fixed" => skips.fixed = false,
+                "rebuild" => skips.rebuild = false,
+                other => {
+                    return Err(invalid!(
+                        "disable_skips: unknown skip {other:?}; expected some of {:?} (or True for all)",
+                        Self::NAMES
+                    ));
+                }
+            }
+        }
+        Ok(skips)
+    }
+
     /// Every skip on: what a scene gets by default.
     pub const ALL: Self = Self { friction: true, gravity: true, fixed: true, rebuild: true };
     /// The general path everywhere.
@@ -1703,6 +1727,20 @@ unsafe fn kick_drift_avx(bx: &PeriodicBox, c: &StepConsts, r: &mut RunArrays) ->
     (n4, acc)
 }
 
+/// Fraction of the two-body stability limit ([`stability`]) a step should stay
+/// under in a packing: a disk pressed by several neighbours has a higher top
+/// frequency than one contact, and whole piles measured unstable from 0.55
+/// (damped) to 0.80 (undamped) of the two-body limit. FIRE's step never grows
+/// past it; the Python front warns above it.
+pub const PACKING_LIMIT_FRACTION: f64 = 0.5;
+
+/// The contact time `t_c = π / sqrt(k_n / m_eff)` of two disks of masses `m_a` and
+/// `m_b` (`m_eff = m_a m_b / (m_a + m_b)`); `m_b = ∞` is a fixed partner.
+pub fn contact_time(kn: f64, m_a: f64, m_b: f64) -> f64 {
+    let m_eff = if m_b.is_infinite() { m_a } else { m_a * m_b / (m_a + m_b) };
+    std::f64::consts::PI / (kn / m_eff).sqrt()
+}
+
 /// Shortest contact time `t_c = π sqrt(m_eff,min / k_n)` and the stability limit
 /// of velocity Verlet for the stiffest two-body contact.
 ///
@@ -1724,7 +1762,7 @@ pub fn stability(p: &ContactParams, m_eff_min: f64) -> (f64, f64) {
     let z = p.damping_ratio;
     let limit_n = 2.0 * ((1.0 + 4.0 * z * z).sqrt() - 2.0 * z) / wn;
     let limit_t = if p.frictional() { 2.0 / (3.0 * p.kt / m_eff_min).sqrt() } else { f64::INFINITY };
-    (std::f64::consts::PI / wn, limit_n.min(limit_t))
+    (contact_time(p.kn, m_eff_min, f64::INFINITY), limit_n.min(limit_t))
 }
 
 #[cfg(test)]

@@ -1,4 +1,4 @@
-"""The accuracy bench (`granrs.bench_accuracy`) on a tiny scene: 150 bulk disks on 12
+"""The accuracy bench (`granrs.bench.accuracy`) on a tiny scene: 150 bulk disks on 12
 floor disks, a few values per knob, a few seconds.
 
 Only what is guaranteed is asserted. On a scene this small the point-load response
@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 
 import granrs
-from granrs.bench_accuracy import SWEEPS, TINY_SWEEPS, bench_accuracy
+from granrs.bench.accuracy import SWEEPS, TINY_SWEEPS, bench_accuracy
 
 
 @pytest.fixture(scope="module")

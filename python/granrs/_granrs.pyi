@@ -6,6 +6,8 @@ import numpy as np
 import numpy.typing as npt
 
 __version__: str
+SKIPS: list[str]
+PACKING_LIMIT_FRACTION: float
 
 class InstabilityError(Exception): ...
 
@@ -25,6 +27,9 @@ def candidate_pairs(
     skin: float,
     finder: str = "grid",
 ) -> npt.NDArray[np.int64]: ...
+def scene_defaults() -> dict[str, Any]: ...
+def disk_masses(density: float, radius: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]: ...
+def contact_time(kn: float, m_a: float, m_b: float) -> float: ...
 
 class Engine:
     def __init__(

@@ -1,4 +1,10 @@
-"""`granrs.Scene`: what a scene contains, before it runs."""
+"""`granrs.Scene`: what a scene contains, before it runs.
+
+The defaults (gravity, density, the contact law) are the engine core's, read from
+it (`granrs._granrs.scene_defaults`) so that Python and Rust share one home; the
+paper's values (`granrs.protocol.PAPER`) read the same. A disk's mass
+``density * pi * r**2`` is computed by the core too (`granrs._granrs.disk_masses`).
+"""
 
 from __future__ import annotations
 
@@ -10,6 +16,8 @@ import numpy as np
 from . import _granrs
 
 __all__ = ["Scene", "disk_arrays"]
+
+_DEFAULTS = _granrs.scene_defaults()
 
 
 def _finite(name: str, value: float, *, positive: bool = False, nonneg: bool = False) -> float:
@@ -67,13 +75,13 @@ class Scene:
     """
 
     width: float
-    gravity: float = 1.0
-    kn: float = 1.5e4
-    kt: float = 7.5e3
-    mu: float = 0.5
-    damping_ratio: float = 1.0
-    density: float = 1.0
-    clamp_normal: bool = False
+    gravity: float = _DEFAULTS["gravity"]
+    kn: float = _DEFAULTS["kn"]
+    kt: float = _DEFAULTS["kt"]
+    mu: float = _DEFAULTS["mu"]
+    damping_ratio: float = _DEFAULTS["damping_ratio"]
+    density: float = _DEFAULTS["density"]
+    clamp_normal: bool = _DEFAULTS["clamp_normal"]
     mu_fixed: float | None = None
     x: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
     z: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
@@ -111,7 +119,7 @@ class Scene:
         n = len(x)
         _granrs.validate_disks(self.width, x, z, radius, mass_a, fixed_a, first_id=len(self))
         if mass_a is None:
-            mass_a = self.density * np.pi * radius**2
+            mass_a = _granrs.disk_masses(self.density, radius)
         first = len(self)
         self.x = np.concatenate([self.x, x])
         self.z = np.concatenate([self.z, z])

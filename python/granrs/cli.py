@@ -20,12 +20,12 @@ def _reproduce(args: argparse.Namespace) -> int:
 
 def _bench(args: argparse.Namespace) -> int:
     if args.what == "engine":
-        from .bench import bench_engine
+        from .bench.engine import bench_engine
 
         bench_engine(sizes=args.sizes, steps=args.steps, threads=args.threads, force_parallel=args.force_parallel)
         return 0
     if args.what == "accuracy":
-        from .bench_accuracy import bench_accuracy
+        from .bench.accuracy import bench_accuracy
 
         bench_accuracy(args.out, "quick" if args.quick else "full", seed=args.seed, knobs=args.knobs)
         return 0

@@ -28,7 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .protocol import LOAD_FIRE_DT_MAX
+from ._util import atomic_write, progress_bar
+from .protocol import LOAD_FIRE_DT_MAX, PAPER
 
 __all__ = ["EnsembleSpec", "run_ensemble", "response_table", "load_positions"]
 
@@ -37,11 +38,11 @@ __all__ = ["EnsembleSpec", "run_ensemble", "response_table", "load_positions"]
 class EnsembleSpec:
     """What an ensemble contains. Lengths in the scene's units unless named ``_d``."""
 
-    n_samples: int = 10
-    n_loads: int = 11
-    n_bulk: int = 3600
-    n_floor: int = 160
-    F0: float = 7.0
+    n_samples: int = PAPER["n_samples"]
+    n_loads: int = PAPER["n_loads"]
+    n_bulk: int = PAPER["n_bulk"]
+    n_floor: int = PAPER["n_floor"]
+    F0: float = PAPER["F0"]
     seed0: int = 0
     #: angles (degrees to the horizontal) of the uniform loads, on the first ``uniform_samples`` samples
     uniform_angles: tuple = (90.0, 45.0)
@@ -87,10 +88,8 @@ def load_positions(width: float, n_loads: int, offset: float = 0.0) -> np.ndarra
 
 
 def _atomic_savez(path: Path, **arrays) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as fh:
+    with atomic_write(path) as fh:
         np.savez(fh, **arrays)
-    os.replace(tmp, path)
 
 
 # --- tasks (module level, so that process pools can pickle them) -----------------------
@@ -194,11 +193,7 @@ def run_ensemble(
         executor = cf.ProcessPoolExecutor(max_workers=max_workers or os.cpu_count() or 1)
     seeds = [spec.seed0 + s for s in range(spec.n_samples)]
     n_tasks = spec.n_samples * (1 + spec.n_loads) + spec.uniform_samples * len(spec.uniform_angles)
-    bar = None
-    if progress or (progress is None and os.isatty(2)):
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=n_tasks, desc="ensemble", unit="task")
+    bar = progress_bar(progress, n_tasks, "ensemble", "task", leave=True)
     timings = {"prepare_s": [], "point_s": [], "uniform_s": [], "point_steps": []}
     t0 = time.perf_counter()
     try:

@@ -51,6 +51,7 @@ from pathlib import Path
 import numpy as np
 
 from ._scene import Scene
+from ._util import atomic_write
 from .simulation import Simulation
 
 __all__ = ["write_data", "read_data", "read_data_simulation", "write_dump", "read_dump"]
@@ -118,10 +119,8 @@ def write_data(obj, path: str | os.PathLike, *, free_type: int = 1, fixed_type: 
         lines += ["", "Velocities", ""]
         for k, (vx, vy, w) in enumerate(zip(vel[:, 0].tolist(), vel[:, 1].tolist(), omega.tolist())):
             lines.append(f"{k + 1} {vx!r} {vy!r} 0 0 0 {w!r}")
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text("\n".join(lines) + "\n")
-    os.replace(tmp, path)
+    with atomic_write(path) as fh:
+        fh.write(("\n".join(lines) + "\n").encode())
 
 
 def _parse_data(path: Path):

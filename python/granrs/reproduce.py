@@ -23,9 +23,11 @@ import numpy as np
 
 from . import analysis
 from .ensemble import EnsembleSpec, load_positions, response_table, run_ensemble
+from .protocol import paper as _paper
 
 QUICK = dict(n_samples=6, n_loads=4, n_bulk=900, n_floor=40, uniform_samples=2)
-PAPER = dict(n_samples=10, n_loads=11, n_bulk=3600, n_floor=160, uniform_samples=3)
+#: The paper's ensemble (`granrs.protocol.PAPER`), with the uniform loads on 3 samples.
+PAPER = {**{k: _paper.PAPER[k] for k in ("n_samples", "n_loads", "n_bulk", "n_floor")}, "uniform_samples": 3}
 
 
 def _grids(half_width_d: float):
@@ -56,8 +58,7 @@ def reproduce(out: str | os.PathLike, quick: bool = False, executor=None, max_wo
     t0 = time.perf_counter()
     samples = [run.sample(s) for s in range(spec.n_samples)]
     reports = [s.metadata.get("sample", {}) for s in samples]
-    r_max = spec.prepare_kw.get("r_max", 1.0)
-    r_min = spec.prepare_kw.get("r_min") or r_max / 2
+    r_min, r_max = _paper.radii_range(spec.prepare_kw.get("r_min"), spec.prepare_kw.get("r_max", _paper.PAPER["r_max"]))
     d = r_max + r_min  # <d>: the mean diameter of radii uniform in (r_min, r_max)
     widths = np.array([s.width for s in samples])
     x_d, w_d = _grids(widths.min() / d / 2 - 0.5)

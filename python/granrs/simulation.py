@@ -15,17 +15,16 @@ from __future__ import annotations
 
 import json
 import os
-import sys
 import warnings
 import zipfile
 from pathlib import Path
 from collections.abc import Iterable
-from typing import Any
 
 import numpy as np
 
 from . import _granrs
 from ._scene import Scene, disk_arrays
+from ._util import atomic_write, progress_bar
 
 __all__ = ["Simulation", "SAVE_FORMAT_VERSION"]
 
@@ -37,26 +36,15 @@ _STATE_KEYS = (
 )
 
 
-def _progress_bar(progress: Any, total: int | None, desc: str, unit: str):
-    """Returns (callback, close) for an optional tqdm bar; `progress` may be a bool or None (auto)."""
-    if progress is None:
-        # Automatic: a bar only on an interactive terminal.
-        progress = sys.stderr.isatty()
-    if not progress:
-        return None, lambda: None
-    from tqdm.auto import tqdm
-
-    bar = tqdm(total=total, desc=desc, unit=unit, leave=False, mininterval=0.5)
-    return bar, bar.close
-
-
-SKIPS = ("friction", "gravity", "fixed", "rebuild")
+#: The work-saving skips a scene may turn off (``disable_skips``), as the engine names them.
+SKIPS: tuple[str, ...] = tuple(_granrs.SKIPS)
 
 #: Fraction of the two-body stability limit (`Simulation.dt_limit`) above which a
-#: step draws a warning: a disk pressed by several neighbours has a higher top
-#: frequency than one contact, and whole piles measured unstable from 0.55 (damped)
-#: to 0.80 (undamped) of the two-body limit.
-PACKING_LIMIT_FRACTION = 0.5
+#: step draws a warning (the engine's: FIRE's step never grows past it either): a
+#: disk pressed by several neighbours has a higher top frequency than one contact,
+#: and whole piles measured unstable from 0.55 (damped) to 0.80 (undamped) of the
+#: two-body limit.
+PACKING_LIMIT_FRACTION: float = _granrs.PACKING_LIMIT_FRACTION
 
 
 def _skip_names(disable: Iterable[str] | bool) -> list[str]:
@@ -281,7 +269,7 @@ class Simulation:
         x, z, radius, mass_a, fixed_a = disk_arrays(x, z, radius, mass, fixed)
         n = len(x)
         if mass_a is None:
-            mass_a = self._scene_params["density"] * np.pi * radius**2
+            mass_a = _granrs.disk_masses(self._scene_params["density"], radius)
         first = self._engine.add_disks(x, z, radius, mass_a, fixed_a)
         a = self._scene_arrays
         a["x"] = np.concatenate([a["x"], x])
@@ -327,7 +315,7 @@ class Simulation:
         steps = int(steps)
         if steps < 0:
             raise ValueError(f"steps = {steps}: must be >= 0")
-        bar, close = _progress_bar(progress, steps, "run", "step")
+        bar = progress_bar(progress, steps, "run", "step")
         try:
             cb = None
             if bar is not None:
@@ -336,7 +324,8 @@ class Simulation:
                     bar.refresh()
             self._engine.run(steps, cb)
         finally:
-            close()
+            if bar is not None:
+                bar.close()
 
     def relax(
         self,
@@ -365,7 +354,7 @@ class Simulation:
         Returns a dict: steps, converged, max_force, max_torque, max_velocity,
         max_omega (in the tolerance units), method, rebuilds, wall_s.
         """
-        bar, close = _progress_bar(progress, None, f"relax ({method})", "step")
+        bar = progress_bar(progress, None, f"relax ({method})", "step")
         try:
             cb = None
             if bar is not None:
@@ -378,7 +367,8 @@ class Simulation:
                 fire_dt_max=float(fire_dt_max), progress=cb,
             ))
         finally:
-            close()
+            if bar is not None:
+                bar.close()
 
     # --- contacts ----------------------------------------------------------------------
     def contact_arrays(self) -> dict[str, np.ndarray]:
@@ -480,11 +470,8 @@ class Simulation:
         arrays = {f"scene_{k}": v for k, v in self._scene_arrays.items()}
         arrays.update({f"state_{k}": np.asarray(state[k]) for k in _STATE_KEYS})
         arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
-        path = Path(path)
-        tmp = path.with_name(path.name + ".tmp")
-        with open(tmp, "wb") as fh:
+        with atomic_write(path) as fh:
             np.savez_compressed(fh, **arrays)
-        os.replace(tmp, path)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "Simulation":

@@ -82,31 +82,47 @@ pub fn candidate_pairs<'py>(
     Ok(Array2::from_shape_vec((pairs.len(), 2), flat).expect("shape").into_pyarray(py))
 }
 
+/// The scene defaults of the core (`ContactParams::default()`, gravity, density),
+/// for the Python `Scene` and the paper's parameters to read.
+#[pyfunction]
+pub fn scene_defaults(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
+    let c = ContactParams::default();
+    let d = PyDict::new(py);
+    d.set_item("gravity", crate::scene::DEFAULT_GRAVITY)?;
+    d.set_item("density", crate::scene::DEFAULT_DENSITY)?;
+    d.set_item("kn", c.kn)?;
+    d.set_item("kt", c.kt)?;
+    d.set_item("mu", c.mu)?;
+    d.set_item("mu_fixed", c.mu_fixed)?;
+    d.set_item("damping_ratio", c.damping_ratio)?;
+    d.set_item("clamp_normal", c.clamp_normal)?;
+    Ok(d)
+}
+
+/// Masses `ρ π R²` of disks of radii `radius` at areal density `density`.
+#[pyfunction]
+pub fn disk_masses<'py>(
+    py: Python<'py>,
+    density: f64,
+    radius: PyReadonlyArray1<'py, f64>,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let r = slice(&radius, "radius")?;
+    Ok(r.iter().map(|&r| crate::scene::disk_mass(density, r)).collect::<Vec<f64>>().into_pyarray(py))
+}
+
+/// Contact time `t_c = π / sqrt(kn / m_eff)` of two disks of masses `m_a`, `m_b`
+/// (`m_b = inf`: a fixed partner).
+#[pyfunction]
+pub fn contact_time(kn: f64, m_a: f64, m_b: f64) -> f64 {
+    crate::simulation::contact_time(kn, m_a, m_b)
+}
+
 fn parse_finder(s: &str) -> PyResult<Finder> {
     match s {
         "grid" => Ok(Finder::Grid),
         "bvh" => Ok(Finder::Bvh),
         _ => Err(PyValueError::new_err(format!("finder = {s:?}: expected \"grid\" or \"bvh\""))),
     }
-}
-
-/// The skips named in `disable_skips` turned off (the general path runs instead).
-fn parse_skips(disable: &[String]) -> PyResult<Skips> {
-    let mut skips = Skips::ALL;
-    for name in disable {
-        match name.as_str() {
-            "friction" => skips.friction = false,
-            "gravity" => skips.gravity = false,
-            "fixed" => skips.fixed = false,
-            "rebuild" => skips.rebuild = false,
-            _ => {
-                return Err(PyValueError::new_err(format!(
-                    "disable_skips: unknown skip {name:?}; expected \"friction\", \"gravity\", \"fixed\" or \"rebuild\""
-                )));
-            }
-        }
-    }
-    Ok(skips)
 }
 
 fn parse_method(s: &str, alpha: f64) -> PyResult<Method> {
@@ -170,7 +186,7 @@ impl Engine {
         scene
             .add_disks(slice(&x, "x")?, slice(&z, "z")?, slice(&radius, "radius")?, Some(slice(&mass, "mass")?), fixed)
             .map_err(to_py)?;
-        let skips = parse_skips(&disable_skips)?;
+        let skips = Skips::disabling(&disable_skips).map_err(to_py)?;
         let d = Options::default();
         let opts = Options {
             dt,

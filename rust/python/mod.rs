@@ -58,6 +58,11 @@ fn _granrs(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<engine::Engine>()?;
     m.add_function(wrap_pyfunction!(engine::validate_disks, m)?)?;
     m.add_function(wrap_pyfunction!(engine::candidate_pairs, m)?)?;
+    m.add_function(wrap_pyfunction!(engine::scene_defaults, m)?)?;
+    m.add_function(wrap_pyfunction!(engine::disk_masses, m)?)?;
+    m.add_function(wrap_pyfunction!(engine::contact_time, m)?)?;
+    m.add("SKIPS", crate::simulation::Skips::NAMES.to_vec())?;
+    m.add("PACKING_LIMIT_FRACTION", crate::simulation::PACKING_LIMIT_FRACTION)?;
     cg::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

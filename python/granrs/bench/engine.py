@@ -23,10 +23,11 @@ from pathlib import Path
 
 import numpy as np
 
-from . import _granrs
-from ._scene import Scene
-from .bench_skips import bench_skips
-from .simulation import Simulation
+from .. import _granrs
+from .._scene import Scene
+from ..protocol.paper import paper_density
+from ..simulation import Simulation
+from .skips import bench_skips
 
 _CACHE = Path(os.environ.get("GRANRS_CACHE", Path.home() / ".cache" / "granrs"))
 
@@ -49,8 +50,7 @@ def lattice_pile(n_floor: int = 160, n_bulk: int = 3600, seed: int = 0, mu: floa
     r = rng.uniform(1.2 * rmin, rmax, n_floor)
     x = np.cumsum(2 * r + 0.02) - r - 0.01
     width = float(np.sum(2 * r + 0.02))
-    # density such that the mean bulk mass is 1: <R^2> = (R_min^2 + R_min R_max + R_max^2)/3
-    density = 1.0 / (np.pi * (rmin**2 + rmin * rmax + rmax**2) / 3)
+    density = paper_density(rmin, rmax)     # the mean bulk mass is 1
     scene = Scene(width=width, mu=mu, density=density)
     scene.add_disks(x, 0.0, r, fixed=True)
     per_row = int(width // 2.05)

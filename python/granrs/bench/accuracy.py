@@ -77,18 +77,18 @@ from typing import Any, Callable
 
 import numpy as np
 
-from . import _granrs
-from .bench import machine
-from .cg import floor_stress_from_forces, stress
-from .protocol import LOAD_FIRE_DT_MAX, default_ramp_time, floor_fz, prepare_sample, top_disk
-from .simulation import Simulation
+from .. import _granrs
+from ..cg import floor_stress_from_forces, stress
+from ..protocol import LOAD_FIRE_DT_MAX, PAPER, default_ramp_time, floor_fz, prepare_sample, top_disk
+from ..simulation import Simulation
+from .engine import machine
 
 __all__ = [
     "Setting", "DEFAULTS", "REFERENCE", "SWEEPS", "QUICK_SWEEPS", "TINY_SWEEPS",
     "bench_accuracy", "plot_pareto",
 ]
 
-F0 = 7.0
+F0 = PAPER["F0"]
 
 
 @dataclass(frozen=True)

@@ -16,8 +16,8 @@ import time
 
 import numpy as np
 
-from ._scene import Scene
-from .simulation import Simulation
+from .._scene import Scene
+from ..simulation import Simulation
 
 
 def _interleaved(fns, repeats: int) -> list[float]:
@@ -74,7 +74,7 @@ def bench_skips(base: Simulation, steps: int = 1000, repeats: int = 5) -> list[d
 
 
 def _bench_cull(base: Simulation, repeats: int) -> dict:
-    from .cg import stress
+    from ..cg import stress
 
     d = base.mean_diameter
     x = np.linspace(0.0, base.width, 100)

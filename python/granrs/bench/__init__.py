@@ -1,0 +1,14 @@
+"""Benchmarks: ``python -m granrs bench engine|accuracy``.
+
+- `engine` (``bench engine``): cost per particle-step of the bench piles, the
+  neighbour-list builds, and the thread-count check; `skips`, part of it: what
+  each work-saving skip saves;
+- `accuracy` (``bench accuracy``): time against accuracy for each knob.
+
+The bench piles (`base_pile`, `tiled`, `lattice_pile`) are importable from here
+for scripts that time or fingerprint the engine.
+"""
+
+from .engine import base_pile, bench_engine, lattice_pile, machine, tiled
+
+__all__ = ["base_pile", "bench_engine", "lattice_pile", "machine", "tiled"]

@@ -1,0 +1,155 @@
+"""The preparation of a sample (SPEC section 4, items 1-2): floor, sequential
+deposition, relaxation to the static unloaded state, and its report. Ties the
+floor, deposition and report rooms together; its defaults are the paper's
+(`granrs.protocol.paper`)."""
+
+from __future__ import annotations
+
+import time as _time
+
+import numpy as np
+
+from .. import _granrs
+from .._scene import Scene
+from .._util import check_count, check_positive, progress_bar
+from ..simulation import Simulation
+from .deposit import deposit
+from .floor import make_floor
+from .paper import PAPER, paper_density, radii_range
+from .report import sample_report
+
+__all__ = ["prepare_sample"]
+
+
+def prepare_sample(
+    seed: int = 0,
+    n_bulk: int = PAPER["n_bulk"],
+    n_floor: int = PAPER["n_floor"],
+    *,
+    r_max: float = PAPER["r_max"],
+    r_min: float | None = None,
+    floor_radius_range: tuple[float, float] | None = None,
+    floor_gap: tuple[float, float] = PAPER["floor_gap"],
+    gravity: float = PAPER["gravity"],
+    kn: float = PAPER["kn"],
+    kt: float | None = None,
+    mu: float = PAPER["mu"],
+    damping_ratio: float = PAPER["damping_ratio"],
+    density: float | None = None,
+    mu_fixed: float | None = None,
+    dt: float | None = None,
+    deposit_dt_factor: float = 2.0,
+    drop_gap: float | None = None,
+    clear_fraction: float = 0.9,
+    tol_force: float = 1e-4,
+    tol_velocity: float = 1e-5,
+    relax_method: str = "fire",
+    max_relax_steps: int = 2_000_000,
+    threads: int | None = None,
+    progress: bool | None = True,
+) -> Simulation:
+    """The relaxed, unloaded sample of SPEC section 4 (items 1-2), as a `granrs.Simulation`.
+
+    Lays the floor (`make_floor`), deposits ``n_bulk`` grains with radii uniform in
+    ``(r_min, r_max)`` (`deposit`) and relaxes to the numerically static state
+    (``sim.relax(tol_force, tol_velocity, method=relax_method)``). Everything random
+    comes from ``numpy.random.default_rng(seed)``: the same seed gives the same
+    sample, bit for bit.
+
+    Defaults are the paper's (`granrs.protocol.PAPER`, units ``<m> = g = R_max = 1``):
+    ``r_min = r_max / 2``, ``kn = 1.5e4``, ``kt = 0.5 kn``, ``mu = 0.5``, critical normal
+    damping, and ``density = paper_density(r_min, r_max)`` (expected bulk mass 1).
+
+    Parameters
+    ----------
+    seed : seed of the NumPy generator (floor radii and gaps, bulk radii, drop positions).
+    n_bulk, n_floor : numbers of bulk grains and floor disks (the width follows from the floor).
+    r_max, r_min : bulk radii range (length unit; ``r_min`` defaults to ``r_max / 2``).
+    floor_radius_range : floor radii range, default ``(1.2 r_min, r_max)``.
+    floor_gap : floor gaps range in units of ``r_min`` (see `make_floor`).
+    gravity, kn, kt, mu, damping_ratio, density, mu_fixed : the `granrs.Scene`
+        parameters (``kt`` defaults to ``0.5 kn``; ``mu_fixed``, the friction between
+        grains and floor, to ``mu``).
+    dt : step of the finished sample (default ``t_c / 50``, the engine's).
+    deposit_dt_factor : deposition step in units of ``t_c / 50`` of the lightest possible pair.
+    drop_gap, clear_fraction : see `deposit`.
+    tol_force, tol_velocity, relax_method, max_relax_steps : the final relaxation
+        (`granrs.Simulation.relax`); loads on this sample reuse them by default.
+    threads : engine threads (``None``: ``RAYON_NUM_THREADS`` / all cores).
+    progress : show tqdm bars.
+
+    The sample report (`sample_report` plus timings and the deposition counters) is
+    stored in ``sim.metadata["sample"]``; print it with
+    ``print(granrs.format_report(sim.metadata["sample"]))``. ``progress`` shows a
+    tqdm bar (grains inserted, then the relaxation).
+
+    Examples
+    --------
+    >>> import granrs
+    >>> sim = granrs.prepare_sample(seed=0, n_bulk=300, n_floor=24, progress=False)
+    >>> rep = sim.metadata["sample"]
+    >>> rep["n_bulk"], rep["n_floor"], rep["converged"]
+    (300, 24, True)
+    """
+    w_start, c_start = _time.perf_counter(), _time.process_time()
+    n_bulk = check_count("n_bulk", n_bulk, 1)
+    n_floor = check_count("n_floor", n_floor, 2)
+    r_min, r_max = radii_range(r_min, r_max)
+    gravity = check_positive("gravity", gravity)       # deposition needs it along -z
+    kt = PAPER["kt_ratio"] * kn if kt is None else kt
+    density = paper_density(r_min, r_max) if density is None else check_positive("density", density)
+    rng = np.random.default_rng(seed)
+    floor = make_floor(n_floor, r_min=r_min, r_max=r_max, radius_range=floor_radius_range,
+                       floor_gap=floor_gap, rng=rng)
+    radii = rng.uniform(r_min, r_max, n_bulk)
+    scene = Scene(width=floor.width, gravity=gravity, kn=kn, kt=kt, mu=mu,
+                  damping_ratio=damping_ratio, density=density, mu_fixed=mu_fixed)
+    scene.add_disks(floor.x, np.zeros(n_floor), floor.radius, fixed=True)
+    # The skin follows the bulk grains, not the floor (the scene has no free disk yet).
+    sim = Simulation(scene, dt=None, skin=0.1 * (r_min + r_max), threads=threads)
+    # The deposition step: a multiple of t_c / 50 for the lightest pair the radii allow
+    # (so that it stays valid whatever grains come in).
+    m_min = float(_granrs.disk_masses(density, np.array([r_min]))[0])
+    t_c = _granrs.contact_time(kn, m_min, m_min)
+    deposit_dt_factor = check_positive("deposit_dt_factor", deposit_dt_factor)
+    if deposit_dt_factor > 5:
+        raise ValueError(f"deposit_dt_factor = {deposit_dt_factor}: at most 5 (a step of t_c / 10)")
+    sim.dt = deposit_dt_factor * t_c / 50
+    w_floor = _time.perf_counter()
+    bar = progress_bar(bool(progress), n_bulk, "deposit", "disk")
+    try:
+        dep = deposit(sim, radii, rng, drop_gap=drop_gap, clear_fraction=clear_fraction, bar=bar)
+    finally:
+        if bar is not None:
+            bar.close()
+    # From here on, the step of the finished scene: t_c / 50 of its lightest pair
+    # (the engine's default), or the user's.
+    sim.dt = sim.contact_time / 50 if dt is None else float(dt)
+    w_dep, c_dep = _time.perf_counter(), _time.process_time()
+    info = sim.relax(tol_force=tol_force, tol_velocity=tol_velocity, max_steps=max_relax_steps,
+                     method=relax_method, progress=bool(progress))
+    w_relax, c_relax = _time.perf_counter(), _time.process_time()
+    rep = sample_report(sim, info)
+    rep.update({
+        "seed": int(seed) if isinstance(seed, (int, np.integer)) else repr(seed),
+        "layers": dep["layers"],
+        "deposition_steps": dep["steps"],
+        "deposition_time": dep["time"],
+        "relax_method": relax_method,
+        "deposit_dt": deposit_dt_factor * t_c / 50,
+        "clear_fraction": clear_fraction,
+        "tol_force": tol_force,
+        "tol_velocity": tol_velocity,
+        "floor_gap_min_rel": float(floor.gaps.min() / r_min),
+        "floor_gap_max_rel": float(floor.gaps.max() / r_min),
+        "r_min": r_min,
+        "r_max": r_max,
+        "density": density,
+        "timings": {"floor_s": w_floor - w_start, "deposition_s": w_dep - w_floor,
+                    "relaxation_s": w_relax - w_dep, "report_s": _time.perf_counter() - w_relax,
+                    "deposition_cpu_s": c_dep - c_start, "relaxation_cpu_s": c_relax - c_dep},
+        "wall_s": _time.perf_counter() - w_start,
+        "cpu_s": _time.process_time() - c_start,
+    })
+    sim.metadata["sample"] = rep
+    return sim
