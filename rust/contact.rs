@@ -1,4 +1,9 @@
-//! The linear Cundall–Strack contact law (SPEC section 2) and the pair kernel.
+//! The linear Cundall–Strack contact law and the pair kernel.
+//!
+//! The law is stated once, for one pair, in [`pair_law`] (after
+//! [`pair_geometry`]): the scalar force pass, the contact report
+//! ([`report`]) and the stiffness of a static state derive
+//! from it; the AVX pass is its one four-lane copy, tested against it bit for bit.
 //!
 //! Conventions: `n = r_ij / |r_ij|` points from j to i, `t = (−n_z, n_x)`;
 //! the force returned is the force **by j on i**; `F_n > 0` is repulsive;
@@ -65,6 +70,110 @@ impl Law {
             clamp_normal: p.clamp_normal,
             force_scalar: false,
         }
+    }
+}
+
+/// One pair as the contact law reads it: the separation, the velocity
+/// differences and the pair's constants and history.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PairInput {
+    /// Minimum-image separation `r_i − r_j`, x component.
+    pub dx: f64,
+    /// Separation, z component.
+    pub dz: f64,
+    /// `R_i + R_j`.
+    pub rs: f64,
+    /// `v_i − v_j` for the normal dashpot.
+    pub dvn: DVec2,
+    /// `v_i − v_j` for the tangential increment.
+    pub dv: DVec2,
+    /// `R_i ω_i + R_j ω_j`.
+    pub w: f64,
+    /// Normal dashpot `γ_n`.
+    pub gamma: f64,
+    /// The history `ξ` before this evaluation.
+    pub xi: f64,
+    /// Coulomb coefficient of the pair.
+    pub mu: f64,
+}
+
+/// The geometry stage of [`pair_law`] (kept apart so that a loop over many pairs
+/// can run all the square roots and divisions first).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Geometry {
+    /// `d = |r_ij|`.
+    pub dist: f64,
+    /// `1 / max(d, MIN_POSITIVE)`: coincident centres give `n = 0` (no force)
+    /// instead of NaN.
+    pub inv_d: f64,
+    /// 1 if the disks touch (`d < R_i + R_j`), else 0.
+    pub on: f64,
+}
+
+/// What the contact law gives for one pair.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PairLaw {
+    /// Normal `n` (from j to i) and tangent `t = (−n_z, n_x)`.
+    pub n: DVec2,
+    pub t: DVec2,
+    /// Overlap `δ = R_i + R_j − d` (negative when apart).
+    pub overlap: f64,
+    /// Normal force `F_n` (0 when apart).
+    pub fnorm: f64,
+    /// Tangential force `F_t` after the Coulomb clamp.
+    pub ft: f64,
+    /// The advanced history (0 when apart; unchanged by the frictionless law).
+    pub xi: f64,
+    /// The trial force exceeded the Coulomb bound, `|−k_t ξ| > μ |F_n|`: the
+    /// contact slides in this evaluation and its spring was reset.
+    pub sliding: bool,
+    /// Force by j on i, `F_n n + F_t t`.
+    pub f: DVec2,
+}
+
+/// The geometry stage of the contact law: distance, its inverse and whether the
+/// disks touch.
+#[inline(always)]
+pub fn pair_geometry(dx: f64, dz: f64, rs: f64) -> Geometry {
+    let r2 = dx * dx + dz * dz;
+    let on = if r2 < rs * rs { 1.0 } else { 0.0 };
+    let dist = r2.sqrt();
+    Geometry { dist, inv_d: 1.0 / dist.max(f64::MIN_POSITIVE), on }
+}
+
+/// The contact law of one pair, in the physics' order: geometry (from
+/// [`pair_geometry`]), normal spring, normal dashpot, tangential spring on the
+/// history advanced by `v_t dt_hist`, Coulomb clamp (with the spring reset to what
+/// the Coulomb force stretches it to). This is the one scalar statement of the law:
+/// the scalar force pass, the contact report and the stiffness of a static state
+/// use it, and the AVX pass of [`block_forces`] is its four-lane copy (the same
+/// IEEE operations in the same order; a test checks the bits).
+///
+/// A pair that does not touch gets a zero normal force and history (its tangential
+/// force is then a zero too: the bound is 0). `FRICTION = false` is the
+/// frictionless law: no tangential force, the history left as it is.
+#[inline(always)]
+pub fn pair_law<const FRICTION: bool>(p: &PairInput, g: &Geometry, law: &Law, dt_hist: f64) -> PairLaw {
+    let n = DVec2::new(p.dx * g.inv_d, p.dz * g.inv_d);
+    let t = DVec2::new(-n.y, n.x);
+    let overlap = p.rs - g.dist;
+    let vn = p.dvn.dot(n);
+    let mut fnorm = law.kn * overlap - p.gamma * vn;
+    if law.clamp_normal {
+        fnorm = fnorm.max(0.0);
+    }
+    fnorm *= g.on;
+    if FRICTION {
+        let vt = p.dv.dot(t) - p.w;
+        let xi = p.xi + vt * dt_hist;
+        let ft_trial = -law.kt * xi;
+        let limit = p.mu * fnorm.abs();
+        let ft = ft_trial.max(-limit).min(limit);
+        let sliding = ft_trial.abs() > limit;
+        let xi = if sliding { -ft * law.inv_kt } else { xi };
+        PairLaw { n, t, overlap, fnorm, ft, xi: xi * g.on, sliding, f: n * fnorm + t * ft }
+    } else {
+        PairLaw { n, t, overlap, fnorm, ft: 0.0, xi: p.xi, sliding: false, f: n * fnorm }
     }
 }
 
@@ -164,6 +273,19 @@ fn has_avx() -> bool {
     }
 }
 
+thread_local! {
+    /// Pairs evaluated by the AVX pass on this thread (see [`avx_pairs_on_this_thread`]).
+    static AVX_PAIRS: std::cell::Cell<u64> = const { std::cell::Cell::new(0) };
+}
+
+/// How many pairs the AVX pass of [`block_forces`] has evaluated on the calling
+/// thread since it started: a test that compares the AVX and scalar passes reads it
+/// to know that the AVX pass really ran (a serial run evaluates its pairs on the
+/// calling thread). One thread-local add per call of [`block_forces`], not per pair.
+pub fn avx_pairs_on_this_thread() -> u64 {
+    AVX_PAIRS.with(|c| c.get())
+}
+
 /// Evaluates a run of pairs and hands each result to `sink.put(index, pair, force)`
 /// in pair order. A pair that does not touch contributes a zero force and has its
 /// history cleared (a contact that opens forgets its spring). `dt_hist` is the step
@@ -207,6 +329,7 @@ pub fn block_forces<const FRICTION: bool>(
         let (head, tail) = pairs.split_at_mut(done);
         // SAFETY: `pairs_avx` needs AVX, which `has_avx` has just detected on this CPU.
         unsafe { pairs_avx::<FRICTION>(head, p, bx, law, dt_hist, max_overlap, sink) };
+        AVX_PAIRS.with(|c| c.set(c.get() + done as u64));
         // The last few pairs through the scalar pass, which gives the same bits.
         lanes_forces::<FRICTION>(tail, p, bx, law, dt_hist, max_overlap, &mut Offset { sink, by: done });
         return;
@@ -279,48 +402,35 @@ fn lanes_forces<const FRICTION: bool>(
     }
 }
 
-/// The force pass, portable: lanes `0..m`.
+/// The force pass, portable: lanes `0..m`, each through [`pair_geometry`] and
+/// [`pair_law`].
 #[inline(always)]
 fn forces_scalar<const FRICTION: bool>(l: &mut Lanes, m: usize, law: &Law, dt_hist: f64, max_overlap: f64) {
-    let mut inv_d = [0.0f64; BLOCK];
-    let mut dist = [0.0f64; BLOCK];
-    let mut on = [0.0f64; BLOCK];
+    let mut geo = [Geometry::default(); BLOCK];
     // Geometry first, in a loop that vectorises and keeps the sqrt and divide
     // pipelines full.
-    for k in 0..m {
-        let r2 = l.dx[k] * l.dx[k] + l.dz[k] * l.dz[k];
-        on[k] = if r2 < l.rs[k] * l.rs[k] { 1.0 } else { 0.0 };
-        dist[k] = r2.sqrt();
-        // Coincident centres give n = 0 (no force) instead of NaN.
-        inv_d[k] = 1.0 / dist[k].max(f64::MIN_POSITIVE);
+    for (k, g) in geo[..m].iter_mut().enumerate() {
+        *g = pair_geometry(l.dx[k], l.dz[k], l.rs[k]);
     }
-    for k in 0..m {
-        let n = DVec2::new(l.dx[k] * inv_d[k], l.dz[k] * inv_d[k]);
-        let overlap = l.rs[k] - dist[k];
-        let vn = DVec2::new(l.dvnx[k], l.dvnz[k]).dot(n);
-        let mut fnorm = law.kn * overlap - l.gamma[k] * vn;
-        if law.clamp_normal {
-            fnorm = fnorm.max(0.0);
-        }
-        fnorm *= on[k];
+    for (k, g) in geo[..m].iter().enumerate() {
+        let input = PairInput {
+            dx: l.dx[k],
+            dz: l.dz[k],
+            rs: l.rs[k],
+            dvn: DVec2::new(l.dvnx[k], l.dvnz[k]),
+            dv: DVec2::new(l.dvx[k], l.dvz[k]),
+            w: l.w[k],
+            gamma: l.gamma[k],
+            xi: l.xi[k],
+            mu: l.mu[k],
+        };
+        let out = pair_law::<FRICTION>(&input, g, law, dt_hist);
         // Negative for pairs that do not touch, so needs no mask.
-        l.excess[k] = overlap - max_overlap * l.rmin[k];
+        l.excess[k] = out.overlap - max_overlap * l.rmin[k];
         if FRICTION {
-            let t = DVec2::new(-n.y, n.x);
-            let vt = DVec2::new(l.dvx[k], l.dvz[k]).dot(t) - l.w[k];
-            let xi = l.xi[k] + vt * dt_hist;
-            let ft_trial = -law.kt * xi;
-            let limit = l.mu[k] * fnorm.abs();
-            let ft = ft_trial.max(-limit).min(limit);
-            // Sliding: the spring is reset to what the Coulomb force stretches it to.
-            let xi = if ft_trial.abs() > limit { -ft * law.inv_kt } else { xi };
-            l.xi[k] = xi * on[k];
-            let f = n * fnorm + t * ft;
-            (l.fx[k], l.fz[k], l.ft[k]) = (f.x, f.y, ft);
-        } else {
-            let f = n * fnorm;
-            (l.fx[k], l.fz[k], l.ft[k]) = (f.x, f.y, 0.0);
+            l.xi[k] = out.xi;
         }
+        (l.fx[k], l.fz[k], l.ft[k]) = (out.f.x, out.f.y, out.ft);
     }
 }
 
@@ -501,40 +611,39 @@ pub struct ContactReport {
     pub sliding: bool,
 }
 
+/// The contact report of one pair (`None` when the disks do not touch): the law
+/// ([`pair_law`]) evaluated on the current state without advancing the history,
+/// the dashpot on the current velocities. `sliding` is the law's test: the stored
+/// spring is beyond the Coulomb bound of the current normal force.
 pub fn report(pair: &Pair, p: &Particles, bx: &PeriodicBox, law: &Law, frictional: bool) -> Option<ContactReport> {
     let (i, j) = (pair.i as usize, pair.j as usize);
     let d = bx.delta(p.pos[i], p.pos[j]);
-    let rsum = p.radius[i] + p.radius[j];
-    let r2 = d.length_squared();
-    if r2 >= rsum * rsum {
+    let (ri, rj) = (p.radius[i], p.radius[j]);
+    let input = PairInput {
+        dx: d.x,
+        dz: d.y,
+        rs: ri + rj,
+        dvn: p.vel_n[i] - p.vel_n[j],
+        dv: p.vel[i] - p.vel[j],
+        w: ri * p.omega[i] + rj * p.omega[j],
+        gamma: pair.gamma,
+        xi: pair.xi,
+        mu: pair.mu,
+    };
+    let g = pair_geometry(input.dx, input.dz, input.rs);
+    if g.on == 0.0 {
         return None;
     }
-    let dist = r2.sqrt();
-    let n = d / dist;
-    let overlap = rsum - dist;
-    let vrel = p.vel[i] - p.vel[j];
-    let mut fnorm = law.kn * overlap - pair.gamma * vrel.dot(n);
-    if law.clamp_normal {
-        fnorm = fnorm.max(0.0);
-    }
-    let (ft, sliding) = if frictional {
-        let limit = pair.mu * fnorm.abs();
-        let trial = -law.kt * pair.xi;
-        // `>=`: a contact whose spring sits exactly at the Coulomb bound is sliding.
-        (trial.max(-limit).min(limit), trial.abs() >= limit * (1.0 - 1e-12) && limit > 0.0)
-    } else {
-        (0.0, false)
-    };
-    let t = DVec2::new(-n.y, n.x);
+    let out = if frictional { pair_law::<true>(&input, &g, law, 0.0) } else { pair_law::<false>(&input, &g, law, 0.0) };
     Some(ContactReport {
         i: pair.i,
         j: pair.j,
-        f: n * fnorm + t * ft,
-        fn_: fnorm,
-        ft,
-        overlap,
-        n,
+        f: out.f,
+        fn_: out.fnorm,
+        ft: out.ft,
+        overlap: out.overlap,
+        n: out.n,
         xi: pair.xi,
-        sliding,
+        sliding: out.sliding,
     })
 }

@@ -1,0 +1,224 @@
+//! The contact law is stated once ([`contact::pair_law`]); the AVX force pass is its
+//! four-lane copy. These tests check the copy against the scalar function bit for
+//! bit, pair by pair, on inputs chosen to reach every branch (apart, touching,
+//! coincident centres, the periodic seam, sticking and sliding springs, the normal
+//! clamp), check that the AVX pass really ran where the CPU has AVX, and check that
+//! the contact report is the law the engine integrates.
+
+use glam::DVec2;
+use granrs::contact::{self, Law, Pair, PairForce, PairInput, Particles, Sink};
+use granrs::space::PeriodicBox;
+use granrs::{ContactParams, Options, Scene, Simulation};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+struct Collect(Vec<(Pair, PairForce)>);
+
+impl Sink for Collect {
+    fn put(&mut self, k: usize, pair: &Pair, pf: PairForce) {
+        assert_eq!(k, self.0.len(), "pairs must come in pair order");
+        self.0.push((*pair, pf));
+    }
+}
+
+/// Equal bits, except that +0.0 and −0.0 count as equal (the passes may differ in
+/// the sign of a zero contribution, which no sum sees: sums start at +0.0).
+fn same(a: f64, b: f64) -> bool {
+    a.to_bits() == b.to_bits() || (a == 0.0 && b == 0.0)
+}
+
+struct Random {
+    pos: Vec<DVec2>,
+    vel: Vec<DVec2>,
+    vel_n: Vec<DVec2>,
+    omega: Vec<f64>,
+    radius: Vec<f64>,
+    pairs: Vec<Pair>,
+}
+
+/// `n` pairs of disks `(2k, 2k+1)` in a box of width 10: separations from
+/// coincident to apart, some across the seam, histories from small to far beyond
+/// the Coulomb bound.
+fn random_pairs(n: usize, seed: u64) -> Random {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let width = 10.0;
+    let (mut pos, mut vel, mut vel_n, mut omega, mut radius, mut pairs) =
+        (vec![], vec![], vec![], vec![], vec![], vec![]);
+    for k in 0..n {
+        let (ri, rj) = (rng.random_range(0.5..1.0), rng.random_range(0.5..1.0));
+        let xi: f64 = rng.random_range(0.0..width);
+        let zi: f64 = rng.random_range(0.0..5.0);
+        let case = k % 8;
+        let d = match case {
+            0 => 0.0,                                         // coincident centres
+            1 => (ri + rj) * rng.random_range(1.0..1.3),      // apart
+            _ => (ri + rj) * rng.random_range(0.97..0.99999), // touching
+        };
+        let a: f64 = rng.random_range(0.0..std::f64::consts::TAU);
+        // Some pairs straddle the seam at x = 0.
+        let xi = if case == 3 { 0.2 } else { xi };
+        let xj = (xi - d * a.cos()).rem_euclid(width);
+        let zj = zi - d * a.sin();
+        pos.extend([DVec2::new(xi, zi), DVec2::new(xj, zj)]);
+        for _ in 0..2 {
+            vel.push(DVec2::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)));
+            vel_n.push(DVec2::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)));
+            omega.push(rng.random_range(-2.0..2.0));
+        }
+        radius.extend([ri, rj]);
+        // Springs from well inside to far beyond the bound (1.5e4 * 0.03 * 0.5 = 225 N).
+        let xi_hist = rng.random_range(-0.05..0.05);
+        pairs.push(Pair {
+            i: 2 * k as u32,
+            j: 2 * k as u32 + 1,
+            gamma: rng.random_range(0.0..200.0),
+            xi: xi_hist,
+            mu: if case == 4 { 0.0 } else { 0.5 },
+        });
+    }
+    Random { pos, vel, vel_n, omega, radius, pairs }
+}
+
+fn law_of(clamp: bool) -> Law {
+    Law::new(&ContactParams { clamp_normal: clamp, ..ContactParams::default() })
+}
+
+/// The scalar function on pair `k`, as the force passes gather it.
+fn scalar<const F: bool>(r: &Random, bx: &PeriodicBox, law: &Law, pair: &Pair, dt: f64) -> contact::PairLaw {
+    let (i, j) = (pair.i as usize, pair.j as usize);
+    let p = PairInput {
+        dx: bx.min_image_x(r.pos[i].x - r.pos[j].x),
+        dz: r.pos[i].y - r.pos[j].y,
+        rs: r.radius[i] + r.radius[j],
+        dvn: r.vel_n[i] - r.vel_n[j],
+        dv: r.vel[i] - r.vel[j],
+        w: r.radius[i] * r.omega[i] + r.radius[j] * r.omega[j],
+        gamma: pair.gamma,
+        xi: pair.xi,
+        mu: pair.mu,
+    };
+    let g = contact::pair_geometry(p.dx, p.dz, p.rs);
+    contact::pair_law::<F>(&p, &g, law, dt)
+}
+
+fn check_kernel<const F: bool>(clamp: bool, dt: f64, force_scalar: bool) -> (usize, usize) {
+    let r = random_pairs(1003, 7 + clamp as u64);
+    let bx = PeriodicBox::new(10.0);
+    let law = Law { force_scalar, ..law_of(clamp) };
+    let parts = Particles { pos: &r.pos, vel: &r.vel, vel_n: &r.vel_n, omega: &r.omega, radius: &r.radius };
+    let mut pairs = r.pairs.clone();
+    let mut sink = Collect(vec![]);
+    contact::block_forces::<F>(&mut pairs, &parts, &bx, &law, dt, 0.25, &mut sink);
+    assert_eq!(sink.0.len(), r.pairs.len());
+    let (mut touching, mut sliding) = (0, 0);
+    for (k, (after, pf)) in sink.0.iter().enumerate() {
+        let want = scalar::<F>(&r, &bx, &law, &r.pairs[k], dt);
+        let ok = same(pf.f.x, want.f.x) && same(pf.f.y, want.f.y) && same(pf.ft, want.ft) && same(after.xi, want.xi);
+        assert!(ok, "pair {k}: kernel {pf:?} xi {}, scalar function {want:?}", after.xi);
+        assert!(pf.f.is_finite(), "pair {k}: non-finite force {pf:?}");
+        assert_eq!(pairs[k].xi.to_bits(), after.xi.to_bits());
+        touching += (want.fnorm != 0.0) as usize;
+        sliding += want.sliding as usize;
+    }
+    (touching, sliding)
+}
+
+#[test]
+fn avx_pass_is_the_scalar_law_bit_for_bit() {
+    let avx = cfg!(target_arch = "x86_64") && std::arch::is_x86_feature_detected!("avx");
+    for clamp in [false, true] {
+        for dt in [0.0, 1e-3] {
+            for force_scalar in [false, true] {
+                let before = contact::avx_pairs_on_this_thread();
+                let (touching, sliding) = check_kernel::<true>(clamp, dt, force_scalar);
+                let ran = contact::avx_pairs_on_this_thread() - before;
+                // 1003 pairs: the AVX pass takes the first 1000, the scalar pass the last 3.
+                let expected = if avx && !force_scalar { 1000 } else { 0 };
+                assert_eq!(ran, expected, "AVX pairs evaluated (clamp {clamp}, dt {dt}, scalar {force_scalar})");
+                // The inputs reach the branches the comparison is about.
+                assert!(touching > 600 && sliding > 100, "touching {touching}, sliding {sliding}");
+                check_kernel::<false>(clamp, dt, force_scalar);
+            }
+        }
+    }
+}
+
+#[test]
+fn report_has_no_nan_for_coincident_centres() {
+    let mut s = Scene::new(10.0, 0.0, 1.0, ContactParams::default()).unwrap();
+    s.add_disks(&[3.0, 3.0], &[2.0, 2.0], &[0.5, 0.6], None, &[false, false]).unwrap();
+    let sim = Simulation::new(&s, Options { max_overlap: 10.0, ..Default::default() }).unwrap();
+    let c = sim.contacts();
+    assert_eq!(c.len(), 1);
+    // n = 0: no direction, so no force, as in the kernel.
+    assert!(c[0].f == DVec2::ZERO && c[0].n == DVec2::ZERO, "{:?}", c[0]);
+}
+
+/// A falling pile on a fixed floor, stopped mid-fall (contacts touching, sliding,
+/// opening), velocities kept.
+fn stirred_pile(threads: usize, scalar: bool) -> Simulation {
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let width = 24.0;
+    let mut s = Scene::new(width, 1.0, 1.0, ContactParams::default()).unwrap();
+    let nf = 20;
+    let xs: Vec<f64> = (0..nf).map(|k| (k as f64 + 0.5) * width / nf as f64).collect();
+    s.add_disks(&xs, &vec![0.0; nf], &vec![0.58; nf], None, &vec![true; nf]).unwrap();
+    let (mut x, mut z, mut r) = (vec![], vec![], vec![]);
+    for k in 0..200 {
+        x.push((k % 11) as f64 * 2.15 + 1.1 + rng.random_range(-0.05..0.05));
+        z.push(1.6 + (k / 11) as f64 * 2.05);
+        r.push(rng.random_range(0.5..1.0));
+    }
+    s.add_disks(&x, &z, &r, None, &vec![false; x.len()]).unwrap();
+    let opts = Options { threads: Some(threads), scalar_kernel: scalar, ..Default::default() };
+    let mut sim = Simulation::new(&s, opts).unwrap();
+    sim.run(30_000).unwrap();
+    sim
+}
+
+#[test]
+fn simulation_runs_the_avx_pass_where_the_cpu_has_it() {
+    // A serial run (one thread) evaluates its pairs on the calling thread.
+    let avx = cfg!(target_arch = "x86_64") && std::arch::is_x86_feature_detected!("avx");
+    for scalar in [false, true] {
+        let before = contact::avx_pairs_on_this_thread();
+        let mut sim = stirred_pile(1, scalar);
+        let ran = contact::avx_pairs_on_this_thread() - before;
+        if avx && !scalar {
+            // At least every candidate pair, rounded down to whole quads, of the last step.
+            assert!(ran >= (sim.pair_count() / 4 * 4) as u64, "AVX pass ran on {ran} pairs");
+        } else {
+            assert_eq!(ran, 0, "the scalar kernel ran the AVX pass");
+        }
+        assert!(sim.net_forces().unwrap().iter().all(|f| f.is_finite()));
+    }
+}
+
+#[test]
+fn contact_report_is_the_law_the_engine_sums() {
+    // Before any evaluation of the edited state, the report sees the stored history;
+    // the engine's net forces then evaluate the same state (history not advanced)
+    // with the same function: weight plus the report's forces, summed in pair order,
+    // are the net forces bit for bit, and the torques likewise.
+    for scalar in [false, true] {
+        let mut sim = stirred_pile(1, scalar);
+        let v = sim.velocities().to_vec();
+        sim.set_velocities(&v).unwrap(); // marks the forces stale
+        let report = sim.contacts();
+        let n_sliding = report.iter().filter(|c| c.sliding).count();
+        assert!(n_sliding > 0 && report.len() > 200, "{} contacts, {n_sliding} sliding", report.len());
+        let n = sim.len();
+        let mut f: Vec<DVec2> =
+            (0..n).map(|k| if sim.fixed()[k] { DVec2::ZERO } else { DVec2::new(0.0, -sim.mass()[k]) }).collect();
+        let mut t = vec![0.0; n];
+        for c in &report {
+            let (i, j) = (c.i as usize, c.j as usize);
+            f[i] += c.f;
+            f[j] -= c.f;
+            t[i] -= sim.radius()[i] * c.ft;
+            t[j] -= sim.radius()[j] * c.ft;
+        }
+        assert_eq!(sim.net_forces().unwrap(), &f[..]);
+        assert_eq!(sim.net_torques().unwrap(), &t[..]);
+    }
+}
