@@ -1,5 +1,6 @@
 """Command line: ``python -m granrs reproduce [--quick] [--out DIR]``, ``python -m granrs bench engine``
-and ``python -m granrs bench accuracy [--quick] [--out DIR]``."""
+``python -m granrs bench accuracy [--quick] [--out DIR]`` and
+``python -m granrs study protocol [--quick] [--out DIR]``."""
 
 from __future__ import annotations
 
@@ -15,6 +16,18 @@ def _reproduce(args: argparse.Namespace) -> int:
     summary = reproduce(args.out, quick=args.quick, max_workers=args.workers, cache_dir=args.cache)
     print(json.dumps(summary, indent=2))
     print(f"wrote fig1.png ... fig4.png, profiles.parquet, summary.json into {Path(args.out).resolve()}")
+    return 0
+
+
+def _study(args: argparse.Namespace) -> int:
+    from .study import study_protocols
+
+    table = study_protocols(args.out, quick=args.quick, protocols=args.protocols, scale=args.scale,
+                            cache_dir=args.cache, max_workers=args.workers)
+    cols = ["protocol", "F0", "packing_fraction", "coordination", "nu", "W_d", "exponent_0.1_1",
+            "exponent_1_10", "tail_min", "tail_min_x_d", "linearity"]
+    print(table.select(cols))
+    print(f"wrote protocols.parquet, protocols.png into {Path(args.out).resolve()}")
     return 0
 
 
@@ -41,6 +54,16 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
     r.add_argument("--cache", default=None, help="cache of samples and responses (default: OUT/cache)")
     r.set_defaults(func=_reproduce)
+    st = sub.add_parser("study", help="studies: what the deposition protocol does to the findings")
+    st.add_argument("what", choices=["protocol"])
+    st.add_argument("--quick", action="store_true", help="small scene, minutes")
+    st.add_argument("--out", default="out_study", help="output directory (default: out_study)")
+    st.add_argument("--scale", choices=["quick", "mid", "paper"], default=None,
+                    help="scene (default: mid, 1,200 bulk disks on 80; quick with --quick)")
+    st.add_argument("--protocols", nargs="+", default=None, help="a subset of gentle, pile, paper, mu0")
+    st.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
+    st.add_argument("--cache", default=None, help="cache of samples and responses (default: OUT/cache)")
+    st.set_defaults(func=_study)
     b = sub.add_parser("bench", help="benchmarks")
     b.add_argument("what", choices=["engine", "accuracy"])
     b.add_argument("--sizes", type=int, nargs="+", default=[3600, 25600, 102400], help="engine: pile sizes")

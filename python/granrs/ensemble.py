@@ -138,7 +138,7 @@ def load_task(spec: EnsembleSpec, seed: int, kind: str, index: int, cache: str) 
     _atomic_savez(path, x_floor=r.x_floor, dfz=r.dfz, x_load=x_load, width=sample.width,
                   d=float(sample.metadata.get("sample", {}).get("mean_diameter", sample.mean_diameter)),
                   steps=r.steps, wall_s=r.wall_s, converged=bool(r.relax.get("converged", False)),
-                  applied=r.applied)
+                  applied=r.applied, **protocol.contact_changes(sample, r.sim))
     return {"seed": seed, "kind": kind, "index": index, "cached": False, "wall_s": time.perf_counter() - t0,
             "steps": r.steps}
 

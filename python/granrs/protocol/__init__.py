@@ -12,10 +12,12 @@ above it in this list (and `granrs.Simulation`, `granrs.Scene`, `granrs.cg`):
 - `floor`: the floor (`make_floor`);
 - `deposit`: sequential deposition (`deposit`);
 - `report`: measurements on a sample (`pile_height`, `packing_fraction`,
-  `rattlers`, `floor_fz`, `sample_report`, `format_report`);
+  `rattlers`, `floor_fz`, `force_measures`, `sample_report`, `format_report`);
 - `prepare`: floor, deposition and relaxation together (`prepare_sample`);
 - `loads`: loads and their response (`apply_load`, `point_load`,
-  `uniform_load`, `remove_load`, `LoadResponse`).
+  `uniform_load`, `remove_load`, `LoadResponse`);
+- `measures`: a load's contact changes and the Poisson ratio
+  (`contact_changes`, `poisson_ratio`).
 
 Every public name is importable from ``granrs.protocol`` itself.
 
@@ -38,7 +40,9 @@ Choices made where the paper is silent (and why)
 - Floor gaps are uniform in ``floor_gap = (0.01, 0.05) R_min``: non-touching,
   far below ``2 R_min`` (nothing falls through) and small, so that the width is
   about 172 ``<d>`` for 160 floor disks (SPEC section 1).
-- Deposition goes in *layers*: each layer is a random sequential adsorption of
+- Deposition goes by default in *layers* (`deposit` also releases grains above
+  the top of the pile or of the final system, one at a time or as a rain, and
+  deposits at another friction coefficient ``mu_dep``): each layer is a random sequential adsorption of
   the next grains (radii pre-drawn, in order, so that rejection does not bias
   the size distribution) at random ``x``, horizontally disjoint from each other,
   each released from rest ``drop_gap`` (0.05 ``<d>``) above the highest disk
@@ -78,7 +82,7 @@ True
 
 from __future__ import annotations
 
-from .deposit import deposit
+from .deposit import FEEDS, RELEASES, deposit
 from .floor import Floor, make_floor
 from .loads import (
     LOAD_FIRE_DT_MAX,
@@ -91,6 +95,7 @@ from .loads import (
     top_layer,
     uniform_load,
 )
+from .measures import contact_changes, force_measures, poisson_ratio
 from .paper import PAPER, paper_density
 from .prepare import prepare_sample
 from .report import floor_fz, format_report, packing_fraction, pile_height, rattlers, sample_report
@@ -102,6 +107,11 @@ __all__ = [
     "paper_density",
     "make_floor",
     "deposit",
+    "RELEASES",
+    "FEEDS",
+    "force_measures",
+    "contact_changes",
+    "poisson_ratio",
     "prepare_sample",
     "sample_report",
     "format_report",

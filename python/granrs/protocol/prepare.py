@@ -13,12 +13,20 @@ from .. import _granrs
 from .._scene import Scene
 from .._util import check_count, check_positive, progress_bar
 from ..simulation import Simulation
-from .deposit import deposit
+from .deposit import check_deposition, deposit
 from .floor import make_floor
 from .paper import PAPER, paper_density, radii_range
 from .report import sample_report
 
 __all__ = ["prepare_sample"]
+
+
+def _with_friction(sim: Simulation, mu: float, mu_fixed: float | None) -> Simulation:
+    """The same running simulation (state and contact history) with friction ``mu``
+    (``mu_fixed`` between grains and floor, default ``mu``). A tangential spring
+    within the old Coulomb bound stays within a larger one."""
+    sim._scene_params = {**sim._scene_params, "mu": float(mu), "mu_fixed": mu_fixed}
+    return sim.with_options()
 
 
 def prepare_sample(
@@ -39,8 +47,12 @@ def prepare_sample(
     mu_fixed: float | None = None,
     dt: float | None = None,
     deposit_dt_factor: float = 2.0,
+    release: str = "surface",
+    feed: str = "layer",
     drop_gap: float | None = None,
-    clear_fraction: float = 0.9,
+    rain_rate: float | None = None,
+    clear_fraction: float | None = None,
+    mu_dep: float | None = None,
     tol_force: float = 1e-4,
     tol_velocity: float = 1e-5,
     relax_method: str = "fire",
@@ -72,7 +84,12 @@ def prepare_sample(
         grains and floor, to ``mu``).
     dt : step of the finished sample (default ``t_c / 50``, the engine's).
     deposit_dt_factor : deposition step in units of ``t_c / 50`` of the lightest possible pair.
-    drop_gap, clear_fraction : see `deposit`.
+    release, feed, drop_gap, rain_rate, clear_fraction : the deposition (`deposit`):
+        where grains are released (``"surface"``, ``"pile"``, ``"system"``) and how
+        they go in (``"layer"``, ``"single"``, ``"rain"`` at ``rain_rate``); the
+        defaults are layers released ``0.05 <d>`` above the surface under each grain.
+    mu_dep : friction coefficient during the deposition (grains and floor alike;
+        default ``mu``); ``mu`` and ``mu_fixed`` are set before the final relaxation.
     tol_force, tol_velocity, relax_method, max_relax_steps : the final relaxation
         (`granrs.Simulation.relax`); loads on this sample reuse them by default.
     threads : engine threads (``None``: ``RAYON_NUM_THREADS`` / all cores).
@@ -98,12 +115,16 @@ def prepare_sample(
     gravity = check_positive("gravity", gravity)       # deposition needs it along -z
     kt = PAPER["kt_ratio"] * kn if kt is None else kt
     density = paper_density(r_min, r_max) if density is None else check_positive("density", density)
+    check_deposition(release, feed, drop_gap, rain_rate, clear_fraction)
+    if mu_dep is not None and not (np.isfinite(mu_dep) and mu_dep >= 0):
+        raise ValueError(f"mu_dep = {mu_dep!r}: must be a finite friction coefficient >= 0")
     rng = np.random.default_rng(seed)
     floor = make_floor(n_floor, r_min=r_min, r_max=r_max, radius_range=floor_radius_range,
                        floor_gap=floor_gap, rng=rng)
     radii = rng.uniform(r_min, r_max, n_bulk)
-    scene = Scene(width=floor.width, gravity=gravity, kn=kn, kt=kt, mu=mu,
-                  damping_ratio=damping_ratio, density=density, mu_fixed=mu_fixed)
+    dep_mu, dep_mu_fixed = (mu, mu_fixed) if mu_dep is None else (float(mu_dep), float(mu_dep))
+    scene = Scene(width=floor.width, gravity=gravity, kn=kn, kt=kt, mu=dep_mu,
+                  damping_ratio=damping_ratio, density=density, mu_fixed=dep_mu_fixed)
     scene.add_disks(floor.x, np.zeros(n_floor), floor.radius, fixed=True)
     # The skin follows the bulk grains, not the floor (the scene has no free disk yet).
     sim = Simulation(scene, dt=None, skin=0.1 * (r_min + r_max), threads=threads)
@@ -118,10 +139,13 @@ def prepare_sample(
     w_floor = _time.perf_counter()
     bar = progress_bar(bool(progress), n_bulk, "deposit", "disk")
     try:
-        dep = deposit(sim, radii, rng, drop_gap=drop_gap, clear_fraction=clear_fraction, bar=bar)
+        dep = deposit(sim, radii, rng, release=release, feed=feed, drop_gap=drop_gap, rain_rate=rain_rate,
+                      clear_fraction=clear_fraction, bar=bar)
     finally:
         if bar is not None:
             bar.close()
+    if mu_dep is not None:
+        sim = _with_friction(sim, mu, mu_fixed)
     # From here on, the step of the finished scene: t_c / 50 of its lightest pair
     # (the engine's default), or the user's.
     sim.dt = sim.contact_time / 50 if dt is None else float(dt)
@@ -137,7 +161,14 @@ def prepare_sample(
         "deposition_time": dep["time"],
         "relax_method": relax_method,
         "deposit_dt": deposit_dt_factor * t_c / 50,
-        "clear_fraction": clear_fraction,
+        "clear_fraction": 0.9 if clear_fraction is None and feed == "layer" else clear_fraction,
+        "release": release,
+        "feed": feed,
+        "drop_gap": dep["drop_gap"],
+        "rain_rate": rain_rate,
+        "mu_dep": mu if mu_dep is None else float(mu_dep),
+        "impact_speed_mean": dep["impact_speed_mean"],
+        "impact_speed_max": dep["impact_speed_max"],
         "tol_force": tol_force,
         "tol_velocity": tol_velocity,
         "floor_gap_min_rel": float(floor.gaps.min() / r_min),

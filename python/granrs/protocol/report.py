@@ -1,6 +1,6 @@
 """Measurements on a static sample: pile height, packing fraction, rattlers,
-floor forces, and the sample report that gathers them (`sample_report`,
-`format_report`). Reads `granrs.Simulation` and the coarse graining's floor forces."""
+floor forces, contact-force measures (`force_measures`), and the sample report
+that gathers them (`sample_report`, `format_report`). Reads `granrs.Simulation` and the coarse graining's floor forces."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from .._util import check_positive
 from ..cg import floor_forces as _cg_floor_forces
 from ..simulation import Simulation
 
-__all__ = ["bulk_diameter", "pile_height", "packing_fraction", "rattlers", "floor_fz", "sample_report",
+__all__ = ["FORCE_BINS", "NEAR_COULOMB", "force_measures", "bulk_diameter", "pile_height", "packing_fraction", "rattlers", "floor_fz", "sample_report",
            "format_report"]
 
 
@@ -72,10 +72,58 @@ def rattlers(sim: Simulation, contacts: dict | None = None) -> np.ndarray:
         out |= new
 
 
+#: Bin edges of the normal-force distribution, in units of the mean normal force.
+FORCE_BINS = np.round(np.arange(0.0, 5.01, 0.25), 10)
+#: A contact is "near the Coulomb bound" when ``|f_t| >= NEAR_COULOMB * mu |f_n|``.
+NEAR_COULOMB = 0.95
+
+
+def _pair_mu(sim: Simulation, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """The friction coefficient of each pair: ``mu_fixed`` (default ``mu``) where a disk is fixed."""
+    p = sim.params
+    mu_f = p["mu"] if p.get("mu_fixed") is None else p["mu_fixed"]
+    fixed = sim.fixed
+    return np.where(fixed[i] | fixed[j], mu_f, p["mu"])
+
+
+def force_measures(sim: Simulation, contacts: dict | None = None) -> dict:
+    """Contact-force measures of a static sample, over its touching pairs.
+
+    ``sliding_fraction``: the share of contacts at the Coulomb bound (the engine's
+    flag); ``near_coulomb_fraction``: at ``|f_t| >= 0.95 mu f_n`` (`NEAR_COULOMB`);
+    ``weak_fraction``: with ``f_n`` below the mean ``<f_n>``; ``fn_mean``;
+    ``fn_moment2`` ``= <f_n^2> / <f_n>^2``; ``force_hist``: the probability density
+    of ``f_n / <f_n>`` on `FORCE_BINS` (the last bin also holds everything above),
+    a list, so that the result stays JSON-serialisable.
+    """
+    c = sim.contact_arrays() if contacts is None else contacts
+    fn, ft = np.asarray(c["fn"]), np.asarray(c["ft"])
+    n = len(fn)
+    if n == 0:
+        nan = float("nan")
+        return {"n_contacts": 0, "sliding_fraction": nan, "near_coulomb_fraction": nan, "weak_fraction": nan,
+                "fn_mean": nan, "fn_moment2": nan, "force_hist": [nan] * (len(FORCE_BINS) - 1)}
+    mu = _pair_mu(sim, np.asarray(c["i"]), np.asarray(c["j"]))
+    mean = float(fn.mean())
+    f = fn / mean if mean > 0 else fn
+    hist, _ = np.histogram(np.clip(f, FORCE_BINS[0], FORCE_BINS[-1] - 1e-12), bins=FORCE_BINS, density=True)
+    return {
+        "n_contacts": int(n),
+        "sliding_fraction": float(np.mean(c["sliding"])),
+        "near_coulomb_fraction": float(np.mean((mu > 0) & (np.abs(ft) >= NEAR_COULOMB * mu * np.abs(fn)))),
+        "weak_fraction": float(np.mean(fn < mean)),
+        "fn_mean": mean,
+        "fn_moment2": float(np.mean(f**2)),
+        "force_hist": [float(h) for h in hist],
+    }
+
+
 def sample_report(sim: Simulation, relax_info: dict | None = None) -> dict:
     """What a user needs to know about a static sample: width and height (also in
     ``<d>``), packing fraction, coordination, rattlers, sliding contacts, overlaps,
-    the floor load against the weight, and (if given) the relaxation residuals."""
+    the floor load against the weight, the contact-force measures of
+`force_measures` (weak and near-Coulomb fractions,
+    the normal-force distribution) and (if given) the relaxation residuals."""
     c = sim.contact_arrays()
     d = bulk_diameter(sim)
     fixed = sim.fixed
@@ -120,6 +168,8 @@ def sample_report(sim: Simulation, relax_info: dict | None = None) -> dict:
         "time": sim.time,
         "step_count": sim.step_count,
     }
+    # Weak contacts, contacts at or near the Coulomb bound, the normal-force distribution.
+    rep.update({k: v for k, v in force_measures(sim, c).items() if k != "n_contacts"})
     if relax_info is not None:
         rep.update({
             "converged": bool(relax_info["converged"]),
@@ -140,7 +190,8 @@ def format_report(rep: dict) -> str:
         f"{rep['height_d']:.2f} <d> (aspect {rep['aspect_ratio']:.2f}), packing fraction {rep['packing_fraction']:.4f}",
         f"  {rep['n_contacts']} contacts, coordination {rep['coordination']:.3f} without rattlers "
         f"({rep['coordination_all']:.3f} all), {rep['n_rattlers']} rattlers, {rep['n_sliding']} sliding contacts "
-        f"({rep['n_near_sliding']} at >= 95% of the Coulomb bound)",
+        f"({rep['n_near_sliding']} at >= 95% of the Coulomb bound), "
+        f"{100 * rep.get('weak_fraction', float('nan')):.1f}% weak (f_n < <f_n>)",
         f"  max overlap {rep['max_overlap_rel']:.2e} of the smaller radius; floor load / weight = "
         f"{rep['floor_load_over_weight']:.6f}",
     ]
