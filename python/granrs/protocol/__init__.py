@@ -95,10 +95,10 @@ from .loads import (
     top_layer,
     uniform_load,
 )
-from .measures import contact_changes, force_measures, poisson_ratio
+from .measures import contact_changes, poisson_ratio
 from .paper import PAPER, paper_density
 from .prepare import prepare_sample
-from .report import floor_fz, format_report, packing_fraction, pile_height, rattlers, sample_report
+from .report import FORCE_BINS, NEAR_COULOMB, floor_fz, force_measures, format_report, packing_fraction, pile_height, rattlers, sample_report
 
 __all__ = [
     "PAPER",
@@ -110,6 +110,8 @@ __all__ = [
     "RELEASES",
     "FEEDS",
     "force_measures",
+    "FORCE_BINS",
+    "NEAR_COULOMB",
     "contact_changes",
     "poisson_ratio",
     "prepare_sample",

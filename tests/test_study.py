@@ -1,0 +1,143 @@
+"""Deposition options, the packing measures and the protocol study on tiny scenes."""
+
+import math
+
+import numpy as np
+import pytest
+
+import granrs
+from granrs.ensemble import EnsembleSpec
+from granrs.protocol import (
+    FORCE_BINS,
+    contact_changes,
+    force_measures,
+    point_load,
+    poisson_ratio,
+    prepare_sample,
+)
+
+TINY = dict(n_bulk=120, n_floor=12, threads=1, progress=False)
+
+
+def _prep(**kw):
+    return prepare_sample(seed=2, **TINY, **kw)
+
+
+@pytest.fixture(scope="module")
+def gentle():
+    return _prep()
+
+
+def test_release_height_raises_impact_speed(gentle):
+    # Free fall from a height H reaches sqrt(2 g H); the checks see a lower bound of the
+    # impact speed. Released 0.05 <d> above the surface, grains hit at a fraction of
+    # sqrt(g <d>) (they also ride on settling grains); 2 <d> above the pile's top, at
+    # about sqrt(2 * 2) = 2; above the final height (about 12 <d> here), faster still.
+    pile = _prep(release="pile", drop_gap=3.0)
+    system = _prep(release="system")
+    v = [s.metadata["sample"]["impact_speed_mean"] for s in (gentle, pile, system)]
+    assert v[0] < 1.0 < v[1] < v[2], v
+    assert v[1] < math.sqrt(2 * (2 + 1.5)), v    # no faster than a fall of 2 <d> plus the pile's roughness
+    assert all(s.metadata["sample"]["converged"] for s in (gentle, pile, system))
+
+
+def test_single_feed_and_rain_rate():
+    single = _prep(feed="single")
+    assert single.metadata["sample"]["layers"] == TINY["n_bulk"]    # one grain per insertion
+    slow = _prep(feed="rain", rain_rate=0.2)
+    fast = _prep(feed="rain", rain_rate=1.0)
+    d = 1.5
+    for s, q in ((slow, 0.2), (fast, 1.0)):
+        rep = s.metadata["sample"]
+        # The last grain goes in no earlier than (n - 1) / (q l / <d>) after the first
+        # (time unit sqrt(<d>/g)), minus one check interval of 0.05 sqrt(<d>/g).
+        t_min = ((TINY["n_bulk"] - 1) / (q * rep["width"] / d) - 0.05) * math.sqrt(d)
+        assert rep["deposition_time"] >= t_min, (q, rep["deposition_time"], t_min)
+        assert rep["converged"]
+    assert slow.metadata["sample"]["deposition_time"] > 2 * fast.metadata["sample"]["deposition_time"]
+
+
+def test_frictionless_deposition_packs_denser(gentle):
+    # Grains that slide freely while they settle fill the gaps: on this seed the packing
+    # fraction rises by about 0.04 and the coordination by about 0.25 (measured on 120-300
+    # disks), ten times the differences between seeds at this size; the margins are
+    # a quarter of that. The finished sample has the friction it was asked for.
+    mu0 = _prep(mu_dep=0.0)
+    a, b = gentle.metadata["sample"], mu0.metadata["sample"]
+    assert b["packing_fraction"] > a["packing_fraction"] + 0.01, (a["packing_fraction"], b["packing_fraction"])
+    assert b["coordination"] > a["coordination"] + 0.05
+    assert mu0.params["mu"] == 0.5 and b["mu_dep"] == 0.0
+    c = mu0.contact_arrays()
+    assert np.all(np.abs(c["ft"]) <= 0.5 * np.abs(c["fn"]) * (1 + 1e-9))
+    assert np.any(np.abs(c["ft"]) > 0.05 * np.abs(c["fn"]))       # friction is mobilised again
+
+
+@pytest.mark.parametrize("kw, match", [
+    (dict(feed="rain"), "needs rain_rate"),
+    (dict(rain_rate=0.5), "is for feed = 'rain' only"),
+    (dict(feed="single", clear_fraction=0.5), "is for feed = 'layer' only"),
+    (dict(feed="rain", rain_rate=-1.0), "rain_rate = -1.0"),
+    (dict(release="top"), "release = 'top'"),
+    (dict(feed="drip"), "feed = 'drip'"),
+    (dict(drop_gap=-1.0), "drop_gap = -1.0"),
+    (dict(mu_dep=-0.1), "mu_dep = -0.1"),
+    (dict(clear_fraction=1.5), "clear_fraction = 1.5"),
+])
+def test_impossible_combinations_raise(kw, match):
+    with pytest.raises(ValueError, match=match):
+        _prep(**kw)
+
+
+def test_force_measures_and_contact_changes(gentle):
+    fm = force_measures(gentle)
+    # A probability density on the bins: integrates to one exactly.
+    assert math.isclose(float(np.sum(np.asarray(fm["force_hist"]) * np.diff(FORCE_BINS))), 1.0, rel_tol=1e-12)
+    assert 0.3 < fm["weak_fraction"] < 0.8 and fm["fn_moment2"] > 1.0     # <f^2> >= <f>^2
+    assert 0.0 <= fm["near_coulomb_fraction"] <= 1.0
+    same = contact_changes(gentle, gentle.copy())
+    assert same["n_opened"] == same["n_closed"] == same["n_slid"] == 0
+    r = point_load(gentle, 0.5 * gentle.width, F0=20.0, progress=False)
+    ch = contact_changes(gentle, r.sim)
+    # Contacts after = before - opened + closed, exactly.
+    assert len(r.sim.contact_arrays()["i"]) == ch["n_before"] - ch["n_opened"] + ch["n_closed"]
+    assert ch["n_before"] == len(gentle.contact_arrays()["i"])
+    with pytest.raises(ValueError, match="same disks"):
+        contact_changes(gentle, prepare_sample(seed=2, n_bulk=60, n_floor=12, threads=1, progress=False))
+
+
+def test_poisson_ratio(gentle):
+    p = poisson_ratio(gentle, F0=7.0)
+    # The uniform load reaches the floor: d sigma_zz = F0/l in the bulk, up to the
+    # coarse graining's share near the walls of a 12 <d> pile (10%).
+    assert abs(p["gain"] - 1.0) < 0.1, p
+    assert 0.0 < p["nu"] < 0.6, p          # a confined granular packing: K0 well below 1
+
+
+def test_new_options_change_the_sample_key():
+    a = EnsembleSpec(n_bulk=100, n_floor=10)
+    b = EnsembleSpec(n_bulk=100, n_floor=10, prepare_kw={"release": "system"})
+    c = EnsembleSpec(n_bulk=100, n_floor=10, prepare_kw={"mu_dep": 0.0})
+    assert len({a.sample_key(), b.sample_key(), c.sample_key()}) == 3
+
+
+def test_study_table(tmp_path):
+    from granrs.study import study_protocols
+
+    t = study_protocols(tmp_path, quick=True, protocols=["gentle", "mu0"], max_workers=1, progress=False,
+                        n_bulk=80, n_floor=10)
+    cols = ["protocol", "F0", "packing_fraction", "coordination", "sliding_fraction", "nu", "W_d",
+            "exponent_0.1_1", "exponent_1_10", "tail_min", "tail_min_x_d", "linearity"]
+    for c in cols[2:]:
+        assert c in t.columns and f"{c}_err" in t.columns, c
+    assert t.height == 2 * 3                      # two protocols, F0 = 0.1, 1, 7
+    assert (tmp_path / "protocols.parquet").exists() and (tmp_path / "protocols.png").exists()
+    ref = t.filter(t["F0"] == 0.1)
+    assert np.all(ref["linearity"].to_numpy() == 0.0)    # the reference against itself
+    for row in t.iter_rows(named=True):
+        assert 0.7 < row["packing_fraction"] < 0.9 and 2.5 < row["coordination"] < 4.5, row
+        assert 0.0 <= row["sliding_fraction"] <= 1.0 and 0.0 < row["nu"] < 1.0
+        assert row["n_e"] == 2 * 3                # every sample's every load came back
+        assert np.isfinite(row["W_d"]) and row["W_d"] > 0 and np.isfinite(row["linearity"])
+    mu0 = t.filter(t["protocol"] == "mu0")["packing_fraction"][0]
+    gentle = t.filter(t["protocol"] == "gentle")["packing_fraction"][0]
+    assert mu0 > gentle
