@@ -44,7 +44,8 @@ import numpy as np
 from . import analysis
 from .ensemble import EnsembleSpec, response_table, run_ensemble
 
-__all__ = ["PROTOCOLS", "LOADS", "REFERENCE", "SCALES", "study_protocols", "protocol_figure"]
+__all__ = ["PROTOCOLS", "LOADS", "REFERENCE", "SCALES", "study_protocols", "protocol_figure", "curves_figure",
+           "markdown_table"]
 
 #: The deposition protocols compared: name -> (what it is, `granrs.prepare_sample` keywords).
 #: Lengths in ``R_max`` (``<d> = 1.5``).
@@ -124,6 +125,22 @@ def _findings(ens, rng) -> dict:
     out["tail_min_err"] = _boot_err(v, lambda b: b.mean(axis=0).min(), rng)
     out["tail_min_x_d_err"] = _boot_err(v, lambda b: abs(ens.x[int(np.argmin(b.mean(axis=0)))]), rng)
     return out
+
+
+def _curves(ens, name: str, F0: float):
+    """The curves behind the findings: ``Δσ/σ`` at ``x = 0`` against ``w`` and the mean
+    response at ``w = 4 <d>`` against ``x`` (long table: protocol, F0, curve, t, y)."""
+    import polars as pl
+
+    ix = int(analysis.nearest_index(ens.x, 0.0))
+    rel = ens.std()[:, ix] / np.abs(ens.mean()[:, ix])
+    iw4 = int(analysis.nearest_index(ens.w, _W_TAIL))
+    m = ens.mean()[iw4]
+    return pl.DataFrame({
+        "protocol": [name] * (len(ens.w) + len(ens.x)), "F0": [F0] * (len(ens.w) + len(ens.x)),
+        "curve": ["rel_std_x0"] * len(ens.w) + ["mean_w4"] * len(ens.x),
+        "t": np.concatenate([ens.w, ens.x]), "y": np.concatenate([rel, m]),
+    })
 
 
 def _elastic(nu: float, h_d: float, l_d: float) -> dict:
@@ -209,6 +226,7 @@ def study_protocols(
     cache = Path(cache_dir) if cache_dir is not None else out / "cache"
     rng = np.random.default_rng(0)
     rows = []
+    curves = []
     ex = cf.ProcessPoolExecutor(max_workers=max_workers or os.cpu_count() or 1)
     try:
         for name in names:
@@ -246,6 +264,7 @@ def study_protocols(
                 resp = run.responses("point")
                 ens = analysis.ensemble_from_table(response_table(run, x_d, w_d))
                 row = {**common, "F0": float(F), "n_e": len(resp), **_findings(ens, rng)}
+                curves.append(_curves(ens, name, float(F)))
                 nb = np.array([float(r.get("n_before", np.nan)) for r in resp])
                 for k in ("opened", "closed", "slid", "sliding"):
                     v = np.array([float(r.get(f"n_{k}", np.nan)) for r in resp])
@@ -268,6 +287,9 @@ def study_protocols(
     table = table.select(first + [c for c in table.columns if c not in first])
     table.write_parquet(out / "protocols.parquet")
     protocol_figure(table, out / "protocols.png")
+    curve_table = pl.concat(curves)
+    curve_table.write_parquet(out / "protocol_curves.parquet")
+    curves_figure(curve_table, table, out / "protocol_curves.png")
     (out / "protocols.json").write_text(json.dumps(
         {"scale": scale, **sc, "protocols": {n: PROTOCOLS[n][0] for n in names}, "loads": list(LOADS),
          "reference": REFERENCE, "wall_s": time.perf_counter() - t_start}, indent=1))
@@ -300,3 +322,68 @@ def protocol_figure(table, path: str | os.PathLike) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def curves_figure(curves, table, path: str | os.PathLike, F0: float = 7.0) -> None:
+    """Left: ``Δσ/σ`` at ``x = 0`` against ``w`` (log-log, with a ``w^(-2/3)`` guide);
+    right: the mean response at ``w = 4 <d>`` against ``x``, with each protocol's
+    elastic layer (bonded base, its own ``nu`` and height) dashed; at load ``F0``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import polars as pl
+
+    from .analysis.elastic import elastic_response
+
+    fig, (a, b) = plt.subplots(1, 2, figsize=(12, 4.2))
+    for k, name in enumerate(curves["protocol"].unique(maintain_order=True)):
+        col = f"C{k}"
+        c = curves.filter((pl.col("protocol") == name) & (pl.col("F0") == F0))
+        r = c.filter(pl.col("curve") == "rel_std_x0")
+        a.loglog(r["t"].to_numpy(), r["y"].to_numpy(), color=col, label=name)
+        m = c.filter(pl.col("curve") == "mean_w4")
+        x = m["t"].to_numpy()
+        b.plot(x, m["y"].to_numpy(), color=col, label=name)
+        row = table.filter((pl.col("protocol") == name) & (pl.col("F0") == F0))
+        if row.height and np.isfinite(row["nu"][0]):
+            l_d, h_d, nu = float(row["width_d"][0]), float(row["height_d"][0]), float(row["nu"][0])
+            xs = np.arange(-l_d / 2, l_d / 2, 0.25)
+            dx = ((x[:, None] - xs[None, :] + l_d / 2) % l_d) - l_d / 2
+            sm = np.exp(-0.5 * (dx / _W_TAIL) ** 2) / (np.sqrt(2 * np.pi) * _W_TAIL) * 0.25
+            e = sm @ (elastic_response(xs, h=h_d, width=l_d, base="bonded", nu=nu) * l_d)
+            b.plot(x, e, color=col, ls="--", lw=0.8)
+    w = np.array([0.1, 10.0])
+    a.loglog(w, 0.5 * w ** (-2 / 3), "k:", label="w^(-2/3)")
+    a.set_xlabel("w / <d>")
+    a.set_ylabel("Δσ/σ at x = 0")
+    a.legend(fontsize=8)
+    b.axhline(0, color="k", lw=0.5)
+    b.set_xlabel("x / <d>")
+    b.set_ylabel("mean response, w = 4 <d> (F0/l)")
+    b.set_ylim(-0.5, None)
+    b.set_title(f"F0 = {F0:g} <m>g; dashed: elastic layer, bonded base, own nu", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def markdown_table(table, columns=None, digits: int = 3) -> str:
+    """The table as Markdown, each value with its ``*_err`` as ``value ± err``."""
+    columns = columns or ["protocol", "F0", "packing_fraction", "coordination", "sliding_fraction", "nu", "W_d",
+                          "exponent_0.1_1", "exponent_1_10", "tail_min", "tail_min_x_d", "linearity"]
+    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+    for row in table.iter_rows(named=True):
+        cells = []
+        for c in columns:
+            v = row[c]
+            if isinstance(v, str):
+                cells.append(v)
+                continue
+            err = row.get(f"{c}_err")
+            cell = f"{v:.{digits}g}"
+            if err is not None and np.isfinite(err):
+                cell += f" ± {err:.1g}"
+            cells.append(cell)
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
