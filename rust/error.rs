@@ -1,5 +1,6 @@
 //! The one error type of the core. The Python layer maps `InvalidInput` to
-//! `ValueError`, `Instability` to `granrs.InstabilityError` and `Io` to `OSError`.
+//! `ValueError`, `Instability` to `granrs.InstabilityError` and `ThreadPool` to
+//! `RuntimeError`.
 
 use thiserror::Error;
 
@@ -13,12 +14,10 @@ pub enum Error {
     /// stated bound. Names the step and the particle.
     #[error("step {step}: particle {particle}: {cause}")]
     Instability { step: u64, particle: usize, cause: String },
-    /// The run was cancelled from outside (Ctrl-C); the state is that of the last
-    /// completed step.
-    #[error("cancelled after step {step}")]
-    Cancelled { step: u64 },
+    /// The operating system would not start the threads asked for; names the
+    /// count and the system's reason.
     #[error("{0}")]
-    Io(String),
+    ThreadPool(String),
 }
 
 pub type Result<T> = std::result::Result<T, Error>;

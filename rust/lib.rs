@@ -14,14 +14,19 @@
 //!
 //! ## Layout
 //! particle → neighbour → contact → force → integrate:
-//! [`space`] (periodic box), [`scene`] (what a scene contains), [`neighbor`]
-//! (candidate pairs), [`contact`] (the contact law), [`simulation`] (the run loop),
-//! [`relax`] (reaching the static state).
+//! [`error`] (the one error type), [`pool`] (thread pools), [`space`] (periodic
+//! box), [`scene`] (what a scene contains), [`neighbor`] (candidate pairs and
+//! their rows), [`contact`] (the contact law), [`simulation`] (the run loop; its
+//! rooms: state, forces, integrate, guards), [`relax`] (reaching the static
+//! state); [`cg`] (coarse graining) needs only the first three. Each module imports
+//! only modules before it in this list; the Python bindings (feature `python`) sit
+//! on top and are the only place that imports pyo3.
 
 pub mod cg;
 pub mod contact;
 pub mod error;
 pub mod neighbor;
+pub mod pool;
 pub mod relax;
 pub mod scene;
 pub mod simulation;

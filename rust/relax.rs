@@ -108,7 +108,7 @@ pub fn residuals(sim: &mut Simulation) -> Result<Residuals> {
     let vscale = (g * sim.mean_diameter()).sqrt();
     sim.net_forces()?;
     let mut r = Residuals::default();
-    let (f, t, v, w, rad) = (&sim.force, &sim.torque, &sim.vel, &sim.omega, &sim.radius);
+    let (f, t, v, w, rad) = (sim.last_forces(), sim.last_torques(), sim.velocities(), sim.omega(), sim.radius());
     for &(s, e) in sim.free_runs() {
         for k in s..e {
             r.max_force = r.max_force.max(f[k].length());
@@ -274,34 +274,26 @@ impl Relaxer {
         let fp = self.opts.fire;
         let (mut p, mut v2, mut f2) = (0.0, 0.0, 0.0);
         let frictional = sim.frictional();
+        let (force, torque, vel, omega, radius) =
+            (sim.last_forces(), sim.last_torques(), sim.velocities(), sim.omega(), sim.radius());
         for &(s, e) in sim.free_runs() {
             for k in s..e {
-                let (f, v) = (sim.force[k], sim.vel[k]);
+                let (f, v) = (force[k], vel[k]);
                 p += f.dot(v);
                 v2 += v.length_squared();
                 f2 += f.length_squared();
                 if frictional {
-                    let r = sim.radius[k];
-                    p += sim.torque[k] * sim.omega[k];
-                    v2 += (sim.omega[k] * r).powi(2);
-                    f2 += (sim.torque[k] / r).powi(2);
+                    let r = radius[k];
+                    p += torque[k] * omega[k];
+                    v2 += (omega[k] * r).powi(2);
+                    f2 += (torque[k] / r).powi(2);
                 }
             }
         }
-        let runs = sim.free_runs().to_vec();
         if p > 0.0 {
             if f2 > 0.0 {
                 let mix = self.alpha * (v2 / f2).sqrt();
-                let keep = 1.0 - self.alpha;
-                for &(s, e) in &runs {
-                    for k in s..e {
-                        sim.vel[k] = sim.vel[k] * keep + sim.force[k] * mix;
-                        if frictional {
-                            let r2 = sim.radius[k] * sim.radius[k];
-                            sim.omega[k] = sim.omega[k] * keep + sim.torque[k] / r2 * mix;
-                        }
-                    }
-                }
+                sim.mix_velocities(1.0 - self.alpha, mix);
             }
             self.n_positive += 1;
             if self.n_positive > fp.n_min {
@@ -314,12 +306,7 @@ impl Relaxer {
                 self.alpha *= fp.f_alpha;
             }
         } else if p < 0.0 {
-            for &(s, e) in &runs {
-                for k in s..e {
-                    sim.vel[k] = glam::DVec2::ZERO;
-                    sim.omega[k] = 0.0;
-                }
-            }
+            sim.stop_free_disks();
             sim.set_dt_unchecked(sim.dt() * fp.f_dec);
             self.alpha = fp.alpha_start;
             self.n_positive = 0;

@@ -30,25 +30,13 @@ pub use kernel::{
     Box1d, CgFunction, DEFAULT_CUTOFF, FloorFunction, FloorKernel, Gaussian, Gaussian1d, Heaviside, Kernel, KernelKind,
 };
 pub use stress::{
-    Boundary, Contacts, Segment, contact_force_sums, contact_segments, density_at, kinetic_stress_at, stress_at,
-    stress_at_with, virial,
+    Boundary, Contacts, Segment, contact_segments, density_at, kinetic_stress_at, stress_at, stress_at_with, virial,
 };
 
 use crate::error::Result;
-use crate::invalid;
 
 /// Runs `f` on a rayon pool of `threads` threads (`None`: the global pool, sized
 /// by `RAYON_NUM_THREADS`, default all cores).
 pub fn with_threads<R: Send>(threads: Option<usize>, f: impl FnOnce() -> R + Send) -> Result<R> {
-    match threads {
-        None => Ok(f()),
-        Some(0) => Err(invalid!("threads = 0: expected at least 1 (or None for all cores)")),
-        Some(n) => {
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(n)
-                .build()
-                .map_err(|e| invalid!("threads = {n}: cannot start a thread pool ({e})"))?;
-            Ok(pool.install(f))
-        }
-    }
+    Ok(crate::pool::install(&crate::pool::build(threads)?, f))
 }

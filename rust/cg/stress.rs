@@ -402,25 +402,3 @@ pub fn kinetic_stress_at(
         })
         .collect())
 }
-
-/// Total contact force on each particle (`F_i = Σ_j f_ij`, Newton's third law for
-/// the partner): the `F^contact` of the momentum balance, and the floor forces.
-pub fn contact_force_sums(n: usize, i: &[usize], j: &[usize], force: &[DVec2]) -> Result<Vec<DVec2>> {
-    if i.len() != j.len() || force.len() != i.len() {
-        return Err(invalid!(
-            "i, j and force must have the same length (got {}, {}, {})",
-            i.len(),
-            j.len(),
-            force.len()
-        ));
-    }
-    let mut f = vec![DVec2::ZERO; n];
-    for k in 0..i.len() {
-        if i[k] >= n || j[k] >= n || i[k] == j[k] {
-            return Err(invalid!("contact {k}: (i, j) = ({}, {}) must be two different indices below {n}", i[k], j[k]));
-        }
-        f[i[k]] += force[k];
-        f[j[k]] -= force[k];
-    }
-    Ok(f)
-}

@@ -20,8 +20,6 @@
 //! one, and the force loop falls back to another scheme (see
 //! [`RowBlocks::worthwhile`]).
 
-use crate::contact::Pair;
-
 /// About this many pairs per block (blocks end at row boundaries).
 pub const BLOCK_PAIRS: usize = 4096;
 
@@ -41,19 +39,19 @@ pub struct RowBlocks {
 
 impl RowBlocks {
     /// The blocks of `pairs` (sorted by `(i, j)`) over `n` disks.
-    pub fn new(n: usize, pairs: &[Pair]) -> Self {
+    pub fn new(n: usize, pairs: &[(u32, u32)]) -> Self {
         let (mut rows, mut starts) = (vec![0], vec![0]);
         let mut k = 0;
         while k < pairs.len() {
             let mut e = (k + BLOCK_PAIRS).min(pairs.len());
             // Extend to the end of the row of pair e − 1.
-            while e < pairs.len() && pairs[e].i == pairs[e - 1].i {
+            while e < pairs.len() && pairs[e].0 == pairs[e - 1].0 {
                 e += 1;
             }
             if e == pairs.len() {
                 break;
             }
-            rows.push(pairs[e].i as usize);
+            rows.push(pairs[e].0 as usize);
             starts.push(e);
             k = e;
         }
@@ -63,10 +61,10 @@ impl RowBlocks {
         let mut cross = Vec::new();
         let mut ends = Vec::new(); // (block of j, j, index into cross)
         for b in 0..nb {
-            for (k, p) in pairs.iter().enumerate().take(starts[b + 1]).skip(starts[b]) {
-                if p.j as usize >= rows[b + 1] {
-                    let bj = rows.partition_point(|&r| r <= p.j as usize) - 1;
-                    ends.push((bj, p.j, cross.len() as u32));
+            for (k, &(_, j)) in pairs.iter().enumerate().take(starts[b + 1]).skip(starts[b]) {
+                if j as usize >= rows[b + 1] {
+                    let bj = rows.partition_point(|&r| r <= j as usize) - 1;
+                    ends.push((bj, j, cross.len() as u32));
                     cross.push(k as u32);
                 }
             }
@@ -108,9 +106,9 @@ mod tests {
         let n = 20_000;
         let mut pairs = Vec::new();
         for i in 0..n - 1 {
-            pairs.push(Pair { i, j: i + 1, ..Default::default() });
+            pairs.push((i, i + 1));
             if i + 3 < n {
-                pairs.push(Pair { i, j: i + 3, ..Default::default() });
+                pairs.push((i, i + 3));
             }
         }
         let b = RowBlocks::new(n as usize, &pairs);
@@ -120,12 +118,12 @@ mod tests {
         for k in 0..b.len() {
             // Blocks end at row boundaries and hold exactly their rows' pairs.
             let ps = &pairs[b.pairs[k]..b.pairs[k + 1]];
-            assert!(ps.iter().all(|p| (b.rows[k]..b.rows[k + 1]).contains(&(p.i as usize))));
+            assert!(ps.iter().all(|p| (b.rows[k]..b.rows[k + 1]).contains(&(p.0 as usize))));
         }
         // Cross pairs: exactly those leaving their block; four per block boundary here (i = r − 1: j = r, r + 2; i = r − 2: r + 1; i = r − 3: r).
         let (ps, bs) = (&pairs, &b);
         let expect: Vec<u32> = (0..b.len())
-            .flat_map(|k| (bs.pairs[k]..bs.pairs[k + 1]).filter(move |&p| ps[p].j as usize >= bs.rows[k + 1]))
+            .flat_map(|k| (bs.pairs[k]..bs.pairs[k + 1]).filter(move |&p| ps[p].1 as usize >= bs.rows[k + 1]))
             .map(|p| p as u32)
             .collect();
         assert_eq!(b.cross, expect);
@@ -134,7 +132,7 @@ mod tests {
         // Incoming lists: in the block of j, sorted by j then pair.
         for k in 0..b.len() {
             let inc = &b.cross_in[b.cross_in_start[k]..b.cross_in_start[k + 1]];
-            let keys: Vec<(u32, u32)> = inc.iter().map(|&c| (pairs[b.cross[c as usize] as usize].j, c)).collect();
+            let keys: Vec<(u32, u32)> = inc.iter().map(|&c| (pairs[b.cross[c as usize] as usize].1, c)).collect();
             assert!(keys.windows(2).all(|w| w[0] < w[1]));
             assert!(keys.iter().all(|&(j, _)| (b.rows[k]..b.rows[k + 1]).contains(&(j as usize))));
         }

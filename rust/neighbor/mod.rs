@@ -7,10 +7,14 @@
 //!
 //! Two finders produce the same sorted pair set: a uniform cell list
 //! ([`grid`], the default, faster at every size measured) and parry's BVH
-//! ([`bvh`], kept as an independent oracle for tests).
+//! ([`bvh`], kept as an independent oracle for tests). The force loops read the
+//! list through its rows ([`csr`]) and its row blocks ([`blocks`]), both built
+//! from the `(i, j)` of the pairs alone. This module imports only the periodic
+//! box; nothing of the contact law or the simulation.
 
 pub mod blocks;
 pub mod bvh;
+pub mod csr;
 pub mod grid;
 
 use glam::DVec2;
@@ -31,13 +35,6 @@ impl Finder {
         match self {
             Finder::Grid => grid::candidate_pairs(bx, pos, radius, fixed, skin),
             Finder::Bvh => bvh::candidate_pairs(bx, pos, radius, fixed, skin),
-        }
-    }
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Finder::Grid => "grid",
-            Finder::Bvh => "bvh",
         }
     }
 }

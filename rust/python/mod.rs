@@ -10,7 +10,7 @@ use glam::DVec2;
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::create_exception;
-use pyo3::exceptions::{PyException, PyKeyboardInterrupt, PyOSError, PyValueError};
+use pyo3::exceptions::{PyException, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 
 use crate::error::Error;
@@ -47,8 +47,7 @@ pub(crate) fn to_py(e: Error) -> PyErr {
     match e {
         Error::InvalidInput(m) => PyValueError::new_err(m),
         e @ Error::Instability { .. } => InstabilityError::new_err(e.to_string()),
-        e @ Error::Cancelled { .. } => PyKeyboardInterrupt::new_err(e.to_string()),
-        Error::Io(m) => PyOSError::new_err(m),
+        Error::ThreadPool(m) => PyRuntimeError::new_err(m),
     }
 }
 

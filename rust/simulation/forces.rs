@@ -1,0 +1,339 @@
+//! The net forces of a state: the body forces (weights, external loads) and the
+//! pair forces, summed per particle in one fixed order.
+//!
+//! Pair forces are computed per pair (independently, in parallel or not) and
+//! summed per particle in the order of the pair list, sorted by `(i, j)`. The
+//! serial loop scatters pair by pair, which adds each particle's contributions in
+//! exactly that order. The parallel loop splits the pair list into row blocks
+//! (fixed by the pair list, not by the threads) that scatter at the same time, each
+//! into its own disks, after adding the few pairs that reach them from earlier
+//! blocks: again each particle's pairs in pair order (see
+//! [`crate::neighbor::blocks`]). Where such pairs are not few (a disk order without
+//! spatial coherence) it evaluates every pair into a buffer and gathers per
+//! particle, in the same order. Pairs that do not touch contribute nothing in
+//! either path (adding `+0.0` to a sum that started at `+0.0` changes no bit). Both
+//! paths evaluate the pairs with the same kernel ([`contact::block_forces`]), whose
+//! SIMD or scalar force pass is chosen per machine, never per thread.
+//!
+//! Imports the contact law (its kernel, pairs and sinks) and the thread pool.
+
+use glam::DVec2;
+use rayon::prelude::*;
+
+use super::{CHUNK, Simulation};
+use crate::contact::{self, ContactReport, Pair, PairForce, Particles, Sink};
+use crate::error::Result;
+use crate::pool;
+
+impl Simulation {
+    // ----- forces -------------------------------------------------------------------
+
+    pub(super) fn ensure_forces(&mut self) -> Result<()> {
+        if self.forces_stale {
+            self.compute_forces(0.0, false)?;
+        }
+        Ok(())
+    }
+
+    /// Net forces and torques of the current state. `dt_hist` advances the
+    /// tangential springs (0 leaves the history as it is); `predicted` makes the
+    /// normal dashpot use the predicted velocities of a step in progress.
+    pub(crate) fn compute_forces(&mut self, dt_hist: f64, predicted: bool) -> Result<()> {
+        self.body_forces(false);
+        self.pair_forces(dt_hist, predicted)
+    }
+
+    /// [`Self::compute_forces`] on net forces that already start at the body forces
+    /// (see [`Self::body_forces`]): the pair forces added, in pair order.
+    pub(super) fn pair_forces(&mut self, dt_hist: f64, predicted: bool) -> Result<()> {
+        let parallel = self.threads() > 1 && self.pairs.len() >= self.parallel_min_pairs;
+        let excess = match (self.frictional, parallel) {
+            (true, false) => self.forces_serial::<true>(dt_hist, predicted),
+            (false, false) => self.forces_serial::<false>(dt_hist, predicted),
+            (true, true) if self.blocks.worthwhile(self.pairs.len()) => self.forces_blocks::<true>(dt_hist, predicted),
+            (false, true) if self.blocks.worthwhile(self.pairs.len()) => {
+                self.forces_blocks::<false>(dt_hist, predicted)
+            }
+            (true, true) => self.forces_parallel::<true>(dt_hist, predicted),
+            (false, true) => self.forces_parallel::<false>(dt_hist, predicted),
+        };
+        self.forces_stale = false;
+        if excess > 0.0 {
+            // An evaluation that neither advances the history nor uses predicted
+            // velocities is of a state as given (initial, edited or added disks).
+            return Err(self.overlap_error(dt_hist == 0.0 && !predicted));
+        }
+        Ok(())
+    }
+
+    /// Gravity and loads: the starting value of each disk's net force. With
+    /// `started`, the integrator's pass has already set the weights and zeroed the
+    /// torques of the disks it walks (see [`Self::kick_drift`]), and only the disks
+    /// it does not walk (fixed ones) and the loads remain.
+    pub(super) fn body_forces(&mut self, started: bool) {
+        let parallel = self.parallel_disks() && !started;
+        let (g, frictional) = (self.gravity, self.frictional);
+        let weigh = self.weighs();
+        let Self { force, torque, mass, fixed, pool, d, .. } = self;
+        // Weight on free disks only; a scene without gravity adds nothing.
+        let fill = |f: &mut [DVec2], t: &mut [f64], m: &[f64], fx: &[bool]| {
+            if weigh {
+                for ((f, m), fx) in f.iter_mut().zip(m).zip(fx) {
+                    *f = if *fx { DVec2::ZERO } else { DVec2::new(0.0, -(m * g)) };
+                }
+            } else {
+                f.iter_mut().for_each(|f| *f = DVec2::ZERO);
+            }
+            if frictional {
+                t.iter_mut().for_each(|t| *t = 0.0);
+            }
+        };
+        if started {
+            // The gaps between the free runs: fixed disks, whose net force starts at 0.
+            let mut s = 0;
+            for &(a, b) in d.free_runs.iter().chain([&(force.len(), force.len())]) {
+                force[s..a].iter_mut().for_each(|f| *f = DVec2::ZERO);
+                if frictional {
+                    torque[s..a].iter_mut().for_each(|t| *t = 0.0);
+                }
+                s = b;
+            }
+        } else if parallel {
+            let body = || {
+                force
+                    .par_chunks_mut(CHUNK)
+                    .zip(torque.par_chunks_mut(CHUNK))
+                    .zip(mass.par_chunks(CHUNK))
+                    .zip(fixed.par_chunks(CHUNK))
+                    .for_each(|(((f, t), m), fx)| fill(f, t, m, fx));
+            };
+            pool::install(pool, body)
+        } else {
+            fill(force, torque, mass, fixed);
+        }
+        for l in &self.loads {
+            self.force[l.disk as usize] += l.force * l.factor(self.time);
+        }
+    }
+
+    pub(super) fn forces_serial<const FRICTION: bool>(&mut self, dt_hist: f64, predicted: bool) -> f64 {
+        let vel_n = if predicted { &self.vel_pred } else { &self.vel };
+        let parts = Particles { pos: &self.pos, vel: &self.vel, vel_n, omega: &self.omega, radius: &self.radius };
+        let mut sink = Scatter::<FRICTION> {
+            force: &mut self.force,
+            torque: &mut self.torque,
+            radius: &self.radius,
+            r0: 0,
+            end: usize::MAX,
+            excess: f64::NEG_INFINITY,
+        };
+        contact::block_forces::<FRICTION>(
+            &mut self.pairs,
+            &parts,
+            &self.bx,
+            &self.law,
+            dt_hist,
+            self.max_overlap,
+            &mut sink,
+        );
+        sink.excess
+    }
+
+    /// The parallel force loop over row blocks (see [`crate::neighbor::blocks`]):
+    /// first the cross pairs, evaluated into a buffer; then every block on its own
+    /// slice of the force arrays, adding the incoming cross pairs and then its own
+    /// pairs in pair order, exactly as the serial loop does. A block evaluates its
+    /// cross pairs again (the same inputs give the same bits) for their force on
+    /// `i` and their history.
+    pub(super) fn forces_blocks<const FRICTION: bool>(&mut self, dt_hist: f64, predicted: bool) -> f64 {
+        let Self {
+            pos,
+            vel,
+            vel_pred,
+            omega,
+            radius,
+            bx,
+            law,
+            max_overlap,
+            pairs,
+            blocks,
+            cross_pairs,
+            cross_out,
+            force,
+            torque,
+            pool,
+            ..
+        } = self;
+        let vel_n = if predicted { &*vel_pred } else { &*vel };
+        let parts = Particles { pos, vel, vel_n, omega, radius };
+        let (bx, law, max_overlap) = (&*bx, &*law, *max_overlap);
+        for (c, &k) in cross_pairs.iter_mut().zip(&blocks.cross) {
+            *c = pairs[k as usize];
+        }
+        // Each block's own slices of the pairs and of the force arrays.
+        let mut work = Vec::with_capacity(blocks.len());
+        let (mut ps, mut fs, mut ts) = (&mut pairs[..], &mut force[..], &mut torque[..]);
+        for b in 0..blocks.len() {
+            let (p, rest) = ps.split_at_mut(blocks.pairs[b + 1] - blocks.pairs[b]);
+            let (f, frest) = fs.split_at_mut(blocks.rows[b + 1] - blocks.rows[b]);
+            let (t, trest) = ts.split_at_mut(if FRICTION { f.len() } else { 0 });
+            work.push((b, p, f, t));
+            (ps, fs, ts) = (rest, frest, trest);
+        }
+        let run = move || {
+            cross_pairs.par_chunks_mut(CHUNK).zip(cross_out.par_chunks_mut(CHUNK)).for_each(|(ps, out)| {
+                let mut sink = Store { out, excess: f64::NEG_INFINITY };
+                contact::block_forces::<FRICTION>(ps, &parts, bx, law, dt_hist, max_overlap, &mut sink);
+            });
+            let (cross_pairs, cross_out, radius) = (&*cross_pairs, &*cross_out, parts.radius);
+            work.into_par_iter()
+                .map(|(b, ps, fs, ts)| {
+                    let r0 = blocks.rows[b];
+                    let end = blocks.rows[b + 1];
+                    for &c in &blocks.cross_in[blocks.cross_in_start[b]..blocks.cross_in_start[b + 1]] {
+                        let (pf, j) = (&cross_out[c as usize], cross_pairs[c as usize].j as usize);
+                        fs[j - r0] -= pf.f;
+                        if FRICTION {
+                            ts[j - r0] -= radius[j] * pf.ft;
+                        }
+                    }
+                    let mut sink =
+                        Scatter::<FRICTION> { force: fs, torque: ts, radius, r0, end, excess: f64::NEG_INFINITY };
+                    contact::block_forces::<FRICTION>(ps, &parts, bx, law, dt_hist, max_overlap, &mut sink);
+                    sink.excess
+                })
+                .reduce(|| f64::NEG_INFINITY, f64::max)
+        };
+        pool::install(pool, run)
+    }
+
+    /// The parallel force loop for a pair list with many cross pairs (a disk order
+    /// without spatial coherence): every pair into a per-pair buffer, then every disk
+    /// gathers its pairs in pair order.
+    pub(super) fn forces_parallel<const FRICTION: bool>(&mut self, dt_hist: f64, predicted: bool) -> f64 {
+        let Self {
+            pos,
+            vel,
+            vel_pred,
+            omega,
+            radius,
+            bx,
+            law,
+            max_overlap,
+            pairs,
+            pair_out,
+            rows,
+            force,
+            torque,
+            pool,
+            ..
+        } = self;
+        let vel_n = if predicted { &*vel_pred } else { &*vel };
+        let parts = Particles { pos, vel, vel_n, omega, radius };
+        let (bx, law, max_overlap) = (&*bx, &*law, *max_overlap);
+        let (row_start, in_start, in_pairs) = (&rows.row_start, &rows.in_start, &rows.in_pairs);
+        let run = move || {
+            let excess = pairs
+                .par_chunks_mut(CHUNK)
+                .zip(pair_out.par_chunks_mut(CHUNK))
+                .map(|(ps, out)| {
+                    let mut sink = Store { out, excess: f64::NEG_INFINITY };
+                    contact::block_forces::<FRICTION>(ps, &parts, bx, law, dt_hist, max_overlap, &mut sink);
+                    sink.excess
+                })
+                .reduce(|| f64::NEG_INFINITY, f64::max);
+            let out = &*pair_out;
+            let radius = &*parts.radius;
+            force.par_chunks_mut(CHUNK).zip(torque.par_chunks_mut(CHUNK)).enumerate().for_each(|(c, (fs, ts))| {
+                for (o, (f, t)) in fs.iter_mut().zip(ts.iter_mut()).enumerate() {
+                    let k = c * CHUNK + o;
+                    let rk = radius[k];
+                    for &p in &in_pairs[in_start[k] as usize..in_start[k + 1] as usize] {
+                        let pf = &out[p as usize];
+                        *f -= pf.f;
+                        if FRICTION {
+                            *t -= rk * pf.ft;
+                        }
+                    }
+                    for pf in &out[row_start[k] as usize..row_start[k + 1] as usize] {
+                        *f += pf.f;
+                        if FRICTION {
+                            *t -= rk * pf.ft;
+                        }
+                    }
+                }
+            });
+            excess
+        };
+        pool::install(pool, run)
+    }
+
+    // ----- what the state looks like -------------------------------------------------------
+
+    /// The touching pairs with their forces, from the current positions and
+    /// velocities and the stored history (which is not advanced).
+    pub fn contacts(&self) -> Vec<ContactReport> {
+        let parts =
+            Particles { pos: &self.pos, vel: &self.vel, vel_n: &self.vel, omega: &self.omega, radius: &self.radius };
+        self.pairs.iter().filter_map(|p| contact::report(p, &parts, &self.bx, &self.law, self.frictional)).collect()
+    }
+
+    /// `(i, j, ξ)` of every candidate pair (ξ = 0 unless touching with a loaded spring).
+    pub fn pairs_history(&self) -> Vec<(u32, u32, f64)> {
+        self.pairs.iter().map(|p| (p.i, p.j, p.xi)).collect()
+    }
+
+    /// Elastic energy stored in the normal and tangential springs.
+    pub fn elastic_energy(&self) -> f64 {
+        self.contacts()
+            .iter()
+            .map(|c| 0.5 * self.params.kn * c.overlap * c.overlap + 0.5 * self.params.kt * c.xi * c.xi)
+            .sum()
+    }
+}
+
+/// Adds each pair's force to its two disks, in pair order: the serial force loop,
+/// and one row block of the parallel one. `force[0]` and `torque[0]` are disk
+/// `r0`'s; the force on a `j` at or beyond `end` (a cross pair of the block) is left
+/// to the block that holds `j`.
+struct Scatter<'a, const FRICTION: bool> {
+    force: &'a mut [DVec2],
+    torque: &'a mut [f64],
+    radius: &'a [f64],
+    r0: usize,
+    end: usize,
+    /// The largest overlap excess seen (see [`PairForce::excess`]).
+    excess: f64,
+}
+
+impl<const FRICTION: bool> Sink for Scatter<'_, FRICTION> {
+    #[inline(always)]
+    fn put(&mut self, _: usize, pair: &Pair, pf: PairForce) {
+        let (i, j) = (pair.i as usize, pair.j as usize);
+        self.force[i - self.r0] += pf.f;
+        if FRICTION {
+            self.torque[i - self.r0] -= self.radius[i] * pf.ft;
+        }
+        if j < self.end {
+            self.force[j - self.r0] -= pf.f;
+            if FRICTION {
+                self.torque[j - self.r0] -= self.radius[j] * pf.ft;
+            }
+        }
+        self.excess = self.excess.max(pf.excess);
+    }
+}
+
+/// Stores each pair's force in a per-pair buffer (of the run handed to the kernel).
+struct Store<'a> {
+    out: &'a mut [PairForce],
+    excess: f64,
+}
+
+impl Sink for Store<'_> {
+    #[inline(always)]
+    fn put(&mut self, k: usize, _: &Pair, pf: PairForce) {
+        self.out[k] = pf;
+        self.excess = self.excess.max(pf.excess);
+    }
+}

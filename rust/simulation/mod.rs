@@ -1,0 +1,488 @@
+//! The run loop: a [`Simulation`] ties the rooms below together, one step at a
+//! time, in chunks, with loads and their ramps, and rolls back on an instability.
+//!
+//! # Rooms
+//! - [`state`]: the particle arrays (structure of arrays) and what follows from
+//!   them ([`state::Derived`]), changing the state (velocities, loads, new disks),
+//!   energies, export and import;
+//! - [`forces`]: the net forces: body forces (weights, loads) and the pair-force
+//!   loops (serial, row blocks, per-pair buffer) with their sinks;
+//! - [`integrate`]: velocity Verlet: the kick, the fused kick–drift pass and its
+//!   AVX copy, the contact time and the stability limit;
+//! - [`guards`]: the instability checks' messages (overlap, non-finite state, a
+//!   disk too fast for the step).
+//!
+//! This module owns the struct, its options, the neighbour-list rebuild (the
+//! candidate pairs from [`crate::neighbor`] with their history carried over, its
+//! rows in [`crate::neighbor::csr`]) and the step loop. The rooms may import
+//! [`crate::space`], [`crate::scene`], [`crate::contact`], [`crate::neighbor`],
+//! [`crate::pool`] and [`crate::error`], and each other only through the methods of
+//! `Simulation`; nothing here imports [`crate::relax`], [`crate::cg`] or the Python
+//! bindings.
+//!
+//! # Determinism
+//! Results are bit-identical for any number of threads. Pair forces are computed
+//! per pair (independently, in parallel or not) and summed per particle in one
+//! fixed order — the order of the pair list, sorted by `(i, j)`; see [`forces`].
+//! Reductions are exact in any order (maxima) or run serially (FIRE's sums), so
+//! they do not depend on the threads. The integrator's passes are elementwise; see
+//! [`integrate`].
+
+mod forces;
+mod guards;
+mod integrate;
+mod state;
+#[cfg(test)]
+mod tests;
+
+use std::sync::Arc;
+
+use glam::DVec2;
+
+use crate::contact::{Law, Pair, PairForce};
+use crate::error::Result;
+use crate::invalid;
+use crate::neighbor::Finder;
+use crate::neighbor::blocks::RowBlocks;
+use crate::neighbor::csr::PairRows;
+use crate::pool;
+use crate::scene::{ContactParams, Scene};
+use crate::space::PeriodicBox;
+
+use integrate::check_dt;
+pub use integrate::{PACKING_LIMIT_FRACTION, contact_time, stability};
+use state::Derived;
+pub use state::{Load, StateArrays};
+
+/// Fixed chunk size of parallel loops and reductions (independent of the thread count).
+pub(crate) const CHUNK: usize = 1024;
+
+/// How a `Simulation` is set up beyond the scene itself.
+#[derive(Clone, Debug)]
+pub struct Options {
+    /// Time step; `None` gives `t_c / 50`.
+    pub dt: Option<f64>,
+    /// Accept a step above the stability limit.
+    pub force_dt: bool,
+    /// Verlet skin; `None` gives `0.1 <d>`.
+    pub skin: Option<f64>,
+    pub finder: Finder,
+    /// Worker threads; `None` uses rayon's global pool (`RAYON_NUM_THREADS`).
+    pub threads: Option<usize>,
+    /// Largest accepted overlap as a fraction of the smaller radius of the pair;
+    /// beyond it a run stops with an instability error. It also bounds how far a
+    /// disk may move in one step, `max_overlap · R_min` (smallest radius of the
+    /// scene): a faster disk could pass the bound, or tunnel through another disk,
+    /// between two force evaluations, and the run stops with an instability error.
+    pub max_overlap: f64,
+    /// Below this many candidate pairs the force loop stays on the calling thread
+    /// (thread start-up costs more than it saves). Results do not depend on it.
+    pub parallel_min_pairs: usize,
+    /// Below this many free disks the integrator stays on the calling thread.
+    pub parallel_min_disks: usize,
+    /// Evaluate the pair forces with the portable scalar pass even where the AVX
+    /// one is available (same results; see [`crate::contact::block_forces`]).
+    /// For testing the fallback.
+    pub scalar_kernel: bool,
+    /// The work the scene lets the engine skip (all on by default).
+    pub skips: Skips,
+}
+
+/// Work a scene lets the engine skip. Each skip is chosen once from the scene, by
+/// picking a specialised loop (no per-contact or per-disk branch in the hot
+/// loops). Turning one off runs the general path instead, which gives the same
+/// results bit for bit: for checking the skips and measuring what they save.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Skips {
+    /// A frictionless scene (`mu = 0`) runs the normal-only kernel: no tangential
+    /// history, no torques, no spin integration.
+    pub friction: bool,
+    /// A scene without gravity has no weight pass.
+    pub gravity: bool,
+    /// Fixed disks are never integrated (the integrator walks the runs of free
+    /// disks; off: every disk, fixed ones with zero inverse mass).
+    pub fixed: bool,
+    /// The neighbour list is rebuilt only once a disk has moved half the skin, so a
+    /// packing at rest never rebuilds (off: every step).
+    pub rebuild: bool,
+}
+
+impl Skips {
+    /// The names of the skips, as options and messages spell them.
+    pub const NAMES: [&'static str; 4] = ["friction", "gravity", "fixed", "rebuild"];
+
+    /// Every skip on except those named in `disable` (the general path runs instead);
+    /// an unknown name is an error that lists the known ones.
+    pub fn disabling<S: AsRef<str>>(disable: &[S]) -> Result<Self> {
+        let mut skips = Self::ALL;
+        for name in disable {
+            match name.as_ref() {
+                "friction" => skips.friction = false,
+                "gravity" => skips.gravity = false,
+                "fixed" => skips.fixed = false,
+                "rebuild" => skips.rebuild = false,
+                other => {
+                    return Err(invalid!(
+                        "disable_skips: unknown skip {other:?}; expected some of {:?} (or True for all)",
+                        Self::NAMES
+                    ));
+                }
+            }
+        }
+        Ok(skips)
+    }
+
+    /// Every skip on: what a scene gets by default.
+    pub const ALL: Self = Self { friction: true, gravity: true, fixed: true, rebuild: true };
+    /// The general path everywhere.
+    pub const NONE: Self = Self { friction: false, gravity: false, fixed: false, rebuild: false };
+}
+
+impl Default for Skips {
+    fn default() -> Self {
+        Self::ALL
+    }
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Self {
+            dt: None,
+            force_dt: false,
+            skin: None,
+            finder: Finder::Grid,
+            threads: None,
+            max_overlap: 0.25,
+            parallel_min_pairs: 4096,
+            parallel_min_disks: 2048,
+            scalar_kernel: false,
+            skips: Skips::ALL,
+        }
+    }
+}
+
+#[derive(Clone)]
+pub struct Simulation {
+    bx: PeriodicBox,
+    gravity: f64,
+    density: f64,
+    params: ContactParams,
+    law: Law,
+    frictional: bool,
+
+    pos: Vec<DVec2>,
+    vel: Vec<DVec2>,
+    /// Predicted end-of-step velocities for the normal dashpot (see [`crate::contact`]).
+    vel_pred: Vec<DVec2>,
+    omega: Vec<f64>,
+    force: Vec<DVec2>,
+    torque: Vec<f64>,
+    radius: Vec<f64>,
+    mass: Vec<f64>,
+    fixed: Vec<bool>,
+
+    loads: Vec<Load>,
+
+    // Neighbour list: pairs sorted by (i, j), and their rows (by i, incoming by j).
+    pairs: Vec<Pair>,
+    rows: PairRows,
+    ref_pos: Vec<DVec2>,
+    pair_out: Vec<PairForce>,
+    /// Row blocks of the pair list for the parallel force loop, and its buffers:
+    /// copies of the cross pairs and their forces.
+    blocks: RowBlocks,
+    cross_pairs: Vec<Pair>,
+    cross_out: Vec<PairForce>,
+    rebuilds: u64,
+
+    dt: f64,
+    time: f64,
+    step: u64,
+    skin: f64,
+    finder: Finder,
+    max_overlap: f64,
+    parallel_min_pairs: usize,
+    parallel_min_disks: usize,
+    pool: Option<Arc<rayon::ThreadPool>>,
+    forces_stale: bool,
+    /// The step follows the default `t_c / 50` when disks are added.
+    auto_dt: bool,
+    skips: Skips,
+    /// Everything that follows from the masses, radii and fixed flags.
+    d: Derived,
+}
+impl Simulation {
+    pub fn new(scene: &Scene, opts: Options) -> Result<Self> {
+        scene.contact.validate()?;
+        let n = scene.len();
+        let bx = PeriodicBox::new(scene.width);
+        if !(opts.max_overlap > 0.0 && opts.max_overlap.is_finite()) {
+            return Err(invalid!("max_overlap = {}: must be a finite fraction > 0", opts.max_overlap));
+        }
+        crate::scene::check_width(scene.width, &scene.radius, &scene.fixed)?;
+        let pos: Vec<DVec2> = (0..n).map(|k| DVec2::new(bx.wrap_x(scene.x[k]), scene.z[k])).collect();
+        let d = Derived::of(&scene.contact, &scene.mass, &scene.radius, &scene.fixed);
+        let dt = match opts.dt {
+            None => d.default_dt(),
+            Some(dt) => {
+                check_dt(dt, &d, opts.force_dt)?;
+                dt
+            }
+        };
+        let mean_diameter = d.mean_diameter;
+        let skin = opts.skin.unwrap_or(0.1 * mean_diameter);
+        if !skin.is_finite() || skin < 0.0 {
+            return Err(invalid!("skin = {skin}: must be a finite length >= 0"));
+        }
+        let pool = pool::build(opts.threads)?;
+        let mut sim = Self {
+            bx,
+            gravity: scene.gravity,
+            density: scene.density,
+            params: scene.contact.clone(),
+            law: Law { force_scalar: opts.scalar_kernel, ..Law::new(&scene.contact) },
+            frictional: scene.contact.frictional() || !opts.skips.friction,
+            vel: vec![DVec2::ZERO; n],
+            vel_pred: vec![DVec2::ZERO; n],
+            omega: vec![0.0; n],
+            force: vec![DVec2::ZERO; n],
+            torque: vec![0.0; n],
+            ref_pos: pos.clone(),
+            pos,
+            radius: scene.radius.clone(),
+            mass: scene.mass.clone(),
+            fixed: scene.fixed.clone(),
+            loads: vec![],
+            pairs: vec![],
+            rows: PairRows::default(),
+            pair_out: vec![],
+            blocks: RowBlocks::default(),
+            cross_pairs: vec![],
+            cross_out: vec![],
+            rebuilds: 0,
+            dt,
+            time: 0.0,
+            step: 0,
+            skin,
+            finder: opts.finder,
+            max_overlap: opts.max_overlap,
+            parallel_min_pairs: opts.parallel_min_pairs,
+            parallel_min_disks: opts.parallel_min_disks,
+            pool,
+            forces_stale: true,
+            auto_dt: opts.dt.is_none(),
+            skips: opts.skips,
+            d,
+        };
+        sim.rebuild();
+        Ok(sim)
+    }
+
+    // ----- accessors -------------------------------------------------------------
+
+    pub fn len(&self) -> usize {
+        self.pos.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.pos.is_empty()
+    }
+    pub fn positions(&self) -> &[DVec2] {
+        &self.pos
+    }
+    pub fn velocities(&self) -> &[DVec2] {
+        &self.vel
+    }
+    pub fn omega(&self) -> &[f64] {
+        &self.omega
+    }
+    pub fn radius(&self) -> &[f64] {
+        &self.radius
+    }
+    pub fn mass(&self) -> &[f64] {
+        &self.mass
+    }
+    pub fn fixed(&self) -> &[bool] {
+        &self.fixed
+    }
+    pub fn width(&self) -> f64 {
+        self.bx.width
+    }
+    pub fn gravity(&self) -> f64 {
+        self.gravity
+    }
+    pub fn density(&self) -> f64 {
+        self.density
+    }
+    pub fn contact_params(&self) -> &ContactParams {
+        &self.params
+    }
+    pub fn dt(&self) -> f64 {
+        self.dt
+    }
+    pub fn dt_limit(&self) -> f64 {
+        self.d.dt_limit
+    }
+    pub fn contact_time(&self) -> f64 {
+        self.d.t_contact
+    }
+    pub fn time(&self) -> f64 {
+        self.time
+    }
+    pub fn step_count(&self) -> u64 {
+        self.step
+    }
+    pub fn skin(&self) -> f64 {
+        self.skin
+    }
+    pub fn rebuild_count(&self) -> u64 {
+        self.rebuilds
+    }
+    pub fn pair_count(&self) -> usize {
+        self.pairs.len()
+    }
+    pub fn loads(&self) -> &[Load] {
+        &self.loads
+    }
+    pub fn mean_free_mass(&self) -> f64 {
+        self.d.mean_free_mass
+    }
+    pub fn mean_diameter(&self) -> f64 {
+        self.d.mean_diameter
+    }
+    pub fn n_free(&self) -> usize {
+        self.d.n_free
+    }
+    /// Whether the frictional kernel runs (the scene has friction, or the
+    /// frictionless skip is off).
+    pub fn frictional(&self) -> bool {
+        self.frictional
+    }
+    pub fn skips(&self) -> Skips {
+        self.skips
+    }
+    pub fn threads(&self) -> usize {
+        self.pool.as_ref().map_or_else(rayon::current_num_threads, |p| p.current_num_threads())
+    }
+    /// Net force on each disk from the last force evaluation (contacts, gravity, loads).
+    pub fn net_forces(&mut self) -> Result<&[DVec2]> {
+        self.ensure_forces()?;
+        Ok(&self.force)
+    }
+    pub fn net_torques(&mut self) -> Result<&[f64]> {
+        self.ensure_forces()?;
+        Ok(&self.torque)
+    }
+    pub(crate) fn free_runs(&self) -> &[(usize, usize)] {
+        &self.d.free_runs
+    }
+
+    /// Runs `f` on this simulation's thread pool.
+    pub fn install<R: Send>(&self, f: impl FnOnce() -> R + Send) -> R {
+        pool::install(&self.pool, f)
+    }
+
+    /// Switches between the AVX pair kernel (where available; the default) and the
+    /// portable scalar one (see [`Options::scalar_kernel`]).
+    pub fn set_scalar_kernel(&mut self, scalar: bool) {
+        self.law.force_scalar = scalar;
+    }
+
+    /// Changes the time step (checked against the stability limit unless forced).
+    pub fn set_dt(&mut self, dt: f64, force: bool) -> Result<()> {
+        check_dt(dt, &self.d, force)?;
+        self.dt = dt;
+        self.auto_dt = false;
+        Ok(())
+    }
+
+    pub(crate) fn set_dt_unchecked(&mut self, dt: f64) {
+        self.dt = dt;
+    }
+
+    /// External forces on every disk at the current time (ramps applied).
+    pub fn external_forces(&self) -> Vec<DVec2> {
+        let mut f = vec![DVec2::ZERO; self.len()];
+        for l in &self.loads {
+            f[l.disk as usize] += l.force * l.factor(self.time);
+        }
+        f
+    }
+
+    // ----- neighbour list ----------------------------------------------------------
+
+    fn rebuild(&mut self) {
+        let n = self.len();
+        let cand = self.install(|| self.finder.find(&self.bx, &self.pos, &self.radius, &self.fixed, self.skin));
+        let old = std::mem::take(&mut self.pairs);
+        let zeta2 = 2.0 * self.params.damping_ratio;
+        let kn = self.params.kn;
+        let (mu, mu_fixed) = (self.params.mu, self.params.mu_of_fixed());
+        let mut pairs = Vec::with_capacity(cand.len());
+        let mut k = 0;
+        for &(i, j) in &cand {
+            while k < old.len() && (old[k].i, old[k].j) < (i, j) {
+                k += 1;
+            }
+            let xi = if k < old.len() && old[k].i == i && old[k].j == j { old[k].xi } else { 0.0 };
+            let inv = self.d.inv_mass[i as usize] + self.d.inv_mass[j as usize];
+            let mu = if self.fixed[i as usize] || self.fixed[j as usize] { mu_fixed } else { mu };
+            pairs.push(Pair { i, j, gamma: zeta2 * (kn / inv).sqrt(), xi, mu });
+        }
+        self.rows = PairRows::new(n, &cand);
+        self.pair_out = vec![PairForce::default(); pairs.len()];
+        self.blocks = RowBlocks::new(n, &cand);
+        self.cross_pairs = vec![Pair::default(); self.blocks.cross.len()];
+        self.cross_out = vec![PairForce::default(); self.blocks.cross.len()];
+        self.pairs = pairs;
+        self.ref_pos.copy_from_slice(&self.pos);
+        self.rebuilds += 1;
+    }
+
+    /// One velocity-Verlet step with optional local damping.
+    pub(crate) fn step_once(&mut self, damp: f64) -> Result<()> {
+        self.step_to_forces(damp, false)?;
+        self.kick(0.5 * self.dt, damp);
+        Ok(())
+    }
+
+    /// A step up to its second half-kick, which is left to the caller: the
+    /// next step's pass does it with `pending` (see [`StepConsts::pending`]), or
+    /// [`Self::kick`] after the last step.
+    fn step_to_forces(&mut self, damp: f64, pending: bool) -> Result<()> {
+        self.ensure_forces()?;
+        let (max2, maxv2) = self.kick_drift(damp, pending);
+        if max2.is_nan() || max2 > 0.25 * self.skin * self.skin || !self.skips.rebuild {
+            if !max2.is_finite() {
+                self.step += 1;
+                return Err(self.nonfinite_error());
+            }
+            self.rebuild();
+        }
+        let bound = self.max_overlap * self.d.r_min;
+        if maxv2 * self.dt * self.dt > bound * bound {
+            self.step += 1;
+            return Err(self.too_fast_error(bound));
+        }
+        self.time += self.dt;
+        self.step += 1;
+        self.body_forces(true);
+        self.pair_forces(self.dt, true)
+    }
+
+    /// Advances `steps` steps. On an instability the state is rolled back to
+    /// what it was before this call and the error names the step and the disk.
+    pub fn run(&mut self, steps: u64) -> Result<()> {
+        let backup = self.clone();
+        // Each step's second half-kick is done by the next step's first pass.
+        for s in 0..steps {
+            if let Err(e) = self.step_to_forces(0.0, s > 0) {
+                *self = backup;
+                return Err(e);
+            }
+        }
+        if steps > 0 {
+            self.kick(0.5 * self.dt, 0.0);
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,370 @@
+//! The state of a simulation: the particle arrays (structure of arrays, on
+//! [`Simulation`]), what follows from the masses, radii and fixed flags
+//! ([`Derived`]), the external loads, and every change of the state from outside
+//! the step: velocities, spins, loads, new disks, export and import. Energies are
+//! read here too. Imports the scene and the error type; nothing of the force loops
+//! or the integrator.
+
+use glam::DVec2;
+
+use super::Simulation;
+use super::integrate::{check_dt, stability};
+use crate::error::Result;
+use crate::invalid;
+use crate::scene::{ContactParams, Scene};
+
+/// An external force on one disk, raised linearly from 0 over `ramp` from `t0`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Load {
+    pub disk: u32,
+    pub force: DVec2,
+    pub t0: f64,
+    pub ramp: f64,
+}
+
+impl Load {
+    pub fn factor(&self, t: f64) -> f64 {
+        if self.ramp <= 0.0 { 1.0 } else { ((t - self.t0) / self.ramp).clamp(0.0, 1.0) }
+    }
+}
+
+/// A full copy of the evolving state (see [`Simulation::export_state`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct StateArrays {
+    pub pos: Vec<DVec2>,
+    pub vel: Vec<DVec2>,
+    pub omega: Vec<f64>,
+    pub force: Vec<DVec2>,
+    pub torque: Vec<f64>,
+    pub history: Vec<(u32, u32, f64)>,
+    pub loads: Vec<Load>,
+    pub time: f64,
+    pub step: u64,
+    pub forces_stale: bool,
+}
+
+/// What follows from the masses, radii and fixed flags: inverse masses, the runs
+/// of free disks the integrator walks, the scales of the tolerances, the contact
+/// time and the stability limit.
+#[derive(Clone, Debug)]
+pub(super) struct Derived {
+    pub(super) inv_mass: Vec<f64>,
+    pub(super) inv_inertia: Vec<f64>,
+    /// Contiguous runs `[start, end)` of free disks.
+    pub(super) free_runs: Vec<(usize, usize)>,
+    /// The one run of every disk, for the integrator's general path.
+    pub(super) every_run: [(usize, usize); 1],
+    pub(super) n_free: usize,
+    pub(super) mean_free_mass: f64,
+    pub(super) mean_diameter: f64,
+    /// Smallest radius of all disks (infinite without disks).
+    pub(super) r_min: f64,
+    pub(super) t_contact: f64,
+    pub(super) dt_limit: f64,
+}
+
+impl Derived {
+    /// The runs of disks the integrator walks: the free ones, or every disk when
+    /// the fixed-disk skip is off (fixed ones have zero inverse mass).
+    pub(super) fn walked(&self, skip_fixed: bool) -> &[(usize, usize)] {
+        if skip_fixed { &self.free_runs } else { &self.every_run }
+    }
+
+    pub(super) fn of(p: &ContactParams, mass: &[f64], radius: &[f64], fixed: &[bool]) -> Self {
+        let n = mass.len();
+        let inv_mass = (0..n).map(|k| if fixed[k] { 0.0 } else { 1.0 / mass[k] }).collect();
+        let inv_inertia =
+            (0..n).map(|k| if fixed[k] { 0.0 } else { 2.0 / (mass[k] * radius[k] * radius[k]) }).collect();
+        let mut free_runs = Vec::new();
+        let mut k = 0;
+        while k < n {
+            if fixed[k] {
+                k += 1;
+                continue;
+            }
+            let s = k;
+            while k < n && !fixed[k] {
+                k += 1;
+            }
+            free_runs.push((s, k));
+        }
+        let mut free_mass: Vec<f64> = (0..n).filter(|&k| !fixed[k]).map(|k| mass[k]).collect();
+        let n_free = free_mass.len();
+        let mean_free_mass = if n_free > 0 { free_mass.iter().sum::<f64>() / n_free as f64 } else { 1.0 };
+        let diam: Vec<f64> = (0..n).filter(|&k| n_free == 0 || !fixed[k]).map(|k| 2.0 * radius[k]).collect();
+        let mean_diameter = if diam.is_empty() { 1.0 } else { diam.iter().sum::<f64>() / diam.len() as f64 };
+        free_mass.sort_by(f64::total_cmp);
+        let m_eff_min = match free_mass.len() {
+            0 => f64::INFINITY,
+            1 => free_mass[0],
+            _ => free_mass[0] * free_mass[1] / (free_mass[0] + free_mass[1]),
+        };
+        let (t_contact, dt_limit) = stability(p, m_eff_min);
+        let r_min = radius.iter().copied().fold(f64::INFINITY, f64::min);
+        Self {
+            inv_mass,
+            inv_inertia,
+            free_runs,
+            every_run: [(0, n)],
+            n_free,
+            mean_free_mass,
+            mean_diameter,
+            r_min,
+            t_contact,
+            dt_limit,
+        }
+    }
+
+    pub(super) fn default_dt(&self) -> f64 {
+        if self.t_contact.is_finite() { self.t_contact / 50.0 } else { 1.0 }
+    }
+}
+
+impl Simulation {
+    // ----- changing the state ----------------------------------------------------
+
+    pub fn set_velocities(&mut self, v: &[DVec2]) -> Result<()> {
+        if v.len() != self.len() {
+            return Err(invalid!("velocities: got {} rows, expected one per disk ({})", v.len(), self.len()));
+        }
+        for (k, vk) in v.iter().enumerate() {
+            if !vk.is_finite() {
+                return Err(invalid!("velocities: disk {k} has non-finite velocity ({}, {})", vk.x, vk.y));
+            }
+            if self.fixed[k] && *vk != DVec2::ZERO {
+                return Err(invalid!(
+                    "velocities: disk {k} is fixed; its velocity must stay 0, got ({}, {})",
+                    vk.x,
+                    vk.y
+                ));
+            }
+        }
+        self.vel.copy_from_slice(v);
+        self.forces_stale = true;
+        Ok(())
+    }
+
+    pub fn set_omega(&mut self, w: &[f64]) -> Result<()> {
+        if w.len() != self.len() {
+            return Err(invalid!("omega: got {} values, expected one per disk ({})", w.len(), self.len()));
+        }
+        for (k, wk) in w.iter().enumerate() {
+            if !wk.is_finite() || (self.fixed[k] && *wk != 0.0) {
+                return Err(invalid!("omega: disk {k}: {wk} (must be finite, and 0 for fixed disks)"));
+            }
+        }
+        self.omega.copy_from_slice(w);
+        self.forces_stale = true;
+        Ok(())
+    }
+
+    /// Constant external force on `disks`, raised linearly from 0 over `ramp_time`
+    /// from now; replaces an earlier load on the same disk. A zero force removes it.
+    pub fn apply_force(&mut self, disks: &[usize], f: &[DVec2], ramp_time: f64) -> Result<()> {
+        if f.len() != disks.len() && f.len() != 1 {
+            return Err(invalid!(
+                "apply_force: {} forces for {} disks (give one, or one per disk)",
+                f.len(),
+                disks.len()
+            ));
+        }
+        if !ramp_time.is_finite() || ramp_time < 0.0 {
+            return Err(invalid!("ramp_time = {ramp_time}: must be a finite time >= 0"));
+        }
+        for (k, &d) in disks.iter().enumerate() {
+            let fk = f[if f.len() == 1 { 0 } else { k }];
+            if d >= self.len() {
+                return Err(invalid!("apply_force: disk {d} does not exist (the scene has {} disks)", self.len()));
+            }
+            if self.fixed[d] {
+                return Err(invalid!("apply_force: disk {d} is fixed; a force on it would have no effect"));
+            }
+            if !fk.is_finite() {
+                return Err(invalid!("apply_force: disk {d}: force ({}, {}) must be finite", fk.x, fk.y));
+            }
+        }
+        for (k, &d) in disks.iter().enumerate() {
+            let fk = f[if f.len() == 1 { 0 } else { k }];
+            self.loads.retain(|l| l.disk as usize != d);
+            if fk != DVec2::ZERO {
+                self.loads.push(Load { disk: d as u32, force: fk, t0: self.time, ramp: ramp_time });
+            }
+        }
+        self.loads.sort_by_key(|l| l.disk);
+        self.forces_stale = true;
+        Ok(())
+    }
+
+    /// Adds disks to a running simulation (at rest), e.g. for sequential
+    /// deposition; returns the index of the first. The existing disks keep their
+    /// indices and contact history. Fails, adding nothing, if a value is rejected or
+    /// if the lighter new disks put the current step above the stability limit.
+    pub fn add_disks(
+        &mut self,
+        x: &[f64],
+        z: &[f64],
+        radius: &[f64],
+        mass: Option<&[f64]>,
+        fixed: &[bool],
+    ) -> Result<usize> {
+        let mut scene = Scene::new(self.bx.width, self.gravity, self.density, self.params.clone())?;
+        scene.x.resize(self.len(), 0.0); // so that error messages number the new disks from len()
+        scene.z.resize(self.len(), 0.0);
+        scene.radius.resize(self.len(), 1.0);
+        scene.mass.resize(self.len(), 1.0);
+        scene.fixed.resize(self.len(), false);
+        let first = scene.add_disks(x, z, radius, mass, fixed)?;
+        let mut radius_all = self.radius.clone();
+        radius_all.extend_from_slice(&scene.radius[first..]);
+        let mut mass_all = self.mass.clone();
+        mass_all.extend_from_slice(&scene.mass[first..]);
+        let mut fixed_all = self.fixed.clone();
+        fixed_all.extend_from_slice(fixed);
+        crate::scene::check_width(self.bx.width, &radius_all, &fixed_all)?;
+        let d = Derived::of(&self.params, &mass_all, &radius_all, &fixed_all);
+        if self.auto_dt {
+            self.dt = d.default_dt();
+        } else {
+            check_dt(self.dt, &d, false)?;
+        }
+        let m = x.len();
+        self.pos.extend((0..m).map(|k| DVec2::new(self.bx.wrap_x(x[k]), z[k])));
+        self.vel.extend(std::iter::repeat_n(DVec2::ZERO, m));
+        self.vel_pred.extend(std::iter::repeat_n(DVec2::ZERO, m));
+        self.omega.extend(std::iter::repeat_n(0.0, m));
+        self.force.extend(std::iter::repeat_n(DVec2::ZERO, m));
+        self.torque.extend(std::iter::repeat_n(0.0, m));
+        self.ref_pos.extend(std::iter::repeat_n(DVec2::ZERO, m));
+        self.radius = radius_all;
+        self.mass = mass_all;
+        self.fixed = fixed_all;
+        self.d = d;
+        self.rebuild();
+        self.forces_stale = true;
+        Ok(first)
+    }
+
+    /// Net forces of the last evaluation, as they stand (not brought up to date:
+    /// see [`Simulation::net_forces`]).
+    pub(crate) fn last_forces(&self) -> &[DVec2] {
+        &self.force
+    }
+
+    /// Net torques of the last evaluation, as they stand.
+    pub(crate) fn last_torques(&self) -> &[f64] {
+        &self.torque
+    }
+
+    /// A quench's velocity mixing on the free disks (FIRE): `v ← keep v + mix F`
+    /// and, with friction, `ω ← keep ω + mix τ/R²`. The forces stay those of the
+    /// last evaluation, as the quench acts between two steps on the step's forces
+    /// (unlike [`Simulation::set_velocities`], which makes them stale).
+    pub(crate) fn mix_velocities(&mut self, keep: f64, mix: f64) {
+        let frictional = self.frictional;
+        for &(s, e) in &self.d.free_runs {
+            for k in s..e {
+                self.vel[k] = self.vel[k] * keep + self.force[k] * mix;
+                if frictional {
+                    let r2 = self.radius[k] * self.radius[k];
+                    self.omega[k] = self.omega[k] * keep + self.torque[k] / r2 * mix;
+                }
+            }
+        }
+    }
+
+    /// Stops every free disk (`v = 0`, `ω = 0`), keeping the forces of the last
+    /// evaluation (a quench's restart, see [`Simulation::mix_velocities`]).
+    pub(crate) fn stop_free_disks(&mut self) {
+        for &(s, e) in &self.d.free_runs {
+            for k in s..e {
+                self.vel[k] = DVec2::ZERO;
+                self.omega[k] = 0.0;
+            }
+        }
+    }
+
+    /// The time at which every load is fully applied.
+    pub fn loads_complete_at(&self) -> f64 {
+        self.loads.iter().map(|l| l.t0 + l.ramp).fold(f64::NEG_INFINITY, f64::max)
+    }
+
+    /// Total kinetic energy (translation + rotation) of the free disks.
+    pub fn kinetic_energy(&self) -> f64 {
+        let mut e = 0.0;
+        for &(s, t) in &self.d.free_runs {
+            for k in s..t {
+                let i = 0.5 * self.mass[k] * self.radius[k] * self.radius[k];
+                e += 0.5 * self.mass[k] * self.vel[k].length_squared() + 0.5 * i * self.omega[k] * self.omega[k];
+            }
+        }
+        e
+    }
+
+    /// Gravitational potential energy of the free disks (zero at z = 0).
+    pub fn potential_energy(&self) -> f64 {
+        let mut e = 0.0;
+        for &(s, t) in &self.d.free_runs {
+            for k in s..t {
+                e += self.mass[k] * self.gravity * self.pos[k].y;
+            }
+        }
+        e
+    }
+
+    // ----- saving -------------------------------------------------------------------------
+
+    /// Every array needed to continue bit-identically, as used by save/load.
+    pub fn export_state(&self) -> StateArrays {
+        StateArrays {
+            pos: self.pos.clone(),
+            vel: self.vel.clone(),
+            omega: self.omega.clone(),
+            force: self.force.clone(),
+            torque: self.torque.clone(),
+            history: self.pairs.iter().filter(|p| p.xi != 0.0).map(|p| (p.i, p.j, p.xi)).collect(),
+            loads: self.loads.clone(),
+            time: self.time,
+            step: self.step,
+            forces_stale: self.forces_stale,
+        }
+    }
+
+    /// Restores a state exported from a simulation of the same scene and options.
+    pub fn import_state(&mut self, s: StateArrays) -> Result<()> {
+        let n = self.len();
+        if s.pos.len() != n || s.vel.len() != n || s.omega.len() != n || s.force.len() != n || s.torque.len() != n {
+            return Err(invalid!("state arrays do not match the scene's {n} disks"));
+        }
+        for l in &s.loads {
+            if l.disk as usize >= n {
+                return Err(invalid!("load on disk {} but the scene has {n} disks", l.disk));
+            }
+        }
+        self.pos = s.pos;
+        self.vel = s.vel;
+        self.omega = s.omega;
+        self.force = s.force;
+        self.torque = s.torque;
+        self.loads = s.loads;
+        self.time = s.time;
+        self.step = s.step;
+        self.pairs.clear();
+        self.rebuild();
+        let mut hist = s.history;
+        hist.sort_by_key(|h| (h.0, h.1));
+        let mut k = 0;
+        for p in self.pairs.iter_mut() {
+            while k < hist.len() && (hist[k].0, hist[k].1) < (p.i, p.j) {
+                k += 1;
+            }
+            if k < hist.len() && (hist[k].0, hist[k].1) == (p.i, p.j) {
+                p.xi = hist[k].2;
+            }
+        }
+        if hist.iter().any(|h| h.0 as usize >= n || h.1 as usize >= n) {
+            return Err(invalid!("contact history names disks beyond the scene's {n}"));
+        }
+        self.forces_stale = s.forces_stale;
+        Ok(())
+    }
+}
