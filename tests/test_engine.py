@@ -193,7 +193,7 @@ def test_serial_thresholds_do_not_change_results(tmp_path):
     path = tmp_path / "forced.npz"
     forced.save(path)
     again = granrs.Simulation.load(path)
-    assert again._options["parallel_min_pairs"] == 0 and again._options["parallel_min_disks"] == 0
+    assert again.options["parallel_min_pairs"] == 0 and again.options["parallel_min_disks"] == 0
     for bad in (-1, 2.5, True):
         with pytest.raises(ValueError, match="parallel_min_pairs"):
             granrs.Simulation(scene, parallel_min_pairs=bad)

@@ -32,32 +32,28 @@ def disk_masses(density: float, radius: npt.NDArray[np.float64]) -> npt.NDArray[
 def contact_time(kn: float, m_a: float, m_b: float) -> float: ...
 
 class Engine:
-    def __init__(
+    def __init__(self, scene: Any, options: dict[str, Any] | None = None) -> None: ...
+    def to_state(self) -> dict[str, Any]: ...
+    @staticmethod
+    def from_state(state: dict[str, Any]) -> Engine: ...
+    def with_options(
         self,
-        width: float,
-        gravity: float,
-        density: float,
-        kn: float,
-        kt: float,
-        mu: float,
-        damping_ratio: float,
-        clamp_normal: bool,
-        x: npt.NDArray[np.float64],
-        z: npt.NDArray[np.float64],
-        radius: npt.NDArray[np.float64],
-        mass: npt.NDArray[np.float64],
-        fixed: npt.NDArray[np.bool_],
-        dt: float | None = None,
-        force_dt: bool = False,
         skin: float | None = None,
-        finder: str = "grid",
+        finder: str | None = None,
         threads: int | None = None,
-        max_overlap: float = 0.25,
-        disable_skips: list[str] = ...,
-        mu_fixed: float | None = None,
-        parallel_min_pairs: int | None = None,
-        parallel_min_disks: int | None = None,
-    ) -> None: ...
+        max_overlap: float | None = None,
+    ) -> Engine: ...
+    @property
+    def params(self) -> dict[str, Any]: ...
+    @property
+    def options(self) -> dict[str, Any]: ...
+    @property
+    def gravity(self) -> float: ...
+    @property
+    def density(self) -> float: ...
+    @property
+    def n_disks(self) -> int: ...
+    def __len__(self) -> int: ...
     def run(self, steps: int, progress: Callable[[int, int], Any] | None = None) -> None: ...
     def relax(
         self,
@@ -139,8 +135,6 @@ class Engine:
     def copy(self) -> Engine: ...
     def __copy__(self) -> Engine: ...
     def __deepcopy__(self, memo: Any) -> Engine: ...
-    def export_state(self) -> dict[str, Any]: ...
-    def import_state(self, **state: Any) -> None: ...
 
 # --- coarse graining (rust/python/cg.rs; wrapped by granrs.cg) --------------------------------
 def cg_floor_stress(

@@ -1,9 +1,16 @@
 """`granrs.Simulation`: a running scene.
 
 A thin layer over the compiled engine (`granrs._granrs.Engine`): arrays in and
-out, tables as polars DataFrames, progress bars, saving. Long runs release the
-GIL and return to Python every ~0.1 s, so Ctrl-C stops them cleanly with the
-state at a completed step.
+out, tables as polars DataFrames, progress bars, files. The engine owns the whole
+state — scene, options, particles, history, loads — and serializes itself
+(`Engine.to_state`, `Engine.from_state`); this class keeps nothing beside it but
+free-form ``metadata``. Long runs release the GIL and return to Python every
+~0.1 s, so Ctrl-C stops them cleanly with the state at a completed step.
+
+Save files (`Simulation.save`) are ``.npz`` archives: the engine's arrays under
+their own names and one JSON ``meta`` entry with the format, its version
+(`SAVE_FORMAT_VERSION`), the engine's plain values and the metadata. Version 1
+files (scene arrays ``scene_*``, state arrays ``state_*``) are read too.
 
 Threads: the force loop runs on rayon threads. ``threads=None`` uses rayon's
 global pool, sized by the ``RAYON_NUM_THREADS`` environment variable (default:
@@ -28,9 +35,11 @@ from ._util import atomic_write, progress_bar
 
 __all__ = ["Simulation", "SAVE_FORMAT_VERSION"]
 
-SAVE_FORMAT_VERSION = 1
-_SCENE_ARRAYS = ("x", "z", "radius", "mass", "fixed")
-_STATE_KEYS = (
+#: The version of the save files `Simulation.save` writes; `Simulation.load` reads it and 1.
+SAVE_FORMAT_VERSION = 2
+_READS = (1, SAVE_FORMAT_VERSION)
+#: Version 1 files: the state arrays, stored as ``state_<name>``.
+_V1_STATE_KEYS = (
     "positions", "velocities", "omega", "force", "torque", "history_i", "history_j", "history_xi",
     "load_disk", "load_force", "load_t0", "load_ramp",
 )
@@ -48,17 +57,14 @@ PACKING_LIMIT_FRACTION: float = _granrs.PACKING_LIMIT_FRACTION
 
 
 def _skip_names(disable: Iterable[str] | bool) -> list[str]:
+    """The skip names to turn off (the engine checks them against `SKIPS`)."""
     if disable is True:
         return list(SKIPS)
     if disable is False:
         return []
     if isinstance(disable, str):
-        disable = [disable]
-    names = list(disable)
-    for name in names:
-        if name not in SKIPS:
-            raise ValueError(f"disable_skips: unknown skip {name!r}; expected some of {SKIPS} (or True for all)")
-    return names
+        return [disable]
+    return [str(name) for name in disable]
 
 
 def _threshold(name: str, value: int | None) -> int | None:
@@ -128,32 +134,26 @@ class Simulation:
     ) -> None:
         if not isinstance(scene, Scene):
             raise TypeError(f"scene must be a granrs.Scene, got {type(scene).__name__}")
-        self._scene_params = scene.params()
-        self._scene_arrays = {k: np.array(getattr(scene, k), copy=True) for k in _SCENE_ARRAYS}
-        self._options = {
+        options = {
             "dt": dt, "force_dt": bool(force_dt), "skin": skin, "finder": finder,
             "threads": threads, "max_overlap": float(max_overlap),
             "disable_skips": _skip_names(disable_skips),
             "parallel_min_pairs": _threshold("parallel_min_pairs", parallel_min_pairs),
             "parallel_min_disks": _threshold("parallel_min_disks", parallel_min_disks),
         }
-        self._engine = self._make_engine()
+        self._engine = _granrs.Engine(scene, options)
         self._warn_packing_limit()
         #: Free-form JSON-serialisable notes (e.g. how a sample was prepared); saved with the simulation.
         self.metadata: dict = {}
 
-    def _make_engine(self) -> _granrs.Engine:
-        p, a, o = self._scene_params, self._scene_arrays, self._options
-        return _granrs.Engine(
-            p["width"], p["gravity"], p["density"], p["kn"], p["kt"], p["mu"], p["damping_ratio"],
-            p["clamp_normal"],
-            np.ascontiguousarray(a["x"], dtype=np.float64), np.ascontiguousarray(a["z"], dtype=np.float64),
-            np.ascontiguousarray(a["radius"], dtype=np.float64), np.ascontiguousarray(a["mass"], dtype=np.float64),
-            np.ascontiguousarray(a["fixed"], dtype=bool),
-            dt=o["dt"], force_dt=o["force_dt"], skin=o["skin"], finder=o["finder"], threads=o["threads"],
-            max_overlap=o["max_overlap"], disable_skips=list(o.get("disable_skips", [])), mu_fixed=p.get("mu_fixed"),
-            parallel_min_pairs=o.get("parallel_min_pairs"), parallel_min_disks=o.get("parallel_min_disks"),
-        )
+    @classmethod
+    def _around(cls, engine: _granrs.Engine, metadata: dict) -> "Simulation":
+        """A `Simulation` around ``engine`` (a copy of ``metadata``): how copies and
+        loaded files are made; the engine carries everything else."""
+        new = cls.__new__(cls)
+        new._engine = engine
+        new.metadata = json.loads(json.dumps(metadata))
+        return new
 
     # --- state -----------------------------------------------------------------------
     @property
@@ -226,16 +226,22 @@ class Simulation:
 
     @property
     def gravity(self) -> float:
-        return self._scene_params["gravity"]
+        return self._engine.gravity
 
     @property
     def params(self) -> dict:
-        """Scene parameters (width, gravity, kn, kt, mu, damping_ratio, density, clamp_normal)."""
-        return dict(self._scene_params)
+        """Scene parameters (width, gravity, kn, kt, mu, damping_ratio, density, clamp_normal, mu_fixed)."""
+        return self._engine.params
+
+    @property
+    def options(self) -> dict:
+        """The engine options in use (``dt`` the step in use, ``skin`` the skin in use),
+        as `Simulation` takes them."""
+        return self._engine.options
 
     @property
     def n_disks(self) -> int:
-        return len(self._scene_arrays["x"])
+        return self._engine.n_disks
 
     def __len__(self) -> int:
         return self.n_disks
@@ -267,17 +273,8 @@ class Simulation:
         deposition); returns their indices. Existing disks keep their indices and
         contact history. ``mass=None`` gives ``density * pi * r**2``."""
         x, z, radius, mass_a, fixed_a = disk_arrays(x, z, radius, mass, fixed)
-        n = len(x)
-        if mass_a is None:
-            mass_a = _granrs.disk_masses(self._scene_params["density"], radius)
         first = self._engine.add_disks(x, z, radius, mass_a, fixed_a)
-        a = self._scene_arrays
-        a["x"] = np.concatenate([a["x"], x])
-        a["z"] = np.concatenate([a["z"], z])
-        a["radius"] = np.concatenate([a["radius"], radius])
-        a["mass"] = np.concatenate([a["mass"], mass_a])
-        a["fixed"] = np.concatenate([a["fixed"], fixed_a])
-        return np.arange(first, first + n, dtype=np.int64)
+        return np.arange(first, first + len(x), dtype=np.int64)
 
     def apply_force(self, ids, fx, fz, ramp_time: float = 0.0) -> None:
         """Constant external force on disks ``ids`` (added to gravity), raised linearly
@@ -392,13 +389,7 @@ class Simulation:
     # --- copies and files ------------------------------------------------------------------
     def copy(self) -> "Simulation":
         """An independent deep copy (contact history included)."""
-        new = object.__new__(Simulation)
-        new._scene_params = dict(self._scene_params)
-        new._scene_arrays = {k: v.copy() for k, v in self._scene_arrays.items()}
-        new._options = dict(self._options)
-        new._engine = self._engine.copy()
-        new.metadata = json.loads(json.dumps(self.metadata))
-        return new
+        return self._around(self._engine.copy(), self.metadata)
 
     __copy__ = copy
 
@@ -426,24 +417,11 @@ class Simulation:
         >>> wide.skin, bool((wide.positions == sim.positions).all())
         (0.5, True)
         """
-        new = object.__new__(Simulation)
-        new._scene_params = dict(self._scene_params)
-        new._scene_arrays = {k: v.copy() for k, v in self._scene_arrays.items()}
-        opts = {**self._options, "dt": self.dt, "force_dt": True}
-        for key, value in (("skin", skin), ("finder", finder), ("threads", threads), ("max_overlap", max_overlap)):
-            if value is not None:
-                opts[key] = value
-        if skin is None:
-            opts["skin"] = self.skin
-        new._options = opts
-        new._engine = new._make_engine()
-        state = self._engine.export_state()
-        st = {k: np.ascontiguousarray(state[k]) for k in _STATE_KEYS}
-        st["load_force"] = st["load_force"].reshape(-1, 2)
-        new._engine.import_state(**st, time=float(state["time"]), step=int(state["step"]),
-                                 forces_stale=bool(state["forces_stale"]))
-        new.metadata = json.loads(json.dumps(self.metadata))
-        return new
+        if threads is not None:
+            threads = _threshold("threads", threads)
+        engine = self._engine.with_options(skin=None if skin is None else float(skin), finder=finder, threads=threads,
+                                           max_overlap=None if max_overlap is None else float(max_overlap))
+        return self._around(engine, self.metadata)
 
     @property
     def skin(self) -> float:
@@ -455,28 +433,24 @@ class Simulation:
 
     def save(self, path: str | os.PathLike) -> None:
         """Saves everything needed to continue bit-identically to one ``.npz`` file
-        (scene, options, state, contact history, loads, time)."""
-        state = self._engine.export_state()
-        meta = {
-            "format": "granrs.Simulation",
-            "version": SAVE_FORMAT_VERSION,
-            "scene": self._scene_params,
-            "options": {**self._options, "dt": self.dt, "force_dt": True},
-            "time": state.pop("time"),
-            "step": state.pop("step"),
-            "forces_stale": state.pop("forces_stale"),
-            "metadata": self.metadata,
-        }
-        arrays = {f"scene_{k}": v for k, v in self._scene_arrays.items()}
-        arrays.update({f"state_{k}": np.asarray(state[k]) for k in _STATE_KEYS})
+        (scene, options, state, contact history, loads, time, metadata), written
+        atomically."""
+        state = self._engine.to_state()
+        arrays = {k: v for k, v in state.items() if isinstance(v, np.ndarray)}
+        engine = {k: v for k, v in state.items() if k not in arrays}
+        meta = {"format": "granrs.Simulation", "version": SAVE_FORMAT_VERSION, "engine": engine,
+                "metadata": self.metadata}
         arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
         with atomic_write(path) as fh:
             np.savez_compressed(fh, **arrays)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "Simulation":
-        """Loads a simulation written by `save`; it continues bit-identically.
-        A truncated or corrupt file raises ``ValueError`` (nothing half-loaded)."""
+        """Loads a simulation written by `save` (this version's files, and version 1's);
+        it continues bit-identically. A truncated or corrupt file, one of another
+        version, or one whose values do not fit its scene (a disk id out of range, a
+        load on a fixed disk, ...) raises ``ValueError`` naming the file and the field;
+        nothing is half-loaded."""
         path = Path(path)
         try:
             with np.load(path, allow_pickle=False) as f:
@@ -486,27 +460,32 @@ class Simulation:
         except (zipfile.BadZipFile, OSError, ValueError, EOFError, KeyError) as e:
             raise ValueError(f"{path}: not a readable granrs save file ({type(e).__name__}: {e})") from None
         try:
-            meta = json.loads(bytes(data["meta"]).decode())
+            meta = json.loads(bytes(data.pop("meta")).decode())
             if meta.get("format") != "granrs.Simulation":
                 raise ValueError("not a granrs.Simulation file")
-            if meta.get("version") != SAVE_FORMAT_VERSION:
-                raise ValueError(f"save format version {meta.get('version')}, this granrs reads {SAVE_FORMAT_VERSION}")
-            new = object.__new__(cls)
-            new._scene_params = meta["scene"]
-            new._scene_arrays = {k: data[f"scene_{k}"] for k in _SCENE_ARRAYS}
-            new._options = meta["options"]
-            new._engine = new._make_engine()
-            new.metadata = meta.get("metadata", {})
-            st = {k: np.ascontiguousarray(data[f"state_{k}"]) for k in _STATE_KEYS}
-            st["load_force"] = st["load_force"].reshape(-1, 2)
-            new._engine.import_state(**st, time=float(meta["time"]), step=int(meta["step"]),
-                                     forces_stale=bool(meta["forces_stale"]))
+            version = meta.get("version")
+            if version not in _READS:
+                raise ValueError(f"save format version {version!r}; this granrs reads versions "
+                                 f"{', '.join(map(str, _READS))}")
+            state = _state_v1(meta, data) if version == 1 else {**meta["engine"], **data}
+            engine = _granrs.Engine.from_state(state)
         except (KeyError, TypeError, json.JSONDecodeError, UnicodeDecodeError) as e:
             raise ValueError(f"{path}: incomplete or corrupt granrs save file ({type(e).__name__}: {e})") from None
         except ValueError as e:
             raise ValueError(f"{path}: {e}") from None
-        return new
+        return cls._around(engine, meta.get("metadata", {}))
 
     def __repr__(self) -> str:
         return (f"Simulation(n_disks={self.n_disks}, width={self.width:g}, dt={self.dt:.3g}, "
                 f"time={self.time:.4g}, steps={self.step_count})")
+
+
+def _state_v1(meta: dict, data: dict) -> dict:
+    """The engine state (`Engine.from_state`) of a version 1 save file: the scene's
+    parameters and arrays, the options and the state arrays, stored apart."""
+    state = {f"{k}": data[f"state_{k}"] for k in _V1_STATE_KEYS}
+    state["load_force"] = state["load_force"].reshape(-1, 2)
+    state.update(radius=data["scene_radius"], mass=data["scene_mass"], fixed=data["scene_fixed"])
+    state.update(format="granrs.Engine", version=2, params=meta["scene"], options=meta["options"],
+                 time=meta["time"], step=meta["step"], forces_stale=meta["forces_stale"])
+    return state

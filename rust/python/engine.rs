@@ -9,11 +9,10 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use super::{slice, to_py, vec2_in, vec2_out};
-use crate::neighbor::Finder;
+use super::{config, slice, to_py, vec2_in, vec2_out};
 use crate::relax::{FireParams, Method, RelaxOptions, Relaxer};
 use crate::scene::{ContactParams, Scene};
-use crate::simulation::{Load, Options, Simulation, Skips, StateArrays};
+use crate::simulation::Simulation;
 use crate::space::PeriodicBox;
 
 /// Wall time of one chunk of work between two returns to Python.
@@ -71,7 +70,7 @@ pub fn candidate_pairs<'py>(
     skin: f64,
     finder: &str,
 ) -> PyResult<Bound<'py, PyArray2<i64>>> {
-    let f = parse_finder(finder)?;
+    let f = config::parse_finder(finder)?;
     let pos = vec2_in(&positions, "positions")?;
     let r = slice(&radius, "radius")?.to_vec();
     let bx = PeriodicBox::new(width);
@@ -117,14 +116,6 @@ pub fn contact_time(kn: f64, m_a: f64, m_b: f64) -> f64 {
     crate::simulation::contact_time(kn, m_a, m_b)
 }
 
-fn parse_finder(s: &str) -> PyResult<Finder> {
-    match s {
-        "grid" => Ok(Finder::Grid),
-        "bvh" => Ok(Finder::Bvh),
-        _ => Err(PyValueError::new_err(format!("finder = {s:?}: expected \"grid\" or \"bvh\""))),
-    }
-}
-
 fn parse_method(s: &str, alpha: f64) -> PyResult<Method> {
     match s {
         "fire" => Ok(Method::Fire),
@@ -149,60 +140,82 @@ pub struct Engine {
 
 #[pymethods]
 impl Engine {
+    /// An engine for `scene` (an object with `granrs.Scene`'s attributes) with the
+    /// options named in `options` (a dict; see `config::options_from`).
     #[new]
-    #[pyo3(signature = (width, gravity, density, kn, kt, mu, damping_ratio, clamp_normal, x, z, radius, mass, fixed,
-                        dt=None, force_dt=false, skin=None, finder="grid", threads=None, max_overlap=0.25,
-                        disable_skips=Vec::new(), mu_fixed=None, parallel_min_pairs=None, parallel_min_disks=None))]
-    #[allow(clippy::too_many_arguments)]
-    fn new(
-        py: Python<'_>,
-        width: f64,
-        gravity: f64,
-        density: f64,
-        kn: f64,
-        kt: f64,
-        mu: f64,
-        damping_ratio: f64,
-        clamp_normal: bool,
-        x: PyReadonlyArray1<'_, f64>,
-        z: PyReadonlyArray1<'_, f64>,
-        radius: PyReadonlyArray1<'_, f64>,
-        mass: PyReadonlyArray1<'_, f64>,
-        fixed: PyReadonlyArray1<'_, bool>,
-        dt: Option<f64>,
-        force_dt: bool,
-        skin: Option<f64>,
-        finder: &str,
-        threads: Option<usize>,
-        max_overlap: f64,
-        disable_skips: Vec<String>,
-        mu_fixed: Option<f64>,
-        parallel_min_pairs: Option<usize>,
-        parallel_min_disks: Option<usize>,
-    ) -> PyResult<Self> {
-        let params = ContactParams { kn, kt, mu, mu_fixed, damping_ratio, clamp_normal };
-        let mut scene = Scene::new(width, gravity, density, params).map_err(to_py)?;
-        let fixed = slice(&fixed, "fixed")?;
-        scene
-            .add_disks(slice(&x, "x")?, slice(&z, "z")?, slice(&radius, "radius")?, Some(slice(&mass, "mass")?), fixed)
-            .map_err(to_py)?;
-        let skips = Skips::disabling(&disable_skips).map_err(to_py)?;
-        let d = Options::default();
-        let opts = Options {
-            dt,
-            force_dt,
-            skin,
-            finder: parse_finder(finder)?,
-            threads,
-            max_overlap,
-            skips,
-            // The serial thresholds: `None` keeps the core's defaults.
-            parallel_min_pairs: parallel_min_pairs.unwrap_or(d.parallel_min_pairs),
-            parallel_min_disks: parallel_min_disks.unwrap_or(d.parallel_min_disks),
-            ..d
-        };
+    #[pyo3(signature = (scene, options=None))]
+    fn new(py: Python<'_>, scene: &Bound<'_, PyAny>, options: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
+        let scene = config::scene_from(scene)?;
+        let opts = config::options_from(options)?;
         let sim = py.detach(|| Simulation::new(&scene, opts)).map_err(to_py)?;
         Ok(Self { sim })
+    }
+
+    /// Everything needed to rebuild this engine and continue bit-identically: a dict
+    /// of arrays and plain values with `format` and `version` (see `from_state`).
+    fn to_state<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        config::state_to(py, &self.sim)
+    }
+
+    /// The engine of a dict written by `to_state`; every value and disk id is
+    /// checked (a `ValueError` names the field).
+    #[staticmethod]
+    fn from_state(py: Python<'_>, state: &Bound<'_, PyDict>) -> PyResult<Self> {
+        Ok(Self { sim: config::state_from(py, state)? })
+    }
+
+    /// A new engine in this one's state with other options (`None` keeps one).
+    #[pyo3(signature = (skin=None, finder=None, threads=None, max_overlap=None))]
+    fn with_options(
+        &self,
+        py: Python<'_>,
+        skin: Option<f64>,
+        finder: Option<&str>,
+        threads: Option<usize>,
+        max_overlap: Option<f64>,
+    ) -> PyResult<Self> {
+        let mut o = self.sim.options();
+        if let Some(s) = skin {
+            o.skin = Some(s);
+        }
+        if let Some(f) = finder {
+            o.finder = config::parse_finder(f)?;
+        }
+        if let Some(t) = threads {
+            o.threads = Some(t);
+        }
+        if let Some(m) = max_overlap {
+            o.max_overlap = m;
+        }
+        let sim = &self.sim;
+        Ok(Self { sim: py.detach(|| sim.with_options(o)).map_err(to_py)? })
+    }
+
+    /// The scene's scalar parameters (width, gravity, kn, kt, mu, damping_ratio,
+    /// density, clamp_normal, mu_fixed).
+    #[getter]
+    fn params<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        config::params_to(py, &self.sim)
+    }
+    /// The options in use, as the constructor takes them.
+    #[getter]
+    fn options<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        config::options_to(py, &self.sim)
+    }
+    #[getter]
+    fn gravity(&self) -> f64 {
+        self.sim.gravity()
+    }
+    #[getter]
+    fn density(&self) -> f64 {
+        self.sim.density()
+    }
+    #[getter]
+    fn n_disks(&self) -> usize {
+        self.sim.len()
+    }
+    fn __len__(&self) -> usize {
+        self.sim.len()
     }
 
     /// Advances `steps` steps in chunks of about 0.1 s with the GIL released.
@@ -476,80 +489,5 @@ impl Engine {
     }
     fn __deepcopy__(&self, _memo: &Bound<'_, PyAny>) -> Self {
         self.clone()
-    }
-
-    /// Every array needed to continue bit-identically (for saving).
-    fn export_state<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let s = self.sim.export_state();
-        let d = PyDict::new(py);
-        d.set_item("positions", vec2_out(py, &s.pos))?;
-        d.set_item("velocities", vec2_out(py, &s.vel))?;
-        d.set_item("omega", s.omega.into_pyarray(py))?;
-        d.set_item("force", vec2_out(py, &s.force))?;
-        d.set_item("torque", s.torque.into_pyarray(py))?;
-        d.set_item("history_i", s.history.iter().map(|h| h.0 as i64).collect::<Vec<_>>().into_pyarray(py))?;
-        d.set_item("history_j", s.history.iter().map(|h| h.1 as i64).collect::<Vec<_>>().into_pyarray(py))?;
-        d.set_item("history_xi", s.history.iter().map(|h| h.2).collect::<Vec<_>>().into_pyarray(py))?;
-        d.set_item("load_disk", s.loads.iter().map(|l| l.disk as i64).collect::<Vec<_>>().into_pyarray(py))?;
-        let lf: Vec<DVec2> = s.loads.iter().map(|l| l.force).collect();
-        d.set_item("load_force", vec2_out(py, &lf))?;
-        d.set_item("load_t0", s.loads.iter().map(|l| l.t0).collect::<Vec<_>>().into_pyarray(py))?;
-        d.set_item("load_ramp", s.loads.iter().map(|l| l.ramp).collect::<Vec<_>>().into_pyarray(py))?;
-        d.set_item("time", s.time)?;
-        d.set_item("step", s.step)?;
-        d.set_item("forces_stale", s.forces_stale)?;
-        Ok(d)
-    }
-
-    /// Restores a state written by `export_state` on a simulation of the same scene.
-    #[allow(clippy::too_many_arguments)]
-    #[pyo3(signature = (positions, velocities, omega, force, torque, history_i, history_j, history_xi,
-                        load_disk, load_force, load_t0, load_ramp, time, step, forces_stale))]
-    fn import_state(
-        &mut self,
-        positions: PyReadonlyArray2<'_, f64>,
-        velocities: PyReadonlyArray2<'_, f64>,
-        omega: PyReadonlyArray1<'_, f64>,
-        force: PyReadonlyArray2<'_, f64>,
-        torque: PyReadonlyArray1<'_, f64>,
-        history_i: PyReadonlyArray1<'_, i64>,
-        history_j: PyReadonlyArray1<'_, i64>,
-        history_xi: PyReadonlyArray1<'_, f64>,
-        load_disk: PyReadonlyArray1<'_, i64>,
-        load_force: PyReadonlyArray2<'_, f64>,
-        load_t0: PyReadonlyArray1<'_, f64>,
-        load_ramp: PyReadonlyArray1<'_, f64>,
-        time: f64,
-        step: u64,
-        forces_stale: bool,
-    ) -> PyResult<()> {
-        let hi = history_i.as_array();
-        let hj = history_j.as_array();
-        let hx = slice(&history_xi, "history_xi")?;
-        if hi.len() != hj.len() || hi.len() != hx.len() {
-            return Err(PyValueError::new_err("history arrays differ in length"));
-        }
-        let history = (0..hx.len()).map(|k| (hi[k].max(0) as u32, hj[k].max(0) as u32, hx[k])).collect();
-        let ld = load_disk.as_array();
-        let lf = vec2_in(&load_force, "load_force")?;
-        let (lt, lr) = (slice(&load_t0, "load_t0")?, slice(&load_ramp, "load_ramp")?);
-        if ld.len() != lf.len() || ld.len() != lt.len() || ld.len() != lr.len() {
-            return Err(PyValueError::new_err("load arrays differ in length"));
-        }
-        let loads =
-            (0..ld.len()).map(|k| Load { disk: ld[k].max(0) as u32, force: lf[k], t0: lt[k], ramp: lr[k] }).collect();
-        let s = StateArrays {
-            pos: vec2_in(&positions, "positions")?,
-            vel: vec2_in(&velocities, "velocities")?,
-            omega: slice(&omega, "omega")?.to_vec(),
-            force: vec2_in(&force, "force")?,
-            torque: slice(&torque, "torque")?.to_vec(),
-            history,
-            loads,
-            time,
-            step,
-            forces_stale,
-        };
-        self.sim.import_state(s).map_err(to_py)
     }
 }

@@ -4,6 +4,7 @@
 //! Ctrl-C and calling an optional progress callback between chunks.
 
 mod cg;
+mod config;
 mod engine;
 
 use glam::DVec2;

@@ -122,9 +122,10 @@ impl Skips {
                 "fixed" => skips.fixed = false,
                 "rebuild" => skips.rebuild = false,
                 other => {
+                    let names: Vec<String> = Self::NAMES.iter().map(|n| format!("'{n}'")).collect();
                     return Err(invalid!(
-                        "disable_skips: unknown skip {other:?}; expected some of {:?} (or True for all)",
-                        Self::NAMES
+                        "disable_skips: unknown skip '{other}'; expected some of {} (or True for all)",
+                        names.join(", ")
                     ));
                 }
             }
@@ -204,6 +205,8 @@ pub struct Simulation {
     parallel_min_pairs: usize,
     parallel_min_disks: usize,
     pool: Option<Arc<rayon::ThreadPool>>,
+    /// The thread count asked for (`None`: rayon's global pool).
+    threads: Option<usize>,
     forces_stale: bool,
     /// The step follows the default `t_c / 50` when disks are added.
     auto_dt: bool,
@@ -269,6 +272,7 @@ impl Simulation {
             parallel_min_pairs: opts.parallel_min_pairs,
             parallel_min_disks: opts.parallel_min_disks,
             pool,
+            threads: opts.threads,
             forces_stale: true,
             auto_dt: opts.dt.is_none(),
             skips: opts.skips,
@@ -374,6 +378,49 @@ impl Simulation {
     }
     pub(crate) fn free_runs(&self) -> &[(usize, usize)] {
         &self.d.free_runs
+    }
+
+    /// The options this simulation runs with, as [`Simulation::new`] takes them:
+    /// the step in use (forced, since it was accepted once) and the skin in use.
+    pub fn options(&self) -> Options {
+        Options {
+            dt: Some(self.dt),
+            force_dt: true,
+            skin: Some(self.skin),
+            finder: self.finder,
+            threads: self.threads,
+            max_overlap: self.max_overlap,
+            parallel_min_pairs: self.parallel_min_pairs,
+            parallel_min_disks: self.parallel_min_disks,
+            scalar_kernel: self.law.force_scalar,
+            skips: self.skips,
+        }
+    }
+
+    /// The scene as it stands: the current positions, the disks and the contact law.
+    pub fn scene(&self) -> Scene {
+        Scene {
+            width: self.bx.width,
+            gravity: self.gravity,
+            density: self.density,
+            contact: self.params.clone(),
+            x: self.pos.iter().map(|p| p.x).collect(),
+            z: self.pos.iter().map(|p| p.y).collect(),
+            radius: self.radius.clone(),
+            mass: self.mass.clone(),
+            fixed: self.fixed.clone(),
+        }
+    }
+
+    /// A new simulation in this one's state (positions, velocities, contact
+    /// history, loads, time, step) with other options. The neighbour list is built
+    /// afresh for the new skin and finder: the contacts and their forces are the
+    /// same, so a run continues as this one would, up to the order in which pair
+    /// forces are summed.
+    pub fn with_options(&self, opts: Options) -> Result<Self> {
+        let mut sim = Self::new(&self.scene(), opts)?;
+        sim.import_state(self.export_state())?;
+        Ok(sim)
     }
 
     /// Runs `f` on this simulation's thread pool.

@@ -330,14 +330,66 @@ impl Simulation {
     }
 
     /// Restores a state exported from a simulation of the same scene and options.
+    /// Every array and id is checked first (lengths, finite values, disk ids in
+    /// range, loads on free disks, history on pairs `i < j` that are not both
+    /// fixed): on an error nothing has changed, and the message names the field.
     pub fn import_state(&mut self, s: StateArrays) -> Result<()> {
         let n = self.len();
-        if s.pos.len() != n || s.vel.len() != n || s.omega.len() != n || s.force.len() != n || s.torque.len() != n {
-            return Err(invalid!("state arrays do not match the scene's {n} disks"));
+        let lens = [
+            ("positions", s.pos.len()),
+            ("velocities", s.vel.len()),
+            ("omega", s.omega.len()),
+            ("force", s.force.len()),
+        ];
+        for (name, len) in lens.into_iter().chain([("torque", s.torque.len())]) {
+            if len != n {
+                return Err(invalid!("{name}: {len} rows, but the scene has {n} disks (one row per disk)"));
+            }
         }
-        for l in &s.loads {
-            if l.disk as usize >= n {
-                return Err(invalid!("load on disk {} but the scene has {n} disks", l.disk));
+        if let Some(k) = (0..n).find(|&k| !(s.pos[k].is_finite() && s.vel[k].is_finite() && s.omega[k].is_finite())) {
+            return Err(invalid!(
+                "disk {k}: position ({}, {}), velocity ({}, {}), omega {}: must be finite",
+                s.pos[k].x,
+                s.pos[k].y,
+                s.vel[k].x,
+                s.vel[k].y,
+                s.omega[k]
+            ));
+        }
+        let id_range = |field: &str, k: usize, id: u32| {
+            if id as usize >= n {
+                Err(invalid!("{field}[{k}] = {id}: no such disk (the scene has {n}, ids 0 to {})", n.saturating_sub(1)))
+            } else {
+                Ok(id as usize)
+            }
+        };
+        for (k, l) in s.loads.iter().enumerate() {
+            let d = id_range("load_disk", k, l.disk)?;
+            if self.fixed[d] {
+                return Err(invalid!("load_disk[{k}] = {d}: disk {d} is fixed; a load needs a free disk"));
+            }
+            if !(l.force.is_finite() && l.t0.is_finite() && l.ramp.is_finite() && l.ramp >= 0.0) {
+                return Err(invalid!(
+                    "load {k} on disk {d}: force ({}, {}), t0 {}, ramp {}: must be finite, the ramp >= 0",
+                    l.force.x,
+                    l.force.y,
+                    l.t0,
+                    l.ramp
+                ));
+            }
+        }
+        for (k, h) in s.history.iter().enumerate() {
+            let (i, j) = (id_range("history_i", k, h.0)?, id_range("history_j", k, h.1)?);
+            if i >= j {
+                return Err(invalid!("history_i[{k}], history_j[{k}] = ({i}, {j}): a pair is stored with i < j"));
+            }
+            if self.fixed[i] && self.fixed[j] {
+                return Err(invalid!(
+                    "history_i[{k}], history_j[{k}] = ({i}, {j}): both disks are fixed, which never touch"
+                ));
+            }
+            if !h.2.is_finite() {
+                return Err(invalid!("history_xi[{k}] = {}: must be finite", h.2));
             }
         }
         self.pos = s.pos;
@@ -360,9 +412,6 @@ impl Simulation {
             if k < hist.len() && (hist[k].0, hist[k].1) == (p.i, p.j) {
                 p.xi = hist[k].2;
             }
-        }
-        if hist.iter().any(|h| h.0 as usize >= n || h.1 as usize >= n) {
-            return Err(invalid!("contact history names disks beyond the scene's {n}"));
         }
         self.forces_stale = s.forces_stale;
         Ok(())

@@ -1,0 +1,87 @@
+"""Save files: this version's and version 1's continue bit-identically; every id a
+file holds is checked against its scene, with an error naming the file and the field."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import granrs
+
+DATA = Path(__file__).parent / "data"
+
+
+def test_a_version_1_file_continues_as_the_engine_that_wrote_it():
+    # save_v1.npz was written by the engine of save format 1 (a settling pile with
+    # two loads mid-ramp and loaded tangential springs); the reference is where that
+    # engine went in the next 300 steps. Bits, not tolerances: the same IEEE
+    # operations in the same order must give the same numbers.
+    sim = granrs.Simulation.load(DATA / "save_v1.npz")
+    assert sim.metadata == {"note": "written by save format version 1"}
+    assert len(sim.external_forces().nonzero()[0]) > 0 and (sim.contacts()["xi"] != 0).any()
+    ref = np.load(DATA / "save_v1_after_300_steps.npz")
+    sim.run(300)
+    for key in ("positions", "velocities", "omega"):
+        assert np.array_equal(getattr(sim, key), ref[key]), key
+    assert np.array_equal(sim.net_forces(), ref["net_forces"])
+
+
+def test_a_file_of_this_version_continues_bit_identically(tmp_path):
+    sim = granrs.Simulation.load(DATA / "save_v1.npz")
+    sim.save(tmp_path / "s.npz")
+    again = granrs.Simulation.load(tmp_path / "s.npz")
+    assert again.options == sim.options and again.params == sim.params
+    sim.run(200)
+    again.run(200)
+    assert np.array_equal(sim.positions, again.positions)
+    assert np.array_equal(sim.net_forces(), again.net_forces())
+    meta = json.loads(bytes(np.load(tmp_path / "s.npz")["meta"]).decode())
+    assert meta["version"] == granrs.simulation.SAVE_FORMAT_VERSION
+
+
+def _damaged(tmp_path, edit) -> Path:
+    """A copy of a good file of this version with ``edit(arrays, meta)`` applied."""
+    good = tmp_path / "good.npz"
+    granrs.Simulation.load(DATA / "save_v1.npz").save(good)
+    with np.load(good) as f:
+        arrays = {k: f[k] for k in f.files}
+    meta = json.loads(bytes(arrays.pop("meta")).decode())
+    edit(arrays, meta)
+    arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, **arrays)
+    return bad
+
+
+def _set(key, index, value):
+    def edit(arrays, meta):
+        a = arrays[key].copy()
+        a[index] = value
+        arrays[key] = a
+    return edit
+
+
+@pytest.mark.parametrize("edit, message", [
+    (_set("history_i", 0, -1), r"history_i\[0\] = -1: a disk id must be >= 0"),
+    (_set("history_j", 1, 10_000), r"history_j\[1\] = 10000: no such disk \(the scene has 45"),
+    (_set("load_disk", 1, 45), r"load_disk\[1\] = 45: no such disk"),
+    (_set("load_disk", 0, -3), r"load_disk\[0\] = -3: a disk id must be >= 0"),
+    (_set("load_disk", 0, 0), r"load_disk\[0\] = 0: disk 0 is fixed; a load needs a free disk"),
+    (_set("history_j", 0, 0), r"history_i\[0\], history_j\[0\] = \(0, 0\): a pair is stored with i < j"),
+    (_set("omega", 5, np.nan), r"disk 5: .*must be finite"),
+    (lambda a, m: a.pop("history_xi"), r"history_xi: missing"),
+    (lambda a, m: m.update(version=7), r"save format version 7; this granrs reads versions 1, 2"),
+])
+def test_a_file_that_does_not_fit_its_scene_names_the_file_and_the_field(tmp_path, edit, message):
+    bad = _damaged(tmp_path, edit)
+    with pytest.raises(ValueError, match=message) as e:
+        granrs.Simulation.load(bad)
+    assert str(bad) in str(e.value)
+
+
+def test_the_fixture_has_the_disks_the_cases_above_assume():
+    sim = granrs.Simulation.load(DATA / "save_v1.npz")
+    assert sim.n_disks == 45 and sim.fixed[0] and not sim.fixed[-1]
+    with np.load(DATA / "save_v1.npz") as f:
+        assert len(f["state_history_i"]) >= 2 and len(f["state_load_disk"]) == 2
