@@ -110,7 +110,9 @@ fn empirical_limit_of_one_contact_matches_the_stated_one_across_zeta_and_kt() {
     // Bisection of the step at which a small perturbation grows (see [`unstable`]).
     // Just above the limit the growth per step is 1 + O(sqrt(excess)) undamped and
     // 1 + O(excess) damped; doubling over 2000 steps resolves an excess of about
-    // 1e−3 or less, and the bound of 0.5% leaves room for that.
+    // 1e−3 or less. The README states agreement to 0.11% in all eight cases (the
+    // largest measured: 1.00109, ζ = 2, where the damped growth is slowest); the
+    // bound is that claim plus the bisection's resolution (0.4 × 2^−14 = 2.4e−5).
     for (zeta, ktr, kn) in CASES {
         let p = params(kn, ktr, zeta);
         let stated = disk_on_wall(p.clone(), 1e-9, false).dt_limit();
@@ -127,7 +129,7 @@ fn empirical_limit_of_one_contact_matches_the_stated_one_across_zeta_and_kt() {
         eprintln!(
             "contact limit: ζ {zeta:4}, kt/kn {ktr:4}, kn {kn:8.1e} ({binding:10}): empirical / stated = {ratio:.5}"
         );
-        assert!((ratio - 1.0).abs() < 5e-3, "ζ {zeta}, kt/kn {ktr}, kn {kn}: empirical / stated limit = {ratio}");
+        assert!((ratio - 1.0).abs() < 1.1e-3 + 2.5e-5, "ζ {zeta}, kt/kn {ktr}, kn {kn}: empirical / stated limit = {ratio}");
     }
 }
 
@@ -192,6 +194,11 @@ fn beyond_the_limit_a_step_is_refused_or_the_run_stops_with_an_error_naming_step
         }
     }
     eprintln!("beyond: {errors} of {} forced runs stopped with an instability error", 3 * CASES.len());
+    // The count is exact (deterministic runs) and stated in the README: 15 of 24 stop
+    // with an error; the other 9 (damped, or just above the limit) rattle or throw the
+    // disk up with a finite state. A change in either direction is a change of the
+    // integrator or of the instability checks, and must be looked at.
+    assert_eq!((errors, 3 * CASES.len()), (15, 24), "forced runs ending in an instability error");
 }
 
 // ----- stiffness ratios, stiffness over decades, polydispersity ---------------------
@@ -261,8 +268,11 @@ fn piles_settle_for_every_stiffness_ratio_and_four_decades_of_stiffness() {
     // matters is k_n R/(m g): 1e2 gives overlaps of a few percent, 1e6 steps 100 times
     // shorter than at 1e2). Each relaxes to the static state with the defaults, and the
     // floor carries the weight: with every free residual below 1e−4 <m>g the balance
-    // is off by at most 1e−4 of the weight (the residuals of N disks, against N
-    // weights); the bound is 2e−4. No overlap reaches the error bound.
+    // could be off by up to 1e−4 of the weight (the residuals of N disks, against N
+    // weights), but FIRE stops with residuals far below the tolerance and the README
+    // states the balance to ≤ 4.5e−6 over this sweep (measured: 4.5e−6 at worst,
+    // k_n = 1e4, k_t/k_n = 0.5 and 1): the bound is that claim, rounded up to 5e−6.
+    // No overlap reaches the error bound.
     for kn in [1e2, 1e3, 1e4, 1e5, 1e6] {
         // (k_n = 1e6 needs 300,000 steps: two ratios only, to keep the test short.)
         let ratios: &[f64] = if kn < 1e6 { &[0.0, 0.25, 0.5, 1.0] } else { &[0.0, 1.0] };
@@ -279,7 +289,7 @@ fn piles_settle_for_every_stiffness_ratio_and_four_decades_of_stiffness() {
                 rep.steps,
                 floor / weight - 1.0
             );
-            assert!((floor / weight - 1.0).abs() < 2e-4, "kn {kn}, kt/kn {ktr}: floor {floor} vs weight {weight}");
+            assert!((floor / weight - 1.0).abs() < 5e-6, "kn {kn}, kt/kn {ktr}: floor {floor} vs weight {weight}");
             assert!(worst < 0.25 && sim.positions().iter().all(|q| q.is_finite()));
             assert_eq!(touching(&sim), touching_brute_force(&sim));
         }
@@ -347,7 +357,7 @@ fn size_ratio_ten_gives_exact_pair_sets_and_a_stable_settle() {
         floor / weight - 1.0
     );
     assert!(rep.converged, "{rep:?}");
-    assert!((floor / weight - 1.0).abs() < 2e-4, "floor {floor} vs weight {weight}");
+    assert!((floor / weight - 1.0).abs() < 5e-6, "floor {floor} vs weight {weight}");
     assert_eq!(touching(&sim), touching_brute_force(&sim));
 }
 

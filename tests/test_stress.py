@@ -40,8 +40,8 @@ def settled():
     return sim
 
 
-@pytest.mark.parametrize("load", [1.0, 10.0, 100.0])
-def test_heavy_point_load_on_a_small_pile(settled, load):
+@pytest.mark.parametrize("load, stated", [(1.0, 0.0012), (10.0, 0.0018), (100.0, 0.010)])
+def test_heavy_point_load_on_a_small_pile(settled, load, stated):
     """A point load of up to 100 <m>g on the top disk, at the paper's stiffness
     (kn = 1.5e4 <m>g/R_max). The loaded pile relaxes and the floor carries the
     weight plus the load: with every free residual below 1e-4 <m>g (relax's default),
@@ -59,7 +59,9 @@ def test_heavy_point_load_on_a_small_pile(settled, load):
     weight = float(sim.mass[free].sum())
     assert abs(floor_load(sim) - (weight + load * mean_mass)) < len(free) * 1e-4 * mean_mass
     frac = max_overlap_fraction(sim)
-    assert frac < 0.02, frac
+    # The README states these overlaps to two figures (0.12%, 0.18%, 1.0%): the runs
+    # are deterministic, so the measured value must round to the stated one.
+    assert abs(frac - stated) < 0.05 * stated, frac
     assert np.isfinite(sim.positions).all()
 
 
