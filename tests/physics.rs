@@ -98,8 +98,7 @@ fn rubbing_pair(mu: f64) -> Simulation {
     let mut s = Scene::new(1000.0, 0.0, 1.0, params(mu, 0.0)).unwrap();
     let d = ri + rj - 5e-3;
     let a: f64 = 0.6; // direction of r_ij = r_i − r_j
-    s.add_disks(&[400.0 + d * a.cos(), 400.0], &[3.0 + d * a.sin(), 3.0], &[ri, rj], None, &[false, false])
-        .unwrap();
+    s.add_disks(&[400.0 + d * a.cos(), 400.0], &[3.0 + d * a.sin(), 3.0], &[ri, rj], None, &[false, false]).unwrap();
     let mut sim = Simulation::new(&s, Options::default()).unwrap();
     sim.set_velocities(&[DVec2::new(0.3, -0.4), DVec2::new(-0.2, 0.5)]).unwrap();
     sim.set_omega(&[1.5, -2.0]).unwrap();

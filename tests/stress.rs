@@ -129,7 +129,10 @@ fn empirical_limit_of_one_contact_matches_the_stated_one_across_zeta_and_kt() {
         eprintln!(
             "contact limit: ζ {zeta:4}, kt/kn {ktr:4}, kn {kn:8.1e} ({binding:10}): empirical / stated = {ratio:.5}"
         );
-        assert!((ratio - 1.0).abs() < 1.1e-3 + 2.5e-5, "ζ {zeta}, kt/kn {ktr}, kn {kn}: empirical / stated limit = {ratio}");
+        assert!(
+            (ratio - 1.0).abs() < 1.1e-3 + 2.5e-5,
+            "ζ {zeta}, kt/kn {ktr}, kn {kn}: empirical / stated limit = {ratio}"
+        );
     }
 }
 
