@@ -9,8 +9,38 @@ import sys
 from pathlib import Path
 
 
+def _positive_int(text: str) -> int:
+    """argparse type: an integer >= 1 (a bad value is a one-line error, exit status 2)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value}: must be an integer >= 1")
+    return value
+
+
+def _check_writable_dir(parser: argparse.ArgumentParser, option: str, path: str) -> None:
+    """``parser.error`` (one line, exit status 2) unless ``path`` is, or can be made, a
+    folder this process can write into."""
+    import tempfile
+
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        parser.error(f"{option} {path}: is a file, not a folder")
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+        tempfile.TemporaryFile(dir=p).close()
+    except OSError as e:
+        parser.error(f"{option} {path}: cannot write there ({e.strerror or e})")
+
+
 def _reproduce(args: argparse.Namespace) -> int:
     from .reproduce import reproduce
+
+    _check_writable_dir(args.parser, "--out", args.out)
+    if args.cache is not None:
+        _check_writable_dir(args.parser, "--cache", args.cache)
 
     summary = reproduce(args.out, quick=args.quick, max_workers=args.workers, cache_dir=args.cache)
     print(json.dumps(summary, indent=2))
@@ -38,9 +68,9 @@ def main(argv: list[str] | None = None) -> int:
     r = sub.add_parser("reproduce", help="run the paper's job (SPEC sections 4-7)")
     r.add_argument("--quick", action="store_true", help="small scene, minutes")
     r.add_argument("--out", default="out", help="output directory (default: out)")
-    r.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
+    r.add_argument("--workers", type=_positive_int, default=None, help="worker processes (default: all cores)")
     r.add_argument("--cache", default=None, help="cache of samples and responses (default: OUT/cache)")
-    r.set_defaults(func=_reproduce)
+    r.set_defaults(func=_reproduce, parser=r)
     b = sub.add_parser("bench", help="benchmarks")
     b.add_argument("what", choices=["engine", "accuracy"])
     b.add_argument("--sizes", type=int, nargs="+", default=[3600, 25600, 102400], help="engine: pile sizes")

@@ -11,6 +11,30 @@ Everything finished is cached on disk under ``cache_dir`` (samples with
 `Simulation.save`, responses as small ``.npz`` files, both written atomically), so
 an interrupted run resumes where it stopped and nothing is recomputed.
 
+The cache is safe to trust and to share:
+
+- **Keys.** A folder's name fingerprints everything that can change what is in it:
+  the resolved parameters of every call that makes an entry (the spec's values and
+  keywords, and the defaults of the protocol functions and of the relaxation), the
+  protocol module's constants, and `PROTOCOL_VERSION`, which covers the algorithms
+  themselves. Change a default and the next run computes into a new folder.
+- **Checks.** Every entry is read back and checked when a run meets it (a sample
+  must load, a response must have its arrays, of matching shapes, finite; the
+  ``.npz`` CRCs catch flipped bits). A corrupt entry — truncated by a crash or a full
+  disk — is recomputed with a `RuntimeWarning` naming the file.
+- **Sharing.** Several runs (processes, machines on a network file system) may use one
+  cache at once and share the work: a task is *claimed* before it is computed, by
+  creating ``<entry>.claim`` atomically (a hard link of a unique file, the classic
+  NFS-safe recipe, or an exclusive create where links are not supported). Others
+  skip a claimed task and come back to it. The claimant refreshes the claim's
+  modification time while it works; a claim older than ``stale_after_s`` (by the
+  file system's clock), or left by a dead process on this host, is stale and broken,
+  so a killed worker's task is taken over. Results are bit-identical whoever computes
+  them and are written atomically, so the rare race of two runs breaking one stale
+  claim at once costs a duplicate computation, never a wrong entry. A worker of the
+  default process pool that dies mid-task (killed, out of memory) breaks the pool:
+  the pool is rebuilt and the unfinished tasks run again.
+
 The tidy table (`response_table`) has one row per (sample, load, x, w) with ``x``
 measured from the load (wrapped into ``[-l/2, l/2)``) and ``w`` in ``<d>``, and the
 floor stress response ``sigma_zz`` in units of ``F0 / l``.
@@ -19,18 +43,34 @@ floor stress response ``sigma_zz`` in units of ``F0 / l``.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
+import inspect
 import json
 import math
 import os
+import socket
+import threading
 import time
+import uuid
+import warnings
+import zipfile
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from .protocol import LOAD_FIRE_DT_MAX
+__all__ = ["EnsembleSpec", "run_ensemble", "response_table", "load_positions", "read_response", "PROTOCOL_VERSION"]
 
-__all__ = ["EnsembleSpec", "run_ensemble", "response_table", "load_positions"]
+#: Version of the algorithms behind every cached sample and response; part of every
+#: cache key. Rule: bump it with any change that alters a bit of a prepared sample or
+#: of a load's response without changing a parameter or a default — the engine (the
+#: contact law, the integrator, the order of operations), the floor, the deposition,
+#: the relaxation, the loads — which is whenever ``benches/bits_check.py`` prints new
+#: fingerprints. Parameters and defaults need no bump: they are keyed by value
+#: (`EnsembleSpec.key`). ``tests/test_cache.py`` pins the bits of a small sample and
+#: load to this number, so that a change of the physics without a bump fails there.
+PROTOCOL_VERSION = 1
 
 
 @dataclass(frozen=True)
@@ -61,24 +101,92 @@ class EnsembleSpec:
             raise ValueError(f"uniform_samples = {self.uniform_samples}: must be in [0, n_samples]")
 
     def key(self) -> str:
-        """A short fingerprint of everything that changes the responses (for the cache)."""
+        """A short fingerprint of everything that changes the responses (for the cache):
+        the spec (but the counts, which only say how many entries there are), the loads'
+        resolved parameters, the defaults of the functions that make a response, the
+        protocol's constants and `PROTOCOL_VERSION`."""
         d = asdict(self)
         for k in ("n_samples", "n_loads", "uniform_samples", "uniform_angles"):
             d.pop(k)
-        # Protocol defaults that change a response without appearing in the spec.
-        d["load_fire_dt_max"] = d["load_kw"].get("fire_dt_max", LOAD_FIRE_DT_MAX)
-        return _fingerprint(d)
+        d["load_kw"] = _load_call(self.load_kw)
+        return _fingerprint({**d, **_protocol_state(_load_functions())})
 
     def sample_key(self) -> str:
-        """A fingerprint of what changes the unloaded samples: ensembles that differ
-        only in their loads share their samples."""
-        return _fingerprint({"n_bulk": self.n_bulk, "n_floor": self.n_floor, "prepare_kw": self.prepare_kw})
+        """A fingerprint of what changes the unloaded samples (the resolved parameters
+        of `granrs.prepare_sample`, the defaults of what it calls, the protocol's
+        constants, `PROTOCOL_VERSION`): ensembles that differ only in their loads share
+        their samples."""
+        call = _resolved(_prepare_sample(), ("seed", "threads", "progress"),
+                         n_bulk=self.n_bulk, n_floor=self.n_floor, **self.prepare_kw)
+        return _fingerprint({"prepare_sample": call, **_protocol_state(_sample_functions())})
 
 
 def _fingerprint(d: dict) -> str:
     import hashlib
 
-    return hashlib.sha1(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:10]
+    return hashlib.sha1(json.dumps(d, sort_keys=True, default=repr).encode()).hexdigest()[:10]
+
+
+# --- what a cache key is made of -------------------------------------------------------
+
+def _prepare_sample():
+    from .protocol import prepare_sample
+
+    return prepare_sample
+
+
+def _sample_functions() -> list:
+    """The functions whose defaults shape a sample (beyond `prepare_sample`'s own)."""
+    from . import protocol
+    from .simulation import Simulation
+
+    return [f for f in (getattr(protocol, "make_floor", None), getattr(protocol, "deposit", None),
+                        Simulation.__init__, Simulation.relax) if f is not None]
+
+
+def _load_functions() -> list:
+    """The functions whose defaults shape a response."""
+    from . import protocol
+    from .simulation import Simulation
+
+    return [f for f in (protocol.apply_load, protocol.point_load, protocol.uniform_load,
+                        getattr(protocol, "top_layer", None), Simulation.relax) if f is not None]
+
+
+def _resolved(fn, skip: tuple = (), **kw) -> dict:
+    """The arguments of a call of ``fn`` with ``kw``, every default filled in (the
+    ones in ``skip`` — what cannot change a result, or is given per task — left out).
+    An unknown keyword is a ValueError naming it."""
+    sig = inspect.signature(fn)
+    try:
+        bound = sig.bind_partial(**kw)
+    except TypeError as e:
+        raise ValueError(f"{fn.__name__}: {e}; accepted: {', '.join(sig.parameters)}") from None
+    bound.apply_defaults()
+    return {k: v for k, v in bound.arguments.items() if k not in skip}
+
+
+def _load_call(load_kw: dict) -> dict:
+    """The loads' keywords as `granrs.apply_load` resolves them (the point and uniform
+    loads pass theirs on to it)."""
+    from .protocol import apply_load
+
+    return _resolved(apply_load, ("sample", "ids", "fx", "fz", "copy", "progress"), **load_kw)
+
+
+def _defaults(fn) -> dict:
+    return {name: p.default for name, p in inspect.signature(fn).parameters.items()
+            if p.default is not inspect.Parameter.empty and name not in ("progress", "threads")}
+
+
+def _protocol_state(functions: list) -> dict:
+    """Defaults of ``functions``, the protocol module's constants, `PROTOCOL_VERSION`."""
+    from . import protocol
+
+    constants = {k: v for k, v in vars(protocol).items()
+                 if k.isupper() and isinstance(v, (bool, int, float, str, tuple))}
+    return {"defaults": {f.__qualname__: _defaults(f) for f in functions},
+            "constants": constants, "protocol_version": PROTOCOL_VERSION}
 
 
 def load_positions(width: float, n_loads: int, offset: float = 0.0) -> np.ndarray:
@@ -86,11 +194,217 @@ def load_positions(width: float, n_loads: int, offset: float = 0.0) -> np.ndarra
     return (offset + width * (np.arange(n_loads) + 0.5) / n_loads) % width
 
 
+def _unique(path: Path, what: str) -> Path:
+    """A name beside ``path`` that no other process or run uses."""
+    return path.with_name(f"{path.name}.{what}.{_HOST}.{os.getpid()}.{uuid.uuid4().hex[:8]}")
+
+
 def _atomic_savez(path: Path, **arrays) -> None:
-    tmp = path.with_name(path.name + ".tmp")
+    tmp = _unique(path, "tmp")
     with open(tmp, "wb") as fh:
         np.savez(fh, **arrays)
     os.replace(tmp, path)
+
+
+# --- checking entries ------------------------------------------------------------------
+
+#: What a response file holds (``response_table`` and the analysis read these).
+_RESPONSE_KEYS = ("x_floor", "dfz", "x_load", "width", "d")
+
+
+def read_response(path: str | os.PathLike) -> dict:
+    """The arrays of one cached response, checked: a ``ValueError`` naming the file
+    says what is wrong with a truncated, corrupt or incomplete one."""
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            data = {k: f[k] for k in f.files}  # reads every member: zip CRCs checked
+    except FileNotFoundError:
+        raise
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError, KeyError) as e:
+        raise ValueError(f"{path}: not a readable response file ({type(e).__name__}: {e})") from None
+    missing = [k for k in _RESPONSE_KEYS if k not in data]
+    if missing:
+        raise ValueError(f"{path}: incomplete response file, missing {', '.join(missing)}")
+    x, dfz = data["x_floor"], data["dfz"]
+    if x.ndim != 1 or x.shape != dfz.shape:
+        raise ValueError(f"{path}: x_floor {x.shape} and dfz {dfz.shape} must be 1-D arrays of one length")
+    for k in _RESPONSE_KEYS:
+        if not np.all(np.isfinite(data[k])):
+            raise ValueError(f"{path}: {k} has non-finite values")
+    return data
+
+
+def _check_sample(path: Path) -> None:
+    from .simulation import Simulation
+
+    Simulation.load(path)  # raises ValueError naming the file
+
+
+def _check_response(path: Path) -> None:
+    read_response(path)
+
+
+def _verify(path: Path, check) -> str | None:
+    """``None`` if the entry is there and sound, ``"missing"``, or why it is corrupt."""
+    if not path.exists():
+        return "missing"
+    try:
+        check(path)
+    except FileNotFoundError:
+        return "missing"
+    except ValueError as e:
+        return str(e)
+    return None
+
+
+# --- claims: sharing the work of one cache between runs --------------------------------
+
+_HOST = socket.gethostname()
+
+
+@dataclass(frozen=True)
+class Sharing:
+    """How a run shares a cache: its id (in the claims it writes) and when another
+    run's claim counts as abandoned."""
+
+    run_id: str
+    stale_after_s: float = 300.0
+
+    @property
+    def heartbeat_s(self) -> float:
+        return self.stale_after_s / 5
+
+
+def _claim_path(entry: Path) -> Path:
+    return entry.with_name(entry.name + ".claim")
+
+
+def _take_claim(entry: Path, sharing: Sharing) -> Path | None:
+    """Creates ``<entry>.claim`` atomically; its path, or ``None`` if it exists."""
+    claim = _claim_path(entry)
+    tmp = _unique(claim, "new")
+    tmp.write_text(json.dumps({"run": sharing.run_id, "host": _HOST, "pid": os.getpid(), "time": time.time()}))
+    try:
+        try:
+            os.link(tmp, claim)
+        except FileExistsError:
+            return None
+        except OSError:
+            # No hard links here (some network or FUSE file systems): an exclusive create.
+            if os.stat(tmp).st_nlink != 2:
+                try:
+                    fd = os.open(claim, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+                except FileExistsError:
+                    return None
+                with os.fdopen(fd, "w") as fh:
+                    fh.write(tmp.read_text())
+                return claim
+        # NFS: link may report an error although it succeeded; the link count decides.
+        return claim if os.stat(tmp).st_nlink == 2 else None
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def _pid_dead(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    except PermissionError:
+        return False
+    try:  # a killed child not yet reaped is a zombie: dead for our purpose
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] == "Z"
+    except (OSError, IndexError):
+        return False
+
+
+def _fs_now(folder: Path) -> float:
+    """The file system's clock (which sets the claims' times), read by touching a file:
+    runs on machines whose clocks differ agree on it."""
+    probe = folder / f".clock.{_HOST}.{os.getpid()}.{threading.get_ident()}"
+    probe.touch()
+    try:
+        return probe.stat().st_mtime
+    finally:
+        probe.unlink(missing_ok=True)
+
+
+def _claim_stale(claim: Path, sharing: Sharing) -> bool:
+    try:
+        st = claim.stat()
+        info = json.loads(claim.read_text() or "{}")
+    except FileNotFoundError:
+        return True
+    except (OSError, ValueError):
+        info = {}
+    if info.get("host") == _HOST and isinstance(info.get("pid"), int) and _pid_dead(info["pid"]):
+        return True
+    return _fs_now(claim.parent) - st.st_mtime > sharing.stale_after_s
+
+
+def _break_claim(claim: Path) -> None:
+    """Removes a stale claim (renamed first, so that only one run removes it)."""
+    aside = _unique(claim, "stale")
+    try:
+        os.rename(claim, aside)
+    except FileNotFoundError:
+        return
+    aside.unlink(missing_ok=True)
+
+
+@contextlib.contextmanager
+def _heartbeat(claim: Path, sharing: Sharing):
+    """Refreshes the claim's time while the task runs (the engine releases the GIL)."""
+    stop = threading.Event()
+
+    def beat():
+        while not stop.wait(sharing.heartbeat_s):
+            try:
+                os.utime(claim)
+            except OSError:
+                return
+
+    t = threading.Thread(target=beat, daemon=True)
+    t.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        t.join()
+
+
+def _shared_entry(path: Path, check, compute, sharing: Sharing | None, note: dict) -> dict:
+    """The common part of every task: use the cached entry at ``path`` if it is sound;
+    otherwise claim it, compute it (``compute()`` writes it and returns a dict of
+    timings) and release the claim. Returns ``note`` updated with ``cached`` (bool),
+    ``wait`` (claimed by another live run: try again later) and ``corrupt`` (the
+    reason, when a corrupt entry was recomputed)."""
+    state = _verify(path, check)
+    if state is None:
+        return {**note, "cached": True, "wall_s": 0.0}
+    corrupt = None if state == "missing" else state
+    if sharing is None:
+        claim = None
+    else:
+        claim = _take_claim(path, sharing)
+        if claim is None:
+            if not _claim_stale(_claim_path(path), sharing):
+                return {**note, "wait": True}
+            _break_claim(_claim_path(path))
+            claim = _take_claim(path, sharing)
+            if claim is None:
+                return {**note, "wait": True}
+    try:
+        if claim is not None and _verify(path, check) is None:
+            # finished by another run between our look and our claim
+            return {**note, "cached": True, "wall_s": 0.0}
+        with _heartbeat(claim, sharing) if claim is not None else contextlib.nullcontext():
+            out = compute()
+    finally:
+        if claim is not None:
+            claim.unlink(missing_ok=True)
+    return {**note, **out, "cached": False, "corrupt": corrupt}
 
 
 # --- tasks (module level, so that process pools can pickle them) -----------------------
@@ -100,48 +414,59 @@ def _sample_path(cache: Path, seed: int) -> Path:
     return cache.parent / f"samples-{cache.name.split('@')[1]}" / f"sample_{seed:04d}.npz"
 
 
-def prepare_task(spec: EnsembleSpec, seed: int, cache: str) -> dict:
+def prepare_task(spec: EnsembleSpec, seed: int, cache: str, sharing: Sharing | None = None) -> dict:
     """Prepares (or finds in the cache) the unloaded sample of ``seed``."""
-    from .protocol import prepare_sample
-
     path = _sample_path(Path(cache), seed)
     path.parent.mkdir(parents=True, exist_ok=True)
-    if path.exists():
-        return {"seed": seed, "cached": True, "wall_s": 0.0}
-    t0 = time.perf_counter()
-    kw = {"threads": 1, "progress": False, **spec.prepare_kw}
-    sim = prepare_sample(seed=seed, n_bulk=spec.n_bulk, n_floor=spec.n_floor, **kw)
-    sim.save(path)
-    return {"seed": seed, "cached": False, "wall_s": time.perf_counter() - t0}
+
+    def compute() -> dict:
+        from .protocol import prepare_sample
+
+        t0 = time.perf_counter()
+        kw = {"threads": 1, "progress": False, **spec.prepare_kw}
+        sim = prepare_sample(seed=seed, n_bulk=spec.n_bulk, n_floor=spec.n_floor, **kw)
+        tmp = _unique(path, "tmp")
+        sim.save(tmp)
+        os.replace(tmp, path)
+        return {"wall_s": time.perf_counter() - t0}
+
+    return _shared_entry(path, _check_sample, compute, sharing, {"seed": seed, "path": str(path)})
 
 
-def load_task(spec: EnsembleSpec, seed: int, kind: str, index: int, cache: str) -> dict:
+def _response_path(cache: Path, kind: str, seed: int, index: int) -> Path:
+    return cache / f"{kind}_{seed:04d}_{index:02d}.npz"
+
+
+def load_task(spec: EnsembleSpec, seed: int, kind: str, index: int, cache: str,
+              sharing: Sharing | None = None) -> dict:
     """Loads a copy of sample ``seed``: ``kind="point"`` at load position ``index``, or
     ``kind="uniform"`` at angle ``spec.uniform_angles[index]``; caches the floor response."""
-    from . import protocol
-    from .simulation import Simulation
-
     cache = Path(cache)
-    path = cache / f"{kind}_{seed:04d}_{index:02d}.npz"
-    if path.exists():
-        return {"seed": seed, "kind": kind, "index": index, "cached": True, "wall_s": 0.0}
-    t0 = time.perf_counter()
-    sample = Simulation.load(_sample_path(cache, seed))
-    kw = {"progress": False, **spec.load_kw}
-    if kind == "point":
-        x_load = float(load_positions(sample.width, spec.n_loads)[index])
-        r = protocol.point_load(sample, x_load, F0=spec.F0, **kw)
-    elif kind == "uniform":
-        x_load = 0.0
-        r = protocol.uniform_load(sample, F0=spec.F0, angle=spec.uniform_angles[index], **kw)
-    else:
+    path = _response_path(cache, kind, seed, index)
+    if kind not in ("point", "uniform"):
         raise ValueError(f"kind = {kind!r}: expected 'point' or 'uniform'")
-    _atomic_savez(path, x_floor=r.x_floor, dfz=r.dfz, x_load=x_load, width=sample.width,
-                  d=float(sample.metadata.get("sample", {}).get("mean_diameter", sample.mean_diameter)),
-                  steps=r.steps, wall_s=r.wall_s, converged=bool(r.relax.get("converged", False)),
-                  applied=r.applied)
-    return {"seed": seed, "kind": kind, "index": index, "cached": False, "wall_s": time.perf_counter() - t0,
-            "steps": r.steps}
+
+    def compute() -> dict:
+        from . import protocol
+        from .simulation import Simulation
+
+        t0 = time.perf_counter()
+        sample = Simulation.load(_sample_path(cache, seed))
+        kw = {"progress": False, **spec.load_kw}
+        if kind == "point":
+            x_load = float(load_positions(sample.width, spec.n_loads)[index])
+            r = protocol.point_load(sample, x_load, F0=spec.F0, **kw)
+        else:
+            x_load = 0.0
+            r = protocol.uniform_load(sample, F0=spec.F0, angle=spec.uniform_angles[index], **kw)
+        _atomic_savez(path, x_floor=r.x_floor, dfz=r.dfz, x_load=x_load, width=sample.width,
+                      d=float(sample.metadata.get("sample", {}).get("mean_diameter", sample.mean_diameter)),
+                      steps=r.steps, wall_s=r.wall_s, converged=bool(r.relax.get("converged", False)),
+                      applied=r.applied)
+        return {"wall_s": time.perf_counter() - t0, "steps": r.steps}
+
+    return _shared_entry(path, _check_response, compute, sharing,
+                         {"seed": seed, "kind": kind, "index": index, "path": str(path)})
 
 
 # --- running ---------------------------------------------------------------------------
@@ -153,16 +478,17 @@ class EnsembleRun:
     timings: dict
 
     def responses(self, kind: str = "point") -> list[dict]:
-        """The cached responses of ``kind`` as dicts of arrays, in (sample, index) order."""
+        """The cached responses of ``kind`` as dicts of arrays, in (sample, index) order.
+        A file damaged since the run is a ``ValueError`` naming it (`run_ensemble`
+        again recomputes it)."""
         out = []
         for s in range(self.spec.n_samples):
             seed = self.spec.seed0 + s
             n = self.spec.n_loads if kind == "point" else (
                 len(self.spec.uniform_angles) if s < self.spec.uniform_samples else 0)
             for k in range(n):
-                path = self.cache / f"{kind}_{seed:04d}_{k:02d}.npz"
-                with np.load(path) as f:
-                    out.append({"sample": s, "load": k, **{key: f[key] for key in f.files}})
+                data = read_response(_response_path(self.cache, kind, seed, k))
+                out.append({"sample": s, "load": k, **data})
         return out
 
     def sample(self, s: int):
@@ -177,6 +503,9 @@ def run_ensemble(
     executor: cf.Executor | None = None,
     max_workers: int | None = None,
     progress: bool | None = True,
+    *,
+    stale_after_s: float = 300.0,
+    poll_s: float = 2.0,
 ) -> EnsembleRun:
     """Runs (or resumes) the ensemble of ``spec``, caching under ``cache_dir/<spec key>``.
 
@@ -184,14 +513,29 @@ def run_ensemble(
     ``max_workers`` processes, one thread each — the fastest use of a machine's cores
     for many independent relaxations). Samples are prepared first; each sample's
     loads are submitted as soon as it is ready.
+
+    Runs that share ``cache_dir`` (at once, from any machine that mounts it) share the
+    work (see the module doc): a task another run has claimed is tried again every
+    ``poll_s`` seconds until its entry appears, or until the claim has not been
+    refreshed for ``stale_after_s`` seconds (its run died), when this run takes it
+    over. A corrupt entry is recomputed with a `RuntimeWarning` naming the file.
     """
+    if not (math.isfinite(stale_after_s) and stale_after_s > 0):
+        raise ValueError(f"stale_after_s = {stale_after_s!r}: must be a finite time > 0")
+    if not (math.isfinite(poll_s) and poll_s > 0):
+        raise ValueError(f"poll_s = {poll_s!r}: must be a finite time > 0")
     # responses in <key>@<sample key>/, samples in samples-<sample key>/
     cache = Path(cache_dir) / f"{spec.key()}@{spec.sample_key()}"
     cache.mkdir(parents=True, exist_ok=True)
-    (cache / "spec.json").write_text(json.dumps(asdict(spec), indent=1, default=str))
+    spec_file = cache / "spec.json"
+    tmp = _unique(spec_file, "tmp")
+    tmp.write_text(json.dumps(asdict(spec), indent=1, default=str))
+    os.replace(tmp, spec_file)
+    sharing = Sharing(run_id=f"{_HOST}.{os.getpid()}.{uuid.uuid4().hex[:8]}", stale_after_s=float(stale_after_s))
     own = executor is None
+    n_workers = max_workers or os.cpu_count() or 1
     if own:
-        executor = cf.ProcessPoolExecutor(max_workers=max_workers or os.cpu_count() or 1)
+        executor = cf.ProcessPoolExecutor(max_workers=n_workers)
     seeds = [spec.seed0 + s for s in range(spec.n_samples)]
     n_tasks = spec.n_samples * (1 + spec.n_loads) + spec.uniform_samples * len(spec.uniform_angles)
     bar = None
@@ -199,14 +543,55 @@ def run_ensemble(
         from tqdm.auto import tqdm
 
         bar = tqdm(total=n_tasks, desc="ensemble", unit="task")
-    timings = {"prepare_s": [], "point_s": [], "uniform_s": [], "point_steps": []}
+    timings = {"prepare_s": [], "point_s": [], "uniform_s": [], "point_steps": [], "waits": 0,
+               "pool_restarts": 0, "recomputed_corrupt": []}
     t0 = time.perf_counter()
+    tasks: dict[cf.Future, tuple] = {}   # future -> (function, args), to resubmit
+    later: list[tuple[float, tuple]] = []  # (when, (function, args)): claimed elsewhere
+
+    def submit(task: tuple) -> None:
+        tasks[executor.submit(task[0], *task[1])] = task
+
     try:
-        pending = {executor.submit(prepare_task, spec, seed, str(cache)) for seed in seeds}
-        while pending:
-            done, pending = cf.wait(pending, return_when=cf.FIRST_COMPLETED)
-            for fut in done:
-                r = fut.result()
+        for seed in seeds:
+            submit((prepare_task, (spec, seed, str(cache), sharing)))
+        while tasks or later:
+            if not tasks:
+                time.sleep(max(0.0, min(w for w, _ in later) - time.monotonic()))
+            else:
+                timeout = max(0.0, min(w for w, _ in later) - time.monotonic()) if later else None
+                cf.wait(list(tasks), timeout=timeout, return_when=cf.FIRST_COMPLETED)
+            now = time.monotonic()
+            for item in [x for x in later if x[0] <= now]:
+                later.remove(item)
+                submit(item[1])
+            for fut in [f for f in list(tasks) if f.done()]:
+                task = tasks.pop(fut)
+                try:
+                    r = fut.result()
+                except BrokenProcessPool:
+                    if not own or timings["pool_restarts"] >= 3 * n_workers:
+                        raise
+                    # A worker died mid-task (killed, out of memory): every task of the
+                    # pool fails with it. A new pool runs them again; the dead worker's
+                    # claims are stale (its process is gone).
+                    timings["pool_restarts"] += 1
+                    broken = [task] + [tasks.pop(f) for f in list(tasks)]
+                    executor.shutdown(wait=False, cancel_futures=True)
+                    executor = cf.ProcessPoolExecutor(max_workers=n_workers)
+                    for t in broken:
+                        submit(t)
+                    break
+                if r.get("wait"):
+                    timings["waits"] += 1
+                    later.append((time.monotonic() + poll_s, task))
+                    if bar is not None:
+                        bar.set_postfix_str(f"{len(later)} claimed by another run", refresh=True)
+                    continue
+                if r.get("corrupt"):
+                    timings["recomputed_corrupt"].append(r["path"])
+                    warnings.warn(f"{r['path']}: corrupt cache entry, recomputed ({r['corrupt']})",
+                                  RuntimeWarning, stacklevel=2)
                 if bar is not None:
                     bar.update(1)
                 if "kind" not in r:
@@ -214,10 +599,10 @@ def run_ensemble(
                         timings["prepare_s"].append(r["wall_s"])
                     s = r["seed"] - spec.seed0
                     for k in range(spec.n_loads):
-                        pending.add(executor.submit(load_task, spec, r["seed"], "point", k, str(cache)))
+                        submit((load_task, (spec, r["seed"], "point", k, str(cache), sharing)))
                     if s < spec.uniform_samples:
                         for k in range(len(spec.uniform_angles)):
-                            pending.add(executor.submit(load_task, spec, r["seed"], "uniform", k, str(cache)))
+                            submit((load_task, (spec, r["seed"], "uniform", k, str(cache), sharing)))
                 elif not r["cached"]:
                     timings[f"{r['kind']}_s"].append(r["wall_s"])
                     if r["kind"] == "point":

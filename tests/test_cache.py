@@ -1,0 +1,235 @@
+"""The ensemble cache: corrupt entries are recomputed (with a warning naming the file),
+keys follow every default, runs that share a cache share its work, and a worker killed
+mid-task is retried with the same bits."""
+
+import concurrent.futures as cf
+import hashlib
+import json
+import os
+import shutil
+import signal
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import granrs
+from granrs import ensemble, protocol
+from granrs.ensemble import EnsembleSpec, run_ensemble
+
+SMALL = dict(n_samples=2, n_loads=2, n_bulk=60, n_floor=8, uniform_samples=0)
+
+
+def bits(run):
+    """Everything a run produced, as bytes: the samples' state and every response."""
+    out = {}
+    for s in range(run.spec.n_samples):
+        sim = run.sample(s)
+        out[f"sample{s}"] = sim.positions.tobytes() + sim.velocities.tobytes() + sim.omega.tobytes()
+    for r in run.responses("point"):
+        out[f"point{r['sample']}_{r['load']}"] = r["dfz"].tobytes() + r["x_floor"].tobytes()
+    return out
+
+
+def computed(run):
+    t = run.timings
+    return len(t["prepare_s"]) + len(t["point_s"]) + len(t["uniform_s"])
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    cache = tmp_path_factory.mktemp("cache")
+    with cf.ThreadPoolExecutor(2) as ex:
+        run = run_ensemble(EnsembleSpec(**SMALL), cache, executor=ex, progress=False)
+    assert computed(run) == 2 + 4
+    return cache, run, bits(run)
+
+
+def copy_cache(reference, tmp_path):
+    cache, run, _ = reference
+    dst = tmp_path / "cache"
+    shutil.copytree(cache, dst)
+    return dst
+
+
+def truncate(path: Path) -> None:
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+
+
+# ----- corrupt entries --------------------------------------------------------------------
+
+def test_a_truncated_response_is_recomputed_with_a_warning_naming_it(reference, tmp_path):
+    cache = copy_cache(reference, tmp_path)
+    run_dir = cache / reference[1].cache.name
+    victim = run_dir / "point_0001_01.npz"
+    truncate(victim)
+    with pytest.raises(ValueError, match="point_0001_01.npz: not a readable response file"):
+        ensemble.read_response(victim)
+    with pytest.warns(RuntimeWarning, match=r"point_0001_01\.npz: corrupt cache entry, recomputed"):
+        run = run_ensemble(EnsembleSpec(**SMALL), cache, executor=cf.ThreadPoolExecutor(1), progress=False)
+    assert run.timings["recomputed_corrupt"] == [str(victim)]
+    assert computed(run) == 1 and len(run.timings["point_s"]) == 1
+    assert bits(run) == reference[2]
+
+
+def test_a_truncated_sample_is_recomputed_with_a_warning_naming_it(reference, tmp_path):
+    cache = copy_cache(reference, tmp_path)
+    victim = next(cache.glob("samples-*/sample_0001.npz"))
+    truncate(victim)
+    with pytest.warns(RuntimeWarning, match=r"sample_0001\.npz: corrupt cache entry, recomputed"):
+        run = run_ensemble(EnsembleSpec(**SMALL), cache, executor=cf.ThreadPoolExecutor(1), progress=False)
+    # The sample again, bit for bit; its responses were sound and stay.
+    assert len(run.timings["prepare_s"]) == 1 and computed(run) == 1
+    assert bits(run) == reference[2]
+
+
+def test_an_incomplete_response_and_a_damaged_file_after_the_run(reference, tmp_path):
+    cache = copy_cache(reference, tmp_path)
+    run_dir = cache / reference[1].cache.name
+    np.savez(run_dir / "point_0000_00.npz", x_floor=np.zeros(3), dfz=np.zeros(4))
+    with pytest.warns(RuntimeWarning, match="point_0000_00.npz: corrupt cache entry, recomputed.*missing"):
+        run = run_ensemble(EnsembleSpec(**SMALL), cache, executor=cf.ThreadPoolExecutor(1), progress=False)
+    assert bits(run) == reference[2]
+    # Damaged after the run: reading it is an error naming the file, not a zipfile traceback.
+    truncate(run_dir / "point_0000_01.npz")
+    with pytest.raises(ValueError, match="point_0000_01.npz"):
+        run.responses("point")
+
+
+# ----- keys -------------------------------------------------------------------------------
+
+def test_keys_follow_every_default_and_the_protocol_version(monkeypatch):
+    spec = EnsembleSpec(**SMALL)
+    key, skey = spec.key(), spec.sample_key()
+    assert (spec.key(), spec.sample_key()) == (key, skey)          # stable
+    changes = {
+        "a load default": (protocol.apply_load.__kwdefaults__, "max_steps", True, False),
+        "a load's FIRE step": (protocol.apply_load.__kwdefaults__, "fire_dt_max", True, False),
+        "a preparation default": (protocol.prepare_sample.__kwdefaults__, "clear_fraction", False, True),
+        "a deposition default": (protocol.deposit.__kwdefaults__, "tries", False, True),
+        "the relaxation's hold": (granrs.Simulation.relax.__kwdefaults__, "hold", True, True),
+    }
+    for what, (defaults, name, load, sample) in changes.items():
+        assert name in defaults, f"{what}: no default {name!r} any more; pick another"
+        with monkeypatch.context() as m:
+            m.setitem(defaults, name, 0.123 if not isinstance(defaults[name], int) else defaults[name] + 1)
+            assert (spec.key() != key) == load, what
+            assert (spec.sample_key() != skey) == sample, what
+    with monkeypatch.context() as m:
+        m.setattr(protocol, "LOAD_FIRE_DT_MAX", 0.5)
+        assert spec.key() != key and spec.sample_key() != skey  # a constant of the protocol
+    with monkeypatch.context() as m:
+        m.setattr(ensemble, "PROTOCOL_VERSION", ensemble.PROTOCOL_VERSION + 1)
+        assert spec.key() != key and spec.sample_key() != skey
+    # Given values count like defaults; keywords that cannot change a result do not.
+    assert EnsembleSpec(**SMALL, load_kw={"max_steps": 2_000_000}).key() == key
+    assert EnsembleSpec(**SMALL, load_kw={"max_steps": 1_000_000}).key() != key
+    assert EnsembleSpec(**SMALL, prepare_kw={"tol_force": 1e-4}).sample_key() == skey
+    assert EnsembleSpec(**SMALL, prepare_kw={"threads": 2, "progress": True}).sample_key() == skey
+    with pytest.raises(ValueError, match="apply_load: .*'tol_forse'"):
+        EnsembleSpec(**SMALL, load_kw={"tol_forse": 1e-4}).key()
+
+
+def test_changing_a_default_recomputes(reference, tmp_path, monkeypatch):
+    cache = copy_cache(reference, tmp_path)
+    monkeypatch.setitem(protocol.apply_load.__kwdefaults__, "max_steps", 1_999_999)
+    run = run_ensemble(EnsembleSpec(**SMALL), cache, executor=cf.ThreadPoolExecutor(1), progress=False)
+    assert run.cache != cache / reference[1].cache.name
+    assert run.timings["prepare_s"] == [] and len(run.timings["point_s"]) == 4  # samples shared
+
+
+def test_the_protocol_version_pins_the_bits(reference):
+    """The bits of a small sample and its loads, recorded with the PROTOCOL_VERSION they
+    belong to (bit-identical on every x86-64 CPU and thread count). If this fails, the
+    physics changed: bump `granrs.ensemble.PROTOCOL_VERSION` (old caches then
+    recompute) and record the new digest under the new number."""
+    digests = {1: "31a6f4bc70e04b74"}
+    b = reference[2]
+    digest = hashlib.sha256(b"".join(b[k] for k in sorted(b))).hexdigest()[:16]
+    assert ensemble.PROTOCOL_VERSION in digests, f"record the digest {digest} for this version"
+    assert digest == digests[ensemble.PROTOCOL_VERSION], (
+        f"the samples or loads changed (digest {digest}) without a bump of PROTOCOL_VERSION")
+
+
+# ----- sharing one cache ------------------------------------------------------------------
+
+def test_two_concurrent_runs_share_the_work_and_agree(reference, tmp_path):
+    spec = EnsembleSpec(**SMALL)
+    runs = [None, None]
+    start = threading.Barrier(2)
+
+    def go(k):
+        start.wait()
+        with cf.ThreadPoolExecutor(1) as ex:
+            runs[k] = run_ensemble(spec, tmp_path, executor=ex, progress=False, poll_s=0.02)
+
+    threads = [threading.Thread(target=go, args=(k,)) for k in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    # Every task computed once, by one of the two; both see the same entries.
+    assert computed(runs[0]) + computed(runs[1]) == 2 + 4
+    assert runs[0].timings["waits"] + runs[1].timings["waits"] > 0
+    assert bits(runs[0]) == bits(runs[1]) == reference[2]
+    assert not list(tmp_path.rglob("*.claim")), "claims left behind"
+
+
+def test_stale_claims_expire_and_fresh_ones_are_waited_for(reference, tmp_path):
+    spec = EnsembleSpec(**SMALL)
+    run_dir = tmp_path / f"{spec.key()}@{spec.sample_key()}"
+    samples = tmp_path / f"samples-{spec.sample_key()}"
+    samples.mkdir(parents=True)
+    foreign = json.dumps({"run": "other", "host": "another-machine", "pid": 12345})
+    fresh = samples / "sample_0000.npz.claim"
+    old = samples / "sample_0001.npz.claim"
+    fresh.write_text(foreign)
+    old.write_text(foreign)
+    hour_ago = time.time() - 3600
+    os.utime(old, (hour_ago, hour_ago))
+    t0 = time.perf_counter()
+    run = run_ensemble(spec, tmp_path, executor=cf.ThreadPoolExecutor(1), progress=False,
+                       stale_after_s=1.5, poll_s=0.1)
+    # The old claim was broken at once; the fresh one was waited for until it had not
+    # been refreshed for 1.5 s, then taken over.
+    assert run.timings["waits"] >= 5
+    assert time.perf_counter() - t0 >= 1.5
+    assert computed(run) == 6 and bits(run) == reference[2]
+    assert run.cache == run_dir and not list(tmp_path.rglob("*.claim"))
+
+
+def test_a_worker_killed_mid_task_is_retried_with_the_same_bits(reference, tmp_path):
+    spec = EnsembleSpec(**SMALL)
+    result = {}
+
+    def go():
+        try:
+            result["run"] = run_ensemble(spec, tmp_path, max_workers=2, progress=False, poll_s=0.05)
+        except BaseException as e:  # noqa: BLE001 - reported below
+            result["error"] = e
+
+    t = threading.Thread(target=go)
+    t.start()
+    killed = None
+    deadline = time.monotonic() + 60
+    while killed is None and time.monotonic() < deadline and t.is_alive():
+        for claim in tmp_path.rglob("*.claim"):
+            try:
+                pid = json.loads(claim.read_text())["pid"]
+            except (OSError, ValueError, KeyError):
+                continue
+            if pid != os.getpid():
+                os.kill(pid, signal.SIGKILL)
+                killed = claim.name
+                break
+        time.sleep(0.002)
+    t.join(120)
+    assert killed is not None, "no task was caught running"
+    assert "error" not in result, result.get("error")
+    run = result["run"]
+    assert run.timings["pool_restarts"] >= 1
+    assert bits(run) == reference[2]
+    assert not list(tmp_path.rglob("*.claim"))
