@@ -75,7 +75,7 @@ def outside_forces(sim):
     np.add.at(torque, j, -rad[j] * ft)
     force[:, 1] -= np.where(fixed, 0.0, mass * g)
     force += sim.external_forces()
-    contacts = {"i": i, "j": j, "fx": f[:, 0], "fz": f[:, 1], "ft": ft}
+    contacts = {"i": i, "j": j, "fx": f[:, 0], "fz": f[:, 1], "fn": fn, "ft": ft}
     return force, torque, contacts
 
 

@@ -36,11 +36,10 @@ def _check_writable_dir(parser: argparse.ArgumentParser, option: str, path: str)
 
 
 def _reproduce(args: argparse.Namespace) -> int:
-    from .reproduce import reproduce
-
     _check_writable_dir(args.parser, "--out", args.out)
     if args.cache is not None:
         _check_writable_dir(args.parser, "--cache", args.cache)
+    from .reproduce import reproduce
 
     summary = reproduce(args.out, quick=args.quick, max_workers=args.workers, cache_dir=args.cache)
     print(json.dumps(summary, indent=2))
