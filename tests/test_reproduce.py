@@ -8,18 +8,8 @@ import numpy as np
 import polars as pl
 import pytest
 
+from conftest import TINY_REPRODUCE as TINY  # the shared tiny run (fixture ``tiny_run``)
 from granrs.ensemble import EnsembleSpec, response_table, run_ensemble
-from granrs.reproduce import reproduce
-
-TINY = dict(n_samples=2, n_loads=2, n_bulk=150, n_floor=16, uniform_samples=1)
-
-
-@pytest.fixture(scope="module")
-def tiny_run(tmp_path_factory):
-    out = tmp_path_factory.mktemp("reproduce")
-    with cf.ThreadPoolExecutor(max_workers=2) as ex:
-        summary = reproduce(out, quick=True, executor=ex, progress=False, **TINY)
-    return out, summary
 
 
 def test_reproduce_writes_every_output_with_the_required_keys(tiny_run):
