@@ -54,11 +54,15 @@ import time
 import uuid
 import warnings
 import zipfile
+from collections.abc import Mapping
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from ._util import atomic_write, progress_bar
+from .protocol import PAPER
 
 __all__ = ["EnsembleSpec", "run_ensemble", "response_table", "load_positions", "read_response", "PROTOCOL_VERSION"]
 
@@ -77,11 +81,11 @@ PROTOCOL_VERSION = 1
 class EnsembleSpec:
     """What an ensemble contains. Lengths in the scene's units unless named ``_d``."""
 
-    n_samples: int = 10
-    n_loads: int = 11
-    n_bulk: int = 3600
-    n_floor: int = 160
-    F0: float = 7.0
+    n_samples: int = PAPER["n_samples"]
+    n_loads: int = PAPER["n_loads"]
+    n_bulk: int = PAPER["n_bulk"]
+    n_floor: int = PAPER["n_floor"]
+    F0: float = PAPER["F0"]
     seed0: int = 0
     #: angles (degrees to the horizontal) of the uniform loads, on the first ``uniform_samples`` samples
     uniform_angles: tuple = (90.0, 45.0)
@@ -180,12 +184,24 @@ def _defaults(fn) -> dict:
 
 
 def _protocol_state(functions: list) -> dict:
-    """Defaults of ``functions``, the protocol module's constants, `PROTOCOL_VERSION`."""
+    """Defaults of ``functions``, the constants (upper-case names: numbers, strings,
+    tuples, mappings such as ``PAPER``) of the protocol and of each of its modules,
+    and `PROTOCOL_VERSION`."""
+    import importlib
+    import pkgutil
+
     from . import protocol
 
-    constants = {k: v for k, v in vars(protocol).items()
-                 if k.isupper() and isinstance(v, (bool, int, float, str, tuple))}
-    return {"defaults": {f.__qualname__: _defaults(f) for f in functions},
+    modules = [protocol]
+    if hasattr(protocol, "__path__"):
+        modules += [importlib.import_module(f"{protocol.__name__}.{m.name}")
+                    for m in pkgutil.iter_modules(protocol.__path__)]
+    constants = {}
+    for mod in modules:
+        for k, v in vars(mod).items():
+            if k.isupper() and isinstance(v, (bool, int, float, str, tuple, Mapping)):
+                constants[f"{mod.__name__}.{k}"] = dict(v) if isinstance(v, Mapping) else v
+    return {"defaults": {f"{f.__module__}.{f.__qualname__}": _defaults(f) for f in functions},
             "constants": constants, "protocol_version": PROTOCOL_VERSION}
 
 
@@ -200,10 +216,8 @@ def _unique(path: Path, what: str) -> Path:
 
 
 def _atomic_savez(path: Path, **arrays) -> None:
-    tmp = _unique(path, "tmp")
-    with open(tmp, "wb") as fh:
+    with atomic_write(path) as fh:
         np.savez(fh, **arrays)
-    os.replace(tmp, path)
 
 
 # --- checking entries ------------------------------------------------------------------
@@ -425,9 +439,7 @@ def prepare_task(spec: EnsembleSpec, seed: int, cache: str, sharing: Sharing | N
         t0 = time.perf_counter()
         kw = {"threads": 1, "progress": False, **spec.prepare_kw}
         sim = prepare_sample(seed=seed, n_bulk=spec.n_bulk, n_floor=spec.n_floor, **kw)
-        tmp = _unique(path, "tmp")
-        sim.save(tmp)
-        os.replace(tmp, path)
+        sim.save(path)  # atomic, through a temporary file of its own
         return {"wall_s": time.perf_counter() - t0}
 
     return _shared_entry(path, _check_sample, compute, sharing, {"seed": seed, "path": str(path)})
@@ -527,10 +539,8 @@ def run_ensemble(
     # responses in <key>@<sample key>/, samples in samples-<sample key>/
     cache = Path(cache_dir) / f"{spec.key()}@{spec.sample_key()}"
     cache.mkdir(parents=True, exist_ok=True)
-    spec_file = cache / "spec.json"
-    tmp = _unique(spec_file, "tmp")
-    tmp.write_text(json.dumps(asdict(spec), indent=1, default=str))
-    os.replace(tmp, spec_file)
+    with atomic_write(cache / "spec.json") as fh:
+        fh.write(json.dumps(asdict(spec), indent=1, default=str).encode())
     sharing = Sharing(run_id=f"{_HOST}.{os.getpid()}.{uuid.uuid4().hex[:8]}", stale_after_s=float(stale_after_s))
     own = executor is None
     n_workers = max_workers or os.cpu_count() or 1
@@ -538,11 +548,7 @@ def run_ensemble(
         executor = cf.ProcessPoolExecutor(max_workers=n_workers)
     seeds = [spec.seed0 + s for s in range(spec.n_samples)]
     n_tasks = spec.n_samples * (1 + spec.n_loads) + spec.uniform_samples * len(spec.uniform_angles)
-    bar = None
-    if progress or (progress is None and os.isatty(2)):
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=n_tasks, desc="ensemble", unit="task")
+    bar = progress_bar(progress, n_tasks, "ensemble", "task", leave=True)
     timings = {"prepare_s": [], "point_s": [], "uniform_s": [], "point_steps": [], "waits": 0,
                "pool_restarts": 0, "recomputed_corrupt": []}
     t0 = time.perf_counter()

@@ -10,7 +10,7 @@ use glam::DVec2;
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::create_exception;
-use pyo3::exceptions::{PyException, PyKeyboardInterrupt, PyOSError, PyValueError};
+use pyo3::exceptions::{PyException, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 
 use crate::error::Error;
@@ -47,8 +47,7 @@ pub(crate) fn to_py(e: Error) -> PyErr {
     match e {
         Error::InvalidInput(m) => PyValueError::new_err(m),
         e @ Error::Instability { .. } => InstabilityError::new_err(e.to_string()),
-        e @ Error::Cancelled { .. } => PyKeyboardInterrupt::new_err(e.to_string()),
-        Error::Io(m) => PyOSError::new_err(m),
+        Error::ThreadPool(m) => PyRuntimeError::new_err(m),
     }
 }
 
@@ -58,6 +57,11 @@ fn _granrs(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<engine::Engine>()?;
     m.add_function(wrap_pyfunction!(engine::validate_disks, m)?)?;
     m.add_function(wrap_pyfunction!(engine::candidate_pairs, m)?)?;
+    m.add_function(wrap_pyfunction!(engine::scene_defaults, m)?)?;
+    m.add_function(wrap_pyfunction!(engine::disk_masses, m)?)?;
+    m.add_function(wrap_pyfunction!(engine::contact_time, m)?)?;
+    m.add("SKIPS", crate::simulation::Skips::NAMES.to_vec())?;
+    m.add("PACKING_LIMIT_FRACTION", crate::simulation::PACKING_LIMIT_FRACTION)?;
     cg::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
