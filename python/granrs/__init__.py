@@ -54,7 +54,7 @@ __all__ = [
 ]
 
 # Heavy subpackages (scipy, matplotlib) load on first use: `import granrs` stays fast.
-_LAZY = ("analysis", "ensemble", "figures", "reproduce", "synthetic", "bench")
+_LAZY = ("analysis", "ensemble", "figures", "plot", "reproduce", "synthetic", "bench")
 
 
 def __getattr__(name):

@@ -1,5 +1,5 @@
-"""Command line: ``python -m granrs reproduce [--quick] [--out DIR]``, ``python -m granrs bench engine``
-and ``python -m granrs bench accuracy [--quick] [--out DIR]``."""
+"""Command line: ``python -m granrs reproduce [--quick] [--out DIR]``, ``python -m granrs bench engine``,
+``python -m granrs bench accuracy [--quick] [--out DIR]`` and ``python -m granrs show SAMPLE.npz --out FILE.png``."""
 
 from __future__ import annotations
 
@@ -32,6 +32,21 @@ def _bench(args: argparse.Namespace) -> int:
     raise SystemExit(f"unknown benchmark {args.what!r}; expected 'engine' or 'accuracy'")
 
 
+def _show(args: argparse.Namespace) -> int:
+    from .plot import show
+    from .simulation import Simulation
+
+    try:
+        sim = Simulation.load(args.sample)
+    except (FileNotFoundError, ValueError) as e:
+        print(f"python -m granrs show: {e}", file=sys.stderr)
+        return 2
+    w = None if args.w is None else args.w * sim.mean_diameter
+    show(sim, args.out, w=w, component=None if args.field == "none" else args.field)
+    print(f"wrote {Path(args.out).resolve()}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m granrs", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -54,6 +69,13 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument("--force-parallel", action="store_true",
                    help="engine: run the parallel loops at every size (default: small scenes stay on one thread)")
     b.set_defaults(func=_bench)
+    s = sub.add_parser("show", help="draw a saved simulation: force chains, a stress map, the floor stress")
+    s.add_argument("sample", help="a .npz file written by Simulation.save (e.g. a cached sample)")
+    s.add_argument("--out", required=True, help="the PNG to write")
+    s.add_argument("--w", type=float, default=None, help="coarse-graining width in <d> (default: 1)")
+    s.add_argument("--field", default="zz", choices=["zz", "xx", "xz", "pressure", "shear", "none"],
+                   help="stress field drawn under the force chains (default: zz; none: force chains only)")
+    s.set_defaults(func=_show)
     args = p.parse_args(argv)
     return args.func(args)
 
