@@ -11,7 +11,7 @@ One sample is prepared with the defaults (`granrs.prepare_sample`, ``threads=1``
 then relaxed further with the reference settings: that *unloaded state* is the
 common start of every loaded run below, so the knobs are measured on the load
 relaxation that produces the response, not on the (path dependent) preparation.
-A loaded run is the point load of SPEC section 4, ``F0 = 7 <m>g`` on the top disk
+A loaded run is the paper's point load, ``F0 = 7 <m>g`` on the top disk
 at the middle of the box, ramped over `granrs.protocol.default_ramp_time` and
 relaxed to the static state.
 

@@ -1,4 +1,4 @@
-"""Coarse graining: contact forces -> stress fields (SPEC sections 5 and 8).
+"""Coarse graining: contact forces -> stress fields (Eq. 1 of Goldenberg et al. and the floor stress).
 
 Conventions
 -----------
@@ -186,7 +186,7 @@ def floor_stress(
     sim, x, w, kernel: str = "gaussian", *,
     cutoff: float | None = None, derivative: int = 0, threads: int | None = None,
 ) -> np.ndarray:
-    """Vertical normal stress on the floor (the fixed disks) at positions ``x`` (SPEC section 5).
+    """Vertical normal stress on the floor (the fixed disks) at positions ``x``.
 
     Gaussian ``exp(-x^2/w^2) / (sqrt(pi) w)`` or ``kernel="heaviside"`` (box of
     length ``L = w``), periodic in x, compressive positive: a pile resting on the

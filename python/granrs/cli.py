@@ -50,8 +50,12 @@ def _show(args: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m granrs", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
-    r = sub.add_parser("reproduce", help="run the paper's job (SPEC sections 4-7)")
-    r.add_argument("--quick", action="store_true", help="small scene, minutes")
+    what = ("run the paper's job: the ensemble of loaded samples, the coarse-grained floor responses, the "
+            "analysis, the four figures and summary.json")
+    r = sub.add_parser("reproduce", help=what, description=what[0].upper() + what[1:] + ".")
+    r.add_argument("--quick", action="store_true",
+                   help="a small ensemble: 6 samples x 4 point loads of 900 grains on 40 floor disks (about 40 s on "
+                        "two idle cores; default: 10 x 11 loads of 3,600 grains on 160, about 10 min)")
     r.add_argument("--out", default="out", help="output directory (default: out)")
     r.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
     r.add_argument("--cache", default=None, help="cache of samples and responses (default: OUT/cache)")
@@ -69,7 +73,8 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument("--force-parallel", action="store_true",
                    help="engine: run the parallel loops at every size (default: small scenes stay on one thread)")
     b.set_defaults(func=_bench)
-    s = sub.add_parser("show", help="draw a saved simulation: force chains, a stress map, the floor stress")
+    what = "draw a saved simulation: force chains, a coarse-grained stress map, the floor stress"
+    s = sub.add_parser("show", help=what, description=what[0].upper() + what[1:] + ".")
     s.add_argument("sample", help="a .npz file written by Simulation.save (e.g. a cached sample)")
     s.add_argument("--out", required=True, help="the PNG to write")
     s.add_argument("--w", type=float, default=None, help="coarse-graining width in <d> (default: 1)")

@@ -1,4 +1,4 @@
-"""Ensembles of loaded samples (SPEC section 4, item 5), on any executor.
+"""Ensembles of loaded samples (the paper's 10 samples × 11 loads), on any executor.
 
 One realization is one seed: `granrs.prepare_sample(seed)` gives the unloaded
 sample; each of its ``n_loads`` point loads (spaced by ``l / n_loads`` > h/2) starts

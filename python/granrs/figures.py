@@ -1,4 +1,4 @@
-"""The four figures of Goldenberg et al. (SPEC section 7), drawn from the tidy table.
+"""The four figures of Goldenberg et al., drawn from the tidy table.
 
 Each ``figN(table, ..., path=None)`` returns a :class:`matplotlib.figure.Figure`
 and, if ``path`` is given, writes it as a PNG. Figures are built with the
@@ -9,8 +9,8 @@ processes and on headless machines.
 ``table`` is the tidy ensemble table (columns ``sample, load, x, w, sigma_zz``;
 lengths in ``<d>``, stress in ``F0/l``) or a :class:`granrs.analysis.Ensemble`.
 
-Example
--------
+Examples
+--------
 >>> from granrs.synthetic import synthetic_ensemble
 >>> fig = fig2(synthetic_ensemble(n_samples=2, n_loads=2))
 >>> len(fig.axes)

@@ -242,7 +242,7 @@ def force_chains(
         e = ext[loaded]
         mag = np.hypot(e[:, 0], e[:, 1])
         u = e / mag[:, None]
-        length = 2.0  # <d>
+        length = 3.0  # <d>
         tip = pos[loaded] / d + u * (rad[loaded, None] / d)
         loads = ax.quiver(tip[:, 0] - u[:, 0] * length, tip[:, 1] - u[:, 1] * length, u[:, 0] * length,
                           u[:, 1] * length, angles="xy", scale_units="xy", scale=1.0, color=(0.85, 0.15, 0.12),
@@ -252,7 +252,7 @@ def force_chains(
     bottom = float(np.min(pos[:, 1] - rad)) if len(rad) else 0.0
     pad = 0.3 * d
     if loaded.any():
-        top += 2.2 * d
+        top += 3.2 * d
     ax.set_xlim(0, width / d)
     ax.set_ylim((bottom - pad) / d, (top + pad) / d)
     ax.set_aspect("equal")

@@ -539,6 +539,8 @@ def prepare_sample(
     threads : engine threads (``None``: ``RAYON_NUM_THREADS`` / all cores).
     progress : show tqdm bars.
 
+    Notes
+    -----
     The sample report (`sample_report` plus timings and the deposition counters) is
     stored in ``sim.metadata["sample"]``; print it with
     ``print(granrs.format_report(sim.metadata["sample"]))``. ``progress`` shows a

@@ -1,11 +1,11 @@
-"""``python -m granrs reproduce``: the paper's job end to end (SPEC sections 4–7).
+"""``python -m granrs reproduce``: the paper's job end to end.
 
 1. an ensemble of samples, each loaded at ``n_loads`` positions (`granrs.ensemble`),
    plus the uniform vertical and 45° loads on the first samples;
 2. the floor-stress responses coarse-grained on one shared grid of ``x`` (from the
    load) and ``w`` (tidy table, ``profiles.parquet``);
-3. the analysis of SPEC section 6 and the four figures of section 7;
-4. ``summary.json`` with the keys of API.md section 3 and a log of where time went.
+3. the analysis (plateaus, fits, fluctuations) and the paper's four figures;
+4. ``summary.json`` with the measured quantities and a log of where time went.
 
 ``--quick`` runs a small ensemble on a small scene (minutes); without it, the
 paper's scale: 10 samples × 11 point loads of 3,600 disks on 160 floor disks.

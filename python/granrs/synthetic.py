@@ -17,13 +17,13 @@ engine. Two generators:
 * :func:`synthetic_floor_forces` + :func:`table_from_floor_forces` — per
   realization floor disks and forces (mean load share plus independent noise),
   coarse grained with the Gaussian kernel in NumPy. Uncorrelated forces give
-  ``Δσ ∝ w^(−1/2)`` (SPEC section 8).
+  ``Δσ ∝ w^(−1/2)``.
 
 Units as everywhere in the analysis: lengths in ``<d>``, stress in ``F0/l``
 (so ``∫ m dx = l``).
 
-Example
--------
+Examples
+--------
 >>> t = synthetic_ensemble(n_samples=2, n_loads=3, seed=0)
 >>> sorted(t.columns) == sorted(["sample", "load", "x", "w", "sigma_zz"])
 True
@@ -121,6 +121,8 @@ def synthetic_ensemble(
         noise has a Gaussian correlation of length ``√(ℓ² + w²)`` (as if coarse grained).
     seed : ``numpy.random.default_rng(seed)``.
 
+    Notes
+    -----
     The noise field of each realization is ``cos θ(w) ξ₁(x) + sin θ(w) ξ₂(x)``
     with ``θ`` going from 0 to π/2 linearly in ``log w`` across the grid: unit
     variance at every ``w``, smooth in ``w``, decorrelating between small and large ``w``.

@@ -1,4 +1,4 @@
-"""Analysis of coarse-grained floor responses (SPEC sections 6 and 8).
+"""Analysis of coarse-grained floor responses: plateaus, fits, derivatives, the elastic reference.
 
 Pure NumPy/SciPy/polars; independent of the engine. Lengths are in ``<d>``,
 stresses in ``F0/l``. The ensemble comes as the tidy table of

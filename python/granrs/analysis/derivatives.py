@@ -1,4 +1,4 @@
-"""x-derivatives of the floor response (SPEC section 6, Fig. 3 of the paper).
+"""x-derivatives of the floor response (Fig. 3 of the paper).
 
 Two routes:
 
@@ -18,8 +18,8 @@ pass ``F0`` to get ``σ_zz`` in units of ``F0/l`` (the paper's unit). The
 kernel is cut at ``cutoff·w`` (default 7: the neglected tail is below
 ``exp(−49) ≈ 5e−22`` of the kernel).
 
-Example
--------
+Examples
+--------
 >>> import numpy as np
 >>> s, d1, d2 = gaussian_floor_stress([0.0], [-1.0], np.array([0.0]), w=4.0, width=170.0, deriv=2)
 >>> round(float(s[0] * np.sqrt(np.pi) * 4.0), 12), abs(float(d1[0])), round(float(d2[0] / s[0]), 12)
@@ -59,8 +59,8 @@ def gaussian_floor_stress(
     origin : position of the load (``x`` is measured from it, as in the tidy table).
     F0 : if given, results are multiplied by ``l/F0`` (units ``F0/l``, ``F0/l/length``, ...).
 
-    Example
-    -------
+    Examples
+    --------
     >>> x = np.linspace(-5, 5, 1001)
     >>> s = gaussian_floor_stress([0.0], [-2.0], x, w=1.0, width=10.0)
     >>> round(float(np.sum(s) * (x[1] - x[0])), 6)       # integral = total force
@@ -109,8 +109,8 @@ def mean_floor_derivatives(
     of the exact per-realization derivatives. Returns ``(σ, σ', σ'')``, each of
     shape ``x.shape``.
 
-    Example
-    -------
+    Examples
+    --------
     >>> r = [([0.0], [-1.0], 0.0), ([10.0], [-1.0], 10.0)]
     >>> s, d1, d2 = mean_floor_derivatives(r, np.array([0.0]), w=4.0, width=170.0)
     >>> round(float(d2[0] / s[0]), 12)
@@ -146,14 +146,19 @@ def profile_derivatives(x, sigma, width: float | None = None, method: str = "aut
         at the ends; ``np.gradient`` applied twice), or ``"auto"`` (spectral when
         possible, otherwise finite differences).
 
+    Returns
+    -------
+    tuple
+        ``(σ', σ'')`` with the shape of ``sigma``.
+
+    Notes
+    -----
     Spectral differentiation is exact for a band-limited profile; a profile
     coarse grained with a Gaussian of width ``w`` has spectrum ``∝ exp(−k²w²/4)``,
     so a grid spacing of ``w/2`` already gives round-off accuracy.
 
-    Returns ``(σ', σ'')`` with the shape of ``sigma``.
-
-    Example
-    -------
+    Examples
+    --------
     >>> x = np.linspace(0, 2 * np.pi, 64, endpoint=False)
     >>> d1, d2 = profile_derivatives(x, np.sin(x), width=2 * np.pi)
     >>> bool(np.allclose(d1, np.cos(x)) and np.allclose(d2, -np.sin(x)))

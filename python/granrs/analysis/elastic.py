@@ -1,4 +1,4 @@
-"""Elastic reference for the floor response (SPEC section 8).
+"""Elastic reference for the floor response.
 
 An isotropic, linear elastic layer of thickness ``h`` on a rigid base, periodic
 with width ``l``, loaded by a vertical point force ``F`` on its top surface at
@@ -20,8 +20,8 @@ overflows; ``T(t) ~ t e^{−t}``, and the series is summed until ``T < 1e−17``
 Units: ``x``, ``h`` and ``l`` in one length unit, ``σ_zz`` in ``F`` per that unit.
 The paper's DEM response is quoted in ``F_0/l``: multiply by ``l/F``.
 
-Example
--------
+Examples
+--------
 >>> import numpy as np
 >>> s = elastic_response(np.array([0.0]), h=22.0, width=170.0)
 >>> 0.8 < float(s[0]) * 22.0 < 0.95      # peak ≈ 0.8–0.9 F/h
@@ -83,12 +83,19 @@ def elastic_response(
     Parameters
     ----------
     x : positions on the base (any shape), same unit as ``h`` and ``width``.
-    h : layer thickness (> 0).  width : period ``l`` (> 0).
-    F : load magnitude.  base : ``"frictionless"`` or ``"bonded"``.
+    h : layer thickness (> 0).
+    width : period ``l`` (> 0).
+    F : load magnitude.
+    base : ``"frictionless"`` or ``"bonded"``.
     nu : Poisson ratio (bonded base only).
 
-    Returns σ_zz in units of F per length, compressive positive, shape of ``x``.
+    Returns
+    -------
+    numpy.ndarray
+        σ_zz in units of F per length, compressive positive, shape of ``x``.
 
+    Examples
+    --------
     >>> x = np.linspace(-85, 85, 2048, endpoint=False)
     >>> s = elastic_response(x, 22.0, 170.0)
     >>> round(float(s.sum() * (x[1] - x[0])), 12)

@@ -1,4 +1,4 @@
-"""Ensemble statistics and fits of the floor response (SPEC section 6).
+"""Ensemble statistics and fits of the floor response.
 
 Input is the **tidy table** of the ensemble: a ``polars.DataFrame`` with one row
 per (realization, position, width) and columns
@@ -128,8 +128,8 @@ def ensemble_from_table(table, order: str = "interleaved") -> Ensemble:
     doc) or ``"sample"`` (sorted by sample then load). An :class:`Ensemble` is
     returned unchanged.
 
-    Example
-    -------
+    Examples
+    --------
     >>> t = pl.DataFrame({"sample": [0, 0, 1, 1], "load": [0, 0, 0, 0],
     ...                   "x": [0.0, 1.0, 0.0, 1.0], "w": [2.0] * 4,
     ...                   "sigma_zz": [1.0, 2.0, 3.0, 4.0]})
@@ -208,8 +208,8 @@ def fit_gaussian(x, sigma, sigma_err=None, x_max: float | None = None) -> Gaussi
     x_max : fit only ``|x| ≤ x_max`` (the paper's Gaussian fails in the tail,
         where the response turns negative).
 
-    Example
-    -------
+    Examples
+    --------
     >>> x = np.linspace(-60, 60, 121)
     >>> f = fit_gaussian(x, gaussian(x, 8.0, 17.5) + 0.01 * np.cos(x))
     >>> round(f.W, 1), round(f.A, 1)
@@ -332,8 +332,8 @@ class PowerLawFit:
 def fit_power_law(w, y, w_min: float | None = None, w_max: float | None = None) -> PowerLawFit:
     """Fit ``log y = log C + p log w`` on ``w_min ≤ w ≤ w_max`` (finite, positive y only).
 
-    Example
-    -------
+    Examples
+    --------
     >>> w = np.linspace(1, 10, 20)
     >>> f = fit_power_law(w, 3 * w ** (-2 / 3))
     >>> round(f.exponent, 6), round(f.prefactor, 6)
@@ -385,8 +385,8 @@ def fluctuation_exponent(
     exponent as ``bootstrap_stderr`` — the honest error bar, since the OLS error
     ignores the correlation between widths. ``extra`` holds ``x_used``.
 
-    Example
-    -------
+    Examples
+    --------
     >>> from granrs.synthetic import synthetic_ensemble
     >>> t = synthetic_ensemble(exponent=-2/3, seed=1)
     >>> f = fluctuation_exponent(t, w_min=1, w_max=10, bootstrap=50)
@@ -433,8 +433,8 @@ def decay_lengths(
     of the load). Returns columns ``w, decay_length, decay_length_err, amplitude, n``
     (``decay_length_err`` from the slope's standard error).
 
-    Example
-    -------
+    Examples
+    --------
     >>> from granrs.synthetic import synthetic_ensemble
     >>> t = synthetic_ensemble(decay_length=12.0, seed=2)
     >>> d = decay_lengths(t, w_values=[4.0], x_max=40)

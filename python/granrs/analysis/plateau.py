@@ -1,6 +1,6 @@
 """Stress plateaus: the range of coarse-graining widths on which a profile is flat.
 
-Definition (SPEC section 6, Goldenberg et al.): at a fixed position ``x`` the
+Definition (Goldenberg et al.): at a fixed position ``x`` the
 plateau width ``Δw`` is the largest connected range of ``w`` on which
 
     |σ(w) / σ(w₀) − 1| < ε,
@@ -28,8 +28,8 @@ Choices made here where the paper is silent:
 Lengths are in whatever unit ``w`` is given in (``<d>`` throughout granrs);
 ``σ`` may be in any unit, only ratios enter.
 
-Example
--------
+Examples
+--------
 >>> import numpy as np
 >>> w = np.linspace(0.25, 10, 40)
 >>> sigma = 1 + 0.2 * np.tanh(w - 7)       # flat below w ≈ 5
@@ -77,7 +77,7 @@ class Plateau:
     eps: float
 
     def to_records(self, x) -> list[dict]:
-        """One dict per position with the ``summary.json`` keys of API.md section 3
+        """One dict per position with the keys of ``summary.json``'s plateau entries
         (``x_d, delta_w_d, w0_d, w_lo_d, w_hi_d``); ``x`` has shape ``(n_x,)``
         or is a scalar for a 1-D result."""
         x = np.atleast_1d(np.asarray(x, dtype=float))
@@ -145,7 +145,7 @@ def plateau_width(
     w0_min: float = 0.0,
     refine: bool = False,
 ) -> Plateau:
-    """Plateau width ``Δw`` of coarse-grained profiles ``σ(w)`` (SPEC section 6).
+    """Plateau width ``Δw`` of coarse-grained profiles ``σ(w)``.
 
     Parameters
     ----------
@@ -162,8 +162,8 @@ def plateau_width(
     Plateau
         ``delta_w, w0, w_lo, w_hi`` (and indices and flags), one value per position.
 
-    Example
-    -------
+    Examples
+    --------
     >>> w = np.array([0.5, 1, 2, 3, 4, 6, 8])
     >>> s = np.array([3.0, 2.0, 2.0, 2.05, 1.98, 1.7, 1.5])
     >>> p = plateau_width(w, s)
@@ -247,8 +247,8 @@ def all_plateaus(
 
     Returns a list of dicts with keys ``delta_w, w0, w_lo, w_hi, i_lo, i_hi``.
 
-    Example
-    -------
+    Examples
+    --------
     >>> w = np.arange(1.0, 11.0)
     >>> s = np.array([1, 1, 1, 1.5, 2, 2, 2, 2, 3, 4.0])
     >>> [(p["w_lo"], p["w_hi"]) for p in all_plateaus(w, s, w0_max=11)]
