@@ -33,10 +33,10 @@ def main(out: Path) -> None:
     print(f"point load: {time.perf_counter() - t0:.1f} s, {r.steps} steps")
     half = 45.0 * d  # the window drawn around the load
     fig = Figure(figsize=(9.6, 8.0), dpi=110, layout="constrained")
-    gs = fig.add_gridspec(3, 2, width_ratios=[1.0, 0.02], height_ratios=[1.0, 1.0, 1.1])
-    ax0 = fig.add_subplot(gs[0, 0])
-    ax1 = fig.add_subplot(gs[1, 0], sharex=ax0)
-    ax2 = fig.add_subplot(gs[2, 0])
+    gs = fig.add_gridspec(3, 1, height_ratios=[1.0, 1.0, 1.1])
+    ax0 = fig.add_subplot(gs[0])
+    ax1 = fig.add_subplot(gs[1], sharex=ax0)
+    ax2 = fig.add_subplot(gs[2])
     plot.force_chains(r, ax0, title=f"loaded state: $F_0 = 7\\,\\langle m\\rangle g$ on the top disk at "
                                     f"$x = {x_load / d:.1f}\\,\\langle d\\rangle$; line width $\\propto |f|$")
     xs = np.arange(x_load - half, x_load + half, d / 4)
@@ -44,7 +44,7 @@ def main(out: Path) -> None:
     # spreading below it
     sm = plot.stress_map(r, 2 * d, "zz", ax1, reference=sample, x=xs, colorbar=False, vmin=-15.0, vmax=15.0,
                          title=r"response: $\Delta\sigma_{zz}$ (loaded minus unloaded) at $w = 2\,\langle d\rangle$")
-    cb = fig.colorbar(sm.mesh, cax=fig.add_subplot(gs[1, 1]), extend="both")
+    cb = fig.colorbar(sm.mesh, cax=ax1.inset_axes([1.012, 0.0, 0.018, 1.0]), extend="both")
     cb.set_label(r"$\Delta\sigma_{zz}\ /\ (F_0/l)$")
     for a in (ax0, ax1):
         a.set_xlim((x_load - half) / d, (x_load + half) / d)
