@@ -223,8 +223,9 @@ def test_show_and_the_command_line(sample, tmp_path):
     npz = tmp_path / "sample.npz"
     sample.save(npz)
     fig = plot.show(sample)
-    # force chains, the stress map with its colour bar, the floor profile
+    # force chains, the stress map, the floor profile, the map's colour bar
     assert len(fig.axes) == 4
+    assert fig.axes[3].get_ylabel().startswith(r"$\sigma_{zz}")
     out = tmp_path / "show.png"
     assert main(["show", str(npz), "--out", str(out), "--w", "2"]) == 0
     img = matplotlib.image.imread(out)
@@ -232,3 +233,27 @@ def test_show_and_the_command_line(sample, tmp_path):
     # the picture is not blank: it has dark (chains) and coloured (map) pixels
     assert img[..., :3].min() < 0.2 and np.ptp(img[..., :3], axis=2).max() > 0.3
     assert main(["show", str(tmp_path / "missing.npz"), "--out", str(out)]) == 2
+
+
+def test_show_of_a_response_from_the_command_line(sample, response, tmp_path):
+    from granrs.cli import main
+
+    a, b = tmp_path / "sample.npz", tmp_path / "loaded.npz"
+    sample.save(a)
+    response.sim.save(b)
+    fig = plot.show(response.sim, reference=sample, w=2 * sample.mean_diameter)
+    # the map is the response's field (loaded minus unloaded), as stress_map draws it
+    mesh = fig.axes[1].collections[0]
+    want = plot.stress_map(response.sim, 2 * sample.mean_diameter, reference=sample)
+    assert np.array_equal(np.asarray(mesh.get_array()), np.asarray(want.mesh.get_array()))
+    # and the floor panel is the floor response over the box
+    xd, y = fig.axes[2].lines[0].get_data()
+    ref = granrs.floor_stress_from_forces(response.x_floor, response.dfz, sample.width, np.asarray(xd) * sample.mean_diameter,
+                                          2 * sample.mean_diameter) / (7.0 / sample.width)
+    assert np.allclose(y, ref, rtol=1e-12, atol=1e-12)
+    out = tmp_path / "response.png"
+    assert main(["show", str(b), "--reference", str(a), "--out", str(out)]) == 0 and out.stat().st_size > 0
+    # a reference that is not the same sample is a one-line error, exit status 2
+    other = granrs.prepare_sample(seed=3, n_bulk=100, n_floor=10, progress=False)
+    other.save(tmp_path / "other.npz")
+    assert main(["show", str(b), "--reference", str(tmp_path / "other.npz"), "--out", str(out)]) == 2

@@ -38,11 +38,16 @@ def _show(args: argparse.Namespace) -> int:
 
     try:
         sim = Simulation.load(args.sample)
+        ref = None if args.reference is None else Simulation.load(args.reference)
     except (FileNotFoundError, ValueError) as e:
         print(f"python -m granrs show: {e}", file=sys.stderr)
         return 2
     w = None if args.w is None else args.w * sim.mean_diameter
-    show(sim, args.out, w=w, component=None if args.field == "none" else args.field)
+    try:
+        show(sim, args.out, w=w, component=None if args.field == "none" else args.field, reference=ref)
+    except ValueError as e:
+        print(f"python -m granrs show: {e}", file=sys.stderr)
+        return 2
     print(f"wrote {Path(args.out).resolve()}")
     return 0
 
@@ -80,6 +85,8 @@ def main(argv: list[str] | None = None) -> int:
     s.add_argument("--w", type=float, default=None, help="coarse-graining width in <d> (default: 1)")
     s.add_argument("--field", default="zz", choices=["zz", "xx", "xz", "pressure", "shear", "none"],
                    help="stress field drawn under the force chains (default: zz; none: force chains only)")
+    s.add_argument("--reference", default=None,
+                   help="the unloaded sample of a loaded state (a .npz): draw the response, loaded minus unloaded")
     s.set_defaults(func=_show)
     args = p.parse_args(argv)
     return args.func(args)

@@ -322,7 +322,7 @@ def _grid(sim, w, spacing, x, z):
 def stress_map(
     state, w: float, component: str = "zz", ax=None, *, reference=None, kernel: str = "gaussian",
     spacing: float | None = None, x=None, z=None, cmap: str | None = None, vmin: float | None = None,
-    vmax: float | None = None, colorbar: bool = True, title: str | None = None, **cg_kw,
+    vmax: float | None = None, colorbar: bool = True, cax=None, title: str | None = None, **cg_kw,
 ) -> StressMap:
     """Draws a coarse-grained stress field (Eq. 1, `granrs.stress_grid`) at width ``w``
     (scene units, the paper's Gaussian width) over the pile.
@@ -335,7 +335,8 @@ def stress_map(
     centres ``spacing`` apart (default ``w/4`` clipped to ``[<d>/8, <d>/2]``) over the
     width and from the floor centres to the top of the pile, or the given ``x``,
     ``z``. Colours: a sequential map for a state's normal stresses, a diverging one
-    centred on 0 for a response and for ``xz``. ``cg_kw`` go to `granrs.stress`.
+    centred on 0 for a response and for ``xz``. ``colorbar=False`` draws none; ``cax``
+    puts it into that Axes. ``cg_kw`` go to `granrs.stress`.
     """
     from .cg import stress_grid
 
@@ -391,7 +392,8 @@ def stress_map(
     label = (r"$\Delta " if response else "$") + sym + r"\ /\ (" + unit_label + ")$"
     cb = None
     if colorbar:
-        cb = ax.figure.colorbar(mesh, ax=ax, shrink=0.9, pad=0.01, aspect=12)
+        cb = (ax.figure.colorbar(mesh, ax=ax, shrink=0.9, pad=0.01, aspect=12) if cax is None
+              else ax.figure.colorbar(mesh, cax=cax))
         cb.set_label(label)
     if title is None:
         what = "response" if response else "state"
@@ -502,11 +504,14 @@ def floor_profile(
 
 # --- one picture of a saved sample ---------------------------------------------------------------
 
-def show(sim, path=None, *, w: float | None = None, component: str | None = "zz", dpi: int = 150):
+def show(sim, path=None, *, w: float | None = None, component: str | None = "zz", reference=None,
+         dpi: int = 150):
     """One figure of a state: its force chains and, unless ``component=None``, its
     coarse-grained ``component`` map at ``w`` (default ``<d>``) beneath them, and
-    its floor stress, on one x axis; written to ``path`` (PNG) when given. Returns
-    the Figure. This is what ``python -m granrs show SAMPLE.npz --out FILE.png`` draws."""
+    its floor stress, on one x axis; written to ``path`` (PNG) when given. With
+    ``reference`` (the unloaded sample of a loaded state) the map and the floor
+    profile are the response, loaded minus unloaded. Returns the Figure. This is
+    what ``python -m granrs show SAMPLE.npz --out FILE.png`` draws."""
     from matplotlib.figure import Figure
 
     sim = _sim_of(sim)
@@ -514,6 +519,8 @@ def show(sim, path=None, *, w: float | None = None, component: str | None = "zz"
     w = d if w is None else float(w)
     pos, rad = np.asarray(sim.positions), np.asarray(sim.radius)
     height = float(np.max(pos[:, 1] + rad) - np.min(pos[:, 1] - rad)) + 0.6 * d if len(rad) else d
+    if np.any(np.asarray(sim.external_forces()) != 0):
+        height += 3.2 * d  # the load arrows above the pile
     aspect = sim.width / height
     fig_w = float(np.clip(3.0 + 1.6 * aspect, 6.0, 16.0))
     ax_h = (fig_w - 1.4) / aspect
@@ -528,11 +535,11 @@ def show(sim, path=None, *, w: float | None = None, component: str | None = "zz"
         ax1 = fig.add_subplot(gs[1, 0], sharex=ax0)
         ax2 = fig.add_subplot(gs[2, 0], sharex=ax0)
         force_chains(sim, ax0)
-        sm = stress_map(sim, w, component, ax1, colorbar=False)
-        cb = fig.colorbar(sm.mesh, cax=fig.add_subplot(gs[1, 1]))
-        cb.set_label(f"${_LABEL[component]}$ / " + (r"$\langle m\rangle g/\langle d\rangle$" if sim.gravity
-                                                     else "force per length"))
-        floor_profile(sim, w, ax2, title=f"floor stress at $w = {w / d:.3g}\\,\\langle d\\rangle$")
+        stress_map(sim, w, component, ax1, reference=reference, cax=fig.add_subplot(gs[1, 1]))
+        ax1.set_ylim(ax0.get_ylim())  # the same box as the force chains above
+        what = "floor response" if reference is not None else "floor stress"
+        floor_profile(sim, w, ax2, reference=reference, centered=False,
+                      title=f"{what} at $w = {w / d:.3g}\\,\\langle d\\rangle$")
         ax2.set_xlim(0, sim.width / d)
         for a in (ax0, ax1):
             a.set_xlabel("")
