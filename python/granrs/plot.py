@@ -157,7 +157,7 @@ def force_chains(
 
     ``state``: a `granrs.Simulation` or a `granrs.LoadResponse` (its loaded state).
     Floor (fixed) disks are drawn dark grey, rattlers (free disks with fewer than two
-    force-bearing contacts, `granrs.protocol.rattlers`) with a red dashed outline,
+    contacts once the other rattlers are removed, `granrs.protocol.rattlers`) with a red dashed outline,
     loaded disks (a nonzero external force) in red with an arrow along the load.
     ``min_fraction``: leave out contacts below this fraction of the largest force
     (0 draws every contact). ``disks=False`` draws the chains only.
