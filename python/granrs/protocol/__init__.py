@@ -1,4 +1,4 @@
-"""The paper's samples and loads (SPEC sections 1 and 4).
+"""The paper's samples and loads.
 
 This package owns the preparation protocol of Goldenberg et al.: the floor of
 fixed, non-touching disks, the sequential deposition of the bulk grains, the
@@ -30,14 +30,14 @@ expected bulk diameter ``R_min + R_max``. ``x`` is horizontal and periodic,
 
 Floor forces (`floor_fz`) are ``f_iz``, the vertical contact force exerted
 *on* floor disk ``i`` by the grains (negative: the floor is pushed down); the
-floor stress of SPEC section 5 is ``sigma_zz = -sum f_iz (kernel)``. A vertical
+floor stress is ``sigma_zz = -sum f_iz (kernel)``. A vertical
 compressive load ``F0`` therefore changes ``sum_i f_iz`` by ``-F0``.
 
 Choices made where the paper is silent (and why)
 ------------------------------------------------
 - Floor gaps are uniform in ``floor_gap = (0.01, 0.05) R_min``: non-touching,
   far below ``2 R_min`` (nothing falls through) and small, so that the width is
-  about 172 ``<d>`` for 160 floor disks (SPEC section 1).
+  about 172 ``<d>`` for 160 floor disks.
 - Deposition goes in *layers*: each layer is a random sequential adsorption of
   the next grains (radii pre-drawn, in order, so that rejection does not bias
   the size distribution) at random ``x``, horizontally disjoint from each other,

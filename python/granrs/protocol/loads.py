@@ -1,4 +1,4 @@
-"""Loads on copies of a sample and their response at the floor (SPEC section 4):
+"""Loads on copies of a sample and their response at the floor (the paper's protocol):
 the point load on the top disk, the uniform load on the top layer, slow load
 removal. Reads the paper's parameters, the sample report's measurements and
 `granrs.Simulation`."""
@@ -23,14 +23,14 @@ __all__ = ["LOAD_FIRE_DT_MAX", "LoadResponse", "top_disk", "top_layer", "default
 #: response's error is set by FIRE's largest step, not by ``dt`` alone
 #: (``python -m granrs bench accuracy``, paper scene, against t_c/200 and
 #: tolerances 1e-7/1e-8): up to 2 dt it is 1.06% of the response's peak, up to 1 dt
-#: 0.46%, for 2.1x the steps. SPEC section 3 asks for well under 1% of the peak.
+#: 0.46%, for 2.1x the steps; the aim is well under 1% of the peak.
 #: The preparation keeps FIRE's own default (2 dt): it only picks the sample.
 LOAD_FIRE_DT_MAX = 1.0
 
 
 def top_disk(sim: Simulation, x: float) -> int:
     """The free disk seen first from above along the vertical line at ``x``
-    (periodic): the top particle at ``x`` (point load, SPEC section 4)."""
+    (periodic): the top particle at ``x`` (point load)."""
     x = float(x)
     if not math.isfinite(x):
         raise ValueError(f"x = {x!r}: must be finite")
@@ -48,7 +48,7 @@ def top_disk(sim: Simulation, x: float) -> int:
 def top_layer(sim: Simulation, z_min: float | None = None) -> np.ndarray:
     """Indices of the free disks with centres at ``z >= z_min`` (uniform load).
 
-    Default ``z_min = min(20.5 <d>, h - 0.7 <d>)`` (``h``: `pile_height`): SPEC's
+    Default ``z_min = min(20.5 <d>, h - 0.7 <d>)`` (``h``: `pile_height`): the paper's
     20.5 <d> in the paper's scene (there ``h ≈ 21.2 <d>`` and this takes about 140
     disks, the paper's ≈150), and in a lower scene the top layer cut at the same
     depth below its surface."""
@@ -148,7 +148,7 @@ def apply_load(
 
 
 def point_load(sample: Simulation, x: float, F0: float = PAPER["F0"], **kw) -> LoadResponse:
-    """Point load (SPEC section 4): vertical compressive force ``F0`` (``<m> g``) on the
+    """Point load: vertical compressive force ``F0`` (``<m> g``) on the
     top disk at ``x`` (`top_disk`), ramped and held until static (`apply_load` keywords)."""
     disk = top_disk(sample, x)
     r = apply_load(sample, [disk], 0.0, -float(F0), **kw)
@@ -158,7 +158,7 @@ def point_load(sample: Simulation, x: float, F0: float = PAPER["F0"], **kw) -> L
 
 def uniform_load(sample: Simulation, F0: float = PAPER["F0"], angle: float = 90.0, z_min: float | None = None,
                  **kw) -> LoadResponse:
-    """Uniform load (SPEC section 4): ``F0 / n_t`` on each of the ``n_t`` disks of
+    """Uniform load: ``F0 / n_t`` on each of the ``n_t`` disks of
     `top_layer` (``z_min``), pushing down at ``angle`` degrees to the horizontal
     (90: vertical; 45: components ``(F cos 45°, -F sin 45°)``)."""
     ids = top_layer(sample, z_min)

@@ -1,4 +1,4 @@
-"""The preparation of a sample (SPEC section 4, items 1-2): floor, sequential
+"""The preparation of a sample: floor, sequential
 deposition, relaxation to the static unloaded state, and its report. Ties the
 floor, deposition and report rooms together; its defaults are the paper's
 (`granrs.protocol.paper`)."""
@@ -48,7 +48,7 @@ def prepare_sample(
     threads: int | None = None,
     progress: bool | None = True,
 ) -> Simulation:
-    """The relaxed, unloaded sample of SPEC section 4 (items 1-2), as a `granrs.Simulation`.
+    """The relaxed, unloaded sample of the paper's protocol, as a `granrs.Simulation`.
 
     Lays the floor (`make_floor`), deposits ``n_bulk`` grains with radii uniform in
     ``(r_min, r_max)`` (`deposit`) and relaxes to the numerically static state
@@ -78,6 +78,8 @@ def prepare_sample(
     threads : engine threads (``None``: ``RAYON_NUM_THREADS`` / all cores).
     progress : show tqdm bars.
 
+    Notes
+    -----
     The sample report (`sample_report` plus timings and the deposition counters) is
     stored in ``sim.metadata["sample"]``; print it with
     ``print(granrs.format_report(sim.metadata["sample"]))``. ``progress`` shows a
