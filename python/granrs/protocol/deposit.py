@@ -1,4 +1,4 @@
-"""Sequential deposition (SPEC section 4, item 2): grains added layer by layer
+"""Sequential deposition: grains added layer by layer
 to a running simulation, each released from rest just above what is under it.
 Reads `granrs.Simulation` only."""
 
@@ -45,7 +45,7 @@ def deposit(
     max_wait_steps: int = 200_000,
     bar: Any = None,
 ) -> dict:
-    """Sequential deposition (SPEC section 4, item 2): adds the grains of radii ``radii``,
+    """Sequential deposition: adds the grains of radii ``radii``,
     in order, to the running simulation ``sim``, layer by layer, and returns when every
     grain is in and has landed (not yet relaxed).
 

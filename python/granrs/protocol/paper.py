@@ -30,7 +30,7 @@ __all__ = ["PAPER", "paper_density", "radii_range"]
 
 _CORE = _granrs.scene_defaults()
 
-#: The paper's scene (SPEC sections 1-2), read-only.
+#: The paper's scene, read-only.
 PAPER: MappingProxyType[str, Any] = MappingProxyType({
     "n_bulk": 3600,
     "n_floor": 160,
