@@ -1,4 +1,4 @@
-"""Sequential deposition (SPEC section 4, item 2): grains added to a running
+"""Sequential deposition: grains added to a running
 simulation, released from rest at random horizontal positions. Where they are
 released (`RELEASES`) and how they are fed in (`FEEDS`: layer by layer, one at a
 time, or a rain at a given rate) are options; the default is the gentlest
@@ -88,7 +88,7 @@ def deposit(
     max_wait_steps: int = 200_000,
     bar: Any = None,
 ) -> dict:
-    """Sequential deposition (SPEC section 4, item 2): adds the grains of radii ``radii``,
+    """Sequential deposition: adds the grains of radii ``radii``,
     in order, to the running simulation ``sim``, each from rest at a random ``x`` (from
     ``rng``), and returns when every grain is in and has landed (not yet relaxed).
 

@@ -1,4 +1,4 @@
-"""The floor (SPEC section 1): a row of fixed, non-touching disks at ``z = 0``
+"""The floor: a row of fixed, non-touching disks at ``z = 0``
 whose radii and gaps set the periodic width. Reads the paper's parameters
 (`granrs.protocol.paper`); knows nothing of simulations."""
 
@@ -37,7 +37,7 @@ def make_floor(
     floor_gap: tuple[float, float] = PAPER["floor_gap"],
     rng: np.random.Generator | int | None = None,
 ) -> Floor:
-    """The floor of SPEC section 1: ``n_floor`` disks with radii uniform in
+    """The paper's floor: ``n_floor`` disks with radii uniform in
     ``radius_range`` (default ``(1.2 r_min, r_max)``), centres at ``z = 0``, separated
     by gaps uniform in ``floor_gap`` (in units of ``r_min``); the periodic width is the
     sum of the diameters and gaps. Gaps must stay in ``(0, 2)`` ``r_min`` so that

@@ -1,4 +1,4 @@
-"""The preparation of a sample (SPEC section 4, items 1-2): floor, sequential
+"""The preparation of a sample: floor, sequential
 deposition, relaxation to the static unloaded state, and its report. Ties the
 floor, deposition and report rooms together; its defaults are the paper's
 (`granrs.protocol.paper`)."""
@@ -25,8 +25,9 @@ def _with_friction(sim: Simulation, mu: float, mu_fixed: float | None) -> Simula
     """The same running simulation (state and contact history) with friction ``mu``
     (``mu_fixed`` between grains and floor, default ``mu``). A tangential spring
     within the old Coulomb bound stays within a larger one."""
-    sim._scene_params = {**sim._scene_params, "mu": float(mu), "mu_fixed": mu_fixed}
-    return sim.with_options()
+    state = sim._engine.to_state()
+    state["params"] = {**state["params"], "mu": float(mu), "mu_fixed": mu_fixed}
+    return Simulation._around(_granrs.Engine.from_state(state), sim.metadata)
 
 
 def prepare_sample(
@@ -60,7 +61,7 @@ def prepare_sample(
     threads: int | None = None,
     progress: bool | None = True,
 ) -> Simulation:
-    """The relaxed, unloaded sample of SPEC section 4 (items 1-2), as a `granrs.Simulation`.
+    """The relaxed, unloaded sample of the paper's protocol, as a `granrs.Simulation`.
 
     Lays the floor (`make_floor`), deposits ``n_bulk`` grains with radii uniform in
     ``(r_min, r_max)`` (`deposit`) and relaxes to the numerically static state
@@ -95,6 +96,8 @@ def prepare_sample(
     threads : engine threads (``None``: ``RAYON_NUM_THREADS`` / all cores).
     progress : show tqdm bars.
 
+    Notes
+    -----
     The sample report (`sample_report` plus timings and the deposition counters) is
     stored in ``sim.metadata["sample"]``; print it with
     ``print(granrs.format_report(sim.metadata["sample"]))``. ``progress`` shows a
