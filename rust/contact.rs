@@ -2,7 +2,7 @@
 //!
 //! The law is stated once, for one pair, in [`pair_law`] (after
 //! [`pair_geometry`]): the scalar force pass, the contact report
-//! ([`report`]) and the stiffness of a static state derive
+//! ([`report`]) and the stiffness of a static state ([`crate::stiffness`]) derive
 //! from it; the AVX pass is its one four-lane copy, tested against it bit for bit.
 //!
 //! Conventions: `n = r_ij / |r_ij|` points from j to i, `t = (−n_z, n_x)`;

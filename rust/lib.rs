@@ -16,7 +16,8 @@
 //! particle → neighbour → contact → force → integrate:
 //! [`space`] (periodic box), [`scene`] (what a scene contains), [`neighbor`]
 //! (candidate pairs), [`contact`] (the contact law), [`simulation`] (the run loop),
-//! [`relax`] (reaching the static state).
+//! [`relax`] (reaching the static state), [`stiffness`] (the linear response of a
+//! static state).
 
 pub mod cg;
 pub mod contact;
@@ -26,6 +27,7 @@ pub mod relax;
 pub mod scene;
 pub mod simulation;
 pub mod space;
+pub mod stiffness;
 
 #[cfg(feature = "python")]
 mod python;
