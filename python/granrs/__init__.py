@@ -40,6 +40,7 @@ from .protocol import (
     top_layer,
     uniform_load,
 )
+from .linear import LinearSolver, linear_response
 from .simulation import Simulation
 
 __all__ = [
@@ -51,6 +52,8 @@ __all__ = [
     # the paper's samples and loads (granrs.protocol); LAMMPS interop (granrs.lammps)
     "lammps", "LoadResponse", "apply_load", "format_report", "make_floor", "point_load", "prepare_sample",
     "remove_load", "sample_report", "top_disk", "top_layer", "uniform_load",
+    # the linear response of a static sample (granrs.linear)
+    "LinearSolver", "linear_response",
 ]
 
 # Heavy subpackages (scipy, matplotlib) load on first use: `import granrs` stays fast.

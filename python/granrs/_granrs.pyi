@@ -210,3 +210,43 @@ def cg_kernel(
     kernel: str = "gaussian",
     cutoff: float | None = None,
 ) -> npt.NDArray[np.float64]: ...
+
+class StiffnessCore:
+    """The stiffness of a static state (see `granrs.linear`)."""
+
+    def __init__(
+        self,
+        width: float,
+        positions: npt.NDArray[np.float64],
+        radius: npt.NDArray[np.float64],
+        fixed: npt.NDArray[np.bool_],
+        kn: float,
+        kt: float,
+        mu: float,
+        mu_fixed: float | None,
+        history_i: npt.NDArray[np.int64],
+        history_j: npt.NDArray[np.int64],
+        history_xi: npt.NDArray[np.float64],
+    ) -> None: ...
+    @property
+    def frictional(self) -> bool: ...
+    @property
+    def n_disks(self) -> int: ...
+    def contacts(self) -> dict[str, npt.NDArray[Any]]: ...
+    def floppy(self, sliding: npt.NDArray[np.bool_]) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]: ...
+    def assemble(
+        self,
+        sliding: npt.NDArray[np.bool_],
+        rattlers: npt.NDArray[np.int64],
+        free_rotations: npt.NDArray[np.int64],
+    ) -> tuple[
+        npt.NDArray[np.int64],
+        npt.NDArray[np.int64],
+        npt.NDArray[np.float64],
+        npt.NDArray[np.int64],
+        npt.NDArray[np.int64],
+    ]: ...
+    def increments(
+        self, sliding: npt.NDArray[np.bool_], dq: npt.NDArray[np.float64]
+    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]]: ...
+    def slip_drive(self, dq: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]: ...

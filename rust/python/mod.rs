@@ -5,6 +5,7 @@
 
 mod cg;
 mod engine;
+mod stiffness;
 
 use glam::DVec2;
 use numpy::ndarray::Array2;
@@ -59,6 +60,7 @@ fn _granrs(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(engine::validate_disks, m)?)?;
     m.add_function(wrap_pyfunction!(engine::candidate_pairs, m)?)?;
     cg::register(m)?;
+    stiffness::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -1,0 +1,201 @@
+//! The stiffness of a static state for Python (`granrs.linear` wraps it): the
+//! contacts at rest, the zero modes, the CSR arrays of `K` and the contact-force
+//! increments of a displacement. Arrays in are contiguous; arrays out are handed to
+//! NumPy without a copy; the GIL is released while the core computes.
+
+use glam::DVec2;
+use numpy::ndarray::Array2;
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use super::{slice, to_py, vec2_in};
+use crate::scene::ContactParams;
+use crate::stiffness::{Floppy, Mode, StaticState, Stiffness};
+
+#[pyclass(module = "granrs._granrs", frozen)]
+pub struct StiffnessCore {
+    st: Stiffness,
+}
+
+fn index_list(a: &PyReadonlyArray1<'_, i64>, n: usize, name: &str) -> PyResult<Vec<usize>> {
+    slice(a, name)?
+        .iter()
+        .map(|&v| {
+            usize::try_from(v)
+                .ok()
+                .filter(|&v| v < n)
+                .ok_or_else(|| PyValueError::new_err(format!("{name}: index {v} is not a disk (0..{n})")))
+        })
+        .collect()
+}
+
+impl StiffnessCore {
+    fn modes(&self, sliding: &PyReadonlyArray1<'_, bool>) -> PyResult<Vec<Mode>> {
+        self.st.modes(slice(sliding, "sliding")?).map_err(to_py)
+    }
+
+    fn dq(&self, dq: &PyReadonlyArray2<'_, f64>) -> PyResult<Vec<[f64; 3]>> {
+        let v = dq.as_array();
+        if v.ncols() != 3 || v.nrows() != self.st.n_disks() {
+            return Err(PyValueError::new_err(format!(
+                "dq: expected shape ({}, 3), got {:?}",
+                self.st.n_disks(),
+                v.shape()
+            )));
+        }
+        Ok(v.rows().into_iter().map(|r| [r[0], r[1], r[2]]).collect())
+    }
+}
+
+#[pymethods]
+impl StiffnessCore {
+    /// The contacts of the state at rest (velocities ignored).
+    #[new]
+    #[pyo3(signature = (width, positions, radius, fixed, kn, kt, mu, mu_fixed, history_i, history_j, history_xi))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        py: Python<'_>,
+        width: f64,
+        positions: PyReadonlyArray2<'_, f64>,
+        radius: PyReadonlyArray1<'_, f64>,
+        fixed: PyReadonlyArray1<'_, bool>,
+        kn: f64,
+        kt: f64,
+        mu: f64,
+        mu_fixed: Option<f64>,
+        history_i: PyReadonlyArray1<'_, i64>,
+        history_j: PyReadonlyArray1<'_, i64>,
+        history_xi: PyReadonlyArray1<'_, f64>,
+    ) -> PyResult<Self> {
+        let (hi, hj, hx) =
+            (slice(&history_i, "history_i")?, slice(&history_j, "history_j")?, slice(&history_xi, "history_xi")?);
+        if hi.len() != hj.len() || hi.len() != hx.len() {
+            return Err(PyValueError::new_err("history_i, history_j and history_xi differ in length"));
+        }
+        let to_u32 = |v: i64, name: &str| {
+            u32::try_from(v).map_err(|_| PyValueError::new_err(format!("{name}: {v} is not a disk index")))
+        };
+        let history = (0..hi.len())
+            .map(|k| Ok((to_u32(hi[k], "history_i")?, to_u32(hj[k], "history_j")?, hx[k])))
+            .collect::<PyResult<Vec<_>>>()?;
+        let state = StaticState {
+            width,
+            pos: vec2_in(&positions, "positions")?,
+            radius: slice(&radius, "radius")?.to_vec(),
+            fixed: slice(&fixed, "fixed")?.to_vec(),
+            params: ContactParams { kn, kt, mu, mu_fixed, ..ContactParams::default() },
+            history,
+        };
+        let st = py.detach(|| Stiffness::new(&state)).map_err(to_py)?;
+        Ok(Self { st })
+    }
+
+    #[getter]
+    fn frictional(&self) -> bool {
+        self.st.frictional()
+    }
+
+    #[getter]
+    fn n_disks(&self) -> usize {
+        self.st.n_disks()
+    }
+
+    /// The contacts as a dict of 1-D arrays: i, j, nx, nz, dist, fn, ft, mu, ratio
+    /// (|k_t ξ| / (μ F_n)).
+    fn contacts<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let c = self.st.contacts();
+        let d = PyDict::new(py);
+        d.set_item("i", c.iter().map(|c| c.i as i64).collect::<Vec<_>>().into_pyarray(py))?;
+        d.set_item("j", c.iter().map(|c| c.j as i64).collect::<Vec<_>>().into_pyarray(py))?;
+        let col = |f: &dyn Fn(&crate::stiffness::Contact) -> f64| c.iter().map(f).collect::<Vec<f64>>();
+        d.set_item("nx", col(&|c| c.n.x).into_pyarray(py))?;
+        d.set_item("nz", col(&|c| c.n.y).into_pyarray(py))?;
+        d.set_item("dist", col(&|c| c.dist).into_pyarray(py))?;
+        d.set_item("fn", col(&|c| c.fnorm).into_pyarray(py))?;
+        d.set_item("ft", col(&|c| c.ft).into_pyarray(py))?;
+        d.set_item("mu", col(&|c| c.mu).into_pyarray(py))?;
+        d.set_item("ratio", col(&|c| c.ratio).into_pyarray(py))?;
+        Ok(d)
+    }
+
+    /// `(rattlers, free_rotations)`: the zero modes of the contact network when the
+    /// contacts flagged in `sliding` slide.
+    fn floppy<'py>(
+        &self,
+        py: Python<'py>,
+        sliding: PyReadonlyArray1<'_, bool>,
+    ) -> PyResult<(Bound<'py, PyArray1<i64>>, Bound<'py, PyArray1<i64>>)> {
+        let modes = self.modes(&sliding)?;
+        let f = self.st.floppy(&modes);
+        let out = |v: Vec<usize>| v.into_iter().map(|d| d as i64).collect::<Vec<_>>().into_pyarray(py);
+        Ok((out(f.rattlers), out(f.free_rotations)))
+    }
+
+    /// `K` without the given rattlers and free rotations, as CSR arrays
+    /// `(indptr, indices, data, dof_disk, dof_component)`.
+    #[allow(clippy::type_complexity)]
+    fn assemble<'py>(
+        &self,
+        py: Python<'py>,
+        sliding: PyReadonlyArray1<'_, bool>,
+        rattlers: PyReadonlyArray1<'_, i64>,
+        free_rotations: PyReadonlyArray1<'_, i64>,
+    ) -> PyResult<(
+        Bound<'py, PyArray1<i64>>,
+        Bound<'py, PyArray1<i64>>,
+        Bound<'py, PyArray1<f64>>,
+        Bound<'py, PyArray1<i64>>,
+        Bound<'py, PyArray1<i64>>,
+    )> {
+        let modes = self.modes(&sliding)?;
+        let n = self.st.n_disks();
+        let floppy = Floppy {
+            rattlers: index_list(&rattlers, n, "rattlers")?,
+            free_rotations: index_list(&free_rotations, n, "free_rotations")?,
+        };
+        let (dofs, k) = py.detach(|| {
+            let dofs = self.st.dofs(&floppy);
+            let k = self.st.assemble(&modes, &dofs);
+            (dofs, k)
+        });
+        let k = k.map_err(to_py)?;
+        let i64s = |v: Vec<usize>| v.into_iter().map(|x| x as i64).collect::<Vec<_>>().into_pyarray(py);
+        let (disk, comp): (Vec<usize>, Vec<usize>) = dofs.of.into_iter().unzip();
+        Ok((i64s(k.indptr), i64s(k.indices), k.data.into_pyarray(py), i64s(disk), i64s(comp)))
+    }
+
+    /// Contact-force increments of the displacement `dq` ((N, 3): Δx, Δz, Δs per
+    /// disk): `(df, dfn, dft)` with `df` (M, 2) the increment of the force by j on i.
+    #[allow(clippy::type_complexity)]
+    fn increments<'py>(
+        &self,
+        py: Python<'py>,
+        sliding: PyReadonlyArray1<'_, bool>,
+        dq: PyReadonlyArray2<'_, f64>,
+    ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)> {
+        let modes = self.modes(&sliding)?;
+        let dq = self.dq(&dq)?;
+        let inc = py.detach(|| self.st.increments(&modes, &dq)).map_err(to_py)?;
+        let df: Vec<DVec2> = inc.iter().map(|x| x.0).collect();
+        let flat: Vec<f64> = df.iter().flat_map(|v| [v.x, v.y]).collect();
+        let df = Array2::from_shape_vec((df.len(), 2), flat).expect("shape").into_pyarray(py);
+        Ok((
+            df,
+            inc.iter().map(|x| x.1).collect::<Vec<_>>().into_pyarray(py),
+            inc.iter().map(|x| x.2).collect::<Vec<_>>().into_pyarray(py),
+        ))
+    }
+
+    /// Per contact, how far `dq` drives the spring past the Coulomb bound (> 0:
+    /// sliding is consistent; ≤ 0: sticking is).
+    fn slip_drive<'py>(&self, py: Python<'py>, dq: PyReadonlyArray2<'_, f64>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let dq = self.dq(&dq)?;
+        Ok(self.st.slip_drive(&dq).map_err(to_py)?.into_pyarray(py))
+    }
+}
+
+pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<StiffnessCore>()
+}
