@@ -143,3 +143,34 @@ def test_dem_response_tends_to_the_linear_one(sample):
     dem = granrs.point_load(sample, x, F0=0.01, tol_force=1e-9, tol_velocity=1e-10, progress=False)
     err = np.linalg.norm(dem.dfz / 0.01 - lin.dfz) / np.linalg.norm(lin.dfz)
     assert err < 1e-2, err
+
+
+def test_reproduce_with_linear_responses(tmp_path):
+    import concurrent.futures as cf
+    import json
+
+    from granrs.ensemble import EnsembleSpec, run_ensemble
+    from granrs.reproduce import reproduce
+
+    tiny = dict(n_samples=2, n_loads=2, n_bulk=150, n_floor=16, uniform_samples=1)
+    with cf.ThreadPoolExecutor(max_workers=1) as ex:
+        summary = reproduce(tmp_path, quick=True, executor=ex, progress=False, response="linear", **tiny)
+    on_disk = json.loads((tmp_path / "summary.json").read_text())
+    assert on_disk["response"] == "linear" and on_disk["sliding"] == "consistent"
+    assert on_disk["n_e"] == 4 and summary["point_load_steps_median"] == 0
+    # Exact balance and exact linearity, to round-off.
+    assert on_disk["response_integral_rel_error"] < ROUND_OFF
+    assert on_disk["linearity_rel_error"] < ROUND_OFF
+    for name in ("fig1.png", "fig2.png", "fig3.png", "fig4.png", "profiles.parquet"):
+        assert (tmp_path / name).stat().st_size > 0, name
+    # Linear and DEM responses live under different cache keys, the samples are shared.
+    lin = EnsembleSpec(**tiny, response="linear")
+    dem = EnsembleSpec(**tiny)
+    assert lin.key() != dem.key() and lin.sample_key() == dem.sample_key()
+    run = run_ensemble(lin, tmp_path / "cache", progress=False)   # all cached
+    r = run.responses("point")[1]
+    sample = run.sample(r["sample"])
+    direct = LinearSolver(sample).point_load(float(r["x_load"]), F0=lin.F0)
+    np.testing.assert_array_equal(r["dfz"], direct.dfz)
+    with pytest.raises(ValueError, match="response = 'fem'"):
+        EnsembleSpec(response="fem")

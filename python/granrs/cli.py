@@ -12,7 +12,8 @@ from pathlib import Path
 def _reproduce(args: argparse.Namespace) -> int:
     from .reproduce import reproduce
 
-    summary = reproduce(args.out, quick=args.quick, max_workers=args.workers, cache_dir=args.cache)
+    summary = reproduce(args.out, quick=args.quick, max_workers=args.workers, cache_dir=args.cache,
+                        response=args.response)
     print(json.dumps(summary, indent=2))
     print(f"wrote fig1.png ... fig4.png, profiles.parquet, summary.json into {Path(args.out).resolve()}")
     return 0
@@ -40,6 +41,8 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--out", default="out", help="output directory (default: out)")
     r.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
     r.add_argument("--cache", default=None, help="cache of samples and responses (default: OUT/cache)")
+    r.add_argument("--response", choices=["dem", "linear"], default="dem",
+                   help="dem: relaxed load ramps (default); linear: the linear response of each sample at rest")
     r.set_defaults(func=_reproduce)
     b = sub.add_parser("bench", help="benchmarks")
     b.add_argument("what", choices=["engine", "accuracy"])

@@ -19,6 +19,7 @@ floor stress response ``sigma_zz`` in units of ``F0 / l``.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import functools
 import json
 import math
 import os
@@ -32,6 +33,9 @@ from ._util import atomic_write, progress_bar
 from .protocol import LOAD_FIRE_DT_MAX, PAPER
 
 __all__ = ["EnsembleSpec", "run_ensemble", "response_table", "load_positions"]
+
+#: The kinds of response an ensemble can use (`EnsembleSpec.response`).
+RESPONSES = ("dem", "linear")
 
 
 @dataclass(frozen=True)
@@ -47,9 +51,13 @@ class EnsembleSpec:
     #: angles (degrees to the horizontal) of the uniform loads, on the first ``uniform_samples`` samples
     uniform_angles: tuple = (90.0, 45.0)
     uniform_samples: int = 2
-    #: keywords for `granrs.prepare_sample` and for the loads (`granrs.point_load`)
+    #: keywords for `granrs.prepare_sample` and for the loads (`granrs.point_load`, or
+    #: `granrs.LinearSolver` with ``response="linear"``)
     prepare_kw: dict = field(default_factory=dict)
     load_kw: dict = field(default_factory=dict)
+    #: how a load is answered: ``"dem"`` (a relaxed load ramp) or ``"linear"`` (the
+    #: linear response of the sample at rest, `granrs.linear`)
+    response: str = "dem"
 
     def __post_init__(self):
         for name in ("n_samples", "n_loads", "n_bulk", "n_floor"):
@@ -60,6 +68,8 @@ class EnsembleSpec:
             raise ValueError(f"F0 = {self.F0!r}: must be a finite force > 0")
         if not 0 <= self.uniform_samples <= self.n_samples:
             raise ValueError(f"uniform_samples = {self.uniform_samples}: must be in [0, n_samples]")
+        if self.response not in RESPONSES:
+            raise ValueError(f"response = {self.response!r}: expected one of {', '.join(map(repr, RESPONSES))}")
 
     def key(self) -> str:
         """A short fingerprint of everything that changes the responses (for the cache)."""
@@ -68,6 +78,10 @@ class EnsembleSpec:
             d.pop(k)
         # Protocol defaults that change a response without appearing in the spec.
         d["load_fire_dt_max"] = d["load_kw"].get("fire_dt_max", LOAD_FIRE_DT_MAX)
+        if d["response"] == "dem":
+            d.pop("response")      # the keys of DEM caches written before the field existed
+        else:
+            d["load_fire_dt_max"] = None
         return _fingerprint(d)
 
     def sample_key(self) -> str:
@@ -125,22 +139,43 @@ def load_task(spec: EnsembleSpec, seed: int, kind: str, index: int, cache: str) 
     if path.exists():
         return {"seed": seed, "kind": kind, "index": index, "cached": True, "wall_s": 0.0}
     t0 = time.perf_counter()
-    sample = Simulation.load(_sample_path(cache, seed))
-    kw = {"progress": False, **spec.load_kw}
-    if kind == "point":
-        x_load = float(load_positions(sample.width, spec.n_loads)[index])
-        r = protocol.point_load(sample, x_load, F0=spec.F0, **kw)
-    elif kind == "uniform":
-        x_load = 0.0
-        r = protocol.uniform_load(sample, F0=spec.F0, angle=spec.uniform_angles[index], **kw)
-    else:
+    if kind not in ("point", "uniform"):
         raise ValueError(f"kind = {kind!r}: expected 'point' or 'uniform'")
+    if spec.response == "linear":
+        # One factorised stiffness per sample and process, for all its loads.
+        solver = _linear_solver(str(_sample_path(cache, seed)), tuple(sorted(spec.load_kw.items())))
+        sample = solver.sample
+        if kind == "point":
+            x_load = float(load_positions(sample.width, spec.n_loads)[index])
+            r = solver.point_load(x_load, F0=spec.F0)
+        else:
+            x_load = 0.0
+            r = solver.uniform_load(F0=spec.F0, angle=spec.uniform_angles[index])
+    else:
+        sample = Simulation.load(_sample_path(cache, seed))
+        kw = {"progress": False, **spec.load_kw}
+        if kind == "point":
+            x_load = float(load_positions(sample.width, spec.n_loads)[index])
+            r = protocol.point_load(sample, x_load, F0=spec.F0, **kw)
+        else:
+            x_load = 0.0
+            r = protocol.uniform_load(sample, F0=spec.F0, angle=spec.uniform_angles[index], **kw)
     _atomic_savez(path, x_floor=r.x_floor, dfz=r.dfz, x_load=x_load, width=sample.width,
                   d=float(sample.metadata.get("sample", {}).get("mean_diameter", sample.mean_diameter)),
                   steps=r.steps, wall_s=r.wall_s, converged=bool(r.relax.get("converged", False)),
                   applied=r.applied)
     return {"seed": seed, "kind": kind, "index": index, "cached": False, "wall_s": time.perf_counter() - t0,
             "steps": r.steps}
+
+
+@functools.lru_cache(maxsize=2)
+def _linear_solver(sample_path: str, load_kw: tuple):
+    """The linear solver of a cached sample (kept for the next load of the same sample
+    in this process)."""
+    from .linear import LinearSolver
+    from .simulation import Simulation
+
+    return LinearSolver(Simulation.load(sample_path), **dict(load_kw))
 
 
 # --- running ---------------------------------------------------------------------------

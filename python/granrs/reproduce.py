@@ -40,7 +40,9 @@ def _grids(half_width_d: float):
 def reproduce(out: str | os.PathLike, quick: bool = False, executor=None, max_workers: int | None = None,
               cache_dir: str | os.PathLike | None = None, progress: bool | None = True, **overrides) -> dict:
     """Runs the job and writes the figures, ``profiles.parquet`` and ``summary.json``
-    into ``out``; returns the summary. ``overrides`` change `EnsembleSpec` fields."""
+    into ``out``; returns the summary. ``overrides`` change `EnsembleSpec` fields
+    (``response="linear"``: every load is the linear response of its sample at rest,
+    `granrs.linear`, instead of a relaxed DEM load)."""
     import polars as pl
 
     from . import figures, protocol
@@ -113,7 +115,12 @@ def reproduce(out: str | os.PathLike, quick: bool = False, executor=None, max_wo
     # linearity: the response to F0/2, doubled, against the response to F0 (sample 0, load 0)
     t0 = time.perf_counter()
     x0 = float(load_positions(samples[0].width, spec.n_loads)[0])
-    half = protocol.point_load(samples[0], x0, F0=spec.F0 / 2, **{"progress": False, **spec.load_kw})
+    if spec.response == "linear":
+        from .linear import LinearSolver
+
+        half = LinearSolver(samples[0], **spec.load_kw).point_load(x0, F0=spec.F0 / 2)
+    else:
+        half = protocol.point_load(samples[0], x0, F0=spec.F0 / 2, **{"progress": False, **spec.load_kw})
     full = point[0]
     from .cg import floor_stress_from_forces
 
@@ -153,9 +160,12 @@ def reproduce(out: str | os.PathLike, quick: bool = False, executor=None, max_wo
             **log,
             "prepare_per_sample_median_s": float(np.median(t["prepare_s"])) if t["prepare_s"] else None,
             "point_load_median_s": float(np.median(t["point_s"])) if t["point_s"] else None,
+            "loads_total_s": float(np.sum(t["point_s"]) + np.sum(t["uniform_s"])),
             "workers": max_workers or os.cpu_count(),
         },
         "quick": bool(quick),
+        "response": spec.response,
+        "sliding": spec.load_kw.get("sliding", "consistent") if spec.response == "linear" else None,
     }
     summary["wall_time_s"] = time.perf_counter() - t_start
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
