@@ -122,6 +122,7 @@ impl StiffnessCore {
 
     /// `(rattlers, free_rotations)`: the zero modes of the contact network when the
     /// contacts flagged in `sliding` slide.
+    #[allow(clippy::type_complexity)]
     fn floppy<'py>(
         &self,
         py: Python<'py>,
