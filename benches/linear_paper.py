@@ -72,14 +72,13 @@ def analyse(ens, d, sample_bootstrap: bool = False, seed: int = 0) -> dict:
             # Resample whole samples: loads of one sample are correlated.
             rng = np.random.default_rng(seed)
             samples = np.unique(ens.sample)
+            v = ens.values[:, :, int(analysis.nearest_index(ens.x, 0.0))]
+            rows = [np.flatnonzero(ens.sample == s) for s in samples]
             exps = []
             for _ in range(200):
-                pick = rng.choice(samples, len(samples))
-                idx = np.concatenate([np.flatnonzero(ens.sample == s) for s in pick])
-                try:
-                    exps.append(analysis.fluctuation_exponent(ens.subset(idx), x=0.0, w_min=lo, w_max=hi).exponent)
-                except ValueError:
-                    continue
+                b = v[np.concatenate([rows[i] for i in rng.integers(0, len(samples), len(samples))])]
+                rel = b.std(axis=0, ddof=1) / np.abs(b.mean(axis=0))
+                exps.append(analysis.fit_power_law(ens.w, rel, lo, hi).exponent)
             out[f"exponent_{lo:g}_{hi:g}_stderr_samples"] = float(np.std(exps, ddof=1))
     p = analysis.plateau_table(ens, eps=0.05, x_values=[0.0]).row(0, named=True)
     out.update({"plateau_x0_delta_w_d": float(p["delta_w"]), "plateau_x0_w0_d": float(p["w0"]),

@@ -70,7 +70,12 @@ def main() -> None:
                     print(f"  limit_tol {tol:g}: {int(sol.on_bound.sum())} of {len(sol.on_bound)} contacts "
                           f"on the Coulomb bound", flush=True)
             for k, x in enumerate(load_positions(sample.width, a.loads)):
-                lin = {f"{s}@{tol:g}": sol.point_load(float(x), F0=1.0) for (s, tol), sol in solvers.items()}
+                lin = {}
+                for (s, tol), sol in solvers.items():
+                    try:
+                        lin[f"{s}@{tol:g}"] = sol.point_load(float(x), F0=1.0)
+                    except RuntimeError as e:      # a cycle of the consistent statuses
+                        print(f"  load {k}: {s}@{tol:g}: {e}", flush=True)
                 dem = {}
                 for F0 in F0s:
                     tol_f = max(1e-9, min(1e-7, 1e-6 * F0))
@@ -81,7 +86,8 @@ def main() -> None:
                     row = {"mu": mu, "seed": seed, "load": k, "F0": F0, "steps": r.steps,
                            "converged": bool(r.relax["converged"]), "wall_s": time.perf_counter() - t1,
                            **{f"err_{name}": rel(dem[F0], l.dfz) for name, l in lin.items()},
-                           "consistent_iterations": lin[f"consistent@{a.wide_tol:g}"].relax["iterations"]}
+                           "consistent_iterations": lin[f"consistent@{a.wide_tol:g}"].relax["iterations"]
+                           if f"consistent@{a.wide_tol:g}" in lin else None}
                     rows.append(row)
                     print(f"  load {k} F0 {F0:g}: {r.steps} steps, " + ", ".join(
                         f"{n} {row['err_' + n]:.2e}" for n in lin), flush=True)
@@ -92,9 +98,10 @@ def main() -> None:
     print("\nmedian relative L2 distance to the linear response (over samples and loads):")
     for mu in a.mu:
         sub = [r for r in rows if r["mu"] == mu and "F0" in r]
-        names = [k[4:] for k in sub[0] if k.startswith("err_")]
+        names = sorted({k[4:] for r in sub for k in r if k.startswith("err_")})
         for F0 in sorted({r["F0"] for r in sub}):
-            med = {n: float(np.median([r["err_" + n] for r in sub if r["F0"] == F0])) for n in names}
+            med = {n: float(np.median([r["err_" + n] for r in sub if r["F0"] == F0 and "err_" + n in r]))
+                   for n in names}
             print(f"  mu {mu} F0 {F0:g}: " + ", ".join(f"{n} {v:.2e}" for n, v in med.items()))
         pairs = [r for r in rows if r["mu"] == mu and "pair" in r]
         for p in sorted({tuple(r["pair"]) for r in pairs}):

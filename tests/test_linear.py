@@ -174,3 +174,25 @@ def test_reproduce_with_linear_responses(tmp_path):
     np.testing.assert_array_equal(r["dfz"], direct.dfz)
     with pytest.raises(ValueError, match="response = 'fem'"):
         EnsembleSpec(response="fem")
+
+
+def test_linear_range_is_where_the_first_contact_slips_or_opens(sample):
+    sol = LinearSolver(sample, sliding="stick")
+    r = sol.point_load(0.5 * sample.width, F0=1.0)
+    s = r.relax["linear_range"]
+    assert 0 < s < np.inf
+    c = sol.contacts
+    fn = c["fn"] + s * r.contacts["dfn"]
+    ft = c["ft"] + s * r.contacts["dft"]
+    excess = np.abs(ft) - c["mu"] * fn
+    k = [(i, j) for i, j in zip(c["i"], c["j"])].index(r.relax["first_event"]["contact"])
+    # The named contact is on the bound (or opens) at that scale, to round-off of
+    # forces ~1; below it, no contact is beyond the bound or open.
+    if r.relax["first_event"]["event"] == "opens":
+        assert abs(fn[k]) < 1e-9
+    else:
+        assert abs(excess[k]) < 1e-9 * c["fn"][k]
+    below = 1 - 1e-6
+    fn_b = c["fn"] + below * s * r.contacts["dfn"]
+    ft_b = c["ft"] + below * s * r.contacts["dft"]
+    assert np.all(fn_b > 0) and np.all(np.abs(ft_b) <= c["mu"] * fn_b)

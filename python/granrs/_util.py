@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 import os
 import sys
+import uuid
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -52,11 +53,13 @@ def progress_bar(progress: bool | None, total: int | None, desc: str, unit: str,
 
 @contextmanager
 def atomic_write(path: str | os.PathLike) -> Iterator[IO[bytes]]:
-    """Opens ``path + ".tmp"`` for binary writing and renames it onto ``path`` when
-    the block ends without an error (removes it otherwise): a reader never sees a
-    half-written file, and an interrupted writer leaves the old one in place."""
+    """Opens a temporary file beside ``path`` for binary writing and renames it onto
+    ``path`` when the block ends without an error (removes it otherwise): a reader
+    never sees a half-written file, and an interrupted writer leaves the old one in
+    place. The temporary name is unique to the process and the call, so that several
+    writers of one path (runs sharing an ensemble cache) never write into one file."""
     path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.{uuid.uuid4().hex[:12]}.tmp")
     try:
         with open(tmp, "wb") as fh:
             yield fh

@@ -1,5 +1,5 @@
-"""Command line: ``python -m granrs reproduce [--quick] [--out DIR]``, ``python -m granrs bench engine``
-and ``python -m granrs bench accuracy [--quick] [--out DIR]``."""
+"""Command line: ``python -m granrs reproduce [--quick] [--response dem|linear] [--out DIR]``, ``python -m granrs bench engine``,
+``python -m granrs bench accuracy [--quick] [--out DIR]`` and ``python -m granrs show SAMPLE.npz --out FILE.png``."""
 
 from __future__ import annotations
 
@@ -9,7 +9,36 @@ import sys
 from pathlib import Path
 
 
+def _positive_int(text: str) -> int:
+    """argparse type: an integer >= 1 (a bad value is a one-line error, exit status 2)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value}: must be an integer >= 1")
+    return value
+
+
+def _check_writable_dir(parser: argparse.ArgumentParser, option: str, path: str) -> None:
+    """``parser.error`` (one line, exit status 2) unless ``path`` is, or can be made, a
+    folder this process can write into."""
+    import tempfile
+
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        parser.error(f"{option} {path}: is a file, not a folder")
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+        tempfile.TemporaryFile(dir=p).close()
+    except OSError as e:
+        parser.error(f"{option} {path}: cannot write there ({e.strerror or e})")
+
+
 def _reproduce(args: argparse.Namespace) -> int:
+    _check_writable_dir(args.parser, "--out", args.out)
+    if args.cache is not None:
+        _check_writable_dir(args.parser, "--cache", args.cache)
     from .reproduce import reproduce
 
     summary = reproduce(args.out, quick=args.quick, max_workers=args.workers, cache_dir=args.cache,
@@ -33,17 +62,41 @@ def _bench(args: argparse.Namespace) -> int:
     raise SystemExit(f"unknown benchmark {args.what!r}; expected 'engine' or 'accuracy'")
 
 
+def _show(args: argparse.Namespace) -> int:
+    from .plot import show
+    from .simulation import Simulation
+
+    try:
+        sim = Simulation.load(args.sample)
+        ref = None if args.reference is None else Simulation.load(args.reference)
+    except (FileNotFoundError, ValueError) as e:
+        print(f"python -m granrs show: {e}", file=sys.stderr)
+        return 2
+    w = None if args.w is None else args.w * sim.mean_diameter
+    try:
+        show(sim, args.out, w=w, component=None if args.field == "none" else args.field, reference=ref)
+    except ValueError as e:
+        print(f"python -m granrs show: {e}", file=sys.stderr)
+        return 2
+    print(f"wrote {Path(args.out).resolve()}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m granrs", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
-    r = sub.add_parser("reproduce", help="run the paper's job (SPEC sections 4-7)")
-    r.add_argument("--quick", action="store_true", help="small scene, minutes")
+    what = ("run the paper's job: the ensemble of loaded samples, the coarse-grained floor responses, the "
+            "analysis, the four figures and summary.json")
+    r = sub.add_parser("reproduce", help=what, description=what[0].upper() + what[1:] + ".")
+    r.add_argument("--quick", action="store_true",
+                   help="a small ensemble: 6 samples x 4 point loads of 900 grains on 40 floor disks (about 40 s on "
+                        "two idle cores; default: 10 x 11 loads of 3,600 grains on 160, about 10 min)")
     r.add_argument("--out", default="out", help="output directory (default: out)")
-    r.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
+    r.add_argument("--workers", type=_positive_int, default=None, help="worker processes (default: all cores)")
     r.add_argument("--cache", default=None, help="cache of samples and responses (default: OUT/cache)")
     r.add_argument("--response", choices=["dem", "linear"], default="dem",
                    help="dem: relaxed load ramps (default); linear: the linear response of each sample at rest")
-    r.set_defaults(func=_reproduce)
+    r.set_defaults(func=_reproduce, parser=r)
     b = sub.add_parser("bench", help="benchmarks")
     b.add_argument("what", choices=["engine", "accuracy"])
     b.add_argument("--sizes", type=int, nargs="+", default=[3600, 25600, 102400], help="engine: pile sizes")
@@ -57,6 +110,16 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument("--force-parallel", action="store_true",
                    help="engine: run the parallel loops at every size (default: small scenes stay on one thread)")
     b.set_defaults(func=_bench)
+    what = "draw a saved simulation: force chains, a coarse-grained stress map, the floor stress"
+    s = sub.add_parser("show", help=what, description=what[0].upper() + what[1:] + ".")
+    s.add_argument("sample", help="a .npz file written by Simulation.save (e.g. a cached sample)")
+    s.add_argument("--out", required=True, help="the PNG to write")
+    s.add_argument("--w", type=float, default=None, help="coarse-graining width in <d> (default: 1)")
+    s.add_argument("--field", default="zz", choices=["zz", "xx", "xz", "pressure", "shear", "none"],
+                   help="stress field drawn under the force chains (default: zz; none: force chains only)")
+    s.add_argument("--reference", default=None,
+                   help="the unloaded sample of a loaded state (a .npz): draw the response, loaded minus unloaded")
+    s.set_defaults(func=_show)
     args = p.parse_args(argv)
     return args.func(args)
 

@@ -21,7 +21,9 @@ mu F_n``; contacts with ``mu = 0`` always slide):
 - ``"slide"``: every contact on the bound slides, ``F_t = sigma mu F_n``;
 - ``"consistent"`` (default): a contact on the bound slides only when the increment
   drives its spring past the bound; solved from "all stick" and re-solved with the
-  statuses the solution asks for until none changes (a cycle is an error).
+  statuses the solution asks for until none changes; if changing all wrong statuses
+  at once goes round in a circle, only the most wrong one changes per solve from then
+  on, and a set of statuses seen again is an error.
 
 Zero modes of the contact network are removed and reported: rattlers (free disks held
 by fewer than two contacts, found iteratively) lose all their coordinates, disks none
@@ -271,15 +273,25 @@ class LinearSolver:
         mask = self._mask(self.sliding)
         changes: list[int] = []
         seen = {mask.tobytes()}
+        one_at_a_time = False
         while True:
             dq, s, res = self._solve_once(mask, Q)
             if self.sliding != "consistent" or not self.on_bound.any():
                 break
             drive = self._core.slip_drive(dq)
-            new = self.on_bound & (drive > 0)
-            n_changed = int(np.sum(new != mask))
-            if n_changed == 0:
+            wrong = (self.on_bound & (drive > 0)) != mask
+            if not wrong.any():
                 break
+            new = mask ^ wrong
+            if new.tobytes() in seen and not one_at_a_time:
+                # Changing every wrong status at once went round in a circle: change
+                # only the most wrong one per solve from here on.
+                one_at_a_time = True
+            if one_at_a_time:
+                worst = np.flatnonzero(wrong)[np.argmax(np.abs(drive[wrong]))]
+                new = mask.copy()
+                new[worst] = ~new[worst]
+            n_changed = int(np.sum(new != mask))
             changes.append(n_changed)
             if new.tobytes() in seen:
                 raise RuntimeError(f"sliding statuses cycle after {len(changes)} iterations "
@@ -295,13 +307,15 @@ class LinearSolver:
         force_on = np.zeros((self.n_disks, 2))
         np.add.at(force_on, i, df)
         np.add.at(force_on, j, -df)
+        factor, event = self._linear_range(mask, dfn, dft)
         wall, cpu = _time.perf_counter() - w0, _time.process_time() - c0
         floor_df = force_on[self._floor]
         relax = {
             "steps": 0, "converged": True, "residual": res, "iterations": len(changes) + 1,
-            "status_changes": changes, "n_sliding": int(mask.sum()), "n_on_bound": int(self.on_bound.sum()),
+            "status_changes": changes, "one_at_a_time": one_at_a_time, "n_sliding": int(mask.sum()), "n_on_bound": int(self.on_bound.sum()),
             "n_rattlers": int(len(s.rattlers)), "n_free_rotations": int(len(s.free_rotations)),
             "assemble_s": s.assemble_s, "factor_s": s.factor_s,
+            "linear_range": factor, "first_event": event,
         }
         return LinearResponse(
             sim=None, ids=ids, force=np.stack([fx, fz], axis=1), x_floor=self.x_floor,
@@ -311,6 +325,30 @@ class LinearSolver:
             dq=dq, floor_df=floor_df,
             contacts={"i": i, "j": j, "dfx": df[:, 0], "dfz": df[:, 1], "dfn": dfn, "dft": dft, "sliding": mask},
         )
+
+    def _linear_range(self, mask: np.ndarray, dfn: np.ndarray, dft: np.ndarray) -> tuple[float, dict]:
+        """The factor by which the load can be scaled before the linear solution makes a
+        first contact open (``F_n + s dF_n = 0``) or a sticking one reach the Coulomb
+        bound (``|F_t + s dF_t| = mu (F_n + s dF_n)``), and that contact."""
+        c = self.contacts
+        fn, ft, mu = c["fn"], c["ft"], c["mu"]
+        if len(fn) == 0:
+            return math.inf, {}
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s_open = np.where(dfn < 0, -fn / np.where(dfn < 0, dfn, 1.0), np.inf)
+            if self.frictional:
+                up, down = dft - mu * dfn, dft + mu * dfn
+                s_up = np.where(up > 0, (mu * fn - ft) / np.where(up > 0, up, 1.0), np.inf)
+                s_down = np.where(down < 0, (-mu * fn - ft) / np.where(down < 0, down, 1.0), np.inf)
+                s_slip = np.where(~mask & (mu > 0), np.maximum(np.minimum(s_up, s_down), 0.0), np.inf)
+            else:
+                s_slip = np.full(len(fn), np.inf)
+        k_open, k_slip = int(np.argmin(s_open)), int(np.argmin(s_slip))
+        if s_open[k_open] <= s_slip[k_slip]:
+            k, what, factor = k_open, "opens", float(s_open[k_open])
+        else:
+            k, what, factor = k_slip, "reaches the Coulomb bound", float(s_slip[k_slip])
+        return factor, {"contact": (int(c["i"][k]), int(c["j"][k])), "event": what}
 
     def point_load(self, x: float, F0: float = 7.0) -> LinearResponse:
         """Vertical compressive force ``F0`` on the top disk at ``x`` (`granrs.top_disk`)."""

@@ -71,7 +71,7 @@ def _threshold(name: str, value: int | None) -> int | None:
 
 
 class Simulation:
-    """A scene in motion: velocity Verlet with the Cundall–Strack law (SPEC sections 2–3).
+    """A scene in motion: velocity Verlet with the Cundall–Strack law.
 
     Parameters
     ----------
@@ -340,7 +340,7 @@ class Simulation:
         fire_dt_max: float = 2.0,
         progress: bool | None = None,
     ) -> dict:
-        """Runs to the numerically static state (SPEC section 3).
+        """Runs to the numerically static state.
 
         Stops when, over the free disks, ``max |F| < tol_force <m> g`` and
         ``max |v| < tol_velocity sqrt(g <d>)`` (and likewise ``|τ|/R`` and ``|ω| R``),
