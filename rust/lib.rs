@@ -18,7 +18,8 @@
 //! box), [`scene`] (what a scene contains), [`neighbor`] (candidate pairs and
 //! their rows), [`contact`] (the contact law), [`simulation`] (the run loop; its
 //! rooms: state, forces, integrate, guards), [`relax`] (reaching the static
-//! state); [`cg`] (coarse graining) needs only the first three. Each module imports
+//! state), [`stiffness`] (the stiffness of a static state: its linear response);
+//! [`cg`] (coarse graining) needs only the first three. Each module imports
 //! only modules before it in this list; the Python bindings (feature `python`) sit
 //! on top and are the only place that imports pyo3.
 
@@ -31,6 +32,7 @@ pub mod relax;
 pub mod scene;
 pub mod simulation;
 pub mod space;
+pub mod stiffness;
 
 #[cfg(feature = "python")]
 mod python;

@@ -1,4 +1,4 @@
-"""Command line: ``python -m granrs reproduce [--quick] [--out DIR]``, ``python -m granrs bench engine``,
+"""Command line: ``python -m granrs reproduce [--quick] [--response dem|linear] [--out DIR]``, ``python -m granrs bench engine``,
 ``python -m granrs bench accuracy [--quick] [--out DIR]`` and ``python -m granrs show SAMPLE.npz --out FILE.png``."""
 
 from __future__ import annotations
@@ -41,7 +41,8 @@ def _reproduce(args: argparse.Namespace) -> int:
         _check_writable_dir(args.parser, "--cache", args.cache)
     from .reproduce import reproduce
 
-    summary = reproduce(args.out, quick=args.quick, max_workers=args.workers, cache_dir=args.cache)
+    summary = reproduce(args.out, quick=args.quick, max_workers=args.workers, cache_dir=args.cache,
+                        response=args.response)
     print(json.dumps(summary, indent=2))
     print(f"wrote fig1.png ... fig4.png, profiles.parquet, summary.json into {Path(args.out).resolve()}")
     return 0
@@ -93,6 +94,8 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--out", default="out", help="output directory (default: out)")
     r.add_argument("--workers", type=_positive_int, default=None, help="worker processes (default: all cores)")
     r.add_argument("--cache", default=None, help="cache of samples and responses (default: OUT/cache)")
+    r.add_argument("--response", choices=["dem", "linear"], default="dem",
+                   help="dem: relaxed load ramps (default); linear: the linear response of each sample at rest")
     r.set_defaults(func=_reproduce, parser=r)
     b = sub.add_parser("bench", help="benchmarks")
     b.add_argument("what", choices=["engine", "accuracy"])

@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import contextlib
+import functools
 import inspect
 import json
 import math
@@ -76,6 +77,9 @@ __all__ = ["EnsembleSpec", "run_ensemble", "response_table", "load_positions", "
 #: load to this number, so that a change of the physics without a bump fails there.
 PROTOCOL_VERSION = 1
 
+#: The kinds of response an ensemble can use (`EnsembleSpec.response`).
+RESPONSES = ("dem", "linear")
+
 
 @dataclass(frozen=True)
 class EnsembleSpec:
@@ -90,9 +94,13 @@ class EnsembleSpec:
     #: angles (degrees to the horizontal) of the uniform loads, on the first ``uniform_samples`` samples
     uniform_angles: tuple = (90.0, 45.0)
     uniform_samples: int = 2
-    #: keywords for `granrs.prepare_sample` and for the loads (`granrs.point_load`)
+    #: keywords for `granrs.prepare_sample` and for the loads (`granrs.point_load`, or
+    #: `granrs.LinearSolver` with ``response="linear"``)
     prepare_kw: dict = field(default_factory=dict)
     load_kw: dict = field(default_factory=dict)
+    #: how a load is answered: ``"dem"`` (a relaxed load ramp) or ``"linear"`` (the
+    #: linear response of the sample at rest, `granrs.linear`)
+    response: str = "dem"
 
     def __post_init__(self):
         for name in ("n_samples", "n_loads", "n_bulk", "n_floor"):
@@ -103,6 +111,8 @@ class EnsembleSpec:
             raise ValueError(f"F0 = {self.F0!r}: must be a finite force > 0")
         if not 0 <= self.uniform_samples <= self.n_samples:
             raise ValueError(f"uniform_samples = {self.uniform_samples}: must be in [0, n_samples]")
+        if self.response not in RESPONSES:
+            raise ValueError(f"response = {self.response!r}: expected one of {', '.join(map(repr, RESPONSES))}")
 
     def key(self) -> str:
         """A short fingerprint of everything that changes the responses (for the cache):
@@ -112,6 +122,12 @@ class EnsembleSpec:
         d = asdict(self)
         for k in ("n_samples", "n_loads", "uniform_samples", "uniform_angles"):
             d.pop(k)
+        if self.response == "linear":
+            from .linear import LinearSolver
+
+            d["load_kw"] = _resolved(LinearSolver.__init__, ("self", "sample"), **self.load_kw)
+            return _fingerprint({**d, **_protocol_state(_linear_functions())})
+        d.pop("response")  # DEM keys stay those of caches written before the field existed
         d["load_kw"] = _load_call(self.load_kw)
         return _fingerprint({**d, **_protocol_state(_load_functions())})
 
@@ -155,6 +171,14 @@ def _load_functions() -> list:
 
     return [f for f in (protocol.apply_load, protocol.point_load, protocol.uniform_load,
                         getattr(protocol, "top_layer", None), Simulation.relax) if f is not None]
+
+
+def _linear_functions() -> list:
+    """The functions whose defaults shape a linear response."""
+    from . import protocol
+    from .linear import LinearSolver
+
+    return [LinearSolver.__init__, LinearSolver.point_load, LinearSolver.uniform_load, protocol.top_layer]
 
 
 def _resolved(fn, skip: tuple = (), **kw) -> dict:
@@ -463,14 +487,25 @@ def load_task(spec: EnsembleSpec, seed: int, kind: str, index: int, cache: str,
         from .simulation import Simulation
 
         t0 = time.perf_counter()
-        sample = Simulation.load(_sample_path(cache, seed))
-        kw = {"progress": False, **spec.load_kw}
-        if kind == "point":
-            x_load = float(load_positions(sample.width, spec.n_loads)[index])
-            r = protocol.point_load(sample, x_load, F0=spec.F0, **kw)
+        if spec.response == "linear":
+            # One factorised stiffness per sample and process, for all its loads.
+            solver = _linear_solver(str(_sample_path(cache, seed)), tuple(sorted(spec.load_kw.items())))
+            sample = solver.sample
+            if kind == "point":
+                x_load = float(load_positions(sample.width, spec.n_loads)[index])
+                r = solver.point_load(x_load, F0=spec.F0)
+            else:
+                x_load = 0.0
+                r = solver.uniform_load(F0=spec.F0, angle=spec.uniform_angles[index])
         else:
-            x_load = 0.0
-            r = protocol.uniform_load(sample, F0=spec.F0, angle=spec.uniform_angles[index], **kw)
+            sample = Simulation.load(_sample_path(cache, seed))
+            kw = {"progress": False, **spec.load_kw}
+            if kind == "point":
+                x_load = float(load_positions(sample.width, spec.n_loads)[index])
+                r = protocol.point_load(sample, x_load, F0=spec.F0, **kw)
+            else:
+                x_load = 0.0
+                r = protocol.uniform_load(sample, F0=spec.F0, angle=spec.uniform_angles[index], **kw)
         _atomic_savez(path, x_floor=r.x_floor, dfz=r.dfz, x_load=x_load, width=sample.width,
                       d=float(sample.metadata.get("sample", {}).get("mean_diameter", sample.mean_diameter)),
                       steps=r.steps, wall_s=r.wall_s, converged=bool(r.relax.get("converged", False)),
@@ -479,6 +514,16 @@ def load_task(spec: EnsembleSpec, seed: int, kind: str, index: int, cache: str,
 
     return _shared_entry(path, _check_response, compute, sharing,
                          {"seed": seed, "kind": kind, "index": index, "path": str(path)})
+
+
+@functools.lru_cache(maxsize=2)
+def _linear_solver(sample_path: str, load_kw: tuple):
+    """The linear solver of a cached sample (kept for the next load of the same sample
+    in this process)."""
+    from .linear import LinearSolver
+    from .simulation import Simulation
+
+    return LinearSolver(Simulation.load(sample_path), **dict(load_kw))
 
 
 # --- running ---------------------------------------------------------------------------
