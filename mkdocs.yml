@@ -77,6 +77,7 @@ nav:
       - Simulation and Scene: reference/simulation.md
       - Coarse graining: reference/cg.md
       - Samples and loads: reference/protocol.md
+      - Linear response: reference/linear.md
       - Ensembles: reference/ensemble.md
       - Analysis: reference/analysis.md
       - Figures and pictures: reference/figures.md

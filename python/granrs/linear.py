@@ -127,6 +127,8 @@ class LinearSolver:
     limit_tol : relative tolerance for a contact on the Coulomb bound (`LIMIT_TOL`).
     max_iterations : at most this many solves per load with ``"consistent"``.
 
+    Notes
+    -----
     Loads: `point_load` (top disk at any ``x``), `uniform_load` (90° or 45°, any angle),
     `load` (any forces, and torques, on any disks); `stiffness` gives ``K``.
     """
