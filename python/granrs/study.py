@@ -4,8 +4,9 @@ size do to the packings and to the paper's findings.
 For each deposition protocol (`PROTOCOLS`: `granrs.prepare_sample` keywords) an
 ensemble of ``n_samples`` samples, each loaded at ``n_loads`` positions, at each
 load size of `LOADS` (``<m> g``), plus the reference load `REFERENCE` on the first
-``n_reference`` samples (`granrs.ensemble.run_ensemble`: cached and parallel). One
-row of ``protocols.parquet`` per protocol and load size with
+``n_reference`` samples and the linear response of every sample at rest (the row
+``F0 = 0``, `granrs.linear_response`) (`granrs.ensemble.run_ensemble`: cached and
+parallel). One row of ``protocols.parquet`` per protocol and load size with
 
 - the packing: ``packing_fraction``, ``coordination`` (without rattlers),
   ``coordination_all``, ``rattler_fraction``, ``near_coulomb_fraction``,
@@ -235,6 +236,8 @@ def study_protocols(
                         prepare_kw=kw)
             specs = {REFERENCE: EnsembleSpec(n_samples=sc["n_reference"], F0=REFERENCE, **base)}
             specs.update({F: EnsembleSpec(n_samples=sc["n_samples"], F0=F, **base) for F in LOADS})
+            # The linear response (F0 -> 0): one per unit load, in the row F0 = 0.
+            specs[0.0] = EnsembleSpec(n_samples=sc["n_samples"], F0=1.0, response="linear", **base)
             runs = {}
             t0 = time.perf_counter()
             # The largest load first: it prepares every sample, the others reuse them.
@@ -272,7 +275,7 @@ def study_protocols(
                     vals = v / nb if k == "sliding" else v
                     row[name_k] = float(np.nanmean(vals))
                     row[f"{name_k}_err"] = _boot_err(vals, np.nanmean, rng)
-                lin = _linearity(resp, F, ref, REFERENCE)
+                lin = _linearity(resp, run.spec.F0, ref, REFERENCE)
                 row["linearity"] = float(lin.mean()) if len(lin) else float("nan")
                 row["linearity_err"] = _boot_err(lin, np.mean, rng) if len(lin) else float("nan")
                 row["load_wall_s"] = float(np.median([float(r["wall_s"]) for r in resp]))
