@@ -9,7 +9,14 @@
 //! The dissipation that gets there is an explicit choice ([`Method`]):
 //! - `Fire` (default): the FIRE quench of Bitzek et al. (2006) on the translational
 //!   and rotational degrees of freedom together (rotations as `ω R` against `τ/R`),
-//!   on top of the contact dashpots, with the step allowed to grow to `2 Δt`.
+//!   on top of the contact dashpots, with the step allowed to grow to `2 Δt`: a full
+//!   velocity-Verlet step, then the velocity mixing and the step adaptation.
+//! - `Fire2`: FIRE 2.0 (Guénolé et al., Comput. Mater. Sci. 175, 109584 (2020)) on the
+//!   same degrees of freedom: the power `P = F·v` is taken before the step, the
+//!   mixing acts inside the step (on the half-kicked velocities, before the drift), on
+//!   `P <= 0` the disks move back half a step and stop, the step grows only
+//!   `n_min` steps after the last `P <= 0` and is neither cut nor `alpha` reset during
+//!   the first `n_min` steps (the initial delay), and it never falls below `dt_min`.
 //! - `LocalDamping(α)`: Cundall's local damping, `F − α |F| sign(v)` per component.
 //! - `Viscous`: the contact dashpots alone (the physical dynamics).
 //!
@@ -23,6 +30,7 @@ use crate::simulation::Simulation;
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Method {
     Fire,
+    Fire2,
     LocalDamping(f64),
     Viscous,
 }
@@ -31,15 +39,19 @@ impl Method {
     pub fn name(&self) -> &'static str {
         match self {
             Method::Fire => "fire",
+            Method::Fire2 => "fire2",
             Method::LocalDamping(_) => "local",
             Method::Viscous => "viscous",
         }
     }
 }
 
-/// FIRE parameters (Bitzek et al. 2006, their recommended values; `dt_max` as a
-/// multiple of the simulation's step: 2 measured stable on dense packings, 5 blew up).
-/// The step never grows past half the two-body stability limit.
+/// FIRE parameters; steps as multiples of the simulation's step `Δt`.
+/// `dt_max_factor` 2 was measured stable on dense packings, 5 blew up; the step
+/// also never grows past half the two-body stability limit. `n_min`: for `Fire`,
+/// consecutive steps with `P > 0` before the step grows; for `Fire2`, steps since
+/// the last `P <= 0` (their `N_delay`), and the length of the initial delay.
+/// `dt_min_factor`, `half_step_back` and `initial_delay` act in `Fire2` only.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct FireParams {
     pub dt_max_factor: f64,
@@ -48,11 +60,66 @@ pub struct FireParams {
     pub f_dec: f64,
     pub alpha_start: f64,
     pub f_alpha: f64,
+    pub dt_min_factor: f64,
+    pub half_step_back: bool,
+    pub initial_delay: bool,
+    /// While the whole moves downhill (`P > 0`), a disk that moves against its own
+    /// force and torque stops instead of being mixed.
+    pub stop_uphill: bool,
+    /// Each disk's velocity turns towards its own force with its own speed
+    /// (`alpha |v_k| F_k/|F_k|`) instead of the whole's (`alpha |v| F_k/|F|`).
+    pub per_disk_mixing: bool,
+}
+
+impl FireParams {
+    /// Bitzek et al. (2006), their recommended values.
+    pub fn bitzek() -> Self {
+        Self {
+            dt_max_factor: 2.0,
+            n_min: 5,
+            f_inc: 1.1,
+            f_dec: 0.5,
+            alpha_start: 0.1,
+            f_alpha: 0.99,
+            dt_min_factor: 0.0,
+            half_step_back: false,
+            initial_delay: false,
+            stop_uphill: false,
+            per_disk_mixing: false,
+        }
+    }
+
+    /// Guénolé et al. (2020), their recommended values (`N_delay` 20, `alpha_start`
+    /// 0.25, `dt_min` 0.02 `Δt`), except the largest step: theirs, `10 Δt`, is far past
+    /// a dense packing's stability; it stays at `2 Δt`.
+    pub fn guenole() -> Self {
+        Self {
+            dt_max_factor: 2.0,
+            n_min: 20,
+            f_inc: 1.1,
+            f_dec: 0.5,
+            alpha_start: 0.25,
+            f_alpha: 0.99,
+            dt_min_factor: 0.02,
+            half_step_back: true,
+            initial_delay: true,
+            stop_uphill: false,
+            per_disk_mixing: false,
+        }
+    }
+
+    /// The recommended parameters of a method (Bitzek's for the others, unused).
+    pub fn of(method: Method) -> Self {
+        match method {
+            Method::Fire2 => Self::guenole(),
+            _ => Self::bitzek(),
+        }
+    }
 }
 
 impl Default for FireParams {
     fn default() -> Self {
-        Self { dt_max_factor: 2.0, n_min: 5, f_inc: 1.1, f_dec: 0.5, alpha_start: 0.1, f_alpha: 0.99 }
+        Self::bitzek()
     }
 }
 
@@ -66,7 +133,10 @@ pub struct RelaxOptions {
     pub check_every: u64,
     /// Consecutive passing checks required.
     pub hold: u32,
-    pub fire: FireParams,
+    /// FIRE's parameters; `None`: the method's own (`FireParams::of`).
+    pub fire: Option<FireParams>,
+    /// Keep the residuals, step and FIRE state of every check ([`Relaxer::trace`]).
+    pub trace: bool,
 }
 
 impl Default for RelaxOptions {
@@ -78,7 +148,8 @@ impl Default for RelaxOptions {
             method: Method::Fire,
             check_every: 10,
             hold: 3,
-            fire: FireParams::default(),
+            fire: None,
+            trace: false,
         }
     }
 }
@@ -92,6 +163,19 @@ pub struct Residuals {
     pub max_omega: f64,
 }
 
+/// One check of a traced relaxation: after `step` steps, at simulated `time`.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct TraceRow {
+    pub step: u64,
+    pub time: f64,
+    /// The step in use, in units of the simulation's own step.
+    pub dt_factor: f64,
+    pub alpha: f64,
+    /// `P <= 0` events (FIRE's restarts) so far.
+    pub restarts: u64,
+    pub residuals: Residuals,
+}
+
 #[derive(Clone, Debug, PartialEq)]
 pub struct RelaxReport {
     pub steps: u64,
@@ -99,6 +183,8 @@ pub struct RelaxReport {
     pub residuals: Residuals,
     pub method: Method,
     pub rebuilds: u64,
+    /// FIRE's `P <= 0` events.
+    pub restarts: u64,
 }
 
 /// Residuals of the current state (forces from the last evaluation).
@@ -128,9 +214,13 @@ pub fn residuals(sim: &mut Simulation) -> Result<Residuals> {
 /// report progress and stop cleanly) and keeps FIRE's state between them.
 pub struct Relaxer {
     opts: RelaxOptions,
+    fire: FireParams,
     dt0: f64,
     alpha: f64,
+    /// `Fire`: consecutive steps with `P > 0`; `Fire2`: steps since the last `P <= 0`.
     n_positive: u32,
+    restarts: u64,
+    trace: Vec<TraceRow>,
     steps: u64,
     passed: u32,
     last: Residuals,
@@ -154,15 +244,31 @@ impl Relaxer {
                 return Err(invalid!("local damping alpha = {a}: must be in [0, 1)"));
             }
         }
-        let f = opts.fire;
-        if !(f.dt_max_factor >= 1.0 && f.f_inc > 1.0 && f.f_dec > 0.0 && f.f_dec < 1.0) {
-            return Err(invalid!("FIRE parameters out of range: {f:?}"));
+        let f = opts.fire.unwrap_or(FireParams::of(opts.method));
+        let ok = f.dt_max_factor >= 1.0
+            && f.dt_max_factor.is_finite()
+            && f.f_inc >= 1.0
+            && f.f_inc.is_finite()
+            && f.f_dec > 0.0
+            && f.f_dec <= 1.0
+            && (0.0..1.0).contains(&f.alpha_start)
+            && f.f_alpha > 0.0
+            && f.f_alpha <= 1.0
+            && (0.0..=1.0).contains(&f.dt_min_factor);
+        if !ok {
+            return Err(invalid!(
+                "FIRE parameters out of range: {f:?}; need dt_max_factor >= 1, f_inc >= 1, 0 < f_dec <= 1, \
+                 0 <= alpha_start < 1, 0 < f_alpha <= 1, 0 <= dt_min_factor <= 1"
+            ));
         }
         Ok(Self {
-            alpha: opts.fire.alpha_start,
+            alpha: f.alpha_start,
+            fire: f,
             opts,
             dt0: sim.dt(),
             n_positive: 0,
+            restarts: 0,
+            trace: vec![],
             steps: 0,
             passed: 0,
             last: Residuals::default(),
@@ -183,6 +289,10 @@ impl Relaxer {
     }
     pub fn max_steps(&self) -> u64 {
         self.opts.max_steps
+    }
+    /// The checks so far, if the options asked for a trace.
+    pub fn trace(&self) -> &[TraceRow] {
+        &self.trace
     }
 
     /// Advances by at most `chunk` steps; returns true once finished (converged or
@@ -221,6 +331,9 @@ impl Relaxer {
                 self.finish(sim);
                 return Ok(true);
             }
+            if self.opts.method == Method::Fire2 {
+                self.fire2_before_step(sim)?;
+            }
             sim.step_once(damp)?;
             self.steps += 1;
             if self.opts.method == Method::Fire {
@@ -229,6 +342,16 @@ impl Relaxer {
             if self.steps % self.opts.check_every == 0 {
                 self.last = residuals(sim)?;
                 let r = self.last;
+                if self.opts.trace {
+                    self.trace.push(TraceRow {
+                        step: self.steps,
+                        time: sim.time(),
+                        dt_factor: sim.dt() / self.dt0,
+                        alpha: self.alpha,
+                        restarts: self.restarts,
+                        residuals: r,
+                    });
+                }
                 let ok = r.max_force < self.opts.tol_force
                     && r.max_torque < self.opts.tol_force
                     && r.max_velocity < self.opts.tol_velocity
@@ -265,13 +388,39 @@ impl Relaxer {
             residuals: self.last,
             method: self.opts.method,
             rebuilds: sim.rebuild_count() - self.rebuilds0,
+            restarts: self.restarts,
         }
     }
 
-    /// FIRE's velocity mixing and step adaptation, after a completed step.
-    /// Sums run serially in index order: deterministic for any thread count.
-    fn fire_update(&mut self, sim: &mut Simulation) {
-        let fp = self.opts.fire;
+    /// The largest step FIRE may take: `dt_max_factor Δt`, never past half the
+    /// two-body stability limit (unless the step itself is): dense packings,
+    /// stiffer than one contact, were measured unstable between 0.5 and 0.7 of it
+    /// (tests/stress.rs).
+    fn dt_cap(&self, sim: &Simulation) -> f64 {
+        (self.dt0 * self.fire.dt_max_factor).min((0.5 * sim.dt_limit()).max(self.dt0))
+    }
+
+    /// Disk `k`'s own mixing factor `alpha |u_k| / |g_k|`, `u = (v, ω R)`, `g = (F, τ/R)`
+    /// (0 for a disk without force).
+    fn disk_mix(sim: &Simulation, k: usize, alpha: f64, frictional: bool) -> f64 {
+        let (mut u2, mut g2) = (sim.vel[k].length_squared(), sim.force[k].length_squared());
+        if frictional {
+            let r = sim.radius[k];
+            u2 += (sim.omega[k] * r).powi(2);
+            g2 += (sim.torque[k] / r).powi(2);
+        }
+        if g2 > 0.0 { alpha * (u2 / g2).sqrt() } else { 0.0 }
+    }
+
+    /// Whether disk `k` moves against its own net force and torque (`F·v + τ ω < 0`).
+    fn uphill(sim: &Simulation, k: usize) -> bool {
+        sim.force[k].dot(sim.vel[k]) + sim.torque[k] * sim.omega[k] < 0.0
+    }
+
+    /// `P = F·v` and the squared norms `|v|²`, `|F|²` over the free disks (rotations
+    /// as `ω R` and `τ/R`), summed serially in index order: deterministic for any
+    /// thread count.
+    fn power(sim: &Simulation) -> (f64, f64, f64) {
         let (mut p, mut v2, mut f2) = (0.0, 0.0, 0.0);
         let frictional = sim.frictional();
         for &(s, e) in sim.free_runs() {
@@ -288,6 +437,88 @@ impl Relaxer {
                 }
             }
         }
+        (p, v2, f2)
+    }
+
+    /// FIRE 2.0's work before a velocity-Verlet step (the forces are those of the
+    /// current state). With `P > 0` the mixing `v <- (1 - alpha) v' + alpha |v|/|F| F`
+    /// of the half-kicked velocities `v' = v + F/m Δt/2` is folded into the
+    /// velocities before the step: they become `(1 - alpha) v + (alpha |v|/|F| -
+    /// alpha Δt/(2m)) F`, which the step's first half-kick turns into the mixed
+    /// velocities before the drift (likewise `ω` with `τ/R²` and `I = m R²/2`).
+    /// With `P <= 0` (and something moving) the disks go back `Δt/2 v` and stop.
+    fn fire2_before_step(&mut self, sim: &mut Simulation) -> Result<()> {
+        let fp = self.fire;
+        sim.net_forces()?;
+        let (p, v2, f2) = Self::power(sim);
+        let runs = sim.free_runs().to_vec();
+        let frictional = sim.frictional();
+        if p > 0.0 {
+            // This step mixes with the current alpha; the step it takes may grow.
+            let alpha = self.alpha;
+            self.n_positive = self.n_positive.saturating_add(1);
+            if self.n_positive > fp.n_min {
+                let dt = (sim.dt() * fp.f_inc).min(self.dt_cap(sim));
+                sim.set_dt_unchecked(dt);
+                self.alpha *= fp.f_alpha;
+            }
+            if f2 > 0.0 {
+                let mix = alpha * (v2 / f2).sqrt();
+                let keep = 1.0 - alpha;
+                let h = 0.5 * sim.dt();
+                for &(s, e) in &runs {
+                    for k in s..e {
+                        if fp.stop_uphill && Self::uphill(sim, k) {
+                            sim.vel[k] = glam::DVec2::ZERO;
+                            sim.omega[k] = 0.0;
+                            continue;
+                        }
+                        let mix = if fp.per_disk_mixing { Self::disk_mix(sim, k, alpha, frictional) } else { mix };
+                        let m = sim.mass[k];
+                        sim.vel[k] = sim.vel[k] * keep + sim.force[k] * (mix - alpha * h / m);
+                        if frictional {
+                            let r2 = sim.radius[k] * sim.radius[k];
+                            let inertia = 0.5 * m * r2;
+                            sim.omega[k] = sim.omega[k] * keep + sim.torque[k] * (mix / r2 - alpha * h / inertia);
+                        }
+                    }
+                }
+            }
+        } else if v2 > 0.0 {
+            self.restarts += 1;
+            self.n_positive = 0;
+            let delayed = fp.initial_delay && self.steps < u64::from(fp.n_min);
+            if !delayed {
+                self.alpha = fp.alpha_start;
+                let dt = sim.dt() * fp.f_dec;
+                if dt >= fp.dt_min_factor * self.dt0 {
+                    sim.set_dt_unchecked(dt);
+                }
+            }
+            if fp.half_step_back {
+                let back = 0.5 * sim.dt();
+                let bx = sim.bx;
+                for &(s, e) in &runs {
+                    for k in s..e {
+                        let x = sim.pos[k] - sim.vel[k] * back;
+                        sim.pos[k] = glam::DVec2::new(bx.wrap_x(x.x), x.y);
+                    }
+                }
+            }
+            // Stopped (and moved): the next step starts from forces of this state.
+            let n = sim.len();
+            sim.set_velocities(&vec![glam::DVec2::ZERO; n])?;
+            sim.set_omega(&vec![0.0; n])?;
+        }
+        Ok(())
+    }
+
+    /// FIRE's velocity mixing and step adaptation, after a completed step.
+    /// Sums run serially in index order: deterministic for any thread count.
+    fn fire_update(&mut self, sim: &mut Simulation) {
+        let fp = self.fire;
+        let (p, v2, f2) = Self::power(sim);
+        let frictional = sim.frictional();
         let runs = sim.free_runs().to_vec();
         if p > 0.0 {
             if f2 > 0.0 {
@@ -295,6 +526,12 @@ impl Relaxer {
                 let keep = 1.0 - self.alpha;
                 for &(s, e) in &runs {
                     for k in s..e {
+                        if fp.stop_uphill && Self::uphill(sim, k) {
+                            sim.vel[k] = glam::DVec2::ZERO;
+                            sim.omega[k] = 0.0;
+                            continue;
+                        }
+                        let mix = if fp.per_disk_mixing { Self::disk_mix(sim, k, self.alpha, frictional) } else { mix };
                         sim.vel[k] = sim.vel[k] * keep + sim.force[k] * mix;
                         if frictional {
                             let r2 = sim.radius[k] * sim.radius[k];
@@ -305,15 +542,12 @@ impl Relaxer {
             }
             self.n_positive += 1;
             if self.n_positive > fp.n_min {
-                // Never past half the two-body stability limit (unless the step
-                // itself is): dense packings, stiffer than one contact, were measured
-                // unstable between 0.5 and 0.7 of it (tests/stress.rs).
-                let cap = (self.dt0 * fp.dt_max_factor).min((0.5 * sim.dt_limit()).max(self.dt0));
-                let dt = (sim.dt() * fp.f_inc).min(cap);
+                let dt = (sim.dt() * fp.f_inc).min(self.dt_cap(sim));
                 sim.set_dt_unchecked(dt);
                 self.alpha *= fp.f_alpha;
             }
         } else if p < 0.0 {
+            self.restarts += 1;
             for &(s, e) in &runs {
                 for k in s..e {
                     sim.vel[k] = glam::DVec2::ZERO;

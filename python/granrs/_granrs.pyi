@@ -64,6 +64,8 @@ class Engine:
         check_every: int = 10,
         hold: int = 3,
         fire_dt_max: float = 2.0,
+        fire: dict[str, float | int | bool] | None = None,
+        trace: bool = False,
         progress: Callable[[int, float, float], Any] | None = None,
     ) -> dict[str, Any]: ...
     @property

@@ -349,6 +349,8 @@ class Simulation:
         check_every: int = 10,
         hold: int = 3,
         fire_dt_max: float = 2.0,
+        fire: dict | None = None,
+        trace: bool = False,
         progress: bool | None = None,
     ) -> dict:
         """Runs to the numerically static state (SPEC section 3).
@@ -358,12 +360,21 @@ class Simulation:
         on ``hold`` consecutive checks ``check_every`` steps apart, with every ramped
         load fully applied.
 
-        ``method``: ``"fire"`` (default; FIRE quench, step up to ``fire_dt_max * dt``),
-        ``"local"`` (Cundall's local damping with ``alpha``) or ``"viscous"``
+        ``method``: ``"fire"`` (default; the FIRE quench of Bitzek et al. 2006, step up
+        to ``fire_dt_max * dt``), ``"fire2"`` (FIRE 2.0 of Guénolé et al. 2020: mixing
+        inside the step, half a step back on ``P <= 0``, an initial delay, a smallest
+        step), ``"local"`` (Cundall's local damping with ``alpha``) or ``"viscous"``
         (contact dashpots only). Each reaches a slightly different static packing.
+        ``fire``: FIRE parameters over the method's recommended ones (keys
+        ``dt_max_factor``, ``n_min``, ``f_inc``, ``f_dec``, ``alpha_start``, ``f_alpha``,
+        ``dt_min_factor``, ``half_step_back``, ``initial_delay``, ``stop_uphill``, ``per_disk_mixing``; steps in units of
+        ``dt``); ``dt_max_factor`` defaults to ``fire_dt_max``.
 
         Returns a dict: steps, converged, max_force, max_torque, max_velocity,
-        max_omega (in the tolerance units), method, rebuilds, wall_s.
+        max_omega (in the tolerance units), method, rebuilds, restarts (FIRE's
+        ``P <= 0`` events), wall_s; with ``trace``, also ``trace``: a dict of arrays,
+        one entry per check (step, time, dt_factor, alpha, restarts and the four
+        residuals).
         """
         bar, close = _progress_bar(progress, None, f"relax ({method})", "step")
         try:
@@ -375,7 +386,8 @@ class Simulation:
             return dict(self._engine.relax(
                 tol_force=float(tol_force), tol_velocity=float(tol_velocity), max_steps=int(max_steps),
                 method=method, alpha=float(alpha), check_every=int(check_every), hold=int(hold),
-                fire_dt_max=float(fire_dt_max), progress=cb,
+                fire_dt_max=float(fire_dt_max), fire=None if fire is None else dict(fire), trace=bool(trace),
+                progress=cb,
             ))
         finally:
             close()

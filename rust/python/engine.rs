@@ -112,10 +112,43 @@ fn parse_skips(disable: &[String]) -> PyResult<Skips> {
 fn parse_method(s: &str, alpha: f64) -> PyResult<Method> {
     match s {
         "fire" => Ok(Method::Fire),
+        "fire2" => Ok(Method::Fire2),
         "local" => Ok(Method::LocalDamping(alpha)),
         "viscous" => Ok(Method::Viscous),
-        _ => Err(PyValueError::new_err(format!("method = {s:?}: expected \"fire\", \"local\" or \"viscous\""))),
+        _ => Err(PyValueError::new_err(format!(
+            "method = {s:?}: expected \"fire\", \"fire2\", \"local\" or \"viscous\""
+        ))),
     }
+}
+
+/// The method's FIRE parameters with `dt_max_factor = fire_dt_max` and the entries of
+/// `fire` (field names of `FireParams`) on top.
+fn fire_params(method: Method, fire_dt_max: f64, fire: Option<&Bound<'_, PyDict>>) -> PyResult<FireParams> {
+    let mut p = FireParams { dt_max_factor: fire_dt_max, ..FireParams::of(method) };
+    let Some(d) = fire else { return Ok(p) };
+    for (k, v) in d.iter() {
+        let key: String = k.extract()?;
+        match key.as_str() {
+            "dt_max_factor" => p.dt_max_factor = v.extract()?,
+            "n_min" => p.n_min = v.extract()?,
+            "f_inc" => p.f_inc = v.extract()?,
+            "f_dec" => p.f_dec = v.extract()?,
+            "alpha_start" => p.alpha_start = v.extract()?,
+            "f_alpha" => p.f_alpha = v.extract()?,
+            "dt_min_factor" => p.dt_min_factor = v.extract()?,
+            "half_step_back" => p.half_step_back = v.extract()?,
+            "initial_delay" => p.initial_delay = v.extract()?,
+            "stop_uphill" => p.stop_uphill = v.extract()?,
+            "per_disk_mixing" => p.per_disk_mixing = v.extract()?,
+            _ => {
+                return Err(PyValueError::new_err(format!(
+                    "fire: unknown parameter {key:?}; expected dt_max_factor, n_min, f_inc, f_dec, alpha_start, \
+                     f_alpha, dt_min_factor, half_step_back, initial_delay, stop_uphill or per_disk_mixing"
+                )));
+            }
+        }
+    }
+    Ok(p)
 }
 
 /// Steps per chunk so that a chunk takes about `CHUNK_TIME`.
@@ -212,7 +245,7 @@ impl Engine {
 
     /// Relaxes to the static state; returns the report as a dict.
     #[pyo3(signature = (tol_force=1e-4, tol_velocity=1e-5, max_steps=10_000_000, method="fire", alpha=0.3,
-                        check_every=10, hold=3, fire_dt_max=2.0, progress=None))]
+                        check_every=10, hold=3, fire_dt_max=2.0, fire=None, trace=false, progress=None))]
     #[allow(clippy::too_many_arguments)]
     fn relax<'py>(
         &mut self,
@@ -225,16 +258,20 @@ impl Engine {
         check_every: u64,
         hold: u32,
         fire_dt_max: f64,
+        fire: Option<Bound<'py, PyDict>>,
+        trace: bool,
         progress: Option<Py<PyAny>>,
     ) -> PyResult<Bound<'py, PyDict>> {
+        let method = parse_method(method, alpha)?;
         let opts = RelaxOptions {
             tol_force,
             tol_velocity,
             max_steps,
-            method: parse_method(method, alpha)?,
+            method,
             check_every,
             hold,
-            fire: FireParams { dt_max_factor: fire_dt_max, ..FireParams::default() },
+            fire: Some(fire_params(method, fire_dt_max, fire.as_ref())?),
+            trace,
         };
         let mut relaxer = Relaxer::new(&self.sim, opts).map_err(to_py)?;
         let t_start = Instant::now();
@@ -270,7 +307,24 @@ impl Engine {
         d.set_item("max_omega", rep.residuals.max_omega)?;
         d.set_item("method", rep.method.name())?;
         d.set_item("rebuilds", rep.rebuilds)?;
+        d.set_item("restarts", rep.restarts)?;
         d.set_item("wall_s", t_start.elapsed().as_secs_f64())?;
+        if trace {
+            let rows = relaxer.trace();
+            let col =
+                |f: &dyn Fn(&crate::relax::TraceRow) -> f64| rows.iter().map(f).collect::<Vec<f64>>().into_pyarray(py);
+            let t = PyDict::new(py);
+            t.set_item("step", rows.iter().map(|r| r.step).collect::<Vec<u64>>().into_pyarray(py))?;
+            t.set_item("time", col(&|r| r.time))?;
+            t.set_item("dt_factor", col(&|r| r.dt_factor))?;
+            t.set_item("alpha", col(&|r| r.alpha))?;
+            t.set_item("restarts", rows.iter().map(|r| r.restarts).collect::<Vec<u64>>().into_pyarray(py))?;
+            t.set_item("max_force", col(&|r| r.residuals.max_force))?;
+            t.set_item("max_torque", col(&|r| r.residuals.max_torque))?;
+            t.set_item("max_velocity", col(&|r| r.residuals.max_velocity))?;
+            t.set_item("max_omega", col(&|r| r.residuals.max_omega))?;
+            d.set_item("trace", t)?;
+        }
         Ok(d)
     }
 
