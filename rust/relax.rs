@@ -25,7 +25,7 @@
 
 use crate::error::Result;
 use crate::invalid;
-use crate::simulation::Simulation;
+use crate::simulation::{PACKING_LIMIT_FRACTION, Simulation};
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Method {
@@ -392,12 +392,12 @@ impl Relaxer {
         }
     }
 
-    /// The largest step FIRE may take: `dt_max_factor Δt`, never past half the
-    /// two-body stability limit (unless the step itself is): dense packings,
-    /// stiffer than one contact, were measured unstable between 0.5 and 0.7 of it
-    /// (tests/stress.rs).
+    /// The largest step FIRE may take: `dt_max_factor Δt`, never past the packing's
+    /// share of the two-body stability limit (unless the step itself is): dense
+    /// packings, stiffer than one contact, were measured unstable between 0.5 and 0.7
+    /// of it (tests/stress.rs).
     fn dt_cap(&self, sim: &Simulation) -> f64 {
-        (self.dt0 * self.fire.dt_max_factor).min((0.5 * sim.dt_limit()).max(self.dt0))
+        (self.dt0 * self.fire.dt_max_factor).min((PACKING_LIMIT_FRACTION * sim.dt_limit()).max(self.dt0))
     }
 
     /// Disk `k`'s own mixing factor `alpha |u_k| / |g_k|`, `u = (v, ω R)`, `g = (F, τ/R)`
