@@ -25,6 +25,7 @@ import numpy as np
 
 import granrs
 from granrs import protocol as P
+from granrs.protocol import deposit as D
 from granrs.bench import machine
 
 
@@ -76,7 +77,7 @@ def main() -> None:
         for seed in (int(s) for s in args.seeds.split(",")):
             m = Meter()
             orig_run = m.wrap(granrs.Simulation, "run", "run")
-            orig_cc = m.wrap(P, "_contact_counts", "checks")
+            orig_cc = m.wrap(D, "_contact_counts", "checks")
             try:
                 c0 = time.process_time()
                 s = P.prepare_sample(seed=seed, n_bulk=args.n_bulk, n_floor=args.n_floor, threads=1,
@@ -84,7 +85,7 @@ def main() -> None:
                 total = time.process_time() - c0
             finally:
                 granrs.Simulation.run = orig_run
-                P._contact_counts = orig_cc
+                D._contact_counts = orig_cc
             rep = s.metadata["sample"]
             t = rep["timings"]
             dep = t["deposition_cpu_s"]

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from granrs import bench_accuracy as BA
+from granrs.bench import accuracy as BA
 from granrs.bench import machine
 from granrs.cg import floor_stress_from_forces
 from granrs.protocol import floor_fz, prepare_sample, top_disk
@@ -56,10 +56,10 @@ def main() -> None:
           f"({rep['relax_steps']} + {info['steps']} steps)", flush=True)
     x_floor, fz0 = floor_fz(unloaded)
     xs = [unloaded.width * (0.5 + k / args.positions) % unloaded.width for k in range(args.positions)]
-    benches = [BA._Bench(unloaded=unloaded, disk=top_disk(unloaded, x), ramp_time=args.ref_ramp * unit,
+    benches = [BA._Bench(unloaded=unloaded, disk=top_disk(unloaded, x), ramp_unit=unit,
                          x_floor=x_floor, fz0=fz0, d=d, max_steps=3_000_000) for x in xs]
     x_cg = np.linspace(0.0, unloaded.width, int(round(unloaded.width / d * 4)), endpoint=False)
-    reference = replace(BA.REFERENCE, dt_fraction=args.ref_dt)
+    reference = replace(BA.REFERENCE, dt_fraction=args.ref_dt, ramp=args.ref_ramp)
 
     def shape(dfz: np.ndarray, x0: float) -> dict:
         """Second-moment width of the response about the load, and its floor stress
@@ -84,7 +84,7 @@ def main() -> None:
         for ramp in (float(v) for v in args.ramps.split(",")):
             per = []
             for b, ref in zip(benches, refs):
-                run = replace(b, ramp_time=ramp * unit).load(s)
+                run = b.load(replace(s, ramp=ramp))
                 e = BA._errors(run, ref, unloaded.width, x_floor, x_cg, d)
                 x0 = float(b.unloaded.positions[b.disk, 0])
                 sh = shape(run.dfz, x0) if run.dfz is not None else {}

@@ -140,3 +140,16 @@ def test_with_options_keeps_the_state_and_changes_the_skin():
     sample.run(500)
     wide.run(500)
     np.testing.assert_allclose(wide.positions, sample.positions, rtol=0, atol=1e-12)
+
+
+def test_a_load_cannot_settle_before_its_ramp_ends(doc):
+    # The static criterion waits for every load to be fully applied: a run with ramp T
+    # takes at least T / (fire_dt_max dt) steps (FIRE's step never exceeds fire_dt_max dt).
+    sc = doc["scene"]
+    dt = sc["contact_time"] / 50.0
+    recs = [r for r in doc["records"] if r["knob"] == "ramp"]
+    assert recs and all(r["baseline"].startswith("reference, ramp") for r in recs)
+    for r in recs:
+        T = r["value"] * sc["load"]["ramp_unit"]
+        assert r["status"] == "ok"
+        assert r["steps"] >= T / (r["setting"]["fire_dt_max"] * dt) - 1, r

@@ -12,8 +12,8 @@ then relaxed further with the reference settings: that *unloaded state* is the
 common start of every loaded run below, so the knobs are measured on the load
 relaxation that produces the response, not on the (path dependent) preparation.
 A loaded run is the point load of SPEC section 4, ``F0 = 7 <m>g`` on the top disk
-at the middle of the box, ramped over `granrs.protocol.default_ramp_time` and
-relaxed to the static state.
+at the middle of the box, ramped over `granrs.protocol.default_ramp_time` (the
+``ramp`` knob changes it) and relaxed to the static state.
 
 Knobs (one varies, the others stay at the defaults, `DEFAULTS`):
 
@@ -26,8 +26,8 @@ Knobs (one varies, the others stay at the defaults, `DEFAULTS`):
   tolerance follows one trajectory and stops it sooner or later, so the records
   also carry ``error_same_path``, against that trajectory's tight end (the
   reference tolerances at the default step): the tolerance's own error;
-- ``dissipation``: how the static state is reached: FIRE with its largest step
-  ``fire_dt_max * dt``, Cundall's local damping with ``alpha``, or the contact
+- ``dissipation``: how the static state is reached: FIRE (or FIRE 2.0, ``fire2``)
+  with its largest step ``fire_dt_max * dt``, Cundall's local damping with ``alpha``, or the contact
   dashpots alone (``viscous``, the paper's dynamics). A frictional packing's
   static state depends on the path to it, so this error is largely *path
   dependence*, not a convergence error: another method reaches another static
@@ -37,6 +37,11 @@ Knobs (one varies, the others stay at the defaults, `DEFAULTS`):
   `Simulation.with_options`). The neighbour list is exact for any skin, so the
   error is measured against the default-skin run and should be zero or round-off;
   the time per step is what changes;
+- ``ramp``: the load's ramp time in ``sqrt(<d>/g)`` (0: a step load), against
+  `RAMP_REFERENCE`, the tight reference with a slow ramp (20); the records also
+  carry ``error_vs_reference`` (peak error against the default-ramp reference).
+  Like the dissipation, the ramp changes the path to the static state: with
+  friction the response keeps changing, slowly, as the ramp gets slower;
 - ``cutoff_floor`` and ``cutoff_field``: the Gaussian CG cutoff (units of ``w``),
   on fixed forces (the reference run's): the floor-stress response on the
   reproduce grid of ``x`` and ``w`` (0.1 to 20 ``<d>``), and the 2-D contact
@@ -79,7 +84,7 @@ import numpy as np
 
 from .. import _granrs
 from ..cg import floor_stress_from_forces, stress
-from ..protocol import LOAD_FIRE_DT_MAX, PAPER, default_ramp_time, floor_fz, prepare_sample, top_disk
+from ..protocol import LOAD_FIRE_DT_MAX, LOAD_RAMP, PAPER, floor_fz, prepare_sample, top_disk
 from ..simulation import Simulation
 from .engine import machine
 
@@ -96,7 +101,8 @@ class Setting:
     """Everything that a loaded run's cost and accuracy depend on.
 
     ``dt_fraction``: the step is ``t_c / dt_fraction``; ``skin`` in units of ``<d>``;
-    ``cutoff`` in units of ``w``; the rest are `Simulation.relax` arguments."""
+    ``cutoff`` in units of ``w``; ``ramp``: the load's ramp time in units of
+    ``sqrt(<d>/g)``; the rest are `Simulation.relax` arguments."""
 
     dt_fraction: float = 50.0
     tol_force: float = 1e-4
@@ -106,35 +112,41 @@ class Setting:
     alpha: float = 0.3
     skin: float = 0.1
     cutoff: float = 4.5
+    ramp: float = LOAD_RAMP
 
     def describe(self) -> dict:
         return {"dt": f"t_c/{self.dt_fraction:g}", "tol_force": self.tol_force,
                 "tol_velocity": self.tol_velocity, "method": self.method,
                 "fire_dt_max": self.fire_dt_max, "alpha": self.alpha, "skin_d": self.skin,
-                "cutoff_w": self.cutoff}
+                "cutoff_w": self.cutoff, "ramp_sqrt_d_g": self.ramp}
 
 
 #: The engine's and protocol's current defaults (FIRE's largest step that of the loads).
 DEFAULTS = Setting(fire_dt_max=LOAD_FIRE_DT_MAX)
 #: The tight reference every run is compared with (same sample, same unloaded state).
 REFERENCE = Setting(dt_fraction=200.0, tol_force=1e-7, tol_velocity=1e-8, cutoff=10.0)
+#: The ramp knob's reference: the tight reference with a slow ramp (the other knobs
+#: are compared at the default ramp, so that each measures its own error on one path).
+RAMP_REFERENCE = replace(REFERENCE, ramp=20.0)
 
 # Knob values. Dissipation values are (method, fire_dt_max, alpha).
 SWEEPS: dict[str, tuple] = {
     "dt": (10, 20, 25, 35, 50, 75, 100),
     "tolerance": (1e-2, 1e-3, 1e-4, 1e-5, 1e-6),
-    "dissipation": (("fire", 1.0, 0.3), ("fire", 2.0, 0.3), ("fire", 3.0, 0.3),
-                    ("local", 2.0, 0.3), ("local", 2.0, 0.7), ("viscous", 2.0, 0.3)),
+    "dissipation": (("fire", 1.0, 0.3), ("fire", 2.0, 0.3), ("fire", 3.0, 0.3), ("fire2", 1.0, 0.3),
+                    ("fire2", 2.0, 0.3), ("local", 2.0, 0.3), ("local", 2.0, 0.7), ("viscous", 2.0, 0.3)),
     "skin": (0.05, 0.1, 0.2, 0.4),
+    "ramp": (0.0, 0.5, 1.0, 2.0, 3.0, 5.0, 10.0, 20.0),
     "cutoff_floor": (2.0, 2.5, 3.0, 3.5, 4.0, 4.5, 5.0, 6.0),
     "cutoff_field": (2.0, 2.5, 3.0, 3.5, 4.0, 4.5, 5.0, 6.0),
 }
 QUICK_SWEEPS: dict[str, tuple] = {
     "dt": (10, 25, 35, 50, 75, 100),
     "tolerance": (1e-2, 1e-3, 1e-4, 1e-5, 1e-6),
-    "dissipation": (("fire", 1.0, 0.3), ("fire", 2.0, 0.3), ("fire", 3.0, 0.3),
+    "dissipation": (("fire", 1.0, 0.3), ("fire", 2.0, 0.3), ("fire", 3.0, 0.3), ("fire2", 2.0, 0.3),
                     ("local", 2.0, 0.3), ("viscous", 2.0, 0.3)),
     "skin": (0.05, 0.1, 0.2, 0.4),
+    "ramp": (0.0, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0),
     "cutoff_floor": (2.0, 3.0, 3.5, 4.0, 4.5, 5.0, 6.0),
     "cutoff_field": (2.0, 3.0, 3.5, 4.0, 4.5, 5.0, 6.0),
 }
@@ -142,8 +154,9 @@ QUICK_SWEEPS: dict[str, tuple] = {
 TINY_SWEEPS: dict[str, tuple] = {
     "dt": (10, 25, 50, 100),
     "tolerance": (1e-2, 1e-4, 1e-6),
-    "dissipation": (("fire", 1.0, 0.3), ("fire", 2.0, 0.3), ("local", 2.0, 0.3)),
+    "dissipation": (("fire", 1.0, 0.3), ("fire", 2.0, 0.3), ("fire2", 2.0, 0.3), ("local", 2.0, 0.3)),
     "skin": (0.05, 0.1, 0.3),
+    "ramp": (0.0, 1.0, 5.0),
     "cutoff_floor": (2.0, 4.5, 6.0),
     "cutoff_field": (2.0, 4.5, 6.0),
 }
@@ -202,7 +215,8 @@ class _Run:
 class _Bench:
     unloaded: Simulation
     disk: int
-    ramp_time: float
+    #: ``sqrt(<d>/g)``: the unit of `Setting.ramp`
+    ramp_unit: float
     x_floor: np.ndarray
     fz0: np.ndarray
     d: float
@@ -220,7 +234,7 @@ class _Bench:
             sim.dt = sim.contact_time / s.dt_fraction
         except ValueError as e:
             return _Run("refused", message=str(e))
-        sim.apply_force([self.disk], 0.0, -F0 * scale, ramp_time=self.ramp_time)
+        sim.apply_force([self.disk], 0.0, -F0 * scale, ramp_time=s.ramp * self.ramp_unit)
         r0 = sim.neighbor_rebuilds
         w0, c0 = time.perf_counter(), time.process_time()
         max_steps = self.max_steps
@@ -283,9 +297,12 @@ def _value_label(knob: str, value: Any) -> str:
         return f"{value:.0e}/{value / 10:.0e}"
     if knob == "dissipation":
         m, dtm, a = value
-        return {"fire": f"fire {dtm:g}dt", "local": f"local a={a:g}", "viscous": "viscous"}[m]
+        return {"fire": f"fire {dtm:g}dt", "fire2": f"fire2 {dtm:g}dt", "local": f"local a={a:g}",
+                "viscous": "viscous"}[m]
     if knob == "skin":
         return f"{value:g}<d>"
+    if knob == "ramp":
+        return f"ramp {value:g}"
     return f"{value:g}w"
 
 
@@ -299,6 +316,8 @@ def _setting_for(knob: str, value: Any, base: Setting = DEFAULTS) -> Setting:
         return replace(base, method=m, fire_dt_max=float(dtm), alpha=float(a))
     if knob == "skin":
         return replace(base, skin=float(value))
+    if knob == "ramp":
+        return replace(base, ramp=float(value))
     if knob in ("cutoff_floor", "cutoff_field"):
         return replace(base, cutoff=float(value))
     raise ValueError(f"knob = {knob!r}: expected one of {sorted(SWEEPS)}")
@@ -376,8 +395,9 @@ def bench_accuracy(
     prep.update({"unloaded_reference_steps": int(info["steps"]), "unloaded_reference_wall_s":
                  time.perf_counter() - w0})
     x_floor, fz0 = floor_fz(unloaded)
+    g = abs(unloaded.gravity) if unloaded.gravity else 1.0
     b = _Bench(unloaded=unloaded, disk=top_disk(unloaded, 0.5 * unloaded.width),
-               ramp_time=default_ramp_time(unloaded), x_floor=x_floor, fz0=fz0, d=d, max_steps=max_steps)
+               ramp_unit=math.sqrt(d / g), x_floor=x_floor, fz0=fz0, d=d, max_steps=max_steps)
     say(f"  prepared in {prep['wall_s']:.1f} s ({prep['relax_steps']} relaxation steps); reference unloaded "
         f"state: {info['steps']} more steps. width {unloaded.width / d:.1f} <d>, t_c = "
         f"{unloaded.contact_time:.4g}, dt limit = t_c/{unloaded.contact_time / unloaded.dt_limit:.3g}")
@@ -443,6 +463,12 @@ def bench_accuracy(
             cache[s] = b.load(s)
         return cache[s]
 
+    def ramp_reference() -> _Run:
+        r = loaded(RAMP_REFERENCE)
+        if r.status != "ok":
+            raise RuntimeError(f"the slow-ramp reference ended {r.status}: {r.message}")
+        return r
+
     for knob in knobs:
         for value in sweeps[knob]:
             s = _setting_for(knob, value)
@@ -466,6 +492,12 @@ def bench_accuracy(
                 errs = _errors(run, base, unloaded.width, x_floor, x_cg, w_err)
                 errs["error_vs_reference"] = _errors(run, ref, unloaded.width, x_floor, x_cg, w_err)["error"]
                 emit(record(knob, value, run, errs, "default skin", s))
+            elif knob == "ramp":
+                # Against the slow-ramp reference; the same-ramp reference's error rides along.
+                run = loaded(s)
+                errs = _errors(run, ramp_reference(), unloaded.width, x_floor, x_cg, w_err)
+                errs["error_vs_reference"] = _errors(run, ref, unloaded.width, x_floor, x_cg, w_err)["error_peak"]
+                emit(record(knob, value, run, errs, f"reference, ramp {RAMP_REFERENCE.ramp:g}", s))
             elif knob == "cutoff_floor":
                 emit(_cutoff_floor_record(value, ref, x_floor, unloaded.width, d, record, s))
             elif knob == "cutoff_field":
@@ -476,7 +508,8 @@ def bench_accuracy(
         "scene": {"name": name, "n_bulk": n_bulk, "n_floor": n_floor, "seed": seed, "n_disks": unloaded.n_disks,
                   "width_d": unloaded.width / d, "mean_diameter": d, "contact_time": unloaded.contact_time,
                   "dt_limit": unloaded.dt_limit, "dt_limit_fraction": unloaded.contact_time / unloaded.dt_limit,
-                  "load": {"F0": F0, "disk": b.disk, "x": 0.5 * unloaded.width, "ramp_time": b.ramp_time},
+                  "load": {"F0": F0, "disk": b.disk, "x": 0.5 * unloaded.width,
+                           "ramp_time": DEFAULTS.ramp * b.ramp_unit, "ramp_unit": b.ramp_unit},
                   "x_floor": [float(v) for v in x_floor],
                   "preparation": prep},
         "reference": {**REFERENCE.describe(), "steps": ref.steps, "wall_s": ref.wall_s, "cpu_s": ref.cpu_s,
@@ -544,6 +577,7 @@ def _cutoff_field_record(value, ref_sim: Simulation, d, record, s: Setting) -> d
 
 
 _TITLES = {
+    "ramp": "load ramp, sqrt(<d>/g) (against a slow-ramp reference)",
     "dt": "time step (others at defaults)",
     "tolerance": "static tolerance tol_force / tol_velocity",
     "dissipation": "dissipation to the static state (largely path dependence)",

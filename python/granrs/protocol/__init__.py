@@ -82,6 +82,7 @@ from .deposit import deposit
 from .floor import Floor, make_floor
 from .loads import (
     LOAD_FIRE_DT_MAX,
+    LOAD_RAMP,
     LoadResponse,
     apply_load,
     default_ramp_time,
@@ -116,5 +117,6 @@ __all__ = [
     "uniform_load",
     "remove_load",
     "LOAD_FIRE_DT_MAX",
+    "LOAD_RAMP",
     "default_ramp_time",
 ]

@@ -16,7 +16,7 @@ from ..simulation import Simulation
 from .paper import PAPER
 from .report import bulk_diameter, floor_fz, pile_height
 
-__all__ = ["LOAD_FIRE_DT_MAX", "LoadResponse", "top_disk", "top_layer", "default_ramp_time", "apply_load",
+__all__ = ["LOAD_FIRE_DT_MAX", "LOAD_RAMP", "LoadResponse", "top_disk", "top_layer", "default_ramp_time", "apply_load",
            "point_load", "uniform_load", "remove_load"]
 
 #: FIRE's largest step, in units of ``dt``, when a load is relaxed. The floor
@@ -26,6 +26,9 @@ __all__ = ["LOAD_FIRE_DT_MAX", "LoadResponse", "top_disk", "top_layer", "default
 #: 0.46%, for 2.1x the steps. SPEC section 3 asks for well under 1% of the peak.
 #: The preparation keeps FIRE's own default (2 dt): it only picks the sample.
 LOAD_FIRE_DT_MAX = 1.0
+
+#: The load ramp, in units of ``sqrt(<d>/g)`` (`default_ramp_time`).
+LOAD_RAMP = 5.0
 
 
 def top_disk(sim: Simulation, x: float) -> int:
@@ -97,10 +100,10 @@ class LoadResponse:
 
 
 def default_ramp_time(sim: Simulation) -> float:
-    """Default load ramp: ``5 sqrt(<d>/g)`` (about 30k steps of ``t_c/50`` in the paper
-    scene), comparable to the measured relaxation time of a loaded sample."""
+    """Default load ramp: `LOAD_RAMP` ``sqrt(<d>/g)`` (``<d>``: the free disks' mean
+    diameter; ``g = 1`` without gravity)."""
     g = abs(sim.gravity) if sim.gravity else 1.0
-    return 5.0 * math.sqrt(bulk_diameter(sim) / g)
+    return LOAD_RAMP * math.sqrt(bulk_diameter(sim) / g)
 
 
 def apply_load(
