@@ -15,7 +15,19 @@ which shorter criteria would have stopped the same path:
 - ``all``: the four residuals (granrs' criterion); ``hold 1``: one passing check
   instead of 3 consecutive ones.
 
-    python benches/fire_diagnosis.py [--n-bulk 3600 --n-floor 160] [--variants a,b]
+With ``--where 10000,30000,50000,70000`` it also stops the default relaxation
+after those steps (the same path: each run starts again from the released pile)
+and counts, in the deep bulk (centres below h - 3 <d>) and in all, the disks with
+|F| > 1e-2 <m>g and with |v| > 1e-3 sqrt(g<d>), and the free disks with fewer than
+two contacts: where the residuals that hold the relaxation up are.
+
+``--rebuild all`` starts instead from a new simulation with the same disks (the
+contacts' history starts afresh); ``--rebuild no-loose`` from one without the free
+disks that have fewer than two contacts (grains still bouncing or rolling on the
+surface).
+
+    python benches/fire_diagnosis.py [--n-bulk 3600 --n-floor 160] [--variants a,b] [--where N,..]
+                                     [--rebuild all|no-loose]
 """
 
 from __future__ import annotations
@@ -77,6 +89,40 @@ def stop_step(tr: dict, keys: tuple[str, ...], tol: dict, hold: int) -> int | No
     return None
 
 
+def rebuilt(base: granrs.Simulation, drop_loose: bool) -> granrs.Simulation:
+    keep = np.ones(base.n_disks, dtype=bool)
+    if drop_loose:
+        c = base.contact_arrays()
+        cnt = np.bincount(c["i"], minlength=base.n_disks) + np.bincount(c["j"], minlength=base.n_disks)
+        keep = base.fixed | (cnt >= 2)
+        print(f"dropping {int((~keep).sum())} free disks with fewer than 2 contacts")
+    scene = granrs.Scene(**base.params)
+    scene.add_disks(base.positions[keep, 0], base.positions[keep, 1], base.radius[keep], mass=base.mass[keep],
+                    fixed=base.fixed[keep])
+    return granrs.Simulation(scene, dt=base.dt)
+
+
+def where(base: granrs.Simulation, stops: list[int]) -> None:
+    from granrs.protocol import pile_height
+
+    d = float(np.mean(2 * base.radius[~base.fixed]))
+    h, n = pile_height(base), base.n_disks
+    print(f"pile height {h / d:.2f} <d>; 'deep': centres below h - 3 <d>")
+    for steps in stops:
+        s = base.copy()
+        s.relax(max_steps=steps, progress=False)
+        f = np.linalg.norm(s.net_forces(), axis=1)
+        v = np.linalg.norm(s.velocities, axis=1) / np.sqrt(d)
+        c = s.contact_arrays()
+        cnt = np.bincount(c["i"], minlength=n) + np.bincount(c["j"], minlength=n)
+        free = ~s.fixed
+        deep = free & (s.positions[:, 1] < h - 3 * d)
+        print(f"after {steps:6d} steps: |F| > 1e-2: {int((f[free] > 1e-2).sum()):4d} (deep {int((f[deep] > 1e-2).sum()):3d},"
+              f" deep max {f[deep].max():.1e}); |v| > 1e-3: {int((v[free] > 1e-3).sum()):4d} (deep "
+              f"{int((v[deep] > 1e-3).sum()):3d}, deep max {v[deep].max():.1e}); free disks with < 2 contacts: "
+              f"{int(((cnt < 2) & free).sum())}", flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--n-bulk", type=int, default=3600)
@@ -85,12 +131,20 @@ def main() -> None:
     ap.add_argument("--cache", type=Path, default=Path(os.environ.get("TMPDIR", "/tmp")) / "granrs_fire")
     ap.add_argument("--variants", default=None, help="comma-separated subset of: " + ", ".join(VARIANTS))
     ap.add_argument("--keep-velocities", action="store_true", help="start from the deposited velocities")
+    ap.add_argument("--where", default=None, help="comma-separated step counts (see the module doc)")
+    ap.add_argument("--rebuild", choices=("all", "no-loose"), default=None)
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args()
     base = pile(args.n_bulk, args.n_floor, args.seed, args.cache)
+    if args.rebuild is not None:
+        base = rebuilt(base, args.rebuild == "no-loose")
     if not args.keep_velocities:
         base.set_velocities(np.zeros((base.n_disks, 2)))
         base.set_omega(np.zeros(base.n_disks))
+    if args.where:
+        where(base, [int(v) for v in args.where.split(",")])
+        if args.variants is None:
+            return
     names = list(VARIANTS) if args.variants is None else [v.strip() for v in args.variants.split(",")]
     print(f"machine: {machine()}; load: {os.getloadavg()}")
     print(f"pile: {base.n_disks} disks ({int((~base.fixed).sum())} free), dt = t_c/"

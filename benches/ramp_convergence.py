@@ -7,7 +7,10 @@ tolerances (1e-7 / 1e-8) with FIRE up to 1 dt at t_c/50. Printed: the
 response's change from each ramp to the next (max over floor disks, fraction of
 the peak; relative L2), and the steps.
 
-    python benches/ramp_convergence.py [--scene full] [--ramps 5,10,20,40,80]
+``--F0 1e-6`` is the control: a load too small to make anything slide shows
+whether the unloaded sample itself drifts while a slow ramp runs.
+
+    python benches/ramp_convergence.py [--scene full] [--ramps 5,10,20,40,80] [--F0 7]
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ def main() -> None:
     ap.add_argument("--ramps", default="5,10,20,40,80")
     ap.add_argument("--positions", type=int, default=2)
     ap.add_argument("--dt-fraction", type=float, default=50.0)
+    ap.add_argument("--F0", type=float, default=7.0)
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args()
     n_bulk, n_floor = {"quick": (900, 40), "full": (3600, 160)}[args.scene]
@@ -53,12 +57,13 @@ def main() -> None:
         for T in ramps:
             s = unloaded.copy()
             s.dt = s.contact_time / args.dt_fraction
-            s.apply_force([disk], 0.0, -7.0, ramp_time=T * unit)
+            s.apply_force([disk], 0.0, -args.F0, ramp_time=T * unit)
             c0 = time.process_time()
             info = s.relax(tol_force=1e-7, tol_velocity=1e-8, max_steps=5_000_000, fire_dt_max=1.0, progress=False)
             cpu = time.process_time() - c0
             dfz = floor_fz(s)[1] - fz0
-            line = f"x={x / d:6.1f} <d> ramp {T:5g}: {info['steps']:7d} steps {cpu:6.1f} s CPU"
+            line = (f"x={x / d:6.1f} <d> ramp {T:5g}: {info['steps']:7d} steps {cpu:6.1f} s CPU, "
+                    f"max|dfz| / F0 = {np.abs(dfz).max() / args.F0:.3e}")
             rec = {"x_d": x / d, "ramp": T, "steps": info["steps"], "cpu_s": cpu, "dfz": dfz.tolist()}
             if prev is not None:
                 peak = np.abs(dfz - prev).max() / np.abs(dfz).max()

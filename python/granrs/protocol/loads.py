@@ -27,7 +27,13 @@ __all__ = ["LOAD_FIRE_DT_MAX", "LOAD_RAMP", "LoadResponse", "top_disk", "top_lay
 #: The preparation keeps FIRE's own default (2 dt): it only picks the sample.
 LOAD_FIRE_DT_MAX = 1.0
 
-#: The load ramp, in units of ``sqrt(<d>/g)`` (`default_ramp_time`).
+#: The load ramp, in units of ``sqrt(<d>/g)`` (`default_ramp_time`): comparable to a
+#: loaded sample's relaxation time, as in the paper. Shorter ramps make the loading
+#: more dynamic and the static state more dependent on the step (``python -m granrs
+#: bench accuracy``, paper scene, a point load at the middle, FIRE up to 1 dt against
+#: t_c/200 and tolerances 1e-7/1e-8 on the same ramp: 0.46% of the response's peak at
+#: 5, 0.60% at 3, 2.75% at 2). Against a slow ramp (20) every ramp up to 5 is 4-8% of
+#: the peak away: with friction the ramp chooses the path, like the dissipation.
 LOAD_RAMP = 5.0
 
 
