@@ -25,7 +25,9 @@ import numpy as np
 
 import granrs
 from granrs import protocol as P
-from granrs.protocol import deposit as D
+import importlib
+
+D = importlib.import_module("granrs.protocol.deposit")
 from granrs.bench import machine
 
 
