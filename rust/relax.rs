@@ -25,7 +25,7 @@
 
 use crate::error::Result;
 use crate::invalid;
-use crate::simulation::{PACKING_LIMIT_FRACTION, Simulation};
+use crate::simulation::{PACKING_LIMIT_FRACTION, QuenchView, Simulation};
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Method {
@@ -194,7 +194,7 @@ pub fn residuals(sim: &mut Simulation) -> Result<Residuals> {
     let vscale = (g * sim.mean_diameter()).sqrt();
     sim.net_forces()?;
     let mut r = Residuals::default();
-    let (f, t, v, w, rad) = (&sim.force, &sim.torque, &sim.vel, &sim.omega, &sim.radius);
+    let (f, t, v, w, rad) = (sim.last_forces(), sim.last_torques(), sim.velocities(), sim.omega(), sim.radius());
     for &(s, e) in sim.free_runs() {
         for k in s..e {
             r.max_force = r.max_force.max(f[k].length());
@@ -402,19 +402,42 @@ impl Relaxer {
 
     /// Disk `k`'s own mixing factor `alpha |u_k| / |g_k|`, `u = (v, ω R)`, `g = (F, τ/R)`
     /// (0 for a disk without force).
-    fn disk_mix(sim: &Simulation, k: usize, alpha: f64, frictional: bool) -> f64 {
-        let (mut u2, mut g2) = (sim.vel[k].length_squared(), sim.force[k].length_squared());
-        if frictional {
-            let r = sim.radius[k];
-            u2 += (sim.omega[k] * r).powi(2);
-            g2 += (sim.torque[k] / r).powi(2);
+    fn disk_mix(q: &QuenchView<'_>, k: usize, alpha: f64) -> f64 {
+        let (mut u2, mut g2) = (q.vel[k].length_squared(), q.force[k].length_squared());
+        if q.frictional {
+            let r = q.radius[k];
+            u2 += (q.omega[k] * r).powi(2);
+            g2 += (q.torque[k] / r).powi(2);
         }
         if g2 > 0.0 { alpha * (u2 / g2).sqrt() } else { 0.0 }
     }
 
     /// Whether disk `k` moves against its own net force and torque (`F·v + τ ω < 0`).
-    fn uphill(sim: &Simulation, k: usize) -> bool {
-        sim.force[k].dot(sim.vel[k]) + sim.torque[k] * sim.omega[k] < 0.0
+    fn uphill(q: &QuenchView<'_>, k: usize) -> bool {
+        q.force[k].dot(q.vel[k]) + q.torque[k] * q.omega[k] < 0.0
+    }
+
+    /// The mixing `v <- keep v + (mix - pre/m) F`, `ω <- keep ω + (mix/R² - pre/I) τ` on
+    /// the free disks, `mix` per disk with `per_disk_mixing` (`alpha |u_k|/|g_k|`), and
+    /// a disk moving against its own force stopped instead with `stop_uphill`.
+    fn mix(sim: &mut Simulation, fp: &FireParams, alpha: f64, keep: f64, mix: f64, pre: f64) {
+        let q = sim.quench_view();
+        for &(s, e) in q.free_runs {
+            for k in s..e {
+                if fp.stop_uphill && Self::uphill(&q, k) {
+                    q.vel[k] = glam::DVec2::ZERO;
+                    q.omega[k] = 0.0;
+                    continue;
+                }
+                let mix = if fp.per_disk_mixing { Self::disk_mix(&q, k, alpha) } else { mix };
+                let m = q.mass[k];
+                q.vel[k] = q.vel[k] * keep + q.force[k] * (mix - pre / m);
+                if q.frictional {
+                    let r2 = q.radius[k] * q.radius[k];
+                    q.omega[k] = q.omega[k] * keep + q.torque[k] * (mix / r2 - pre / (0.5 * m * r2));
+                }
+            }
+        }
     }
 
     /// `P = F·v` and the squared norms `|v|²`, `|F|²` over the free disks (rotations
@@ -423,17 +446,19 @@ impl Relaxer {
     fn power(sim: &Simulation) -> (f64, f64, f64) {
         let (mut p, mut v2, mut f2) = (0.0, 0.0, 0.0);
         let frictional = sim.frictional();
+        let (force, torque, vel, omega, radius) =
+            (sim.last_forces(), sim.last_torques(), sim.velocities(), sim.omega(), sim.radius());
         for &(s, e) in sim.free_runs() {
             for k in s..e {
-                let (f, v) = (sim.force[k], sim.vel[k]);
+                let (f, v) = (force[k], vel[k]);
                 p += f.dot(v);
                 v2 += v.length_squared();
                 f2 += f.length_squared();
                 if frictional {
-                    let r = sim.radius[k];
-                    p += sim.torque[k] * sim.omega[k];
-                    v2 += (sim.omega[k] * r).powi(2);
-                    f2 += (sim.torque[k] / r).powi(2);
+                    let r = radius[k];
+                    p += torque[k] * omega[k];
+                    v2 += (omega[k] * r).powi(2);
+                    f2 += (torque[k] / r).powi(2);
                 }
             }
         }
@@ -451,8 +476,6 @@ impl Relaxer {
         let fp = self.fire;
         sim.net_forces()?;
         let (p, v2, f2) = Self::power(sim);
-        let runs = sim.free_runs().to_vec();
-        let frictional = sim.frictional();
         if p > 0.0 {
             // This step mixes with the current alpha; the step it takes may grow.
             let alpha = self.alpha;
@@ -464,25 +487,7 @@ impl Relaxer {
             }
             if f2 > 0.0 {
                 let mix = alpha * (v2 / f2).sqrt();
-                let keep = 1.0 - alpha;
-                let h = 0.5 * sim.dt();
-                for &(s, e) in &runs {
-                    for k in s..e {
-                        if fp.stop_uphill && Self::uphill(sim, k) {
-                            sim.vel[k] = glam::DVec2::ZERO;
-                            sim.omega[k] = 0.0;
-                            continue;
-                        }
-                        let mix = if fp.per_disk_mixing { Self::disk_mix(sim, k, alpha, frictional) } else { mix };
-                        let m = sim.mass[k];
-                        sim.vel[k] = sim.vel[k] * keep + sim.force[k] * (mix - alpha * h / m);
-                        if frictional {
-                            let r2 = sim.radius[k] * sim.radius[k];
-                            let inertia = 0.5 * m * r2;
-                            sim.omega[k] = sim.omega[k] * keep + sim.torque[k] * (mix / r2 - alpha * h / inertia);
-                        }
-                    }
-                }
+                Self::mix(sim, &fp, alpha, 1.0 - alpha, mix, alpha * 0.5 * sim.dt());
             }
         } else if v2 > 0.0 {
             self.restarts += 1;
@@ -496,19 +501,9 @@ impl Relaxer {
                 }
             }
             if fp.half_step_back {
-                let back = 0.5 * sim.dt();
-                let bx = sim.bx;
-                for &(s, e) in &runs {
-                    for k in s..e {
-                        let x = sim.pos[k] - sim.vel[k] * back;
-                        sim.pos[k] = glam::DVec2::new(bx.wrap_x(x.x), x.y);
-                    }
-                }
+                sim.step_back(0.5 * sim.dt());
             }
-            // Stopped (and moved): the next step starts from forces of this state.
-            let n = sim.len();
-            sim.set_velocities(&vec![glam::DVec2::ZERO; n])?;
-            sim.set_omega(&vec![0.0; n])?;
+            sim.stop_free_disks();
         }
         Ok(())
     }
@@ -518,26 +513,13 @@ impl Relaxer {
     fn fire_update(&mut self, sim: &mut Simulation) {
         let fp = self.fire;
         let (p, v2, f2) = Self::power(sim);
-        let frictional = sim.frictional();
-        let runs = sim.free_runs().to_vec();
         if p > 0.0 {
             if f2 > 0.0 {
                 let mix = self.alpha * (v2 / f2).sqrt();
-                let keep = 1.0 - self.alpha;
-                for &(s, e) in &runs {
-                    for k in s..e {
-                        if fp.stop_uphill && Self::uphill(sim, k) {
-                            sim.vel[k] = glam::DVec2::ZERO;
-                            sim.omega[k] = 0.0;
-                            continue;
-                        }
-                        let mix = if fp.per_disk_mixing { Self::disk_mix(sim, k, self.alpha, frictional) } else { mix };
-                        sim.vel[k] = sim.vel[k] * keep + sim.force[k] * mix;
-                        if frictional {
-                            let r2 = sim.radius[k] * sim.radius[k];
-                            sim.omega[k] = sim.omega[k] * keep + sim.torque[k] / r2 * mix;
-                        }
-                    }
+                if fp.stop_uphill || fp.per_disk_mixing {
+                    Self::mix(sim, &fp, self.alpha, 1.0 - self.alpha, mix, 0.0);
+                } else {
+                    sim.mix_velocities(1.0 - self.alpha, mix);
                 }
             }
             self.n_positive += 1;
@@ -548,12 +530,7 @@ impl Relaxer {
             }
         } else if p < 0.0 {
             self.restarts += 1;
-            for &(s, e) in &runs {
-                for k in s..e {
-                    sim.vel[k] = glam::DVec2::ZERO;
-                    sim.omega[k] = 0.0;
-                }
-            }
+            sim.stop_free_disks();
             sim.set_dt_unchecked(sim.dt() * fp.f_dec);
             self.alpha = fp.alpha_start;
             self.n_positive = 0;
