@@ -193,7 +193,9 @@ impl Relaxer {
             return Ok(true);
         }
         let backup = sim.clone();
-        match self.advance_inner(sim, chunk) {
+        let mark = sim.energy_mark();
+        // A chunk is one period of the energy balance (`Simulation::run`'s check).
+        match self.advance_inner(sim, chunk).and_then(|d| sim.check_energy(&mark).map(|()| d)) {
             Ok(d) => Ok(d),
             Err(e) => {
                 *sim = backup;

@@ -313,3 +313,37 @@ fn the_normal_dashpot_converges_at_second_order() {
         assert!(errs[1] < 0.2 * half[1], "ζ {zeta}: {} vs half-step {}", errs[1], half[1]);
     }
 }
+
+// ----- the energy balance of a run counts the loads' work ------------------------------
+
+#[test]
+fn the_energy_balance_counts_the_work_of_the_loads() {
+    // A free disk, no gravity, pushed from rest by a load ramped over 2 time units
+    // and then held, run in chunks of 1, 7 and 997 steps: its kinetic energy comes
+    // from the load's work alone. Were the work left out of the balance, every
+    // chunk would look like energy from nowhere (gain = the whole kinetic energy,
+    // above the allowed quarter of it) and fail.
+    for chunk in [1u64, 7, 997] {
+        let mut s = Scene::new(200.0, 0.0, 1.0, params(0.5, 1.0)).unwrap();
+        s.add_disks(&[10.0, 150.0], &[0.0, 0.0], &[0.5, 0.5], None, &[false, true]).unwrap();
+        let mut sim = Simulation::new(&s, Options::default()).unwrap();
+        sim.apply_force(&[0], &[DVec2::new(3.0, -1.0)], 2.0).unwrap();
+        let steps = (4.0 / sim.dt()) as u64;
+        let mut done = 0;
+        while done < steps {
+            let n = chunk.min(steps - done);
+            sim.run(n).unwrap_or_else(|e| panic!("chunks of {chunk}: {e}"));
+            done += n;
+        }
+        // All of the load's work is kinetic energy now. Held, the load does F·Δr;
+        // during the ramp (F t/T, from rest) it does F²T²/8m while the disk moves
+        // F T²/6m along F: 3/4 of F·Δr. So KE = F·Δr − F·Δr_ramp/4.
+        let m = PI * 0.25;
+        let f = DVec2::new(3.0, -1.0);
+        let work = f.dot(sim.positions()[0] - DVec2::new(10.0, 0.0)) - 0.25 * f.length_squared() * 4.0 / (6.0 * m);
+        let ke = sim.kinetic_energy();
+        assert!(ke > 1.0);
+        // The integrator's error on the ramp's work is O(Δt/T) ~ 1e−4.
+        assert!((ke - work).abs() < 1e-3 * ke, "chunks of {chunk}: KE {ke}, work {work}");
+    }
+}

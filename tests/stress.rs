@@ -156,11 +156,13 @@ fn disk_in_pocket(p: ContactParams, opts: Options, v: f64) -> Result<Simulation,
 fn beyond_the_limit_a_step_is_refused_or_the_run_stops_with_an_error_naming_step_and_particle() {
     // Without `force_dt` any step above the stated limit is refused at construction
     // and by `set_dt`. Forced, the perturbation grows until the overlap passes the
-    // bound: an instability error naming the step and the free disk, with the state
-    // rolled back to the start of the run — or, where the growing oscillation opens
-    // the contacts first (damped cases), a bouncing disk whose state stays finite.
-    // Never a non-finite array.
-    let mut errors = 0;
+    // bound or the disk moves too far in one step: an instability error naming the
+    // step and the free disk, with the state rolled back to the start of the run —
+    // or, where the growing oscillation opens the contacts first (damped cases), a
+    // bouncing disk whose state stays finite, which the energy balance of the run
+    // (one chunk here) catches: it gained energy from nowhere. Never a non-finite
+    // array.
+    let (mut errors, mut by_energy) = (0, 0);
     for (zeta, ktr, kn) in CASES {
         let p = params(kn, ktr, zeta);
         let stated = disk_in_pocket(p.clone(), Options::default(), 0.0).unwrap().dt_limit();
@@ -178,10 +180,17 @@ fn beyond_the_limit_a_step_is_refused_or_the_run_stops_with_an_error_naming_step
                     eprintln!("beyond: ζ {zeta}, kt/kn {ktr}, {factor} × limit: step {step}: {cause}");
                     assert!((1..=20_000).contains(&step), "step {step}");
                     assert_eq!(particle, 2, "the free disk is named: {cause}");
-                    assert!(cause.contains("overlap") || cause.contains("non-finite"), "{cause}");
+                    assert!(
+                        cause.contains("overlap")
+                            || cause.contains("non-finite")
+                            || cause.contains("in one step")
+                            || cause.contains("energy created"),
+                        "{cause}"
+                    );
                     assert_eq!(sim.positions(), &before[..], "state rolled back");
                     assert_eq!(sim.step_count(), 0);
                     errors += 1;
+                    by_energy += cause.contains("energy created") as usize;
                 }
                 Err(e) => panic!("unexpected error {e}"),
                 Ok(()) => {
@@ -197,11 +206,13 @@ fn beyond_the_limit_a_step_is_refused_or_the_run_stops_with_an_error_naming_step
         }
     }
     eprintln!("beyond: {errors} of {} forced runs stopped with an instability error", 3 * CASES.len());
-    // The count is exact (deterministic runs) and stated in the README: 15 of 24 stop
-    // with an error; the other 9 (damped, or just above the limit) rattle or throw the
-    // disk up with a finite state. A change in either direction is a change of the
-    // integrator or of the instability checks, and must be looked at.
-    assert_eq!((errors, 3 * CASES.len()), (15, 24), "forced runs ending in an instability error");
+    // The counts are exact (deterministic runs): 15 of 24 stop at an overlap or speed
+    // bound; 8 of the other 9 (damped, or just above the limit), which rattle or
+    // throw the disk up with a finite state, stop at the energy balance; one (ζ = 0,
+    // k_t = k_n, 1.001 × the limit) rattles at the Coulomb bound, whose sliding
+    // dissipates what the unstable tangential mode creates, and ends with no error.
+    // A change in either count is a change of the integrator or of the checks.
+    assert_eq!((errors - by_energy, by_energy, 3 * CASES.len()), (15, 8, 24), "forced runs ending in an error");
 }
 
 // ----- stiffness ratios, stiffness over decades, polydispersity ---------------------

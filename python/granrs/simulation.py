@@ -310,7 +310,10 @@ class Simulation:
         only on an interactive terminal).
 
         Raises `granrs.InstabilityError` (naming the step and the disk) if the run
-        goes numerically wrong; the state is then that before the failing chunk.
+        goes numerically wrong — an overlap or a one-step move beyond the bounds, a
+        non-finite state, or a chunk (about 0.1 s of work) that gains more than a
+        quarter of the energy in play beyond the work of the loads; the state is
+        then that before the failing chunk.
         """
         steps = int(steps)
         if steps < 0:

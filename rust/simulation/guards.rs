@@ -1,9 +1,44 @@
 //! The instability checks' messages: an overlap beyond the bound, a non-finite
 //! state, a disk too fast for the step. Each names the step, the disk and what to
 //! change. Reads the state only.
+//!
+//! And the energy balance, checked once per chunk (a call of
+//! [`Simulation::run`], a chunk of [`crate::relax::Relaxer::advance`]), off the
+//! step loop. Over a chunk the energy `E = kinetic + elastic + gravitational`
+//! may only change by the work of the external loads minus what the dashpots,
+//! Coulomb sliding and the quench dissipate: `ΔE − W ≤ 0`. A stable integration
+//! breaks that only by its own error: bounded, O((Δt/t_c)²) of the energy in
+//! play (measured: 5e−4 for a collision at t_c/50, 4.6e−5 over 10⁵ steps of an
+//! elastic gas), plus the first-order jump when a damped contact opens or closes
+//! inside a step (at most π ζ Δt/t_c of the restitution coefficient). An
+//! integration beyond its stability limit creates energy without bound. A chunk
+//! that creates more than [`ENERGY_TOLERANCE`] of the energy in play (the
+//! kinetic and elastic energy at its start and end, the potential energy it
+//! converted and the work of the loads) is an instability. What slips through:
+//! growth slower than that per chunk (the Python layer's chunks are about 0.1 s of
+//! work, hundreds to thousands of steps).
+
+use glam::DVec2;
 
 use super::Simulation;
-use crate::error::Error;
+use crate::error::{Error, Result};
+
+/// Energy a chunk may create, as a fraction of the energy in play in it (see the
+/// module doc): far above the integration error of a stable step (≤ 5e−4 of it),
+/// far below what an unstable one creates in a chunk.
+pub const ENERGY_TOLERANCE: f64 = 0.25;
+
+/// The energy balance's view of the start of a chunk.
+#[derive(Clone, Debug)]
+pub(crate) struct EnergyMark {
+    step: u64,
+    time: f64,
+    kinetic: f64,
+    elastic: f64,
+    potential: f64,
+    /// Positions and speeds of the loaded disks, in the order of the loads.
+    loaded: Vec<(DVec2, f64)>,
+}
 
 impl Simulation {
     pub(super) fn overlap_error(&self, as_given: bool) -> Error {
@@ -70,5 +105,73 @@ impl Simulation {
                 self.d.dt_limit
             ),
         }
+    }
+
+    /// The energies and the loaded disks' positions now: the start of a chunk.
+    pub(crate) fn energy_mark(&self) -> EnergyMark {
+        EnergyMark {
+            step: self.step,
+            time: self.time,
+            kinetic: self.kinetic_energy(),
+            elastic: self.elastic_energy(),
+            potential: self.potential_energy(),
+            loaded: self
+                .loads
+                .iter()
+                .map(|l| (self.pos[l.disk as usize], self.vel[l.disk as usize].length()))
+                .collect(),
+        }
+    }
+
+    /// The energy balance of the chunk since `mark` (see the module doc): an
+    /// instability error naming the chunk's last step and the disk with the most
+    /// kinetic energy when the chunk created more energy than it may.
+    pub(crate) fn check_energy(&self, mark: &EnergyMark) -> Result<()> {
+        if self.step == mark.step || self.loads.len() != mark.loaded.len() {
+            return Ok(());
+        }
+        let (kinetic, elastic, potential) = (self.kinetic_energy(), self.elastic_energy(), self.potential_energy());
+        // Work of the loads: a constant force does F·Δr over any path; a ramped one
+        // is taken at the mean of its end values, off by at most |ΔF|/2 times the
+        // path (estimated from the end speeds), which goes into the slack.
+        let (mut work, mut work_err) = (0.0, 0.0);
+        for (l, (r0, v0)) in self.loads.iter().zip(&mark.loaded) {
+            let k = l.disk as usize;
+            let dr = self.bx.delta(self.pos[k], *r0);
+            let (f0, f1) = (l.force * l.factor(mark.time), l.force * l.factor(self.time));
+            work += (0.5 * (f0 + f1)).dot(dr);
+            let path = dr.length().max(0.5 * (v0 + self.vel[k].length()) * (self.time - mark.time));
+            work_err += (f1 - f0).length() * path;
+        }
+        let (e0, e1) = (mark.kinetic + mark.elastic + mark.potential, kinetic + elastic + potential);
+        let created = e1 - e0 - work;
+        let in_play = mark.kinetic + mark.elastic + kinetic + elastic + (potential - mark.potential).abs() + work.abs();
+        // Rounding of sums of terms as large as the potential energy.
+        let rounding = 1e-12 * (mark.potential.abs() + potential.abs() + in_play);
+        let slack = ENERGY_TOLERANCE * in_play + work_err + rounding;
+        if created.is_finite() && created <= slack {
+            return Ok(());
+        }
+        let particle = (0..self.len())
+            .filter(|&k| !self.fixed[k])
+            .max_by(|&a, &b| {
+                (self.mass[a] * self.vel[a].length_squared()).total_cmp(&(self.mass[b] * self.vel[b].length_squared()))
+            })
+            .unwrap_or(0);
+        Err(Error::Instability {
+            step: self.step,
+            particle,
+            cause: format!(
+                "energy created: over steps {}..{} kinetic + elastic + potential energy went from {e0:.6e} to \
+                 {e1:.6e} while the loads did {work:.3e} of work, a gain of {created:.3e}, more than {} of the \
+                 energy in play ({in_play:.3e}); the integration is unstable: the step is too large (dt = {:.3e}, \
+                 limit {:.3e}, and a dense packing is unstable from about half of it)",
+                mark.step + 1,
+                self.step,
+                ENERGY_TOLERANCE,
+                self.dt,
+                self.d.dt_limit
+            ),
+        })
     }
 }

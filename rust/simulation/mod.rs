@@ -10,7 +10,7 @@
 //! - [`integrate`]: velocity Verlet: the kick, the fused kick–drift pass and its
 //!   AVX copy, the contact time and the stability limit;
 //! - [`guards`]: the instability checks' messages (overlap, non-finite state, a
-//!   disk too fast for the step).
+//!   disk too fast for the step) and the energy balance checked once per chunk.
 //!
 //! This module owns the struct, its options, the neighbour-list rebuild (the
 //! candidate pairs from [`crate::neighbor`] with their history carried over, its
@@ -49,6 +49,7 @@ use crate::pool;
 use crate::scene::{ContactParams, Scene};
 use crate::space::PeriodicBox;
 
+pub use guards::ENERGY_TOLERANCE;
 use integrate::check_dt;
 pub use integrate::{PACKING_LIMIT_FRACTION, contact_time, stability};
 use state::Derived;
@@ -471,8 +472,11 @@ impl Simulation {
 
     /// Advances `steps` steps. On an instability the state is rolled back to
     /// what it was before this call and the error names the step and the disk.
+    /// The call is one chunk of the energy balance ([`guards`]): a run that
+    /// creates energy is an instability too.
     pub fn run(&mut self, steps: u64) -> Result<()> {
         let backup = self.clone();
+        let mark = self.energy_mark();
         // Each step's second half-kick is done by the next step's first pass.
         for s in 0..steps {
             if let Err(e) = self.step_to_forces(0.0, s > 0) {
@@ -482,6 +486,10 @@ impl Simulation {
         }
         if steps > 0 {
             self.kick(0.5 * self.dt, 0.0);
+        }
+        if let Err(e) = self.check_energy(&mark) {
+            *self = backup;
+            return Err(e);
         }
         Ok(())
     }
