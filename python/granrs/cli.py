@@ -1,5 +1,5 @@
-"""Command line: ``python -m granrs reproduce [--quick] [--out DIR]``, ``python -m granrs bench engine``
-and ``python -m granrs bench accuracy [--quick] [--out DIR]``."""
+"""Command line: ``python -m granrs reproduce [--quick] [--out DIR]``, ``python -m granrs bench engine``,
+``python -m granrs bench accuracy [--quick] [--out DIR]`` and ``python -m granrs show SAMPLE.npz --out FILE.png``."""
 
 from __future__ import annotations
 
@@ -61,11 +61,35 @@ def _bench(args: argparse.Namespace) -> int:
     raise SystemExit(f"unknown benchmark {args.what!r}; expected 'engine' or 'accuracy'")
 
 
+def _show(args: argparse.Namespace) -> int:
+    from .plot import show
+    from .simulation import Simulation
+
+    try:
+        sim = Simulation.load(args.sample)
+        ref = None if args.reference is None else Simulation.load(args.reference)
+    except (FileNotFoundError, ValueError) as e:
+        print(f"python -m granrs show: {e}", file=sys.stderr)
+        return 2
+    w = None if args.w is None else args.w * sim.mean_diameter
+    try:
+        show(sim, args.out, w=w, component=None if args.field == "none" else args.field, reference=ref)
+    except ValueError as e:
+        print(f"python -m granrs show: {e}", file=sys.stderr)
+        return 2
+    print(f"wrote {Path(args.out).resolve()}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m granrs", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
-    r = sub.add_parser("reproduce", help="run the paper's job (SPEC sections 4-7)")
-    r.add_argument("--quick", action="store_true", help="small scene, minutes")
+    what = ("run the paper's job: the ensemble of loaded samples, the coarse-grained floor responses, the "
+            "analysis, the four figures and summary.json")
+    r = sub.add_parser("reproduce", help=what, description=what[0].upper() + what[1:] + ".")
+    r.add_argument("--quick", action="store_true",
+                   help="a small ensemble: 6 samples x 4 point loads of 900 grains on 40 floor disks (about 40 s on "
+                        "two idle cores; default: 10 x 11 loads of 3,600 grains on 160, about 10 min)")
     r.add_argument("--out", default="out", help="output directory (default: out)")
     r.add_argument("--workers", type=_positive_int, default=None, help="worker processes (default: all cores)")
     r.add_argument("--cache", default=None, help="cache of samples and responses (default: OUT/cache)")
@@ -83,6 +107,16 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument("--force-parallel", action="store_true",
                    help="engine: run the parallel loops at every size (default: small scenes stay on one thread)")
     b.set_defaults(func=_bench)
+    what = "draw a saved simulation: force chains, a coarse-grained stress map, the floor stress"
+    s = sub.add_parser("show", help=what, description=what[0].upper() + what[1:] + ".")
+    s.add_argument("sample", help="a .npz file written by Simulation.save (e.g. a cached sample)")
+    s.add_argument("--out", required=True, help="the PNG to write")
+    s.add_argument("--w", type=float, default=None, help="coarse-graining width in <d> (default: 1)")
+    s.add_argument("--field", default="zz", choices=["zz", "xx", "xz", "pressure", "shear", "none"],
+                   help="stress field drawn under the force chains (default: zz; none: force chains only)")
+    s.add_argument("--reference", default=None,
+                   help="the unloaded sample of a loaded state (a .npz): draw the response, loaded minus unloaded")
+    s.set_defaults(func=_show)
     args = p.parse_args(argv)
     return args.func(args)
 
