@@ -6,6 +6,7 @@
 mod cg;
 mod config;
 mod engine;
+mod stiffness;
 
 use glam::DVec2;
 use numpy::ndarray::Array2;
@@ -64,6 +65,7 @@ fn _granrs(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("SKIPS", crate::simulation::Skips::NAMES.to_vec())?;
     m.add("PACKING_LIMIT_FRACTION", crate::simulation::PACKING_LIMIT_FRACTION)?;
     cg::register(m)?;
+    stiffness::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }
