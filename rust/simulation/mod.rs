@@ -53,6 +53,7 @@ pub use guards::ENERGY_TOLERANCE;
 use integrate::check_dt;
 pub use integrate::{PACKING_LIMIT_FRACTION, contact_time, stability};
 use state::Derived;
+pub(crate) use state::QuenchView;
 pub use state::{Load, StateArrays};
 
 /// Fixed chunk size of parallel loops and reductions (independent of the thread count).

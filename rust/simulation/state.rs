@@ -13,6 +13,18 @@ use crate::error::Result;
 use crate::invalid;
 use crate::scene::{ContactParams, Scene};
 
+/// The free disks' motion as a quench sees it ([`Simulation::quench_view`]).
+pub(crate) struct QuenchView<'a> {
+    pub vel: &'a mut [DVec2],
+    pub omega: &'a mut [f64],
+    pub force: &'a [DVec2],
+    pub torque: &'a [f64],
+    pub mass: &'a [f64],
+    pub radius: &'a [f64],
+    pub free_runs: &'a [(usize, usize)],
+    pub frictional: bool,
+}
+
 /// An external force on one disk, raised linearly from 0 over `ramp` from `t0`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Load {
@@ -281,6 +293,42 @@ impl Simulation {
                 self.omega[k] = 0.0;
             }
         }
+    }
+
+    /// A quench's view of the free disks' motion: their velocities and spins to
+    /// change, with the forces of the last evaluation, the masses and the radii to
+    /// read (FIRE's variants, see [`crate::relax`]). The forces stay those of the
+    /// last evaluation, as in [`Simulation::mix_velocities`].
+    pub(crate) fn quench_view(&mut self) -> QuenchView<'_> {
+        QuenchView {
+            vel: &mut self.vel,
+            omega: &mut self.omega,
+            force: &self.force,
+            torque: &self.torque,
+            mass: &self.mass,
+            radius: &self.radius,
+            free_runs: &self.d.free_runs,
+            frictional: self.frictional,
+        }
+    }
+
+    /// Moves every free disk back by `h v` (FIRE 2.0's correction on `P <= 0`), into
+    /// the box; the forces are then stale, and the neighbour list is rebuilt if a disk
+    /// is now more than half the skin from where it was at the last build (the
+    /// list's exactness condition, as after a drift).
+    pub(crate) fn step_back(&mut self, h: f64) {
+        let mut max2: f64 = 0.0;
+        for &(s, e) in &self.d.free_runs {
+            for k in s..e {
+                let x = self.pos[k] - self.vel[k] * h;
+                self.pos[k] = DVec2::new(self.bx.wrap_x(x.x), x.y);
+                max2 = max2.max(self.bx.delta(self.pos[k], self.ref_pos[k]).length_squared());
+            }
+        }
+        if max2 > 0.25 * self.skin * self.skin || !self.skips.rebuild {
+            self.rebuild();
+        }
+        self.forces_stale = true;
     }
 
     /// The time at which every load is fully applied.
