@@ -1,4 +1,4 @@
-"""Coarse-graining benchmark (issue 4).
+"""Coarse-graining benchmark.
 
 Prints medians of repeated runs for
 - the floor profile: 200 widths x 1000 positions from the ~160 floor forces

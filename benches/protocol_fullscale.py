@@ -1,4 +1,4 @@
-"""Full-scale checks of the paper's protocol (SPEC section 4), with timings.
+"""Full-scale checks of the paper's protocol (floor, deposition, loads), with timings.
 
 Prepares the paper's sample (3,600 bulk disks on 160 floor disks), then loads
 copies of it and prints, for each loaded relaxation, its steps and seconds, and

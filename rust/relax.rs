@@ -1,4 +1,4 @@
-//! Reaching the numerically static state (SPEC section 3).
+//! Reaching the numerically static state: every free disk's force, torque, velocity and spin below the tolerances, held for a few checks.
 //!
 //! The run stops when, over all free disks, `max |F| < tol_force <m> g`,
 //! `max |τ|/R < tol_force <m> g`, `max |v| < tol_velocity sqrt(g <d>)` and

@@ -19,7 +19,7 @@ pub fn disk_mass(density: f64, r: f64) -> f64 {
     density * std::f64::consts::PI * (r * r)
 }
 
-/// Parameters of the linear Cundall–Strack contact law (SPEC section 2).
+/// Parameters of the linear Cundall–Strack contact law (normal spring and dashpot, tangential spring with Coulomb sliding).
 #[derive(Clone, Debug, PartialEq)]
 pub struct ContactParams {
     /// Normal spring stiffness `k_n`.

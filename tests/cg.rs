@@ -1,4 +1,4 @@
-//! Coarse graining against quadrature and the exact identities (issue 4).
+//! Coarse graining against quadrature and the exact identities.
 
 use glam::DVec2;
 use granrs::cg::{

@@ -1,4 +1,4 @@
-"""Tests of the analysis (SPEC sections 6-8) on synthetic data with known answers.
+"""Tests of the analysis (plateaus, derivatives, fits, fluctuations) on synthetic data with known answers.
 
 Pure NumPy: nothing here needs the compiled coarse graining. Each tolerance is
 justified next to it; statistical tests use fixed seeds and bounds of about
@@ -219,7 +219,7 @@ def _floor_table(kind, n=200):
 
 
 def test_uncorrelated_floor_forces_give_minus_one_half():
-    # SPEC section 8: a 1-D average over ≈ w independent floor forces, Δσ ∝ w^(-1/2);
+    # uncorrelated forces: a 1-D average over ≈ w independent floor forces, Δσ ∝ w^(-1/2);
     # anti-correlated neighbours give a steeper decay (w^(-3/2) for this differenced noise).
     f = an.fluctuation_exponent(_floor_table("iid"), w_min=2, w_max=12, bootstrap=100)
     assert abs(f.exponent + 0.5) < 3 * f.bootstrap_stderr
@@ -326,7 +326,7 @@ def test_profile_derivatives_spectral_and_fd():
 
 @pytest.mark.parametrize("base, nu", [("frictionless", 0.3), ("bonded", 0.3), ("bonded", 0.0)])
 def test_elastic_reference_shape(base, nu):
-    # SPEC section 8: peak ≈ 0.8-0.9 F/h (the frictionless base at l/h = 7.7 gives 0.92),
+    # elastic layer: peak ≈ 0.8-0.9 F/h (the frictionless base at l/h = 7.7 gives 0.92),
     # FWHM ≈ 1.1 h, ∫σ dx = F exactly (trapezoid on a periodic grid is exact for the series).
     h, l, F = 22.0, 170.0, 7.0
     x = np.linspace(-l / 2, l / 2, 4096, endpoint=False)

@@ -28,7 +28,7 @@ def test_bench_accuracy_quick_cutoff_slice(tmp_path):
     # knobs' percent-level errors: the floor of what an error can say.
     same = [r for r in recs if r["knob"] == "reference" and r["value"] != "reference"]
     assert len(same) == 1 and 1e-6 < same[0]["error"] < 1e-3, same
-    # A Gaussian cut at c w and renormalised is off by about exp(−c²) (SPEC: 3w 1.2e−4,
+    # A Gaussian cut at c w and renormalised is off by about exp(−c²) (3w: 1.2e−4,
     # 4w 1.1e−7): within a factor 3 of it, down to round-off.
     cut = [r for r in recs if r["knob"] == "cutoff_floor"]
     assert [r["value"] for r in cut] == sorted(r["value"] for r in cut) and len(cut) >= 5

@@ -1,4 +1,4 @@
-"""Coarse graining (issue 4): closed forms against quadrature, the exact identities
+"""Coarse graining: closed forms against quadrature, the exact identities
 on a real relaxed packing, fluctuation exponents of uncorrelated forces, bad input."""
 
 from __future__ import annotations

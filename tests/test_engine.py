@@ -1,4 +1,4 @@
-"""Python-level tests of the engine: the API of API.md section 1, input validation,
+"""Python-level tests of the engine: the public API of scenes and simulations, input validation,
 determinism, interruption, saving."""
 
 import math

@@ -1,4 +1,4 @@
-"""The paper's samples (SPEC sections 1 and 4) at a small scale: floor, deposition,
+"""The paper's samples (floor, deposition, loads) at a small scale: floor, deposition,
 relaxation, loads and their response at the floor.
 
 The loaded tests use a 300-disk pile on 20 floor disks (about 21 <d> wide and
@@ -44,10 +44,10 @@ def test_floor_of_the_paper():
     np.testing.assert_allclose(np.sort(gaps), np.sort(f.gaps), atol=1e-12)
     assert gaps.min() > 0                          # non-touching, across the periodic seam too
     assert gaps.max() < 2 * r_min                  # no bulk disk (r >= r_min) falls through
-    assert gaps.max() <= 0.05 * r_min + 1e-12      # SPEC: gaps of a few percent of R_min
+    assert gaps.max() <= 0.05 * r_min + 1e-12      # the floor's gaps: a few percent of R_min
     assert f.width == pytest.approx(np.sum(2 * f.radius + f.gaps), rel=1e-14)
     assert np.all((f.x >= 0) & (f.x < f.width))
-    assert 170 < f.width / 1.5 < 175               # SPEC section 1: width in <d> = 1.5 R_max
+    assert 170 < f.width / 1.5 < 175               # width in <d> = 1.5 R_max
     # Any pair, not only neighbours: the closest approach is a neighbour gap.
     dx = f.x[:, None] - f.x[None, :]
     dx -= f.width * np.round(dx / f.width)

@@ -1,4 +1,4 @@
-//! The floor stress of SPEC §5: `σ_zz(x) = −Σ_i f_iz K(x − x_i)`, summed over the
+//! The floor stress: `σ_zz(x) = −Σ_i f_iz K(x − x_i)`, summed over the
 //! periodic images `x_i + k·width`, for many `x` and many widths at once, and its
 //! exact first and second derivatives `−Σ_i f_iz K^{(n)}(x − x_i)`.
 //!

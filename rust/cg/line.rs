@@ -1,4 +1,4 @@
-//! Geometry and special functions of the closed-form line integrals (SPEC §8).
+//! Geometry and special functions of the closed-form line integrals.
 //!
 //! A segment from `A` to `B` (length `L`, unit vector `n̂ = (B − A)/L`) and a field
 //! point `p = r − A` are reduced to `a = p·n̂` (along) and `d = |p × n̂|` (across).

@@ -1,4 +1,4 @@
-//! Coarse graining (SPEC §5, §8): contact forces → continuum stress fields.
+//! Coarse graining: contact forces → continuum stress fields.
 //!
 //! Three independent choices, as in MercuryCG:
 //! - the CG *function* ([`kernel`]): Gaussian `exp(−R²/w²)/(π w²)` in the paper's `w`
