@@ -1,4 +1,4 @@
-"""What the dissipation used to reach the static state does (issue: relaxation).
+"""What the dissipation used to reach the static state does.
 
 The same deposited sample (same seed, so the deposition is identical) is relaxed
 with FIRE, Cundall's local damping and the contact dashpots alone. Printed per
