@@ -78,6 +78,7 @@ nav:
       - Coarse graining: reference/cg.md
       - Samples and loads: reference/protocol.md
       - Ensembles: reference/ensemble.md
+      - Linear response: reference/linear.md
       - Analysis: reference/analysis.md
       - Figures and pictures: reference/figures.md
       - LAMMPS interop: reference/lammps.md
