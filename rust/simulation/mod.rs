@@ -10,7 +10,7 @@
 //! - [`integrate`]: velocity Verlet: the kick, the fused kick–drift pass and its
 //!   AVX copy, the contact time and the stability limit;
 //! - [`guards`]: the instability checks' messages (overlap, non-finite state, a
-//!   disk too fast for the step).
+//!   disk too fast for the step) and the energy balance checked once per chunk.
 //!
 //! This module owns the struct, its options, the neighbour-list rebuild (the
 //! candidate pairs from [`crate::neighbor`] with their history carried over, its
@@ -49,6 +49,7 @@ use crate::pool;
 use crate::scene::{ContactParams, Scene};
 use crate::space::PeriodicBox;
 
+pub use guards::ENERGY_TOLERANCE;
 use integrate::check_dt;
 pub use integrate::{PACKING_LIMIT_FRACTION, contact_time, stability};
 use state::Derived;
@@ -122,9 +123,10 @@ impl Skips {
                 "fixed" => skips.fixed = false,
                 "rebuild" => skips.rebuild = false,
                 other => {
+                    let names: Vec<String> = Self::NAMES.iter().map(|n| format!("'{n}'")).collect();
                     return Err(invalid!(
-                        "disable_skips: unknown skip {other:?}; expected some of {:?} (or True for all)",
-                        Self::NAMES
+                        "disable_skips: unknown skip '{other}'; expected some of {} (or True for all)",
+                        names.join(", ")
                     ));
                 }
             }
@@ -204,6 +206,8 @@ pub struct Simulation {
     parallel_min_pairs: usize,
     parallel_min_disks: usize,
     pool: Option<Arc<rayon::ThreadPool>>,
+    /// The thread count asked for (`None`: rayon's global pool).
+    threads: Option<usize>,
     forces_stale: bool,
     /// The step follows the default `t_c / 50` when disks are added.
     auto_dt: bool,
@@ -269,6 +273,7 @@ impl Simulation {
             parallel_min_pairs: opts.parallel_min_pairs,
             parallel_min_disks: opts.parallel_min_disks,
             pool,
+            threads: opts.threads,
             forces_stale: true,
             auto_dt: opts.dt.is_none(),
             skips: opts.skips,
@@ -376,6 +381,49 @@ impl Simulation {
         &self.d.free_runs
     }
 
+    /// The options this simulation runs with, as [`Simulation::new`] takes them:
+    /// the step in use (forced, since it was accepted once) and the skin in use.
+    pub fn options(&self) -> Options {
+        Options {
+            dt: Some(self.dt),
+            force_dt: true,
+            skin: Some(self.skin),
+            finder: self.finder,
+            threads: self.threads,
+            max_overlap: self.max_overlap,
+            parallel_min_pairs: self.parallel_min_pairs,
+            parallel_min_disks: self.parallel_min_disks,
+            scalar_kernel: self.law.force_scalar,
+            skips: self.skips,
+        }
+    }
+
+    /// The scene as it stands: the current positions, the disks and the contact law.
+    pub fn scene(&self) -> Scene {
+        Scene {
+            width: self.bx.width,
+            gravity: self.gravity,
+            density: self.density,
+            contact: self.params.clone(),
+            x: self.pos.iter().map(|p| p.x).collect(),
+            z: self.pos.iter().map(|p| p.y).collect(),
+            radius: self.radius.clone(),
+            mass: self.mass.clone(),
+            fixed: self.fixed.clone(),
+        }
+    }
+
+    /// A new simulation in this one's state (positions, velocities, contact
+    /// history, loads, time, step) with other options. The neighbour list is built
+    /// afresh for the new skin and finder: the contacts and their forces are the
+    /// same, so a run continues as this one would, up to the order in which pair
+    /// forces are summed.
+    pub fn with_options(&self, opts: Options) -> Result<Self> {
+        let mut sim = Self::new(&self.scene(), opts)?;
+        sim.import_state(self.export_state())?;
+        Ok(sim)
+    }
+
     /// Runs `f` on this simulation's thread pool.
     pub fn install<R: Send>(&self, f: impl FnOnce() -> R + Send) -> R {
         pool::install(&self.pool, f)
@@ -471,8 +519,11 @@ impl Simulation {
 
     /// Advances `steps` steps. On an instability the state is rolled back to
     /// what it was before this call and the error names the step and the disk.
+    /// The call is one chunk of the energy balance ([`guards`]): a run that
+    /// creates energy is an instability too.
     pub fn run(&mut self, steps: u64) -> Result<()> {
         let backup = self.clone();
+        let mark = self.energy_mark();
         // Each step's second half-kick is done by the next step's first pass.
         for s in 0..steps {
             if let Err(e) = self.step_to_forces(0.0, s > 0) {
@@ -482,6 +533,10 @@ impl Simulation {
         }
         if steps > 0 {
             self.kick(0.5 * self.dt, 0.0);
+        }
+        if let Err(e) = self.check_energy(&mark) {
+            *self = backup;
+            return Err(e);
         }
         Ok(())
     }
