@@ -190,13 +190,39 @@ def test_stale_claims_expire_and_fresh_ones_are_waited_for(reference, tmp_path):
     old.write_text(foreign)
     hour_ago = time.time() - 3600
     os.utime(old, (hour_ago, hour_ago))
-    t0 = time.perf_counter()
-    run = run_ensemble(spec, tmp_path, executor=cf.ThreadPoolExecutor(1), progress=False,
-                       stale_after_s=1.5, poll_s=0.1)
-    # The old claim was broken at once; the fresh one was waited for until it had not
-    # been refreshed for 1.5 s, then taken over.
-    assert run.timings["waits"] >= 5
-    assert time.perf_counter() - t0 >= 1.5
+    # The fresh claim's owner refreshes it for 2 s, then dies: it may be taken over only
+    # once it has gone 1.5 s without a refresh. Judged by when the sample was written,
+    # not by how often the run polled (under load the other tasks can fill the wait).
+    stop = threading.Event()
+    refreshed = {}
+
+    def heartbeat():
+        refreshed["start"] = time.time()
+        end = refreshed["start"] + 2.0
+        while time.time() < end and not stop.is_set():
+            try:
+                if json.loads(fresh.read_text()) != json.loads(foreign):
+                    break  # taken over: stop touching another run's claim
+                os.utime(fresh)
+                refreshed["last"] = time.time()
+            except (OSError, ValueError):
+                break
+            time.sleep(0.1)
+
+    hb = threading.Thread(target=heartbeat)
+    hb.start()
+    try:
+        run = run_ensemble(spec, tmp_path, executor=cf.ThreadPoolExecutor(1), progress=False,
+                           stale_after_s=1.5, poll_s=0.1)
+    finally:
+        stop.set()
+        hb.join()
+    written = (samples / "sample_0000.npz").stat().st_mtime
+    # the claim was not taken over while it was being refreshed ...
+    assert refreshed["last"] >= refreshed["start"] + 1.8, refreshed
+    # ... nor before it had gone 1.5 s without a refresh
+    # 0.25 s of slack for the file system's timestamp granularity and the heartbeat's sleep
+    assert written >= refreshed["last"] + 1.5 - 0.25, (written - refreshed["last"])
     assert computed(run) == 6 and bits(run) == reference[2]
     assert run.cache == run_dir and not list(tmp_path.rglob("*.claim"))
 
