@@ -647,3 +647,17 @@ pub fn report(pair: &Pair, p: &Particles, bx: &PeriodicBox, law: &Law, frictiona
         sliding: out.sliding,
     })
 }
+
+/// The sign of `x` with `sign(0) = 0` (unlike `f64::signum`): the direction of a
+/// sliding contact's force and of Cundall's local damping, where a zero must
+/// contribute nothing.
+#[inline(always)]
+pub fn sign(x: f64) -> f64 {
+    if x > 0.0 {
+        1.0
+    } else if x < 0.0 {
+        -1.0
+    } else {
+        0.0
+    }
+}

@@ -55,7 +55,7 @@
 use glam::DVec2;
 use rayon::prelude::*;
 
-use crate::contact::{Law, PairInput, pair_geometry, pair_law};
+use crate::contact::{Law, PairInput, pair_geometry, pair_law, sign};
 use crate::error::Result;
 use crate::invalid;
 use crate::neighbor::Finder;
@@ -566,16 +566,5 @@ impl Stiffness {
                 s * dft - c.mu * dfn
             })
             .collect())
-    }
-}
-
-#[inline]
-fn sign(x: f64) -> f64 {
-    if x > 0.0 {
-        1.0
-    } else if x < 0.0 {
-        -1.0
-    } else {
-        0.0
     }
 }

@@ -19,6 +19,7 @@ use rayon::prelude::*;
 
 use super::state::Derived;
 use super::{CHUNK, Simulation};
+use crate::contact::sign;
 use crate::error::Result;
 use crate::invalid;
 use crate::pool;
@@ -131,17 +132,6 @@ pub(super) fn check_dt(dt: f64, d: &Derived, force: bool) -> Result<()> {
         ));
     }
     Ok(())
-}
-
-#[inline(always)]
-fn sign(x: f64) -> f64 {
-    if x > 0.0 {
-        1.0
-    } else if x < 0.0 {
-        -1.0
-    } else {
-        0.0
-    }
 }
 
 /// `max` that propagates NaN (`f64::max` drops it).
