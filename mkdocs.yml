@@ -79,6 +79,7 @@ nav:
       - Samples and loads: reference/protocol.md
       - Linear response: reference/linear.md
       - Ensembles: reference/ensemble.md
+      - Linear response: reference/linear.md
       - Analysis: reference/analysis.md
       - Figures and pictures: reference/figures.md
       - LAMMPS interop: reference/lammps.md

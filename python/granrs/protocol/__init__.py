@@ -86,6 +86,7 @@ from .deposit import FEEDS, RELEASES, deposit
 from .floor import Floor, make_floor
 from .loads import (
     LOAD_FIRE_DT_MAX,
+    LOAD_RAMP,
     LoadResponse,
     apply_load,
     default_ramp_time,
@@ -128,5 +129,6 @@ __all__ = [
     "uniform_load",
     "remove_load",
     "LOAD_FIRE_DT_MAX",
+    "LOAD_RAMP",
     "default_ramp_time",
 ]

@@ -16,7 +16,7 @@ from ..simulation import Simulation
 from .paper import PAPER
 from .report import bulk_diameter, floor_fz, pile_height
 
-__all__ = ["LOAD_FIRE_DT_MAX", "LoadResponse", "top_disk", "top_layer", "default_ramp_time", "apply_load",
+__all__ = ["LOAD_FIRE_DT_MAX", "LOAD_RAMP", "LoadResponse", "top_disk", "top_layer", "default_ramp_time", "apply_load",
            "point_load", "uniform_load", "remove_load"]
 
 #: FIRE's largest step, in units of ``dt``, when a load is relaxed. The floor
@@ -26,6 +26,15 @@ __all__ = ["LOAD_FIRE_DT_MAX", "LoadResponse", "top_disk", "top_layer", "default
 #: 0.46%, for 2.1x the steps; the aim is well under 1% of the peak.
 #: The preparation keeps FIRE's own default (2 dt): it only picks the sample.
 LOAD_FIRE_DT_MAX = 1.0
+
+#: The load ramp, in units of ``sqrt(<d>/g)`` (`default_ramp_time`): comparable to a
+#: loaded sample's relaxation time, as in the paper. Shorter ramps make the loading
+#: more dynamic and the static state more dependent on the step (``python -m granrs
+#: bench accuracy``, paper scene, a point load at the middle, FIRE up to 1 dt against
+#: t_c/200 and tolerances 1e-7/1e-8 on the same ramp: 0.46% of the response's peak at
+#: 5, 0.60% at 3, 2.75% at 2). Against a slow ramp (20) every ramp up to 5 is 4-8% of
+#: the peak away: with friction the ramp chooses the path, like the dissipation.
+LOAD_RAMP = 5.0
 
 
 def top_disk(sim: Simulation, x: float) -> int:
@@ -97,10 +106,10 @@ class LoadResponse:
 
 
 def default_ramp_time(sim: Simulation) -> float:
-    """Default load ramp: ``5 sqrt(<d>/g)`` (about 30k steps of ``t_c/50`` in the paper
-    scene), comparable to the measured relaxation time of a loaded sample."""
+    """Default load ramp: `LOAD_RAMP` ``sqrt(<d>/g)`` (``<d>``: the free disks' mean
+    diameter; ``g = 1`` without gravity)."""
     g = abs(sim.gravity) if sim.gravity else 1.0
-    return 5.0 * math.sqrt(bulk_diameter(sim) / g)
+    return LOAD_RAMP * math.sqrt(bulk_diameter(sim) / g)
 
 
 def apply_load(
