@@ -129,13 +129,17 @@ def test_study_table(tmp_path):
             "exponent_0.1_1", "exponent_1_10", "tail_min", "tail_min_x_d", "linearity"]
     for c in cols[2:]:
         assert c in t.columns and f"{c}_err" in t.columns, c
-    assert t.height == 2 * 3                      # two protocols, F0 = 0.1, 1, 7
+    assert t.height == 2 * 4                      # two protocols, F0 = 0 (linear), 0.1, 1, 7
     assert (tmp_path / "protocols.parquet").exists() and (tmp_path / "protocols.png").exists()
     ref = t.filter(t["F0"] == 0.1)
     assert np.all(ref["linearity"].to_numpy() == 0.0)    # the reference against itself
     for row in t.iter_rows(named=True):
         assert 0.7 < row["packing_fraction"] < 0.9 and 2.5 < row["coordination"] < 4.5, row
-        assert 0.0 <= row["sliding_fraction"] <= 1.0 and 0.0 < row["nu"] < 1.0
+        assert 0.0 < row["nu"] < 1.0
+        if row["F0"] > 0:                          # a linear response changes no contact
+            assert 0.0 <= row["sliding_fraction"] <= 1.0
+        else:
+            assert np.isnan(row["sliding_fraction"])
         assert row["n_e"] == 2 * 3                # every sample's every load came back
         assert np.isfinite(row["W_d"]) and row["W_d"] > 0 and np.isfinite(row["linearity"])
     mu0 = t.filter(t["protocol"] == "mu0")["packing_fraction"][0]

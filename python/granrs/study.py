@@ -36,6 +36,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import json
 import math
+import multiprocessing
 import os
 import time
 from pathlib import Path
@@ -228,7 +229,11 @@ def study_protocols(
     rng = np.random.default_rng(0)
     rows = []
     curves = []
-    ex = cf.ProcessPoolExecutor(max_workers=max_workers or os.cpu_count() or 1)
+    # Fresh worker processes ("spawn"): a worker forked from a process whose thread
+    # pools are running (after an earlier simulation or coarse graining in this
+    # process) inherits locks held by threads that do not exist in the child.
+    ex = cf.ProcessPoolExecutor(max_workers=max_workers or os.cpu_count() or 1,
+                                mp_context=multiprocessing.get_context("spawn"))
     try:
         for name in names:
             kw = PROTOCOLS[name][1]
@@ -273,6 +278,9 @@ def study_protocols(
                     v = np.array([float(r.get(f"n_{k}", np.nan)) for r in resp])
                     name_k = "sliding_fraction" if k == "sliding" else k
                     vals = v / nb if k == "sliding" else v
+                    if np.all(np.isnan(vals)):      # a linear response opens, closes, slides nothing
+                        row[name_k] = row[f"{name_k}_err"] = float("nan")
+                        continue
                     row[name_k] = float(np.nanmean(vals))
                     row[f"{name_k}_err"] = _boot_err(vals, np.nanmean, rng)
                 lin = _linearity(resp, run.spec.F0, ref, REFERENCE)
@@ -319,6 +327,7 @@ def protocol_figure(table, path: str | os.PathLike) -> None:
         if col == "tail_min":
             ax.axhline(0.0, color="k", ls=":", lw=1)
         ax.set_xscale("symlog", linthresh=0.1)
+        ax.set_xlim(-0.03, 12.0)
         ax.set_xlabel("F0 (<m>g)")
         ax.set_title(label, fontsize=9)
     axes[0].legend(fontsize=8)
