@@ -157,8 +157,7 @@ fn kick_slice(
 ) {
     if damp > 0.0 {
         for ((v, f), im) in v.iter_mut().zip(f).zip(im) {
-            let fd = DVec2::new(f.x - damp * f.x.abs() * sign(v.x), f.y - damp * f.y.abs() * sign(v.y));
-            *v += fd * (h * im);
+            *v += local_damping(*f, *v, damp) * (h * im);
         }
     } else {
         // Branch-free, so that it vectorises.
@@ -168,10 +167,23 @@ fn kick_slice(
     }
     if frictional {
         for ((w, t), ii) in w.iter_mut().zip(t).zip(ii) {
-            let td = if damp > 0.0 { t - damp * t.abs() * sign(*w) } else { *t };
+            let td = if damp > 0.0 { local_damping_torque(*t, *w, damp) } else { *t };
             *w += td * (h * ii);
         }
     }
+}
+
+/// Cundall's local damping of a disk's net force, `F − α |F| sign(v)` per
+/// component: the one copy the half-kicks use.
+#[inline(always)]
+fn local_damping(f: DVec2, v: DVec2, damp: f64) -> DVec2 {
+    DVec2::new(f.x - damp * f.x.abs() * sign(v.x), f.y - damp * f.y.abs() * sign(v.y))
+}
+
+/// [`local_damping`] of a torque against the spin.
+#[inline(always)]
+fn local_damping_torque(t: f64, w: f64, damp: f64) -> f64 {
+    t - damp * t.abs() * sign(w)
 }
 
 /// The constants of the first half of a step (see [`Simulation::kick_drift`]).
@@ -353,15 +365,13 @@ fn kick_drift_one(bx: &PeriodicBox, c: &StepConsts, r: &mut RunArrays, k: usize,
     // The pending half-kick of the previous step, then this step's.
     for _ in 0..1 + c.pending as usize {
         if damp > 0.0 {
-            let v = r.vel[k];
-            let fd = DVec2::new(f.x - damp * f.x.abs() * sign(v.x), f.y - damp * f.y.abs() * sign(v.y));
-            r.vel[k] += fd * (h * im);
+            r.vel[k] += local_damping(f, r.vel[k], damp) * (h * im);
         } else {
             r.vel[k] += f * (h * im);
         }
         if c.frictional {
             let (t, w) = (r.torque[k], r.omega[k]);
-            let td = if damp > 0.0 { t - damp * t.abs() * sign(w) } else { t };
+            let td = if damp > 0.0 { local_damping_torque(t, w, damp) } else { t };
             r.omega[k] += td * (h * r.inv_inertia[k]);
         }
     }
