@@ -48,6 +48,7 @@ import functools
 import inspect
 import json
 import math
+import multiprocessing
 import os
 import socket
 import threading
@@ -555,6 +556,14 @@ class EnsembleRun:
         return Simulation.load(_sample_path(self.cache, self.spec.seed0 + s))
 
 
+def process_pool(max_workers: int) -> cf.ProcessPoolExecutor:
+    """The default executor: a pool of fresh worker processes ("spawn"). A worker
+    forked from a process whose thread pools have run (an earlier simulation, coarse
+    graining or sparse solve in this process) inherits locks held by threads that do
+    not exist in the child, and can hang on them."""
+    return cf.ProcessPoolExecutor(max_workers=max_workers, mp_context=multiprocessing.get_context("spawn"))
+
+
 def run_ensemble(
     spec: EnsembleSpec,
     cache_dir: str | os.PathLike,
@@ -591,7 +600,7 @@ def run_ensemble(
     own = executor is None
     n_workers = max_workers or os.cpu_count() or 1
     if own:
-        executor = cf.ProcessPoolExecutor(max_workers=n_workers)
+        executor = process_pool(n_workers)
     seeds = [spec.seed0 + s for s in range(spec.n_samples)]
     n_tasks = spec.n_samples * (1 + spec.n_loads) + spec.uniform_samples * len(spec.uniform_angles)
     bar = progress_bar(progress, n_tasks, "ensemble", "task", leave=True)
@@ -630,7 +639,7 @@ def run_ensemble(
                     timings["pool_restarts"] += 1
                     broken = [task] + [tasks.pop(f) for f in list(tasks)]
                     executor.shutdown(wait=False, cancel_futures=True)
-                    executor = cf.ProcessPoolExecutor(max_workers=n_workers)
+                    executor = process_pool(n_workers)
                     for t in broken:
                         submit(t)
                     break

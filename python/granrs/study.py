@@ -36,7 +36,6 @@ from __future__ import annotations
 import concurrent.futures as cf
 import json
 import math
-import multiprocessing
 import os
 import time
 from pathlib import Path
@@ -44,7 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from . import analysis
-from .ensemble import EnsembleSpec, response_table, run_ensemble
+from .ensemble import EnsembleSpec, process_pool, response_table, run_ensemble
 
 __all__ = ["PROTOCOLS", "LOADS", "REFERENCE", "SCALES", "study_protocols", "protocol_figure", "curves_figure",
            "markdown_table"]
@@ -229,11 +228,7 @@ def study_protocols(
     rng = np.random.default_rng(0)
     rows = []
     curves = []
-    # Fresh worker processes ("spawn"): a worker forked from a process whose thread
-    # pools are running (after an earlier simulation or coarse graining in this
-    # process) inherits locks held by threads that do not exist in the child.
-    ex = cf.ProcessPoolExecutor(max_workers=max_workers or os.cpu_count() or 1,
-                                mp_context=multiprocessing.get_context("spawn"))
+    ex = process_pool(max_workers or os.cpu_count() or 1)   # fresh workers: see its doc
     try:
         for name in names:
             kw = PROTOCOLS[name][1]
