@@ -21,6 +21,7 @@ bit-identical for any thread count.
 from __future__ import annotations
 
 import json
+import math
 import os
 import warnings
 import zipfile
@@ -437,6 +438,33 @@ class Simulation:
         engine = self._engine.with_options(skin=None if skin is None else float(skin), finder=finder, threads=threads,
                                            max_overlap=None if max_overlap is None else float(max_overlap))
         return self._around(engine, self.metadata)
+
+    def with_friction(self, mu: float, mu_fixed: float | None = None) -> "Simulation":
+        """A new simulation in the same state (positions, velocities, contact history,
+        loads, time, step and metadata) with Coulomb coefficient ``mu`` between free
+        disks and ``mu_fixed`` against fixed ones (``None``: ``mu``), e.g. to deposit
+        at one friction and relax at another. A tangential spring beyond the new bound
+        is clamped to it at the next step, as the contact law clamps any spring.
+
+        >>> import granrs
+        >>> scene = granrs.Scene(width=10.0, gravity=0.0, mu=0.5)
+        >>> _ = scene.add_disks([4.0, 5.9], [0.0, 0.0], 1.0)
+        >>> granrs.Simulation(scene).with_friction(0.2).params["mu"]
+        0.2
+        """
+        for name, value in (("mu", mu), ("mu_fixed", mu_fixed)):
+            if value is None and name == "mu_fixed":
+                continue
+            try:
+                ok = math.isfinite(float(value)) and float(value) >= 0
+            except (TypeError, ValueError):
+                ok = False
+            if not ok:
+                raise ValueError(f"{name} = {value!r}: must be a finite number >= 0")
+        state = self._engine.to_state()
+        state["params"] = {**state["params"], "mu": float(mu),
+                           "mu_fixed": None if mu_fixed is None else float(mu_fixed)}
+        return self._around(_granrs.Engine.from_state(state), self.metadata)
 
     @property
     def skin(self) -> float:

@@ -21,15 +21,6 @@ from .report import sample_report
 __all__ = ["prepare_sample"]
 
 
-def _with_friction(sim: Simulation, mu: float, mu_fixed: float | None) -> Simulation:
-    """The same running simulation (state and contact history) with friction ``mu``
-    (``mu_fixed`` between grains and floor, default ``mu``). A tangential spring
-    within the old Coulomb bound stays within a larger one."""
-    state = sim._engine.to_state()
-    state["params"] = {**state["params"], "mu": float(mu), "mu_fixed": mu_fixed}
-    return Simulation._around(_granrs.Engine.from_state(state), sim.metadata)
-
-
 def prepare_sample(
     seed: int = 0,
     n_bulk: int = PAPER["n_bulk"],
@@ -148,7 +139,7 @@ def prepare_sample(
         if bar is not None:
             bar.close()
     if mu_dep is not None:
-        sim = _with_friction(sim, mu, mu_fixed)
+        sim = sim.with_friction(mu, mu_fixed)
     # From here on, the step of the finished scene: t_c / 50 of its lightest pair
     # (the engine's default), or the user's.
     sim.dt = sim.contact_time / 50 if dt is None else float(dt)
