@@ -1,5 +1,7 @@
 //! Physics tests of the DEM engine against analytic solutions and exact invariants.
 
+mod common;
+
 use glam::DVec2;
 use granrs::neighbor::Finder;
 use granrs::relax::{self, Method, RelaxOptions};
@@ -170,16 +172,6 @@ fn momentum_conserved_in_closed_periodic_system() {
     assert!((p1 - p0).length() < 1e-12 * scale, "momentum {p0} -> {p1}");
 }
 
-/// Orbital plus spin angular momentum about the origin.
-fn angular_momentum(sim: &Simulation) -> f64 {
-    (0..sim.len())
-        .map(|k| {
-            let (p, v, m, r) = (sim.positions()[k], sim.velocities()[k], sim.mass()[k], sim.radius()[k]);
-            m * p.perp_dot(v) + 0.5 * m * r * r * sim.omega()[k]
-        })
-        .sum()
-}
-
 #[test]
 fn angular_momentum_conserved_for_a_cluster_away_from_the_seam() {
     // A cluster in a wide box never crosses the seam, so L about the origin is
@@ -193,9 +185,9 @@ fn angular_momentum_conserved_for_a_cluster_away_from_the_seam() {
     let v = sim.velocities().to_vec();
     sim = Simulation::new(&s, Options::default()).unwrap();
     sim.set_velocities(&v).unwrap();
-    let l0 = angular_momentum(&sim);
+    let l0 = common::angular_momentum(&sim);
     sim.run(3_000).unwrap();
-    let l1 = angular_momentum(&sim);
+    let l1 = common::angular_momentum(&sim);
     let scale: f64 =
         (0..sim.len()).map(|k| sim.mass()[k] * sim.positions()[k].length() * sim.velocities()[k].length()).sum();
     assert!((l1 - l0).abs() < 1e-12 * scale, "L {l0} -> {l1}");

@@ -4,6 +4,8 @@
 //! their lever arms do to the angular momentum, the contact time and the default
 //! step from the masses, and the convergence order of the normal dashpot.
 
+mod common;
+
 use glam::DVec2;
 use granrs::{ContactParams, Options, Scene, Simulation};
 use std::f64::consts::PI;
@@ -105,16 +107,6 @@ fn rubbing_pair(mu: f64) -> Simulation {
     sim
 }
 
-/// Orbital plus spin angular momentum about the origin, `Σ m r × v + I ω`, `I = m R²/2`.
-fn angular_momentum(sim: &Simulation) -> f64 {
-    (0..sim.len())
-        .map(|k| {
-            let (p, v, m, r) = (sim.positions()[k], sim.velocities()[k], sim.mass()[k], sim.radius()[k]);
-            m * p.perp_dot(v) + 0.5 * m * r * r * sim.omega()[k]
-        })
-        .sum()
-}
-
 #[test]
 fn torques_of_a_frictional_free_pair_are_minus_r_ft_on_both_disks() {
     for mu in [100.0, 0.05] {
@@ -165,17 +157,17 @@ fn the_lever_arms_change_angular_momentum_by_minus_overlap_times_ft() {
     let mut sim = rubbing_pair(100.0);
     let dt = sim.dt();
     let rate = |s: &Simulation| -> f64 { s.contacts().iter().map(|c| -c.overlap * c.ft).sum() };
-    let l0 = angular_momentum(&sim);
+    let l0 = common::angular_momentum(&sim);
     sim.run(1).unwrap(); // the first step evaluates the forces of the state as given
     let (mut predicted, mut g_prev) = (0.0, rate(&sim));
-    let l1 = angular_momentum(&sim);
+    let l1 = common::angular_momentum(&sim);
     for _ in 0..200 {
         sim.run(1).unwrap();
         let g = rate(&sim);
         predicted += 0.5 * dt * (g_prev + g);
         g_prev = g;
     }
-    let change = angular_momentum(&sim) - l1;
+    let change = common::angular_momentum(&sim) - l1;
     // Rounding: L ≈ m |r| |v| ≈ 400 per disk, so its ulp is ~6e−14; 200 steps of a few
     // roundings each stay below 1e−10. The change itself is ~1e−4: a real effect,
     // 1e6 times the rounding, and a contact-point lever arm would make it 0.

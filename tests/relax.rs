@@ -1,5 +1,7 @@
 //! The relaxation to the static state: FIRE 2.0, the FIRE options and the trace.
 
+mod common;
+
 use glam::DVec2;
 use granrs::relax::{self, FireParams, Method, RelaxOptions, Relaxer};
 use granrs::{ContactParams, Options, Scene, Simulation};
@@ -11,13 +13,7 @@ use rand_chacha::ChaCha8Rng;
 fn pile(n_floor: usize, n_free: usize, seed: u64, opts: Options) -> Simulation {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let (rmin, rmax) = (0.5, 1.0);
-    let (mut xs, mut rs, mut x) = (vec![], vec![], 0.0);
-    for _ in 0..n_floor {
-        let r = rng.random_range(1.2 * rmin..rmax);
-        xs.push(x + r);
-        rs.push(r);
-        x += 2.0 * r + 0.05;
-    }
+    let (xs, rs, x) = common::floor_row(&mut rng, n_floor);
     let params = ContactParams { mu: 0.5, damping_ratio: 1.0, ..ContactParams::default() };
     let mut s = Scene::new(x, 1.0, 1.0, params).unwrap();
     s.add_disks(&xs, &vec![0.0; n_floor], &rs, None, &vec![true; n_floor]).unwrap();

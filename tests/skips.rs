@@ -5,6 +5,8 @@
 //! −0.0 for 0.0, the one difference the paths may have (a zero tangential force
 //! of the frictional kernel at `mu = 0` has a sign).
 
+mod common;
+
 use glam::DVec2;
 use granrs::relax::{self, RelaxOptions};
 use granrs::{ContactParams, Options, Scene, Simulation, Skips};
@@ -17,13 +19,7 @@ use rand_chacha::ChaCha8Rng;
 fn pile_scene(n_floor: usize, n_free: usize, seed: u64, mu: f64, gravity: f64) -> (Scene, Vec<DVec2>) {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let (rmin, rmax) = (0.5, 1.0);
-    let (mut xs, mut rs, mut x) = (vec![], vec![], 0.0);
-    for _ in 0..n_floor {
-        let r = rng.random_range(1.2 * rmin..rmax);
-        xs.push(x + r);
-        rs.push(r);
-        x += 2.0 * r + 0.05;
-    }
+    let (xs, rs, x) = common::floor_row(&mut rng, n_floor);
     let params = ContactParams { mu, damping_ratio: 0.7, ..ContactParams::default() };
     let mut s = Scene::new(x, gravity, 1.0, params).unwrap();
     s.add_disks(&xs, &vec![0.0; n_floor], &rs, None, &vec![true; n_floor]).unwrap();
