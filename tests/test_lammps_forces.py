@@ -14,20 +14,24 @@ from granrs import lammps as glmp
 
 
 def _lammps():
+    """``(lmp, None)``, or ``(None, why not)``."""
     try:
         from lammps import lammps
     except ImportError:
-        return None
+        return None, "the lammps module is not installed"
     try:
         lmp = lammps(cmdargs=["-log", "none", "-screen", "none", "-nocite"])
-    except Exception:  # noqa: BLE001 - a wheel whose libraries do not load
-        return None
+    except Exception as e:  # noqa: BLE001 - a wheel whose libraries do not load
+        from conftest import LAMMPS_PRELOAD_ERROR
+
+        return None, f"the lammps module does not load ({e}; {LAMMPS_PRELOAD_ERROR or 'MPI preloaded'})"
     if not lmp.has_style("pair", "gran/hooke/history"):
-        return None
-    return lmp
+        return None, "this LAMMPS has no pair style gran/hooke/history"
+    return lmp, None
 
 
-pytestmark = pytest.mark.skipif(_lammps() is None, reason="the lammps module is not installed or does not load")
+_LMP, _WHY_NOT = _lammps()
+pytestmark = pytest.mark.skipif(_LMP is None, reason=str(_WHY_NOT))
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +56,7 @@ def lammps_forces(sim, steps, tmp_path):
     ``steps`` steps from the state of ``sim``, same step."""
     glmp.write_data(sim, tmp_path / "in.data")
     p = sim.params
-    lmp = _lammps()
+    lmp, _ = _lammps()
     lmp.commands_string(f"""
         dimension 2
         units lj
@@ -112,7 +116,7 @@ def test_gran_hooke_history_forces_equal_granrs(packing, steps, tmp_path):
 
 def test_a_data_file_written_by_lammps_reads_back_into_the_same_simulation(packing, tmp_path):
     glmp.write_data(packing, tmp_path / "in.data")
-    lmp = _lammps()
+    lmp, _ = _lammps()
     lmp.commands_string(f"""
         dimension 2
         boundary p f p
