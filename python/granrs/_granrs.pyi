@@ -215,20 +215,7 @@ def cg_kernel(
 class StiffnessCore:
     """The stiffness of a static state (see `granrs.linear`)."""
 
-    def __init__(
-        self,
-        width: float,
-        positions: npt.NDArray[np.float64],
-        radius: npt.NDArray[np.float64],
-        fixed: npt.NDArray[np.bool_],
-        kn: float,
-        kt: float,
-        mu: float,
-        mu_fixed: float | None,
-        history_i: npt.NDArray[np.int64],
-        history_j: npt.NDArray[np.int64],
-        history_xi: npt.NDArray[np.float64],
-    ) -> None: ...
+    def __init__(self, engine: Engine) -> None: ...
     @property
     def frictional(self) -> bool: ...
     @property

@@ -145,12 +145,7 @@ class LinearSolver:
         self.limit_tol = limit_tol
         self.sample = sample
         t0 = _time.perf_counter()
-        c = sample.contact_arrays()
-        p = sample.params
-        self._core = _granrs.StiffnessCore(
-            float(sample.width), np.ascontiguousarray(sample.positions), np.ascontiguousarray(sample.radius),
-            np.ascontiguousarray(sample.fixed), float(p["kn"]), float(p["kt"]), float(p["mu"]), p.get("mu_fixed"),
-            np.ascontiguousarray(c["i"]), np.ascontiguousarray(c["j"]), np.ascontiguousarray(c["xi"]))
+        self._core = _granrs.StiffnessCore(sample._engine)
         #: The contacts at rest: i, j, nx, nz, dist, fn, ft, mu, ratio (|k_t xi| / (mu F_n)).
         self.contacts = self._core.contacts()
         self.frictional = bool(self._core.frictional)

@@ -171,6 +171,13 @@ pub struct Engine {
     sim: Simulation,
 }
 
+impl Engine {
+    /// The simulation behind the engine, for the other binding classes.
+    pub(crate) fn sim(&self) -> &Simulation {
+        &self.sim
+    }
+}
+
 #[pymethods]
 impl Engine {
     /// An engine for `scene` (an object with `granrs.Scene`'s attributes) with the

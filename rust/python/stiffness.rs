@@ -10,8 +10,8 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use super::{slice, to_py, vec2_in};
-use crate::scene::ContactParams;
+use super::engine::Engine;
+use super::{slice, to_py};
 use crate::stiffness::{Floppy, Mode, StaticState, Stiffness};
 
 #[pyclass(module = "granrs._granrs", frozen)]
@@ -51,43 +51,10 @@ impl StiffnessCore {
 
 #[pymethods]
 impl StiffnessCore {
-    /// The contacts of the state at rest (velocities ignored).
+    /// The contacts of the engine's state at rest (its velocities are ignored).
     #[new]
-    #[pyo3(signature = (width, positions, radius, fixed, kn, kt, mu, mu_fixed, history_i, history_j, history_xi))]
-    #[allow(clippy::too_many_arguments)]
-    fn new(
-        py: Python<'_>,
-        width: f64,
-        positions: PyReadonlyArray2<'_, f64>,
-        radius: PyReadonlyArray1<'_, f64>,
-        fixed: PyReadonlyArray1<'_, bool>,
-        kn: f64,
-        kt: f64,
-        mu: f64,
-        mu_fixed: Option<f64>,
-        history_i: PyReadonlyArray1<'_, i64>,
-        history_j: PyReadonlyArray1<'_, i64>,
-        history_xi: PyReadonlyArray1<'_, f64>,
-    ) -> PyResult<Self> {
-        let (hi, hj, hx) =
-            (slice(&history_i, "history_i")?, slice(&history_j, "history_j")?, slice(&history_xi, "history_xi")?);
-        if hi.len() != hj.len() || hi.len() != hx.len() {
-            return Err(PyValueError::new_err("history_i, history_j and history_xi differ in length"));
-        }
-        let to_u32 = |v: i64, name: &str| {
-            u32::try_from(v).map_err(|_| PyValueError::new_err(format!("{name}: {v} is not a disk index")))
-        };
-        let history = (0..hi.len())
-            .map(|k| Ok((to_u32(hi[k], "history_i")?, to_u32(hj[k], "history_j")?, hx[k])))
-            .collect::<PyResult<Vec<_>>>()?;
-        let state = StaticState {
-            width,
-            pos: vec2_in(&positions, "positions")?,
-            radius: slice(&radius, "radius")?.to_vec(),
-            fixed: slice(&fixed, "fixed")?.to_vec(),
-            params: ContactParams { kn, kt, mu, mu_fixed, ..ContactParams::default() },
-            history,
-        };
+    fn new(py: Python<'_>, engine: PyRef<'_, Engine>) -> PyResult<Self> {
+        let state = StaticState::of(engine.sim());
         let st = py.detach(|| Stiffness::new(&state)).map_err(to_py)?;
         Ok(Self { st })
     }
