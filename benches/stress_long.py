@@ -20,29 +20,12 @@ import time
 import numpy as np
 
 import granrs
-
-
-def gas(n: int, seed: int = 3) -> granrs.Simulation:
-    """n disks (radii in (0.3, 0.55)) on a loose lattice in a periodic box without
-    gravity, elastic (zeta = 0) and frictionless, random velocities of order 1."""
-    rng = np.random.default_rng(seed)
-    side = int(np.ceil(np.sqrt(n)))
-    scene = granrs.Scene(width=side * 1.25, gravity=0.0, mu=0.0, kt=0.0, damping_ratio=0.0)
-    k = np.arange(n)
-    scene.add_disks((k % side) * 1.25 + 0.6, (k // side) * 1.25 + 0.6, rng.uniform(0.3, 0.55, n))
-    sim = granrs.Simulation(scene)
-    sim.set_velocities(rng.uniform(-1, 1, (n, 2)))
-    return sim
-
-
-def energy(sim: granrs.Simulation) -> float:
-    e = sim.energies()
-    return e["kinetic"] + e["elastic"]
+from granrs.bench import elastic_gas, mechanical_energy
 
 
 def drift_vs_steps(total: int, n: int = 200) -> None:
-    sim = gas(n)
-    e0 = energy(sim)
+    sim = elastic_gas(n)
+    e0 = mechanical_energy(sim)
     print(f"\n1. Undamped frictionless gas, {n} disks, dt = t_c/50, {total:,} steps")
     print(f"{'steps':>10} {'(E-E0)/E0':>12} {'max |dE|/E0 so far':>20} {'wall s':>8}")
     worst, done, t0 = 0.0, 0, time.perf_counter()
@@ -52,25 +35,25 @@ def drift_vs_steps(total: int, n: int = 200) -> None:
         step = min(chunk, total - done)
         sim.run(step)
         done += step
-        rel = (energy(sim) - e0) / e0
+        rel = (mechanical_energy(sim) - e0) / e0
         worst = max(worst, abs(rel))
         if done in checkpoints or (checkpoints and done >= checkpoints[0]):
             while checkpoints and done >= checkpoints[0]:
                 checkpoints.pop(0)
             print(f"{done:>10,} {rel:>+12.2e} {worst:>20.2e} {time.perf_counter() - t0:>8.1f}")
-    print(f"   final relative error {(energy(sim) - e0) / e0:+.2e}, largest {worst:.2e}")
+    print(f"   final relative error {(mechanical_energy(sim) - e0) / e0:+.2e}, largest {worst:.2e}")
 
 
 def drift_vs_dt(steps: int, n: int = 200) -> None:
     print(f"\n2. Same gas, {steps:,} steps per step size (max |dE|/E0 over 200 checkpoints)")
     print(f"{'dt/t_c':>8} {'max |dE|/E0':>12} {'ratio to (dt/t_c)^2':>20}")
     for frac in (1 / 100, 1 / 50, 1 / 25, 1 / 10):
-        sim = gas(n)
+        sim = elastic_gas(n)
         sim.dt = frac * sim.contact_time
-        e0, worst = energy(sim), 0.0
+        e0, worst = mechanical_energy(sim), 0.0
         for _ in range(200):
             sim.run(steps // 200)
-            worst = max(worst, abs(energy(sim) - e0) / e0)
+            worst = max(worst, abs(mechanical_energy(sim) - e0) / e0)
         print(f"{frac:>8.3f} {worst:>12.2e} {worst / frac**2:>20.3f}")
 
 

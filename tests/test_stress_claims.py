@@ -1,38 +1,20 @@
-"""The energy drift the README states for velocity Verlet (an undamped, frictionless
+"""The energy drift the accuracy page states for velocity Verlet (an undamped, frictionless
 gas of 200 disks at t_c/50, the gas of ``benches/stress_long.py``): +4.6e−5 of the
 energy after 10⁵ steps, bounded rather than growing."""
 
 import numpy as np
 import pytest
 
-import granrs
-
-
-def gas(n=200, seed=3):
-    """The bench's gas: radii in (0.3, 0.55) on a loose lattice, no gravity, elastic,
-    frictionless, random velocities of order 1."""
-    rng = np.random.default_rng(seed)
-    side = int(np.ceil(np.sqrt(n)))
-    scene = granrs.Scene(width=side * 1.25, gravity=0.0, mu=0.0, kt=0.0, damping_ratio=0.0)
-    k = np.arange(n)
-    scene.add_disks((k % side) * 1.25 + 0.6, (k // side) * 1.25 + 0.6, rng.uniform(0.3, 0.55, n))
-    sim = granrs.Simulation(scene)
-    sim.set_velocities(rng.uniform(-1, 1, (n, 2)))
-    return sim
-
-
-def energy(sim):
-    e = sim.energies()
-    return e["kinetic"] + e["elastic"]
+from granrs.bench import elastic_gas, mechanical_energy
 
 
 def test_energy_drift_matches_the_stated_figure_and_does_not_grow():
-    sim = gas()
-    e0 = energy(sim)
+    sim = elastic_gas()
+    e0 = mechanical_energy(sim)
     rel = []
     for _ in range(200):
         sim.run(1000)
-        rel.append((energy(sim) - e0) / e0)
+        rel.append((mechanical_energy(sim) - e0) / e0)
     rel = np.array(rel)
     # After 10⁵ steps: the README's +4.6e−5 (deterministic run: it must round to it).
     assert rel[99] == pytest.approx(4.6e-5, abs=0.05e-5), rel[99]

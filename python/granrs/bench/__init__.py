@@ -5,10 +5,10 @@
   each work-saving skip saves;
 - `accuracy` (``bench accuracy``): time against accuracy for each knob.
 
-The bench piles (`base_pile`, `tiled`, `lattice_pile`) are importable from here
+The bench scenes (`base_pile`, `tiled`, `lattice_pile`, `elastic_gas`) are importable from here
 for scripts that time or fingerprint the engine.
 """
 
-from .engine import base_pile, bench_engine, lattice_pile, machine, tiled
+from .engine import base_pile, bench_engine, elastic_gas, lattice_pile, machine, mechanical_energy, tiled
 
-__all__ = ["base_pile", "bench_engine", "lattice_pile", "machine", "tiled"]
+__all__ = ["base_pile", "bench_engine", "elastic_gas", "lattice_pile", "machine", "mechanical_energy", "tiled"]

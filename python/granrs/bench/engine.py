@@ -61,6 +61,27 @@ def lattice_pile(n_floor: int = 160, n_bulk: int = 3600, seed: int = 0, mu: floa
     return Simulation(scene)
 
 
+def elastic_gas(n: int = 200, seed: int = 3) -> Simulation:
+    """The stress benches' gas: ``n`` disks (radii in (0.3, 0.55)) on a loose lattice
+    in a periodic box without gravity, elastic (ζ = 0) and frictionless, random
+    velocities of order 1: its mechanical energy (`mechanical_energy`) is conserved
+    up to the integrator's error."""
+    rng = np.random.default_rng(seed)
+    side = int(np.ceil(np.sqrt(n)))
+    scene = Scene(width=side * 1.25, gravity=0.0, mu=0.0, kt=0.0, damping_ratio=0.0)
+    k = np.arange(n)
+    scene.add_disks((k % side) * 1.25 + 0.6, (k // side) * 1.25 + 0.6, rng.uniform(0.3, 0.55, n))
+    sim = Simulation(scene)
+    sim.set_velocities(rng.uniform(-1, 1, (n, 2)))
+    return sim
+
+
+def mechanical_energy(sim: Simulation) -> float:
+    """Kinetic plus elastic energy (a scene without gravity)."""
+    e = sim.energies()
+    return e["kinetic"] + e["elastic"]
+
+
 def base_pile(progress: bool = True) -> Simulation:
     """The relaxed 3,600-disk pile, cached on disk after the first build."""
     path = _CACHE / "bench_pile_3600.npz"
