@@ -211,29 +211,7 @@ fn energy_drift_of_undamped_frictionless_run_is_bounded() {
 
 /// A small pile: a floor of fixed disks at z = 0 and free disks on a loose lattice above.
 fn pile(n_floor: usize, n_free: usize, seed: u64, mu: f64) -> Simulation {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let (rmin, rmax) = (0.5, 1.0);
-    let mut xs = vec![];
-    let mut rs = vec![];
-    let mut x = 0.0;
-    for _ in 0..n_floor {
-        let r = rng.random_range(1.2 * rmin..rmax);
-        xs.push(x + r);
-        rs.push(r);
-        x += 2.0 * r + 0.05;
-    }
-    let width = x;
-    let mut s = Scene::new(width, 1.0, 1.0, params(mu, 1.0)).unwrap();
-    s.add_disks(&xs, &vec![0.0; n_floor], &rs, None, &vec![true; n_floor]).unwrap();
-    let per_row = (width / 2.1).floor() as usize;
-    let (mut fx, mut fz, mut fr) = (vec![], vec![], vec![]);
-    for k in 0..n_free {
-        fx.push((k % per_row) as f64 * 2.1 + 1.05 + rng.random_range(-0.02..0.02));
-        fz.push(2.5 + (k / per_row) as f64 * 2.1);
-        fr.push(rng.random_range(rmin..rmax));
-    }
-    s.add_disks(&fx, &fz, &fr, None, &vec![false; n_free]).unwrap();
-    Simulation::new(&s, Options::default()).unwrap()
+    Simulation::new(&common::lattice_pile_scene(n_floor, n_free, seed, mu), Options::default()).unwrap()
 }
 
 #[test]

@@ -5,27 +5,11 @@ mod common;
 use glam::DVec2;
 use granrs::relax::{self, FireParams, Method, RelaxOptions, Relaxer};
 use granrs::{ContactParams, Options, Scene, Simulation};
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 
 /// A small pile: a floor of fixed disks at z = 0 and free disks on a loose lattice
 /// above, released from rest (they fall, land and settle).
 fn pile(n_floor: usize, n_free: usize, seed: u64, opts: Options) -> Simulation {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let (rmin, rmax) = (0.5, 1.0);
-    let (xs, rs, x) = common::floor_row(&mut rng, n_floor);
-    let params = ContactParams { mu: 0.5, damping_ratio: 1.0, ..ContactParams::default() };
-    let mut s = Scene::new(x, 1.0, 1.0, params).unwrap();
-    s.add_disks(&xs, &vec![0.0; n_floor], &rs, None, &vec![true; n_floor]).unwrap();
-    let per_row = (x / 2.1).floor() as usize;
-    let (mut fx, mut fz, mut fr) = (vec![], vec![], vec![]);
-    for k in 0..n_free {
-        fx.push((k % per_row) as f64 * 2.1 + 1.05 + rng.random_range(-0.02..0.02));
-        fz.push(2.5 + (k / per_row) as f64 * 2.1);
-        fr.push(rng.random_range(rmin..rmax));
-    }
-    s.add_disks(&fx, &fz, &fr, None, &vec![false; n_free]).unwrap();
-    Simulation::new(&s, opts).unwrap()
+    Simulation::new(&common::lattice_pile_scene(n_floor, n_free, seed, 0.5), opts).unwrap()
 }
 
 fn weight_and_floor(sim: &mut Simulation) -> (f64, f64) {
