@@ -181,12 +181,7 @@ fn engine_q(s: &StaticState, st: &Stiffness, xi: &[f64], mu: &[f64], dq: &[[f64;
     let pos: Vec<DVec2> = (0..n).map(|k| s.pos[k] + DVec2::new(dq[k][0], dq[k][1]) * h).collect();
     let vel: Vec<DVec2> = (0..n).map(|k| DVec2::new(dq[k][0], dq[k][1]) * h).collect();
     let omega: Vec<f64> = (0..n).map(|k| dq[k][2] * h / s.radius[k]).collect();
-    let mut pairs: Vec<Pair> = st
-        .contacts()
-        .iter()
-        .enumerate()
-        .map(|(k, c)| Pair { i: c.i, j: c.j, gamma: 0.0, xi: xi[k], mu: mu[k] })
-        .collect();
+    let mut pairs = pairs_of(st, xi, mu);
     let parts = Particles { pos: &pos, vel: &vel, vel_n: &vel, omega: &omega, radius: &s.radius };
     let law = Law::new(&s.params);
     let mut net = Net { q: vec![[0.0; 3]; n] };
@@ -197,6 +192,12 @@ fn engine_q(s: &StaticState, st: &Stiffness, xi: &[f64], mu: &[f64], dq: &[[f64;
         contact::block_forces::<false>(&mut pairs, &parts, &bx, &law, 1.0, 1.0, &mut net);
     }
     net.q
+}
+
+/// The state's contacts as engine pairs (no dashpot) with histories `xi` and
+/// Coulomb coefficients `mu`.
+fn pairs_of(st: &Stiffness, xi: &[f64], mu: &[f64]) -> Vec<Pair> {
+    st.contacts().iter().enumerate().map(|(k, c)| Pair { i: c.i, j: c.j, gamma: 0.0, xi: xi[k], mu: mu[k] }).collect()
 }
 
 /// The histories of the state's contacts after one evaluation at rest by the
@@ -210,12 +211,7 @@ fn settled(s: &StaticState, st: &Stiffness) -> Vec<f64> {
     let mu: Vec<f64> = st.contacts().iter().map(|c| c.mu).collect();
     let n = s.pos.len();
     let zero = vec![DVec2::ZERO; n];
-    let mut pairs: Vec<Pair> = st
-        .contacts()
-        .iter()
-        .enumerate()
-        .map(|(k, c)| Pair { i: c.i, j: c.j, gamma: 0.0, xi: xi[k], mu: mu[k] })
-        .collect();
+    let mut pairs = pairs_of(st, &xi, &mu);
     let parts = Particles { pos: &s.pos, vel: &zero, vel_n: &zero, omega: &vec![0.0; n], radius: &s.radius };
     let mut net = Net { q: vec![[0.0; 3]; n] };
     contact::block_forces::<true>(
