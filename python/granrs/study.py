@@ -43,6 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from . import analysis
+from ._util import atomic_write
 from .ensemble import EnsembleSpec, process_pool, response_table, run_ensemble
 
 __all__ = ["PROTOCOLS", "LOADS", "REFERENCE", "SCALES", "study_protocols", "protocol_figure", "curves_figure",
@@ -83,9 +84,8 @@ def _nu_task(sample_path: str, out_path: str, F0: float) -> dict:
     if p.exists():
         return json.loads(p.read_text())
     r = poisson_ratio(Simulation.load(sample_path), F0=F0)
-    tmp = p.with_suffix(".tmp")
-    tmp.write_text(json.dumps(r))
-    os.replace(tmp, p)
+    with atomic_write(p) as fh:
+        fh.write(json.dumps(r).encode())
     return r
 
 
