@@ -144,19 +144,28 @@ def _curves(ens, name: str, F0: float):
     })
 
 
-def _elastic(nu: float, h_d: float, l_d: float) -> dict:
-    """Minimum of the elastic layer's floor response (F0/l) smoothed at w = 4 <d>, and its |x|."""
+def _elastic_floor(x, nu: float, h_d: float, l_d: float, base: str) -> np.ndarray:
+    """The elastic layer's floor response (F0/l) at ``x``, coarse grained like the DEM
+    data: its stress on the base, as forces 0.25 <d> wide, through the floor stress's
+    Gaussian at w = 4 <d>."""
     from .analysis.elastic import elastic_response
+    from .cg import floor_stress_from_forces
 
+    dx = 0.25
+    xs = np.arange(-l_d / 2, l_d / 2, dx)
+    sigma = elastic_response(xs, h=h_d, width=l_d, base=base, nu=nu) * l_d
+    return floor_stress_from_forces(xs, -sigma * dx, l_d, x, _W_TAIL)
+
+
+def _elastic(nu: float, h_d: float, l_d: float) -> dict:
+    """Minimum of `_elastic_floor` on both bases, and its |x|."""
     out = {}
     xs = np.arange(-l_d / 2, l_d / 2, 0.25)
-    dx = ((xs[:, None] - xs[None, :] + l_d / 2) % l_d) - l_d / 2
-    smooth = np.exp(-0.5 * (dx / _W_TAIL) ** 2) / (np.sqrt(2 * np.pi) * _W_TAIL) * 0.25
     for base in ("bonded", "frictionless"):
         if not np.isfinite(nu) or not -1 < nu < 1:
             out[f"elastic_{base}_min"] = out[f"elastic_{base}_min_x_d"] = float("nan")
             continue
-        s = (elastic_response(xs, h=h_d, width=l_d, base=base, nu=nu) * l_d) @ smooth
+        s = _elastic_floor(xs, nu, h_d, l_d, base)
         out[f"elastic_{base}_min"] = float(s.min())
         out[f"elastic_{base}_min_x_d"] = float(abs(xs[int(np.argmin(s))]))
     return out
@@ -341,8 +350,6 @@ def curves_figure(curves, table, path: str | os.PathLike, F0: float = 7.0) -> No
     import matplotlib.pyplot as plt
     import polars as pl
 
-    from .analysis.elastic import elastic_response
-
     fig, (a, b) = plt.subplots(1, 2, figsize=(12, 4.2))
     for k, name in enumerate(curves["protocol"].unique(maintain_order=True)):
         col = f"C{k}"
@@ -355,11 +362,7 @@ def curves_figure(curves, table, path: str | os.PathLike, F0: float = 7.0) -> No
         row = table.filter((pl.col("protocol") == name) & (pl.col("F0") == F0))
         if row.height and np.isfinite(row["nu"][0]):
             l_d, h_d, nu = float(row["width_d"][0]), float(row["height_d"][0]), float(row["nu"][0])
-            xs = np.arange(-l_d / 2, l_d / 2, 0.25)
-            dx = ((x[:, None] - xs[None, :] + l_d / 2) % l_d) - l_d / 2
-            sm = np.exp(-0.5 * (dx / _W_TAIL) ** 2) / (np.sqrt(2 * np.pi) * _W_TAIL) * 0.25
-            e = sm @ (elastic_response(xs, h=h_d, width=l_d, base="bonded", nu=nu) * l_d)
-            b.plot(x, e, color=col, ls="--", lw=0.8)
+            b.plot(x, _elastic_floor(x, nu, h_d, l_d, "bonded"), color=col, ls="--", lw=0.8)
     w = np.array([0.1, 10.0])
     a.loglog(w, 0.5 * w ** (-2 / 3), "k:", label="w^(-2/3)")
     a.set_xlabel("w / <d>")
