@@ -227,6 +227,11 @@ pub struct Relaxer {
     done: bool,
     converged: bool,
     rebuilds0: u64,
+    /// The power of the state, where the last step's fused pass found it.
+    power: Option<(f64, f64, f64)>,
+    /// Each step's passes fused (the default); off: the separate passes, the
+    /// reference of the tests (the same bits).
+    fused: bool,
 }
 
 impl Relaxer {
@@ -275,6 +280,8 @@ impl Relaxer {
             done: false,
             converged: false,
             rebuilds0: sim.rebuild_count(),
+            power: None,
+            fused: true,
         })
     }
 
@@ -328,20 +335,56 @@ impl Relaxer {
             self.finish(sim);
             return Ok(true);
         }
+        // Local damping and the dashpots leave each step's second half-kick to the
+        // next step's pass (as `Simulation::run`), done before a check and at the end.
+        let deferred = matches!(self.opts.method, Method::LocalDamping(_) | Method::Viscous) && self.fused;
+        let mut pending = false;
+        let kick = |sim: &mut Simulation, pending: &mut bool| {
+            if std::mem::take(pending) {
+                sim.kick(0.5 * sim.dt(), damp);
+            }
+        };
+        // The power of the state as it stands, known from the last step's fused pass
+        // (the state is the caller's between chunks: found afresh).
+        self.power = None;
         for _ in 0..chunk {
             if self.steps >= self.opts.max_steps {
+                kick(sim, &mut pending);
                 self.finish(sim);
                 return Ok(true);
             }
-            if self.opts.method == Method::Fire2 {
-                self.fire2_before_step(sim)?;
-            }
-            sim.step_once(damp)?;
-            self.steps += 1;
-            if self.opts.method == Method::Fire {
-                self.fire_update(sim);
+            match self.opts.method {
+                Method::Fire => {
+                    let pw = if self.fused {
+                        sim.step_power()?
+                    } else {
+                        sim.step_once(0.0)?;
+                        sim.power()
+                    };
+                    self.steps += 1;
+                    self.fire_update(sim, pw);
+                }
+                Method::Fire2 => {
+                    self.fire2_before_step(sim)?;
+                    if self.fused {
+                        self.power = Some(sim.step_power()?);
+                    } else {
+                        sim.step_once(0.0)?;
+                    }
+                    self.steps += 1;
+                }
+                _ if deferred => {
+                    sim.step_deferred(damp, pending)?;
+                    pending = true;
+                    self.steps += 1;
+                }
+                _ => {
+                    sim.step_once(damp)?;
+                    self.steps += 1;
+                }
             }
             if self.steps % self.opts.check_every == 0 {
+                kick(sim, &mut pending);
                 self.last = residuals(sim)?;
                 let r = self.last;
                 if self.opts.trace {
@@ -367,6 +410,7 @@ impl Relaxer {
                 }
             }
         }
+        kick(sim, &mut pending);
         Ok(false)
     }
 
@@ -442,31 +486,6 @@ impl Relaxer {
         }
     }
 
-    /// `P = F·v` and the squared norms `|v|²`, `|F|²` over the free disks (rotations
-    /// as `ω R` and `τ/R`), summed serially in index order: deterministic for any
-    /// thread count.
-    fn power(sim: &Simulation) -> (f64, f64, f64) {
-        let (mut p, mut v2, mut f2) = (0.0, 0.0, 0.0);
-        let frictional = sim.frictional();
-        let (force, torque, vel, omega, radius) =
-            (sim.last_forces(), sim.last_torques(), sim.velocities(), sim.omega(), sim.radius());
-        for &(s, e) in sim.free_runs() {
-            for k in s..e {
-                let (f, v) = (force[k], vel[k]);
-                p += f.dot(v);
-                v2 += v.length_squared();
-                f2 += f.length_squared();
-                if frictional {
-                    let r = radius[k];
-                    p += torque[k] * omega[k];
-                    v2 += (omega[k] * r).powi(2);
-                    f2 += (torque[k] / r).powi(2);
-                }
-            }
-        }
-        (p, v2, f2)
-    }
-
     /// FIRE 2.0's work before a velocity-Verlet step (the forces are those of the
     /// current state). With `P > 0` the mixing `v <- (1 - alpha) v' + alpha |v|/|F| F`
     /// of the half-kicked velocities `v' = v + F/m Δt/2` is folded into the
@@ -477,7 +496,7 @@ impl Relaxer {
     fn fire2_before_step(&mut self, sim: &mut Simulation) -> Result<()> {
         let fp = self.fire;
         sim.net_forces()?;
-        let (p, v2, f2) = Self::power(sim);
+        let (p, v2, f2) = self.power.take().unwrap_or_else(|| sim.power());
         if p > 0.0 {
             // This step mixes with the current alpha; the step it takes may grow.
             let alpha = self.alpha;
@@ -510,11 +529,11 @@ impl Relaxer {
         Ok(())
     }
 
-    /// FIRE's velocity mixing and step adaptation, after a completed step.
-    /// Sums run serially in index order: deterministic for any thread count.
-    fn fire_update(&mut self, sim: &mut Simulation) {
+    /// FIRE's velocity mixing and step adaptation, after a completed step of power
+    /// `(P, |v|², |F|²)` ([`Simulation::power`]: summed serially in index order,
+    /// deterministic for any thread count).
+    fn fire_update(&mut self, sim: &mut Simulation, (p, v2, f2): (f64, f64, f64)) {
         let fp = self.fire;
-        let (p, v2, f2) = Self::power(sim);
         if p > 0.0 {
             if f2 > 0.0 {
                 let mix = self.alpha * (v2 / f2).sqrt();
@@ -545,4 +564,92 @@ pub fn relax(sim: &mut Simulation, opts: RelaxOptions) -> Result<RelaxReport> {
     let mut r = Relaxer::new(sim, opts)?;
     while !r.advance(sim, 10_000)? {}
     Ok(r.report(sim))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::{ContactParams, Scene};
+    use crate::simulation::{Options, Skips};
+
+    /// A small frictional pile under gravity: a floor of fixed disks and free disks
+    /// of random radii on a loose lattice above, released from rest (they fall, land,
+    /// bounce and settle, so FIRE restarts and the neighbour list is rebuilt).
+    fn pile(opts: Options) -> Simulation {
+        let mut state = 2024u64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let (n_floor, per_row, rows) = (24, 11, 12);
+        let width = 2.1 * per_row as f64;
+        let params = ContactParams { mu: 0.5, damping_ratio: 1.0, ..ContactParams::default() };
+        let mut s = Scene::new(width, 1.0, 1.0, params).unwrap();
+        let xf: Vec<f64> = (0..n_floor).map(|k| (k as f64 + 0.5) * width / n_floor as f64).collect();
+        s.add_disks(&xf, &vec![0.0; n_floor], &vec![0.45; n_floor], None, &vec![true; n_floor]).unwrap();
+        let n = per_row * rows;
+        let x: Vec<f64> = (0..n).map(|k| (k % per_row) as f64 * 2.1 + 1.05 + 0.04 * (next() - 0.5)).collect();
+        let z: Vec<f64> = (0..n).map(|k| 1.6 + (k / per_row) as f64 * 2.1).collect();
+        let r: Vec<f64> = (0..n).map(|_| 0.5 + 0.5 * next()).collect();
+        s.add_disks(&x, &z, &r, None, &vec![false; n]).unwrap();
+        Simulation::new(&s, opts).unwrap()
+    }
+
+    type Bits = (Vec<u64>, u64, u64, u64, Vec<TraceRow>);
+
+    /// Every bit of the state after a relaxation in chunks of `chunk` steps: positions,
+    /// velocities, spins, net forces and torques, contact history; steps, restarts,
+    /// rebuilds and the trace.
+    fn relaxed(opts: Options, method: Method, fire: Option<FireParams>, fused: bool, chunk: u64) -> Bits {
+        let mut sim = pile(opts);
+        let ro = RelaxOptions { method, fire, max_steps: 6_000, trace: true, ..Default::default() };
+        let mut r = Relaxer::new(&sim, ro).unwrap();
+        r.fused = fused;
+        while !r.advance(&mut sim, chunk).unwrap() {}
+        let rep = r.report(&sim);
+        let f = sim.net_forces().unwrap().to_vec();
+        let t = sim.net_torques().unwrap().to_vec();
+        let mut bits: Vec<u64> = vec![];
+        for a in [sim.positions(), sim.velocities(), &f] {
+            bits.extend(a.iter().flat_map(|d| [d.x.to_bits(), d.y.to_bits()]));
+        }
+        for a in [sim.omega(), &t] {
+            bits.extend(a.iter().map(|x| x.to_bits()));
+        }
+        bits.extend(sim.pairs_history().iter().flat_map(|&(i, j, xi)| [u64::from(i), u64::from(j), xi.to_bits()]));
+        (bits, rep.steps, rep.restarts, rep.rebuilds, r.trace().to_vec())
+    }
+
+    /// The fused passes (FIRE's power with the second half-kick; the deferred half-kick
+    /// of local damping and the dashpots) give the separate passes' bits, for every
+    /// method, in chunks that end between checks, on one thread and on two (the
+    /// parallel integrator), with the fixed-disk skip on and off.
+    #[test]
+    fn fused_passes_give_the_separate_passes_bits() {
+        let one = Options { threads: Some(1), ..Default::default() };
+        let two = Options { threads: Some(2), parallel_min_pairs: 0, parallel_min_disks: 0, ..Default::default() };
+        let walk_fixed =
+            Options { threads: Some(1), skips: Skips::disabling(&["fixed"]).unwrap(), ..Default::default() };
+        let methods = [
+            (Method::Fire, None),
+            (Method::Fire, Some(FireParams { dt_max_factor: 1.0, ..FireParams::bitzek() })),
+            (Method::Fire, Some(FireParams { per_disk_mixing: true, stop_uphill: true, ..FireParams::bitzek() })),
+            (Method::Fire2, None),
+            (Method::LocalDamping(0.3), None),
+            (Method::Viscous, None),
+        ];
+        for (method, fire) in methods {
+            let reference = relaxed(one.clone(), method, fire, false, 1000);
+            assert!(reference.3 > 1, "{method:?}: the pile should rebuild its neighbour list");
+            if matches!(method, Method::Fire | Method::Fire2) {
+                assert!(reference.2 > 0, "{method:?}: the falling pile should restart FIRE");
+            }
+            for (opts, chunk) in [(one.clone(), 1000), (one.clone(), 7), (two.clone(), 333), (walk_fixed.clone(), 55)] {
+                let fused = relaxed(opts.clone(), method, fire, true, chunk);
+                assert!(fused == reference, "{method:?} {fire:?}: fused passes differ ({opts:?}, chunks of {chunk})");
+            }
+        }
+    }
 }

@@ -57,6 +57,69 @@ impl Simulation {
         }
     }
 
+    /// One velocity-Verlet step (as [`Self::step_once`], undamped) whose second
+    /// half-kick is fused with the sums of a quench's power ([`Self::power`]): the
+    /// same operations, in the same order, in one pass over the free disks instead
+    /// of two. Returns the power of the state after the step, as [`Self::power`].
+    pub(crate) fn step_power(&mut self) -> Result<(f64, f64, f64)> {
+        self.step_to_forces(0.0, false)?;
+        Ok(self.kick_power(0.5 * self.dt).sums())
+    }
+
+    /// One velocity-Verlet step with local damping `damp` (0: none) whose second
+    /// half-kick is left to the next call's pass (`pending`: the previous call's
+    /// is still to be done), as [`Simulation::run`] does; [`Self::kick`] with
+    /// `0.5 dt` completes the last one. Whole steps and deferred ones give the same
+    /// bits, the step not changing in between.
+    pub(crate) fn step_deferred(&mut self, damp: f64, pending: bool) -> Result<()> {
+        self.step_to_forces(damp, pending)
+    }
+
+    /// `P = F·v` and the squared norms `|v|²`, `|F|²` of the free disks (rotations
+    /// as `ω R` and `τ/R`) with the forces of the last evaluation, summed serially
+    /// in index order: deterministic for any thread count. The reference for the
+    /// fused pass of [`Self::step_power`].
+    pub(crate) fn power(&self) -> (f64, f64, f64) {
+        self.power_sums().sums()
+    }
+
+    fn power_sums(&self) -> Power {
+        let mut pw = Power::default();
+        let (force, torque, vel, omega, radius) = (&self.force, &self.torque, &self.vel, &self.omega, &self.radius);
+        for &(s, e) in &self.d.free_runs {
+            for k in s..e {
+                pw.add(force[k], vel[k], torque[k], omega[k], radius[k], self.frictional);
+            }
+        }
+        pw
+    }
+
+    /// The second half-kick `v += F/m h` (and ω) fused with [`Self::power`]'s sums,
+    /// per disk the kick's operations and then the sums' (in the same order). Where
+    /// the kick walks other disks than the free ones (the fixed-disk skip off) or
+    /// runs in parallel, the two passes run apart instead (the same bits).
+    fn kick_power(&mut self, h: f64) -> Power {
+        if !self.skips.fixed || self.parallel_disks() {
+            self.kick(h, 0.0);
+            return self.power_sums();
+        }
+        let frictional = self.frictional;
+        let Self { vel, omega, force, torque, radius, d, .. } = self;
+        let mut pw = Power::default();
+        for &(s, e) in &d.free_runs {
+            let (v, f, im) = (&mut vel[s..e], &force[s..e], &d.inv_mass[s..e]);
+            let (w, t, ii, r) = (&mut omega[s..e], &torque[s..e], &d.inv_inertia[s..e], &radius[s..e]);
+            for k in 0..v.len() {
+                v[k] += f[k] * (h * im[k]);
+                if frictional {
+                    w[k] += t[k] * (h * ii[k]);
+                }
+                pw.add(f[k], v[k], t[k], w[k], r[k], frictional);
+            }
+        }
+        pw
+    }
+
     /// Whether the weight pass runs: with gravity, or with the gravity skip off.
     pub(super) fn weighs(&self) -> bool {
         self.gravity != 0.0 || !self.skips.gravity
@@ -115,6 +178,34 @@ impl Simulation {
         };
         self.forces_stale = true;
         m
+    }
+}
+
+/// A quench's power `P = F·v` and squared norms `|v|²`, `|F|²` over the free disks
+/// (rotations as `ω R` against `τ/R`; see [`Simulation::power`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct Power {
+    p: f64,
+    v2: f64,
+    f2: f64,
+}
+
+impl Power {
+    fn sums(self) -> (f64, f64, f64) {
+        (self.p, self.v2, self.f2)
+    }
+
+    /// One disk's terms, added in the one order every pass uses.
+    #[inline(always)]
+    fn add(&mut self, f: DVec2, v: DVec2, t: f64, w: f64, r: f64, frictional: bool) {
+        self.p += f.dot(v);
+        self.v2 += v.length_squared();
+        self.f2 += f.length_squared();
+        if frictional {
+            self.p += t * w;
+            self.v2 += (w * r).powi(2);
+            self.f2 += (t / r).powi(2);
+        }
     }
 }
 
