@@ -188,26 +188,31 @@ pub struct RelaxReport {
 }
 
 /// Residuals of the current state (forces from the last evaluation).
+///
+/// The largest force and speed are the square roots of the largest squared norms:
+/// the square root is correctly rounded and monotonic, so this is the largest of
+/// the norms bit for bit, for one root instead of one per disk.
 pub fn residuals(sim: &mut Simulation) -> Result<Residuals> {
     let g = if sim.gravity() != 0.0 { sim.gravity().abs() } else { 1.0 };
     let fscale = sim.mean_free_mass() * g;
     let vscale = (g * sim.mean_diameter()).sqrt();
     sim.net_forces()?;
-    let mut r = Residuals::default();
-    let (f, t, v, w, rad) = (sim.last_forces(), sim.last_torques(), sim.velocities(), sim.omega(), sim.radius());
-    for &(s, e) in sim.free_runs() {
+    let q = sim.quench_view();
+    let (mut f2, mut torque, mut v2, mut omega) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
+    for &(s, e) in q.free_runs {
         for k in s..e {
-            r.max_force = r.max_force.max(f[k].length());
-            r.max_torque = r.max_torque.max(t[k].abs() / rad[k]);
-            r.max_velocity = r.max_velocity.max(v[k].length());
-            r.max_omega = r.max_omega.max(w[k].abs() * rad[k]);
+            f2 = f2.max(q.force[k].length_squared());
+            torque = torque.max(q.torque[k].abs() / q.radius[k]);
+            v2 = v2.max(q.vel[k].length_squared());
+            omega = omega.max(q.omega[k].abs() * q.radius[k]);
         }
     }
-    r.max_force /= fscale;
-    r.max_torque /= fscale;
-    r.max_velocity /= vscale;
-    r.max_omega /= vscale;
-    Ok(r)
+    Ok(Residuals {
+        max_force: f2.sqrt() / fscale,
+        max_torque: torque / fscale,
+        max_velocity: v2.sqrt() / vscale,
+        max_omega: omega / vscale,
+    })
 }
 
 /// A relaxation in progress; it can be advanced in chunks (so that a caller can
@@ -620,6 +625,36 @@ mod tests {
         }
         bits.extend(sim.pairs_history().iter().flat_map(|&(i, j, xi)| [u64::from(i), u64::from(j), xi.to_bits()]));
         (bits, rep.steps, rep.restarts, rep.rebuilds, r.trace().to_vec())
+    }
+
+    /// The residuals are the largest norms over the free disks, bit for bit.
+    #[test]
+    fn residuals_are_the_largest_norms() {
+        let mut sim = pile(Options::default());
+        sim.run(3000).unwrap();
+        let got = residuals(&mut sim).unwrap();
+        let (f, t) = (sim.net_forces().unwrap().to_vec(), sim.net_torques().unwrap().to_vec());
+        let (v, w, rad) = (sim.velocities(), sim.omega(), sim.radius());
+        let mut m = Residuals::default();
+        for k in (0..sim.len()).filter(|&k| !sim.fixed()[k]) {
+            m.max_force = m.max_force.max(f[k].length());
+            m.max_torque = m.max_torque.max(t[k].abs() / rad[k]);
+            m.max_velocity = m.max_velocity.max(v[k].length());
+            m.max_omega = m.max_omega.max(w[k].abs() * rad[k]);
+        }
+        let g = sim.gravity();
+        let (fs, vs) = (sim.mean_free_mass() * g, (g * sim.mean_diameter()).sqrt());
+        let want = Residuals {
+            max_force: m.max_force / fs,
+            max_torque: m.max_torque / fs,
+            max_velocity: m.max_velocity / vs,
+            max_omega: m.max_omega / vs,
+        };
+        assert!(
+            got.max_force > 0.0 && got.max_torque > 0.0 && got.max_velocity > 0.0 && got.max_omega > 0.0,
+            "{got:?}"
+        );
+        assert!(got == want, "{got:?} != {want:?}");
     }
 
     /// The fused passes (FIRE's power with the second half-kick; the deferred half-kick
