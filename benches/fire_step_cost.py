@@ -14,8 +14,9 @@ thread (``RAYON_NUM_THREADS=1``):
 - ``final``: the deposition's final relaxation (FIRE up to 2 dt, from the deposited
   velocities), capped at ``--final-steps`` steps (0: to the end).
 
-Each prints wall seconds, steps and ns per particle-step (all disks, fixed ones
-included, as ``bench engine`` counts them), and a digest of the final state
+Each prints wall and CPU seconds, steps and CPU ns per particle-step (all disks,
+fixed ones included, as ``bench engine`` counts them; CPU time, which a busy
+machine's preemptions do not inflate), and a digest of the final state
 (positions, velocities, spins, net forces and torques): two builds that give the
 same digests relaxed every disk to the same bits.
 
@@ -25,6 +26,7 @@ same digests relaxed every disk to the same bits.
 ``ab`` runs ``one`` in fresh processes, alternating the build (``PYTHONPATH=DIR``,
 a directory holding a ``granrs`` package with its compiled module), and prints the
 medians and the ratios B/A; it says whether the digests of the two builds agree.
+OpenBLAS is held to one thread (its idle threads would spin on the other core).
 """
 
 from __future__ import annotations
@@ -65,6 +67,12 @@ def samples(cache: Path):
     return granrs.Simulation.load(dep_path), granrs.Simulation.load(rel_path)
 
 
+def timed(f) -> dict:
+    w0, c0 = time.perf_counter(), time.process_time()
+    steps = f()
+    return {"wall_s": time.perf_counter() - w0, "cpu_s": time.process_time() - c0, "steps": steps}
+
+
 def one(cache: Path, final_steps: int) -> dict:
     import granrs
     from granrs.protocol import loads
@@ -77,28 +85,24 @@ def one(cache: Path, final_steps: int) -> dict:
     disk = loads.top_disk(s, 0.5 * s.width)
     s.apply_force([disk], 0.0, -float(loads.PAPER["F0"]), ramp_time=loads.default_ramp_time(s))
     plain = s.copy()
-    t0 = time.perf_counter()
-    info = s.relax(fire_dt_max=loads.LOAD_FIRE_DT_MAX, progress=False)
-    wall = time.perf_counter() - t0
-    steps = int(info["steps"])
-    out["point"] = {"wall_s": wall, "steps": steps, "ns": 1e9 * wall / (steps * n), "digest": digest(s)}
-    t0 = time.perf_counter()
-    plain.run(steps)
-    wall = time.perf_counter() - t0
-    out["run"] = {"wall_s": wall, "steps": steps, "ns": 1e9 * wall / (steps * n), "digest": digest(plain)}
     d = deposited.copy()
-    t0 = time.perf_counter()
-    info = d.relax(max_steps=final_steps or 10_000_000, progress=False)
-    wall = time.perf_counter() - t0
-    steps = int(info["steps"])
-    out["final"] = {"wall_s": wall, "steps": steps, "ns": 1e9 * wall / (steps * n), "digest": digest(d)}
+    runs = {
+        "point": (s, lambda: int(s.relax(fire_dt_max=loads.LOAD_FIRE_DT_MAX, progress=False)["steps"])),
+        "run": (plain, lambda: plain.run(out["point"]["steps"]) or out["point"]["steps"]),
+        "final": (d, lambda: int(d.relax(max_steps=final_steps or 10_000_000, progress=False)["steps"])),
+    }
+    for name, (sim, f) in runs.items():
+        r = timed(f)
+        r["ns"] = 1e9 * r["cpu_s"] / (r["steps"] * n)
+        r["digest"] = digest(sim)
+        out[name] = r
     return out
 
 
 def ab(a: Path, b: Path, reps: int, cache: Path, final_steps: int) -> None:
     from granrs.bench import machine
 
-    env = dict(os.environ, RAYON_NUM_THREADS="1")
+    env = dict(os.environ, RAYON_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
     rows: dict[str, list[dict]] = {"A": [], "B": []}
     samples(cache)  # build the cached piles once, outside the timings
     for r in range(reps):
@@ -112,13 +116,17 @@ def ab(a: Path, b: Path, reps: int, cache: Path, final_steps: int) -> None:
                                                   for k in ("point", "run", "final")), flush=True)
     print(f"machine: {machine()}; load average now: {os.getloadavg()}")
     print(f"A: {rows['A'][0]['granrs']}\nB: {rows['B'][0]['granrs']}")
-    print(f"{'':<8} {'A ns':>8} {'B ns':>8} {'B/A':>6} {'steps':>7}  digests")
+    print("CPU ns per particle-step, medians (wall-clock medians in brackets)")
+    print(f"{'':<8} {'A ns':>8} {'B ns':>8} {'B/A':>6} {'[wall B/A]':>10} {'steps':>7}  digests")
     for k in ("point", "run", "final"):
         ma = statistics.median(x[k]["ns"] for x in rows["A"])
         mb = statistics.median(x[k]["ns"] for x in rows["B"])
+        wa = statistics.median(x[k]["wall_s"] for x in rows["A"])
+        wb = statistics.median(x[k]["wall_s"] for x in rows["B"])
         dig = {x[k]["digest"] for x in rows["A"] + rows["B"]}
         steps = {x[k]["steps"] for x in rows["A"] + rows["B"]}
-        print(f"{k:<8} {ma:>8.2f} {mb:>8.2f} {mb / ma:>6.3f} {'/'.join(map(str, sorted(steps))):>7}  "
+        print(f"{k:<8} {ma:>8.2f} {mb:>8.2f} {mb / ma:>6.3f} {'[%.3f]' % (wb / wa):>10} "
+              f"{'/'.join(map(str, sorted(steps))):>7}  "
               f"{'same' if len(dig) == 1 else 'DIFFER ' + ' '.join(sorted(dig))}")
     for name in ("A", "B"):
         fire = statistics.median(x["point"]["ns"] for x in rows[name])
