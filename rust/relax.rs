@@ -581,6 +581,11 @@ mod tests {
     /// of random radii on a loose lattice above, released from rest (they fall, land,
     /// bounce and settle, so FIRE restarts and the neighbour list is rebuilt).
     fn pile(opts: Options) -> Simulation {
+        pile_of(11, 12, opts)
+    }
+
+    /// [`pile`] with `per_row × rows` free disks.
+    pub(super) fn pile_of(per_row: usize, rows: usize, opts: Options) -> Simulation {
         let mut state = 2024u64;
         let mut next = || {
             state ^= state << 13;
@@ -588,7 +593,7 @@ mod tests {
             state ^= state << 17;
             (state >> 11) as f64 / (1u64 << 53) as f64
         };
-        let (n_floor, per_row, rows) = (24, 11, 12);
+        let n_floor = 2 * per_row + 2;
         let width = 2.1 * per_row as f64;
         let params = ContactParams { mu: 0.5, damping_ratio: 1.0, ..ContactParams::default() };
         let mut s = Scene::new(width, 1.0, 1.0, params).unwrap();
@@ -685,6 +690,74 @@ mod tests {
                 let fused = relaxed(opts.clone(), method, fire, true, chunk);
                 assert!(fused == reference, "{method:?} {fire:?}: fused passes differ ({opts:?}, chunks of {chunk})");
             }
+        }
+    }
+}
+
+/// A timing, not a check of the physics (run it on demand:
+/// `cargo test --release --lib -- --ignored --nocapture fire_step_cost`): FIRE with
+/// the fused passes against the separate ones (the passes of the build before them,
+/// but for the residual checks), and a plain run, on a pile of 3,600 free disks
+/// settled by 20,000 FIRE steps, one thread, in 41 blocks of 300 steps from the same
+/// state, alternated, so that a machine's varying load falls on both alike. Prints
+/// the minima and medians of ns per particle-step (all disks; on a shared machine
+/// the minimum is the least disturbed) and asserts that the two paths end every
+/// block in the same bits.
+#[cfg(test)]
+mod timing {
+    use super::tests::pile_of;
+    use super::*;
+    use crate::simulation::Options;
+    use std::time::Instant;
+
+    #[test]
+    #[ignore]
+    fn fire_step_cost() {
+        let mut base = pile_of(60, 60, Options { threads: Some(1), ..Default::default() });
+        let settle = RelaxOptions { max_steps: 20_000, ..Default::default() };
+        relax(&mut base, settle).unwrap();
+        let n = base.len() as f64;
+        let block = 300u64;
+        let (mut fused, mut separate, mut plain) = (vec![], vec![], vec![]);
+        for round in 0..41 {
+            let mut results = vec![];
+            for &on in if round % 2 == 0 { &[true, false] } else { &[false, true] } {
+                let mut sim = base.clone();
+                let opts =
+                    RelaxOptions { max_steps: block, tol_force: 1e-300, tol_velocity: 1e-300, ..Default::default() };
+                let mut r = Relaxer::new(&sim, opts).unwrap();
+                r.fused = on;
+                let t0 = Instant::now();
+                while !r.advance(&mut sim, block).unwrap() {}
+                let ns = t0.elapsed().as_secs_f64() * 1e9 / (block as f64 * n);
+                if on {
+                    fused.push(ns)
+                } else {
+                    separate.push(ns)
+                }
+                results.push((sim.positions().to_vec(), sim.velocities().to_vec(), sim.omega().to_vec()));
+            }
+            assert!(results[0] == results[1], "fused and separate passes differ");
+            let mut sim = base.clone();
+            let t0 = Instant::now();
+            sim.run(block).unwrap();
+            plain.push(t0.elapsed().as_secs_f64() * 1e9 / (block as f64 * n));
+        }
+        for v in [&mut fused, &mut separate, &mut plain] {
+            v.sort_by(f64::total_cmp);
+        }
+        for (what, k) in [("minima", 0), ("medians", fused.len() / 2)] {
+            let (f, s, p) = (fused[k], separate[k], plain[k]);
+            println!(
+                "{} disks, ns per particle-step ({what} of {} blocks of {block} steps): FIRE fused {f:.2}, \
+                 FIRE separate passes {s:.2} (fused / separate {:.3}), plain run {p:.2} (FIRE fused / plain \
+                 {:.3}, separate / plain {:.3})",
+                base.len(),
+                fused.len(),
+                f / s,
+                f / p,
+                s / p
+            );
         }
     }
 }
