@@ -192,9 +192,10 @@ pub fn residuals(sim: &mut Simulation) -> Result<Residuals> {
     let g = if sim.gravity() != 0.0 { sim.gravity().abs() } else { 1.0 };
     let fscale = sim.mean_free_mass() * g;
     let vscale = (g * sim.mean_diameter()).sqrt();
-    sim.net_forces()?;
+    sim.update_forces()?;
     let mut r = Residuals::default();
-    let (f, t, v, w, rad) = (sim.last_forces(), sim.last_torques(), sim.velocities(), sim.omega(), sim.radius());
+    let (f, t) = (sim.last_forces(), sim.last_torques());
+    let (v, w, rad) = sim.motion();
     for &(s, e) in sim.free_runs() {
         for k in s..e {
             r.max_force = r.max_force.max(f[k].length());
@@ -448,8 +449,8 @@ impl Relaxer {
     fn power(sim: &Simulation) -> (f64, f64, f64) {
         let (mut p, mut v2, mut f2) = (0.0, 0.0, 0.0);
         let frictional = sim.frictional();
-        let (force, torque, vel, omega, radius) =
-            (sim.last_forces(), sim.last_torques(), sim.velocities(), sim.omega(), sim.radius());
+        let (force, torque) = (sim.last_forces(), sim.last_torques());
+        let (vel, omega, radius) = sim.motion();
         for &(s, e) in sim.free_runs() {
             for k in s..e {
                 let (f, v) = (force[k], vel[k]);
@@ -476,7 +477,7 @@ impl Relaxer {
     /// With `P <= 0` (and something moving) the disks go back `Δt/2 v` and stop.
     fn fire2_before_step(&mut self, sim: &mut Simulation) -> Result<()> {
         let fp = self.fire;
-        sim.net_forces()?;
+        sim.update_forces()?;
         let (p, v2, f2) = Self::power(sim);
         if p > 0.0 {
             // This step mixes with the current alpha; the step it takes may grow.

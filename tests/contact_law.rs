@@ -198,27 +198,48 @@ fn simulation_runs_the_avx_pass_where_the_cpu_has_it() {
 fn contact_report_is_the_law_the_engine_sums() {
     // Before any evaluation of the edited state, the report sees the stored history;
     // the engine's net forces then evaluate the same state (history not advanced)
-    // with the same function: weight plus the report's forces, summed in pair order,
-    // are the net forces bit for bit, and the torques likewise.
+    // with the same function: weight plus the report's forces, summed in the
+    // engine's pair order (its internal order of the disks; a pair it holds the
+    // other way round is reported turned, with f negated), are the net forces bit
+    // for bit, and the torques likewise.
     for scalar in [false, true] {
         let mut sim = stirred_pile(1, scalar);
-        let v = sim.velocities().to_vec();
+        let v = sim.velocities();
         sim.set_velocities(&v).unwrap(); // marks the forces stale
         let report = sim.contacts();
         let n_sliding = report.iter().filter(|c| c.sliding).count();
         assert!(n_sliding > 0 && report.len() > 200, "{} contacts, {n_sliding} sliding", report.len());
         let n = sim.len();
-        let mut f: Vec<DVec2> =
-            (0..n).map(|k| if sim.fixed()[k] { DVec2::ZERO } else { DVec2::new(0.0, -sim.mass()[k]) }).collect();
-        let mut t = vec![0.0; n];
-        for c in &report {
-            let (i, j) = (c.i as usize, c.j as usize);
-            f[i] += c.f;
-            f[j] -= c.f;
-            t[i] -= sim.radius()[i] * c.ft;
-            t[j] -= sim.radius()[j] * c.ft;
+        let (fixed, mass, radius) = (sim.fixed(), sim.mass(), sim.radius());
+        // The engine's order: internal disk k is user disk order[k].
+        let order: Vec<usize> = sim.internal_order().iter().map(|&u| u as usize).collect();
+        let mut slot = vec![0; n];
+        for (k, &u) in order.iter().enumerate() {
+            slot[u] = k;
         }
-        assert_eq!(sim.net_forces().unwrap(), &f[..]);
-        assert_eq!(sim.net_torques().unwrap(), &t[..]);
+        let mut pairs: Vec<(usize, usize, DVec2, f64)> = report
+            .iter()
+            .map(|c| {
+                let (a, b) = (slot[c.i as usize], slot[c.j as usize]);
+                if a < b { (a, b, c.f, c.ft) } else { (b, a, -c.f, c.ft) }
+            })
+            .collect();
+        pairs.sort_by_key(|p| (p.0, p.1));
+        let mut f: Vec<DVec2> =
+            order.iter().map(|&u| if fixed[u] { DVec2::ZERO } else { DVec2::new(0.0, -mass[u]) }).collect();
+        let mut t = vec![0.0; n];
+        for &(a, b, fc, ft) in &pairs {
+            f[a] += fc;
+            f[b] -= fc;
+            t[a] -= radius[order[a]] * ft;
+            t[b] -= radius[order[b]] * ft;
+        }
+        let (net_f, net_t) = (sim.net_forces().unwrap(), sim.net_torques().unwrap());
+        let internal_f: Vec<DVec2> = order.iter().map(|&u| net_f[u]).collect();
+        let internal_t: Vec<f64> = order.iter().map(|&u| net_t[u]).collect();
+        assert_eq!(internal_f, f);
+        assert_eq!(internal_t, t);
+        // The order is the engine's own, not the given one.
+        assert!(order.iter().enumerate().any(|(k, &u)| k != u), "the pile should be sorted in space");
     }
 }

@@ -158,7 +158,7 @@ fn gas(n: usize, mu: f64, zeta: f64, seed: u64) -> Simulation {
 }
 
 fn momentum(sim: &Simulation) -> DVec2 {
-    sim.velocities().iter().zip(sim.mass()).map(|(v, m)| *v * *m).sum()
+    sim.velocities().iter().zip(sim.mass()).map(|(v, m)| *v * m).sum()
 }
 
 #[test]
@@ -181,7 +181,7 @@ fn angular_momentum_conserved_for_a_cluster_away_from_the_seam() {
     let pos = sim.positions().to_vec();
     let x: Vec<f64> = pos.iter().map(|p| p.x + 400.0).collect();
     let z: Vec<f64> = pos.iter().map(|p| p.y).collect();
-    s.add_disks(&x, &z, sim.radius(), Some(sim.mass()), &vec![false; 100]).unwrap();
+    s.add_disks(&x, &z, &sim.radius(), Some(&sim.mass()), &vec![false; 100]).unwrap();
     let v = sim.velocities().to_vec();
     sim = Simulation::new(&s, Options::default()).unwrap();
     sim.set_velocities(&v).unwrap();
@@ -268,7 +268,7 @@ fn bit_identical_for_one_and_two_threads() {
                 let mut s = Scene::new(sim.width(), 1.0, 1.0, params(0.5, 1.0)).unwrap();
                 let x: Vec<f64> = sim.positions().iter().map(|p| p.x).collect();
                 let z: Vec<f64> = sim.positions().iter().map(|p| p.y).collect();
-                s.add_disks(&x, &z, sim.radius(), Some(sim.mass()), sim.fixed()).unwrap();
+                s.add_disks(&x, &z, &sim.radius(), Some(&sim.mass()), &sim.fixed()).unwrap();
                 s
             },
             // Thresholds 0: the parallel force and integration paths run from the first step.

@@ -69,7 +69,7 @@ fn history_is_cleared_when_a_listed_pair_opens_and_restarts_from_zero_when_it_cl
         s.add_disks(&[p[0].x, p[1].x], &[p[0].y, p[1].y], &[0.5, 0.5], None, &[false, false]).unwrap();
         let mut f = Simulation::new(&s, Options::default()).unwrap();
         f.set_velocities(&back).unwrap();
-        f.set_omega(sim.omega()).unwrap();
+        f.set_omega(&sim.omega()).unwrap();
         f
     };
     assert_eq!(fresh.dt(), sim.dt());

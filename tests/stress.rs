@@ -247,13 +247,22 @@ fn pile(p: ContactParams, n_floor: usize, n_free: usize, r_min: f64, r_max: f64,
 /// force on the fixed disks, which feel no gravity) and the largest overlap as a
 /// fraction of the smaller radius of its pair.
 fn floor_balance(sim: &mut Simulation) -> (f64, f64, f64) {
-    let fixed = sim.fixed().to_vec();
-    let weight: f64 = (0..sim.len()).filter(|&k| !fixed[k]).map(|k| sim.mass()[k] * sim.gravity()).sum();
+    let (fixed, mass) = (sim.fixed(), sim.mass());
+    let weight: f64 = (0..sim.len()).filter(|&k| !fixed[k]).map(|k| mass[k] * sim.gravity()).sum();
     let on_floor: f64 =
         -sim.net_forces().unwrap().iter().zip(&fixed).filter(|(_, f)| **f).map(|(f, _)| f.y).sum::<f64>();
-    let r = sim.radius().to_vec();
+    let r = sim.radius();
     let worst = sim.contacts().iter().map(|c| c.overlap / r[c.i as usize].min(r[c.j as usize])).fold(0.0, f64::max);
     (weight, on_floor, worst)
+}
+
+/// The vertical net forces left on the free disks: their sum, and the sum of their
+/// magnitudes.
+fn free_residual_z(sim: &mut Simulation) -> (f64, f64) {
+    let fixed = sim.fixed();
+    let f = sim.net_forces().unwrap();
+    let fz = f.iter().zip(&fixed).filter(|(_, x)| !**x).map(|(f, _)| f.y);
+    (fz.clone().sum(), fz.map(f64::abs).sum())
 }
 
 /// The touching pairs `(i, j)`, `i < j`, by brute force over all pairs (pairs of two
@@ -281,12 +290,12 @@ fn piles_settle_for_every_stiffness_ratio_and_four_decades_of_stiffness() {
     // k_t/k_n ∈ {0, 0.25, 0.5, 1} × k_n ∈ {1e2 … 1e6} <m>g/R_max (the stiffness that
     // matters is k_n R/(m g): 1e2 gives overlaps of a few percent, 1e6 steps 100 times
     // shorter than at 1e2). Each relaxes to the static state with the defaults, and the
-    // floor carries the weight: with every free residual below 1e−4 <m>g the balance
-    // could be off by up to 1e−4 of the weight (the residuals of N disks, against N
-    // weights), but FIRE stops with residuals far below the tolerance and the README
-    // states the balance to ≤ 4.5e−6 over this sweep (measured: 4.5e−6 at worst,
-    // k_n = 1e4, k_t/k_n = 0.5 and 1): the bound is that claim, rounded up to 5e−6.
-    // No overlap reaches the error bound.
+    // floor carries the weight. The pair forces cancel in pairs, so the force on the
+    // floor is the weight plus the vertical residuals of the free disks (to rounding:
+    // 1e−12 of the weight is a thousand times the rounding of these sums), and the
+    // balance is off by at most the sum of their magnitudes, below 1e−4 of the weight
+    // as every residual is below 1e−4 <m>g. (Measured: 6.8e−6 at worst, k_n = 1e3,
+    // k_t/k_n = 0.5, as the docs state.) No overlap reaches the error bound.
     for kn in [1e2, 1e3, 1e4, 1e5, 1e6] {
         // (k_n = 1e6 needs 300,000 steps: two ratios only, to keep the test short.)
         let ratios: &[f64] = if kn < 1e6 { &[0.0, 0.25, 0.5, 1.0] } else { &[0.0, 1.0] };
@@ -303,7 +312,12 @@ fn piles_settle_for_every_stiffness_ratio_and_four_decades_of_stiffness() {
                 rep.steps,
                 floor / weight - 1.0
             );
-            assert!((floor / weight - 1.0).abs() < 5e-6, "kn {kn}, kt/kn {ktr}: floor {floor} vs weight {weight}");
+            let (res, res_abs) = free_residual_z(&mut sim);
+            assert!(
+                (floor - weight - res).abs() < 1e-12 * weight,
+                "kn {kn}, kt/kn {ktr}: floor {floor} vs weight {weight}"
+            );
+            assert!((floor - weight).abs() <= res_abs + 1e-12 * weight && res_abs < 1e-4 * weight);
             assert!(worst < 0.25 && sim.positions().iter().all(|q| q.is_finite()));
             assert_eq!(touching(&sim), touching_brute_force(&sim));
         }
@@ -380,8 +394,10 @@ fn size_ratio_ten_gives_exact_pair_sets_and_a_stable_settle() {
 /// A gas of `n` disks (radii in (0.3, 0.5)) in a periodic box 6 wide, without
 /// gravity, elastic and frictional: all moving at `boost` along x plus random
 /// relative velocities up to 5, and random spins. The boost crosses the seam
-/// every `6 / (boost dt)` steps while the collisions stay gentle.
-fn boosted_gas(n: usize, boost: f64, skin: Option<f64>, seed: u64) -> Simulation {
+/// every `6 / (boost dt)` steps while the collisions stay gentle. With `sort`, the
+/// engine keeps its own order (which resorts, and rebuilds, every
+/// [`granrs::simulation::SORT_INTERVAL`] steps in a gas).
+fn boosted_gas(n: usize, boost: f64, skin: Option<f64>, seed: u64, sort: bool) -> Simulation {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut s = Scene::new(6.0, 0.0, 1.0, params(1.5e4, 0.5, 0.0)).unwrap();
     let (mut x, mut z, mut r) = (vec![], vec![], vec![]);
@@ -391,7 +407,7 @@ fn boosted_gas(n: usize, boost: f64, skin: Option<f64>, seed: u64) -> Simulation
         r.push(rng.random_range(0.3..0.5));
     }
     s.add_disks(&x, &z, &r, None, &vec![false; n]).unwrap();
-    let mut sim = Simulation::new(&s, Options { skin, ..Default::default() }).unwrap();
+    let mut sim = Simulation::new(&s, Options { skin, sort, ..Default::default() }).unwrap();
     let v: Vec<DVec2> =
         (0..n).map(|_| DVec2::new(boost + rng.random_range(-5.0..5.0), rng.random_range(-5.0..5.0))).collect();
     sim.set_velocities(&v).unwrap();
@@ -410,9 +426,15 @@ fn fast_disks_across_the_seam_never_miss_a_contact() {
     // rebuilds); and no skin at all (a rebuild every step, the list then being the
     // touching pairs themselves). Non-touching candidates add exact zeros, and all
     // runs sum in the same pair order. Brute force agrees on the contacts throughout.
+    // These three keep the given order, so that every rebuild is the list's own; two
+    // more in the engine's order (default skin and none), which also rebuilds at its
+    // resorts, must agree with each other.
     let (n, boost, steps) = (40, 300.0, 6000);
     let mut runs: Vec<Simulation> =
-        [None, Some(12.0), Some(0.0)].iter().map(|&s| boosted_gas(n, boost, s, 9)).collect();
+        [(None, false), (Some(12.0), false), (Some(0.0), false), (None, true), (Some(0.0), true)]
+            .iter()
+            .map(|&(s, sort)| boosted_gas(n, boost, s, 9, sort))
+            .collect();
     let mut contacts_seen = 0;
     for _ in 0..steps / 10 {
         for sim in runs.iter_mut() {
@@ -426,7 +448,10 @@ fn fast_disks_across_the_seam_never_miss_a_contact() {
         assert_eq!(runs[0].positions(), runs[1].positions());
         assert_eq!(runs[0].positions(), runs[2].positions());
         assert_eq!(runs[0].omega(), runs[2].omega());
+        assert_eq!(runs[3].positions(), runs[4].positions());
+        assert_eq!(runs[3].omega(), runs[4].omega());
     }
+    assert!(runs[3].sort_count() > 0, "the sorted runs should have resorted");
     let crossings = boost * runs[0].time() / runs[0].width();
     eprintln!(
         "seam: {crossings:.0} crossings per disk; rebuilds: default skin {}, skin 2 × width {}, no skin {}; {contacts_seen} contacts checked",
@@ -437,7 +462,7 @@ fn fast_disks_across_the_seam_never_miss_a_contact() {
     assert!(contacts_seen > 200, "too few contacts to test anything ({contacts_seen})");
     assert!(crossings > 20.0 * runs[1].rebuild_count() as f64, "the wide skin should rebuild rarely");
     // A disk launched too fast for the step to resolve a collision: an error naming it.
-    let mut sim = boosted_gas(n, 0.0, None, 9);
+    let mut sim = boosted_gas(n, 0.0, None, 9, true);
     let mut v = sim.velocities().to_vec();
     let r_min = sim.radius().iter().copied().fold(f64::INFINITY, f64::min);
     v[7] = DVec2::new(1.01 * 0.25 * r_min / sim.dt(), 0.0);

@@ -24,10 +24,12 @@ def test_bench_accuracy_quick_cutoff_slice(tmp_path):
     f0 = doc["scene"]["load"]["F0"]
     assert abs(-sum(ref[0]["dfz"]) - f0) <= 2 * 900 * doc["reference"]["tol_force"]
     # An almost identical path (F0 (1 + 1e−6), response scaled back) moves the response
-    # by more than 1e−6 (frictional statics amplify it) but stays far below the
-    # knobs' percent-level errors: the floor of what an error can say.
+    # by more than the reference's static tolerance can resolve (1e−7 <m>g per disk,
+    # against a peak of order <m>g; measured 7e−7 to 2e−6, frictional statics do not
+    # scale exactly) but stays far below the knobs' percent-level errors: the floor of
+    # what an error can say.
     same = [r for r in recs if r["knob"] == "reference" and r["value"] != "reference"]
-    assert len(same) == 1 and 1e-6 < same[0]["error"] < 1e-3, same
+    assert len(same) == 1 and 1e-7 < same[0]["error"] < 1e-3, same
     # A Gaussian cut at c w and renormalised is off by about exp(−c²) (3w: 1.2e−4,
     # 4w 1.1e−7): within a factor 3 of it, down to round-off.
     cut = [r for r in recs if r["knob"] == "cutoff_floor"]

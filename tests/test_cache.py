@@ -146,7 +146,9 @@ def test_the_protocol_version_pins_the_bits(reference):
     belong to (bit-identical on every x86-64 CPU and thread count). If this fails, the
     physics changed: bump `granrs.ensemble.PROTOCOL_VERSION` (old caches then
     recompute) and record the new digest under the new number."""
-    digests = {1: "78c6ce1da337f5b2"}
+    # 2: the engine's spatial order of the disks (summation order), and the forces
+    # recomputed after FIRE's restarts.
+    digests = {1: "78c6ce1da337f5b2", 2: "55bb3ffa10500429"}
     b = reference[2]
     digest = hashlib.sha256(b"".join(b[k] for k in sorted(b))).hexdigest()[:16]
     assert ensemble.PROTOCOL_VERSION in digests, f"record the digest {digest} for this version"

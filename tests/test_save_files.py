@@ -85,3 +85,28 @@ def test_the_fixture_has_the_disks_the_cases_above_assume():
     assert sim.n_disks == 45 and sim.fixed[0] and not sim.fixed[-1]
     with np.load(DATA / "save_v1.npz") as f:
         assert len(f["state_history_i"]) >= 2 and len(f["state_load_disk"]) == 2
+
+
+def test_a_sorted_engine_saved_after_resorts_continues_bit_identically(tmp_path):
+    # An engine in its own spatial order (the default) resorts every 1,000 steps when
+    # disks change cell; the file keeps that order (a permutation of the disks, the
+    # arrays themselves in the given numbering), and the loaded engine takes it, so
+    # that it sums in the same order.
+    rng = np.random.default_rng(4)
+    scene = granrs.Scene(width=29.0, gravity=0.0, mu=0.5, damping_ratio=0.2)
+    k = np.arange(400)
+    scene.add_disks(0.725 + 1.45 * (k % 20), 0.725 + 1.45 * (k // 20), rng.uniform(0.727, 0.731, 400))
+    sim = granrs.Simulation(scene)
+    sim.set_velocities(rng.normal(0.0, 0.3, (400, 2)))
+    sim.run(1500)
+    sim.save(tmp_path / "s.npz")
+    again = granrs.Simulation.load(tmp_path / "s.npz")
+    with np.load(tmp_path / "s.npz") as f:
+        order = f["order"]
+        assert sorted(order) == list(range(400)) and (order != np.arange(400)).any()
+        assert np.array_equal(f["positions"], sim.positions)
+    assert np.array_equal(again._engine.to_state()["order"], order)
+    for s in (sim, again):
+        s.run(1500)
+    assert np.array_equal(sim.positions, again.positions)
+    assert np.array_equal(sim.net_forces(), again.net_forces())

@@ -136,27 +136,37 @@ def test_relaxed_state_is_static_when_recomputed_from_outside(method, mu_fixed):
 def test_the_hold_rule_from_outside():
     """Converged after S steps means: checks every 10 steps, the last three (at S − 20,
     S − 10 and S) pass, the one before (S − 30) fails — otherwise the relaxation would
-    have stopped 10 steps earlier. Replaying the same relaxation from the same start
-    with ``max_steps`` = S − 30, S − 20, S − 10 stops at exactly those states (the run
-    is deterministic), where the residuals are recomputed from outside."""
+    have stopped 10 steps earlier; with ``hold=1`` it stops at the first passing
+    check. The trace of every check shows both; replaying the same relaxation with
+    ``max_steps`` = S − 30 ... S stops at exactly those states (the run is
+    deterministic, and reports the residuals the trace holds), and the converged one
+    passes when recomputed from outside. (The checks before S are not compared with an
+    outside recomputation: the engine's residual sees the dashpots at the step's
+    half-step velocities, the outside one at the final velocities, which may differ
+    by more than the tolerance while the disks still move at about 1e−5.)"""
     tol_f, tol_v = 1e-4, 1e-5
     start = pile(seed=5)
-    info = start.copy().relax(tol_f, tol_v)
+    info = start.copy().relax(tol_f, tol_v, trace=True)
     assert info["converged"]
-    s = info["steps"]
-    assert s % 10 == 0 and s >= 40
-    verdicts = []
+    s, trace = info["steps"], info["trace"]
+    keys = ("max_force", "max_torque", "max_velocity", "max_omega")
+    row = {int(step): i for i, step in enumerate(trace["step"])}
+    ok = {step: passes({k: trace[k][i] for k in keys}, tol_f, tol_v) for step, i in row.items()}
+    assert s % 10 == 0 and s >= 40 and max(row) == s
+    assert [ok[s - k] for k in (30, 20, 10, 0)] == [False, True, True, True]
+    assert not any(ok[t] and ok[t + 10] and ok[t + 20] for t in row if t + 20 < s)
     for k in (30, 20, 10, 0):
         sim = start.copy()
         r = sim.relax(tol_f, tol_v, max_steps=s - k)
         assert r["steps"] == s - k
         assert r["converged"] == (k == 0), (k, r)
-        verdicts.append(passes(outside_residuals(sim), tol_f, tol_v))
-    assert verdicts == [False, True, True, True], verdicts
-    # hold = 1 stops at the first passing check, S − 20 (its trajectory is the same
-    # up to there): one rule, seen from both ends.
+        assert all(r[key] == trace[key][row[s - k]] for key in keys), (k, r)
+    assert passes(outside_residuals(sim), tol_f, tol_v)
+    # hold = 1 stops at the first passing check (its trajectory is the same up to
+    # there): one rule, seen from both ends.
     one = start.copy().relax(tol_f, tol_v, hold=1)
-    assert one["converged"] and one["steps"] == s - 20, (one, s)
+    first = min(t for t in row if ok[t])
+    assert one["converged"] and one["steps"] == first <= s - 20, (one, first, s)
 
 
 def test_a_prepared_sample_is_static_when_recomputed_from_outside():

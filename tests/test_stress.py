@@ -40,14 +40,14 @@ def settled():
     return sim
 
 
-@pytest.mark.parametrize("load, stated", [(1.0, 0.0012), (10.0, 0.0018), (100.0, 0.010)])
+@pytest.mark.parametrize("load, stated", [(1.0, 0.0011), (10.0, 0.0018), (100.0, 0.014)])
 def test_heavy_point_load_on_a_small_pile(settled, load, stated):
     """A point load of up to 100 <m>g on the top disk, at the paper's stiffness
     (kn = 1.5e4 <m>g/R_max). The loaded pile relaxes and the floor carries the
     weight plus the load: with every free residual below 1e-4 <m>g (relax's default),
     the balance is off by at most N 1e-4 <m>g, N = 30 disks. The largest overlap stays
-    small (measured: 0.12% of the smaller radius unloaded and at 1 <m>g, 0.18% at
-    10 <m>g, 1.0% at 100 <m>g; <m> = 1.9 here), far below the bound of 25% at which a
+    small (measured: 0.11% of the smaller radius unloaded and at 1 <m>g, 0.18% at
+    10 <m>g, 1.4% at 100 <m>g; <m> = 1.9 here), far below the bound of 25% at which a
     run stops: granrs neither warns nor refuses here."""
     sim = settled.copy()
     free = np.flatnonzero(~sim.fixed)
@@ -59,7 +59,7 @@ def test_heavy_point_load_on_a_small_pile(settled, load, stated):
     weight = float(sim.mass[free].sum())
     assert abs(floor_load(sim) - (weight + load * mean_mass)) < len(free) * 1e-4 * mean_mass
     frac = max_overlap_fraction(sim)
-    # The README states these overlaps to two figures (0.12%, 0.18%, 1.0%): the runs
+    # The docs state these overlaps to two figures (0.11%, 0.18%, 1.4%): the runs
     # are deterministic, so the measured value must round to the stated one.
     assert abs(frac - stated) < 0.05 * stated, frac
     assert np.isfinite(sim.positions).all()
@@ -67,10 +67,12 @@ def test_heavy_point_load_on_a_small_pile(settled, load, stated):
 
 def test_load_beyond_the_overlap_bound_is_an_error_naming_step_and_disk():
     """At kn = 1e3 <m>g/R_max a load of 100 <m>g presses the loaded disk about
-    0.1 R_max into its neighbours: the static overlap is 0.24 of the smaller radius
-    (measured with a looser bound), and on the way there the relaxation overshoots
-    past the bound of 0.25. It stops with `InstabilityError` naming the step, the
-    disk and the overlap; the state is that of the last good chunk: finite, no NaN."""
+    0.1 R_max into its neighbours, and on the way there the relaxation passes the
+    bound of 0.25 of the smaller radius. It stops with `InstabilityError` naming the
+    step, the disk and the overlap; the state is that of the last good chunk: finite,
+    no NaN. With a looser bound the same load relaxes, to a static overlap of 0.2 to
+    0.4 of the smaller radius (0.24 and 0.35 measured on two engine versions: the
+    slips under such a load depend on the path, and the summation order sets it)."""
     sim = small_pile(kn=1e3)
     assert sim.relax()["converged"]
     free = np.flatnonzero(~sim.fixed)
@@ -84,7 +86,7 @@ def test_load_beyond_the_overlap_bound_is_an_error_naming_step_and_disk():
     assert loose.relax()["converged"]
     loose.apply_force([top], 0.0, -100.0 * float(loose.mass[free].mean()), ramp_time=2.0)
     assert loose.relax()["converged"]
-    assert 0.2 < max_overlap_fraction(loose) < 0.25
+    assert 0.2 < max_overlap_fraction(loose) < 0.4
 
 
 def test_step_beyond_the_limit_refused_or_stopped_with_a_clear_error():

@@ -58,14 +58,20 @@ def test_single_feed_and_rain_rate():
 
 
 def test_frictionless_deposition_packs_denser(gentle):
-    # Grains that slide freely while they settle fill the gaps: on this seed the packing
-    # fraction rises by about 0.04 and the coordination by about 0.25 (measured on 120-300
-    # disks), ten times the differences between seeds at this size; the margins are
-    # a quarter of that. The finished sample has the friction it was asked for.
+    # Grains that slide freely while they settle fill the gaps. On 120 disks, seeds 0-7,
+    # the packing fraction rises by 0.030-0.050 on every seed; the coordination by
+    # 0.0-0.31 (mean 0.14, standard error 0.04): one seed does not show it, the mean
+    # of eight does. Margins: 0.01 per seed, 0.05 on the mean (2.5 standard errors
+    # below the measured mean). The finished sample has the friction it was asked for.
     mu0 = _prep(mu_dep=0.0)
-    a, b = gentle.metadata["sample"], mu0.metadata["sample"]
-    assert b["packing_fraction"] > a["packing_fraction"] + 0.01, (a["packing_fraction"], b["packing_fraction"])
-    assert b["coordination"] > a["coordination"] + 0.05
+    dz = []
+    for seed in range(8):
+        a = prepare_sample(seed=seed, **TINY).metadata["sample"]
+        b = prepare_sample(seed=seed, mu_dep=0.0, **TINY).metadata["sample"]
+        assert b["packing_fraction"] > a["packing_fraction"] + 0.01, (seed, a["packing_fraction"], b["packing_fraction"])
+        dz.append(b["coordination"] - a["coordination"])
+    assert np.mean(dz) > 0.05, dz
+    b = mu0.metadata["sample"]
     assert mu0.params["mu"] == 0.5 and b["mu_dep"] == 0.0
     c = mu0.contact_arrays()
     assert np.all(np.abs(c["ft"]) <= 0.5 * np.abs(c["fn"]) * (1 + 1e-9))

@@ -76,7 +76,7 @@ __all__ = ["EnsembleSpec", "run_ensemble", "response_table", "load_positions", "
 #: fingerprints. Parameters and defaults need no bump: they are keyed by value
 #: (`EnsembleSpec.key`). ``tests/test_cache.py`` pins the bits of a small sample and
 #: load to this number, so that a change of the physics without a bump fails there.
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 
 #: The kinds of response an ensemble can use (`EnsembleSpec.response`).
 RESPONSES = ("dem", "linear")

@@ -9,8 +9,11 @@ free-form ``metadata``. Long runs release the GIL and return to Python every
 
 Save files (`Simulation.save`) are ``.npz`` archives: the engine's arrays under
 their own names and one JSON ``meta`` entry with the format, its version
-(`SAVE_FORMAT_VERSION`), the engine's plain values and the metadata. Version 1
-files (scene arrays ``scene_*``, state arrays ``state_*``) are read too.
+(`SAVE_FORMAT_VERSION`), the engine's plain values and the metadata. Every array
+is in the user's numbering; version 3 adds the engine's internal order of the
+disks (``order``), so that a loaded run sums its forces in the same order and
+continues bit-identically. Versions 1 and 2 (written by an engine that kept the
+given order) are read too, and continue in the given order as they did.
 
 Threads: the force loop runs on rayon threads. ``threads=None`` uses rayon's
 global pool, sized by the ``RAYON_NUM_THREADS`` environment variable (default:
@@ -36,9 +39,9 @@ from ._util import atomic_write, progress_bar
 
 __all__ = ["Simulation", "SAVE_FORMAT_VERSION"]
 
-#: The version of the save files `Simulation.save` writes; `Simulation.load` reads it and 1.
-SAVE_FORMAT_VERSION = 2
-_READS = (1, SAVE_FORMAT_VERSION)
+#: The version of the save files `Simulation.save` writes; `Simulation.load` reads it, 1 and 2.
+SAVE_FORMAT_VERSION = 3
+_READS = (1, 2, SAVE_FORMAT_VERSION)
 #: Version 1 files: the state arrays, stored as ``state_<name>``.
 _V1_STATE_KEYS = (
     "positions", "velocities", "omega", "force", "torque", "history_i", "history_j", "history_xi",
@@ -106,6 +109,16 @@ class Simulation:
         for bit; 0 runs every scene in parallel when ``threads`` is above 1.
     parallel_min_disks : the same for the integrator's passes, in free disks
         (``None``: 2048).
+    sort : keep the disks in the engine's own spatial order (default). The engine
+        stores its arrays with neighbours in space next to each other in memory
+        (fixed disks first, then the free ones along a Z-order curve of cells about a
+        disk wide, sorted again every 1,000 steps if a disk changed cell), which keeps
+        the cost per disk flat however the scene is numbered. It never shows: every
+        array and disk id in and out is in the given numbering. As the order is a
+        function of the geometry, the same scene in any numbering gives the same
+        results, bit for bit. ``False`` keeps the given order as the engine's (the
+        summation order then follows the numbering; slower for a scene not numbered
+        in space).
 
     Examples
     --------
@@ -132,6 +145,7 @@ class Simulation:
         disable_skips: Iterable[str] | bool = (),
         parallel_min_pairs: int | None = None,
         parallel_min_disks: int | None = None,
+        sort: bool = True,
     ) -> None:
         if not isinstance(scene, Scene):
             raise TypeError(f"scene must be a granrs.Scene, got {type(scene).__name__}")
@@ -141,6 +155,7 @@ class Simulation:
             "disable_skips": _skip_names(disable_skips),
             "parallel_min_pairs": _threshold("parallel_min_pairs", parallel_min_pairs),
             "parallel_min_disks": _threshold("parallel_min_disks", parallel_min_disks),
+            "sort": bool(sort),
         }
         self._engine = _granrs.Engine(scene, options)
         self._warn_packing_limit()
@@ -489,8 +504,8 @@ class Simulation:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "Simulation":
-        """Loads a simulation written by `save` (this version's files, and version 1's);
-        it continues bit-identically. A truncated or corrupt file, one of another
+        """Loads a simulation written by `save` (this version's files, and those of
+        versions 1 and 2); it continues bit-identically. A truncated or corrupt file, one of another
         version, or one whose values do not fit its scene (a disk id out of range, a
         load on a fixed disk, ...) raises ``ValueError`` naming the file and the field;
         nothing is half-loaded."""

@@ -16,12 +16,15 @@ use crate::neighbor::Finder;
 use crate::scene::{ContactParams, Scene};
 use crate::simulation::{Load, Options, Simulation, Skips, StateArrays};
 
-/// The name and version of the state `Engine.to_state` writes and `from_state` reads.
+/// The name and version of the state `Engine.to_state` writes and `from_state` reads
+/// (version 3 adds the engine's internal order; `from_state` reads 2 as well, whose
+/// engine kept the given order, and continues it in that order).
 pub(crate) const STATE_FORMAT: &str = "granrs.Engine";
-pub(crate) const STATE_VERSION: u32 = 2;
+pub(crate) const STATE_VERSION: u32 = 3;
+const STATE_VERSIONS_READ: [u32; 2] = [2, 3];
 
 /// The options a dict may name (`Options` fields, as Python spells them).
-const OPTION_KEYS: [&str; 9] = [
+const OPTION_KEYS: [&str; 10] = [
     "dt",
     "force_dt",
     "skin",
@@ -31,6 +34,7 @@ const OPTION_KEYS: [&str; 9] = [
     "disable_skips",
     "parallel_min_pairs",
     "parallel_min_disks",
+    "sort",
 ];
 
 fn bad(name: &str, e: impl Into<PyErr>, py: Python<'_>) -> PyErr {
@@ -129,6 +133,7 @@ pub(crate) fn options_from(d: Option<&Bound<'_, PyDict>>) -> PyResult<Options> {
     }
     o.parallel_min_pairs = get(d, "parallel_min_pairs")?.unwrap_or(o.parallel_min_pairs);
     o.parallel_min_disks = get(d, "parallel_min_disks")?.unwrap_or(o.parallel_min_disks);
+    o.sort = get(d, "sort")?.unwrap_or(o.sort);
     Ok(o)
 }
 
@@ -151,6 +156,7 @@ pub(crate) fn options_to<'py>(py: Python<'py>, sim: &Simulation) -> PyResult<Bou
     d.set_item("disable_skips", disabled(o.skips))?;
     d.set_item("parallel_min_pairs", o.parallel_min_pairs)?;
     d.set_item("parallel_min_disks", o.parallel_min_disks)?;
+    d.set_item("sort", o.sort)?;
     Ok(d)
 }
 
@@ -178,9 +184,12 @@ pub(crate) fn state_to<'py>(py: Python<'py>, sim: &Simulation) -> PyResult<Bound
     d.set_item("version", STATE_VERSION)?;
     d.set_item("params", params_to(py, sim)?)?;
     d.set_item("options", options_to(py, sim)?)?;
-    d.set_item("radius", sim.radius().to_vec().into_pyarray(py))?;
-    d.set_item("mass", sim.mass().to_vec().into_pyarray(py))?;
-    d.set_item("fixed", sim.fixed().to_vec().into_pyarray(py))?;
+    d.set_item("radius", sim.radius().into_pyarray(py))?;
+    d.set_item("mass", sim.mass().into_pyarray(py))?;
+    d.set_item("fixed", sim.fixed().into_pyarray(py))?;
+    if let Some(order) = &s.order {
+        d.set_item("order", order.iter().map(|&u| i64::from(u)).collect::<Vec<_>>().into_pyarray(py))?;
+    }
     d.set_item("positions", vec2_out(py, &s.pos))?;
     d.set_item("velocities", vec2_out(py, &s.vel))?;
     d.set_item("omega", s.omega.into_pyarray(py))?;
@@ -220,13 +229,14 @@ fn ids(v: &[i64], field: &str) -> PyResult<Vec<u32>> {
         .collect()
 }
 
-/// The engine of a state written by [`state_to`] (format version 2).
+/// The engine of a state written by [`state_to`] (format versions 2 and 3).
 pub(crate) fn state_from(py: Python<'_>, d: &Bound<'_, PyDict>) -> PyResult<Simulation> {
     let format: String = need(d, "format")?;
     let version: u32 = need(d, "version")?;
-    if format != STATE_FORMAT || version != STATE_VERSION {
+    if format != STATE_FORMAT || !STATE_VERSIONS_READ.contains(&version) {
         return Err(PyValueError::new_err(format!(
-            "state format {format:?} version {version}: this granrs reads {STATE_FORMAT:?} version {STATE_VERSION}"
+            "state format {format:?} version {version}: this granrs reads {STATE_FORMAT:?} versions \
+             {STATE_VERSIONS_READ:?}"
         )));
     }
     let p: Bound<'_, PyDict> = need(d, "params")?;
@@ -254,7 +264,15 @@ pub(crate) fn state_from(py: Python<'_>, d: &Bound<'_, PyDict>) -> PyResult<Simu
     let z: Vec<f64> = pos.iter().map(|p| p.y).collect();
     scene.add_disks(&x, &z, &radius, Some(&mass), &fixed).map_err(to_py)?;
     let o: Option<Bound<'_, PyDict>> = get(d, "options")?;
-    let opts = options_from(o.as_ref())?;
+    let mut opts = options_from(o.as_ref())?;
+    if version < 3 {
+        // Written by an engine that kept the given order: continue in it.
+        opts.sort = false;
+    }
+    let order = match d.get_item("order")? {
+        Some(v) if !v.is_none() => Some(ids(&array1::<i64>(d, "order")?, "order")?),
+        _ => None,
+    };
     let (hi, hj) =
         (ids(&array1::<i64>(d, "history_i")?, "history_i")?, ids(&array1::<i64>(d, "history_j")?, "history_j")?);
     let hx = array1::<f64>(d, "history_xi")?;
@@ -289,6 +307,7 @@ pub(crate) fn state_from(py: Python<'_>, d: &Bound<'_, PyDict>) -> PyResult<Simu
         time: need(d, "time")?,
         step: need(d, "step")?,
         forces_stale: need(d, "forces_stale")?,
+        order,
     };
     py.detach(|| {
         let mut sim = Simulation::new(&scene, opts)?;

@@ -366,27 +366,27 @@ impl Engine {
 
     #[getter]
     fn positions<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        vec2_out(py, self.sim.positions())
+        vec2_out(py, &self.sim.positions())
     }
     #[getter]
     fn velocities<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        vec2_out(py, self.sim.velocities())
+        vec2_out(py, &self.sim.velocities())
     }
     #[getter]
     fn omega<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        self.sim.omega().to_vec().into_pyarray(py)
+        self.sim.omega().into_pyarray(py)
     }
     #[getter]
     fn radius<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        self.sim.radius().to_vec().into_pyarray(py)
+        self.sim.radius().into_pyarray(py)
     }
     #[getter]
     fn mass<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        self.sim.mass().to_vec().into_pyarray(py)
+        self.sim.mass().into_pyarray(py)
     }
     #[getter]
     fn fixed<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<bool>> {
-        self.sim.fixed().to_vec().into_pyarray(py)
+        self.sim.fixed().into_pyarray(py)
     }
     #[getter]
     fn time(&self) -> f64 {
@@ -505,11 +505,11 @@ impl Engine {
 
     /// Net force (contacts + gravity + loads) on every disk, (N, 2).
     fn net_forces<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let f = self.sim.net_forces().map_err(to_py)?.to_vec();
+        let f = self.sim.net_forces().map_err(to_py)?;
         Ok(vec2_out(py, &f))
     }
     fn net_torques<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let t = self.sim.net_torques().map_err(to_py)?.to_vec();
+        let t = self.sim.net_torques().map_err(to_py)?;
         Ok(t.into_pyarray(py))
     }
 

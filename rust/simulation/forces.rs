@@ -271,16 +271,33 @@ impl Simulation {
     // ----- what the state looks like -------------------------------------------------------
 
     /// The touching pairs with their forces, from the current positions and
-    /// velocities and the stored history (which is not advanced).
+    /// velocities and the stored history (which is not advanced): on the user's
+    /// ids, `i < j`, sorted by `(i, j)`. A pair the engine holds the other way round
+    /// is reported turned: `n` and `f` (from and on `i`) change sign; the normal and
+    /// tangential components, the overlap and `ξ` do not depend on which disk is first.
     pub fn contacts(&self) -> Vec<ContactReport> {
         let parts =
             Particles { pos: &self.pos, vel: &self.vel, vel_n: &self.vel, omega: &self.omega, radius: &self.radius };
-        self.pairs.iter().filter_map(|p| contact::report(p, &parts, &self.bx, &self.law, self.frictional)).collect()
+        let mut c: Vec<ContactReport> = self
+            .pairs
+            .iter()
+            .filter_map(|p| contact::report(p, &parts, &self.bx, &self.law, self.frictional))
+            .map(|mut c| {
+                (c.i, c.j) = (self.ids[c.i as usize], self.ids[c.j as usize]);
+                if c.i > c.j {
+                    (c.i, c.j, c.f, c.n) = (c.j, c.i, -c.f, -c.n);
+                }
+                c
+            })
+            .collect();
+        c.sort_unstable_by_key(|c| (c.i, c.j));
+        c
     }
 
-    /// `(i, j, ξ)` of every candidate pair (ξ = 0 unless touching with a loaded spring).
+    /// `(i, j, ξ)` of every candidate pair (ξ = 0 unless touching with a loaded
+    /// spring), on the user's ids with `i < j`, sorted.
     pub fn pairs_history(&self) -> Vec<(u32, u32, f64)> {
-        self.pairs.iter().map(|p| (p.i, p.j, p.xi)).collect()
+        self.history_of(|_| true)
     }
 
     /// Elastic energy stored in the normal and tangential springs.

@@ -52,8 +52,8 @@ impl Simulation {
             }
         }
         let (ratio, i, j) = worst;
-        let particle = if self.fixed[i] { j } else { i };
-        let other = if particle == i { j } else { i };
+        let (particle, other) = if self.fixed[i] { (j, i) } else { (i, j) };
+        let (particle, other) = (self.user_id(particle), self.user_id(other));
         let cause = if as_given {
             format!(
                 "the disks as given overlap: disk {particle} and disk {other} by {ratio:.3} of the smaller radius \
@@ -71,12 +71,14 @@ impl Simulation {
     }
 
     pub(super) fn nonfinite_error(&self) -> Error {
+        // The first such disk in the user's numbering.
         let k = (0..self.len())
+            .map(|u| self.internal(u))
             .find(|&k| !(self.pos[k].is_finite() && self.vel[k].is_finite() && self.omega[k].is_finite()))
             .unwrap_or(0);
         Error::Instability {
             step: self.step,
-            particle: k,
+            particle: self.user_id(k),
             cause: format!(
                 "non-finite state (position ({}, {}), velocity ({}, {}), omega {})",
                 self.pos[k].x, self.pos[k].y, self.vel[k].x, self.vel[k].y, self.omega[k]
@@ -94,7 +96,7 @@ impl Simulation {
         let v = self.vel[k].length();
         Error::Instability {
             step: self.step,
-            particle: k,
+            particle: self.user_id(k),
             cause: format!(
                 "moved {:.3e} in one step (speed {v:.3e}, dt = {:.3e}), more than the overlap bound {} × R_min = {bound:.3e}: \
                  a collision at this speed is not resolved (it would pass the bound or tunnel through within one step); \
@@ -160,7 +162,7 @@ impl Simulation {
             .unwrap_or(0);
         Err(Error::Instability {
             step: self.step,
-            particle,
+            particle: self.user_id(particle),
             cause: format!(
                 "energy created: over steps {}..{} kinetic + elastic + potential energy went from {e0:.6e} to \
                  {e1:.6e} while the loads did {work:.3e} of work, a gain of {created:.3e}, more than {} of the \

@@ -10,7 +10,9 @@
 //! - [`integrate`]: velocity Verlet: the kick, the fused kick–drift pass and its
 //!   AVX copy, the contact time and the stability limit;
 //! - [`guards`]: the instability checks' messages (overlap, non-finite state, a
-//!   disk too fast for the step) and the energy balance checked once per chunk.
+//!   disk too fast for the step) and the energy balance checked once per chunk;
+//! - [`order`]: the engine's internal (spatial) order of the disks, apart from the
+//!   user's numbering, and when it is sorted again.
 //!
 //! This module owns the struct, its options, the neighbour-list rebuild (the
 //! candidate pairs from [`crate::neighbor`] with their history carried over, its
@@ -23,14 +25,16 @@
 //! # Determinism
 //! Results are bit-identical for any number of threads. Pair forces are computed
 //! per pair (independently, in parallel or not) and summed per particle in one
-//! fixed order — the order of the pair list, sorted by `(i, j)`; see [`forces`].
-//! Reductions are exact in any order (maxima) or run serially (FIRE's sums), so
-//! they do not depend on the threads. The integrator's passes are elementwise; see
-//! [`integrate`].
+//! fixed order — the order of the pair list, sorted by the internal `(i, j)`; see
+//! [`forces`]. Reductions are exact in any order (maxima) or run serially (FIRE's
+//! sums), so they do not depend on the threads. The integrator's passes are
+//! elementwise; see [`integrate`]. The internal order is a function of the scene's
+//! geometry, so the same scene in any numbering gives the same bits; see [`order`].
 
 mod forces;
 mod guards;
 mod integrate;
+mod order;
 mod state;
 #[cfg(test)]
 mod tests;
@@ -52,6 +56,7 @@ use crate::space::PeriodicBox;
 pub use guards::ENERGY_TOLERANCE;
 use integrate::check_dt;
 pub use integrate::{PACKING_LIMIT_FRACTION, contact_time, stability};
+pub use order::SORT_INTERVAL;
 use state::Derived;
 pub(crate) use state::QuenchView;
 pub use state::{Load, StateArrays};
@@ -88,6 +93,10 @@ pub struct Options {
     pub scalar_kernel: bool,
     /// The work the scene lets the engine skip (all on by default).
     pub skips: Skips,
+    /// Keep the disks in the engine's spatial order (the default; see [`order`]).
+    /// Off, the given order is the internal one: the same physics, summed in the
+    /// order of the user's numbering, slower for a scene not numbered in space.
+    pub sort: bool,
 }
 
 /// Work a scene lets the engine skip. Each skip is chosen once from the scene, by
@@ -160,6 +169,7 @@ impl Default for Options {
             parallel_min_disks: 2048,
             scalar_kernel: false,
             skips: Skips::ALL,
+            sort: true,
         }
     }
 }
@@ -183,7 +193,13 @@ pub struct Simulation {
     radius: Vec<f64>,
     mass: Vec<f64>,
     fixed: Vec<bool>,
+    /// The user's id of each internal disk, and the internal index of each user's
+    /// disk (see [`order`]).
+    ids: Vec<u32>,
+    slot: Vec<u32>,
+    sort: bool,
 
+    /// External loads on internal disks, sorted by the user's disk id.
     loads: Vec<Load>,
 
     // Neighbour list: pairs sorted by (i, j), and their rows (by i, incoming by j).
@@ -197,6 +213,8 @@ pub struct Simulation {
     cross_pairs: Vec<Pair>,
     cross_out: Vec<PairForce>,
     rebuilds: u64,
+    /// Resorts of the internal order by the step loop.
+    sorts: u64,
 
     dt: f64,
     time: f64,
@@ -257,6 +275,9 @@ impl Simulation {
             radius: scene.radius.clone(),
             mass: scene.mass.clone(),
             fixed: scene.fixed.clone(),
+            ids: (0..n as u32).collect(),
+            slot: (0..n as u32).collect(),
+            sort: opts.sort,
             loads: vec![],
             pairs: vec![],
             rows: PairRows::default(),
@@ -265,6 +286,7 @@ impl Simulation {
             cross_pairs: vec![],
             cross_out: vec![],
             rebuilds: 0,
+            sorts: 0,
             dt,
             time: 0.0,
             step: 0,
@@ -280,6 +302,9 @@ impl Simulation {
             skips: opts.skips,
             d,
         };
+        if sim.sort {
+            sim.sort_geometrically();
+        }
         sim.rebuild();
         Ok(sim)
     }
@@ -292,23 +317,29 @@ impl Simulation {
     pub fn is_empty(&self) -> bool {
         self.pos.is_empty()
     }
-    pub fn positions(&self) -> &[DVec2] {
-        &self.pos
+    // Per-disk arrays come out in the user's numbering (copies; the engine keeps
+    // its own order, see [`order`]).
+    pub fn positions(&self) -> Vec<DVec2> {
+        self.in_user_order(&self.pos)
     }
-    pub fn velocities(&self) -> &[DVec2] {
-        &self.vel
+    pub fn velocities(&self) -> Vec<DVec2> {
+        self.in_user_order(&self.vel)
     }
-    pub fn omega(&self) -> &[f64] {
-        &self.omega
+    pub fn omega(&self) -> Vec<f64> {
+        self.in_user_order(&self.omega)
     }
-    pub fn radius(&self) -> &[f64] {
-        &self.radius
+    pub fn radius(&self) -> Vec<f64> {
+        self.in_user_order(&self.radius)
     }
-    pub fn mass(&self) -> &[f64] {
-        &self.mass
+    pub fn mass(&self) -> Vec<f64> {
+        self.in_user_order(&self.mass)
     }
-    pub fn fixed(&self) -> &[bool] {
-        &self.fixed
+    pub fn fixed(&self) -> Vec<bool> {
+        self.in_user_order(&self.fixed)
+    }
+    /// Position of user disk `u`.
+    pub fn position(&self, u: usize) -> DVec2 {
+        self.pos[self.internal(u)]
     }
     pub fn width(&self) -> f64 {
         self.bx.width
@@ -343,11 +374,16 @@ impl Simulation {
     pub fn rebuild_count(&self) -> u64 {
         self.rebuilds
     }
+    /// How often the step loop sorted the disks again (see [`order`]).
+    pub fn sort_count(&self) -> u64 {
+        self.sorts
+    }
     pub fn pair_count(&self) -> usize {
         self.pairs.len()
     }
-    pub fn loads(&self) -> &[Load] {
-        &self.loads
+    /// The loads, on the user's disk ids, sorted by them.
+    pub fn loads(&self) -> Vec<Load> {
+        self.loads.iter().map(|l| Load { disk: self.ids[l.disk as usize], ..*l }).collect()
     }
     pub fn mean_free_mass(&self) -> f64 {
         self.d.mean_free_mass
@@ -370,13 +406,17 @@ impl Simulation {
         self.pool.as_ref().map_or_else(rayon::current_num_threads, |p| p.current_num_threads())
     }
     /// Net force on each disk from the last force evaluation (contacts, gravity, loads).
-    pub fn net_forces(&mut self) -> Result<&[DVec2]> {
+    pub fn net_forces(&mut self) -> Result<Vec<DVec2>> {
         self.ensure_forces()?;
-        Ok(&self.force)
+        Ok(self.in_user_order(&self.force))
     }
-    pub fn net_torques(&mut self) -> Result<&[f64]> {
+    pub fn net_torques(&mut self) -> Result<Vec<f64>> {
         self.ensure_forces()?;
-        Ok(&self.torque)
+        Ok(self.in_user_order(&self.torque))
+    }
+    /// Brings the net forces up to date (internal order; for the quench).
+    pub(crate) fn update_forces(&mut self) -> Result<()> {
+        self.ensure_forces()
     }
     pub(crate) fn free_runs(&self) -> &[(usize, usize)] {
         &self.d.free_runs
@@ -396,6 +436,7 @@ impl Simulation {
             parallel_min_disks: self.parallel_min_disks,
             scalar_kernel: self.law.force_scalar,
             skips: self.skips,
+            sort: self.sort,
         }
     }
 
@@ -406,11 +447,11 @@ impl Simulation {
             gravity: self.gravity,
             density: self.density,
             contact: self.params.clone(),
-            x: self.pos.iter().map(|p| p.x).collect(),
-            z: self.pos.iter().map(|p| p.y).collect(),
-            radius: self.radius.clone(),
-            mass: self.mass.clone(),
-            fixed: self.fixed.clone(),
+            x: self.slot.iter().map(|&k| self.pos[k as usize].x).collect(),
+            z: self.slot.iter().map(|&k| self.pos[k as usize].y).collect(),
+            radius: self.radius(),
+            mass: self.mass(),
+            fixed: self.fixed(),
         }
     }
 
@@ -448,11 +489,12 @@ impl Simulation {
         self.dt = dt;
     }
 
-    /// External forces on every disk at the current time (ramps applied).
+    /// External forces on every disk at the current time (ramps applied), in the
+    /// user's numbering.
     pub fn external_forces(&self) -> Vec<DVec2> {
         let mut f = vec![DVec2::ZERO; self.len()];
         for l in &self.loads {
-            f[l.disk as usize] += l.force * l.factor(self.time);
+            f[self.user_id(l.disk as usize)] += l.force * l.factor(self.time);
         }
         f
     }
@@ -500,11 +542,13 @@ impl Simulation {
     fn step_to_forces(&mut self, damp: f64, pending: bool) -> Result<()> {
         self.ensure_forces()?;
         let (max2, maxv2) = self.kick_drift(damp, pending);
-        if max2.is_nan() || max2 > 0.25 * self.skin * self.skin || !self.skips.rebuild {
-            if !max2.is_finite() {
-                self.step += 1;
-                return Err(self.nonfinite_error());
-            }
+        if !max2.is_finite() {
+            self.step += 1;
+            return Err(self.nonfinite_error());
+        }
+        // The order's check every SORT_INTERVAL steps (a resort rebuilds).
+        let resorted = self.sort && (self.step + 1) % SORT_INTERVAL == 0 && self.resort_if_needed();
+        if !resorted && (max2 > 0.25 * self.skin * self.skin || !self.skips.rebuild) {
             self.rebuild();
         }
         let bound = self.max_overlap * self.d.r_min;

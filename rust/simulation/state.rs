@@ -2,8 +2,9 @@
 //! [`Simulation`]), what follows from the masses, radii and fixed flags
 //! ([`Derived`]), the external loads, and every change of the state from outside
 //! the step: velocities, spins, loads, new disks, export and import. Energies are
-//! read here too. Imports the scene and the error type; nothing of the force loops
-//! or the integrator.
+//! read here too. Everything in and out is in the user's numbering (the arrays are
+//! kept in the engine's own order, see [`super::order`]). Imports the scene and the
+//! error type; nothing of the force loops or the integrator.
 
 use glam::DVec2;
 
@@ -40,7 +41,8 @@ impl Load {
     }
 }
 
-/// A full copy of the evolving state (see [`Simulation::export_state`]).
+/// A full copy of the evolving state (see [`Simulation::export_state`]), in the
+/// user's numbering.
 #[derive(Clone, Debug, PartialEq)]
 pub struct StateArrays {
     pub pos: Vec<DVec2>,
@@ -53,6 +55,10 @@ pub struct StateArrays {
     pub time: f64,
     pub step: u64,
     pub forces_stale: bool,
+    /// The engine's internal order (user ids by internal index), so that a
+    /// continued run sums in the same order; `None` for an engine that keeps the
+    /// given order, or a state from before the engine sorted.
+    pub order: Option<Vec<u32>>,
 }
 
 /// What follows from the masses, radii and fixed flags: inverse masses, the runs
@@ -100,12 +106,15 @@ impl Derived {
             }
             free_runs.push((s, k));
         }
+        // The means are summed in the order of the values, so that they do not
+        // depend on the order of the disks.
         let mut free_mass: Vec<f64> = (0..n).filter(|&k| !fixed[k]).map(|k| mass[k]).collect();
+        free_mass.sort_by(f64::total_cmp);
         let n_free = free_mass.len();
         let mean_free_mass = if n_free > 0 { free_mass.iter().sum::<f64>() / n_free as f64 } else { 1.0 };
-        let diam: Vec<f64> = (0..n).filter(|&k| n_free == 0 || !fixed[k]).map(|k| 2.0 * radius[k]).collect();
+        let mut diam: Vec<f64> = (0..n).filter(|&k| n_free == 0 || !fixed[k]).map(|k| 2.0 * radius[k]).collect();
+        diam.sort_by(f64::total_cmp);
         let mean_diameter = if diam.is_empty() { 1.0 } else { diam.iter().sum::<f64>() / diam.len() as f64 };
-        free_mass.sort_by(f64::total_cmp);
         let m_eff_min = match free_mass.len() {
             0 => f64::INFINITY,
             1 => free_mass[0],
@@ -143,7 +152,7 @@ impl Simulation {
             if !vk.is_finite() {
                 return Err(invalid!("velocities: disk {k} has non-finite velocity ({}, {})", vk.x, vk.y));
             }
-            if self.fixed[k] && *vk != DVec2::ZERO {
+            if self.fixed[self.internal(k)] && *vk != DVec2::ZERO {
                 return Err(invalid!(
                     "velocities: disk {k} is fixed; its velocity must stay 0, got ({}, {})",
                     vk.x,
@@ -151,7 +160,7 @@ impl Simulation {
                 ));
             }
         }
-        self.vel.copy_from_slice(v);
+        self.vel = self.in_internal_order(v);
         self.forces_stale = true;
         Ok(())
     }
@@ -161,11 +170,11 @@ impl Simulation {
             return Err(invalid!("omega: got {} values, expected one per disk ({})", w.len(), self.len()));
         }
         for (k, wk) in w.iter().enumerate() {
-            if !wk.is_finite() || (self.fixed[k] && *wk != 0.0) {
+            if !wk.is_finite() || (self.fixed[self.internal(k)] && *wk != 0.0) {
                 return Err(invalid!("omega: disk {k}: {wk} (must be finite, and 0 for fixed disks)"));
             }
         }
-        self.omega.copy_from_slice(w);
+        self.omega = self.in_internal_order(w);
         self.forces_stale = true;
         Ok(())
     }
@@ -188,7 +197,7 @@ impl Simulation {
             if d >= self.len() {
                 return Err(invalid!("apply_force: disk {d} does not exist (the scene has {} disks)", self.len()));
             }
-            if self.fixed[d] {
+            if self.fixed[self.internal(d)] {
                 return Err(invalid!("apply_force: disk {d} is fixed; a force on it would have no effect"));
             }
             if !fk.is_finite() {
@@ -197,19 +206,26 @@ impl Simulation {
         }
         for (k, &d) in disks.iter().enumerate() {
             let fk = f[if f.len() == 1 { 0 } else { k }];
+            let d = self.internal(d);
             self.loads.retain(|l| l.disk as usize != d);
             if fk != DVec2::ZERO {
                 self.loads.push(Load { disk: d as u32, force: fk, t0: self.time, ramp: ramp_time });
             }
         }
-        self.loads.sort_by_key(|l| l.disk);
+        self.sort_loads();
         self.forces_stale = true;
         Ok(())
     }
 
+    /// The loads in the order of the user's disk ids (which a resort keeps).
+    fn sort_loads(&mut self) {
+        let ids = &self.ids;
+        self.loads.sort_by_key(|l| ids[l.disk as usize]);
+    }
+
     /// Adds disks to a running simulation (at rest), e.g. for sequential
     /// deposition; returns the index of the first. The existing disks keep their
-    /// indices and contact history. Fails, adding nothing, if a value is rejected or
+    /// indices and contact history; the new ones are sorted into the internal order. Fails, adding nothing, if a value is rejected or
     /// if the lighter new disks put the current step above the stability limit.
     pub fn add_disks(
         &mut self,
@@ -247,24 +263,36 @@ impl Simulation {
         self.force.extend(std::iter::repeat_n(DVec2::ZERO, m));
         self.torque.extend(std::iter::repeat_n(0.0, m));
         self.ref_pos.extend(std::iter::repeat_n(DVec2::ZERO, m));
+        let n0 = self.ids.len() as u32;
+        self.ids.extend(n0..n0 + m as u32);
+        self.slot.extend(n0..n0 + m as u32);
         self.radius = radius_all;
         self.mass = mass_all;
         self.fixed = fixed_all;
         self.d = d;
+        if self.sort {
+            self.sort_geometrically();
+        }
         self.rebuild();
         self.forces_stale = true;
         Ok(first)
     }
 
     /// Net forces of the last evaluation, as they stand (not brought up to date:
-    /// see [`Simulation::net_forces`]).
+    /// see [`Simulation::net_forces`]), in internal order.
     pub(crate) fn last_forces(&self) -> &[DVec2] {
         &self.force
     }
 
-    /// Net torques of the last evaluation, as they stand.
+    /// Net torques of the last evaluation, as they stand, in internal order.
     pub(crate) fn last_torques(&self) -> &[f64] {
         &self.torque
+    }
+
+    /// The velocities, spins and radii in internal order (the quench's residuals and
+    /// sums walk them with [`Simulation::free_runs`]).
+    pub(crate) fn motion(&self) -> (&[DVec2], &[f64], &[f64]) {
+        (&self.vel, &self.omega, &self.radius)
     }
 
     /// A quench's velocity mixing on the free disks (FIRE): `v ← keep v + mix F`
@@ -284,8 +312,11 @@ impl Simulation {
         }
     }
 
-    /// Stops every free disk (`v = 0`, `ω = 0`), keeping the forces of the last
-    /// evaluation (a quench's restart, see [`Simulation::mix_velocities`]).
+    /// Stops every free disk (`v = 0`, `ω = 0`): a quench's restart. The forces are
+    /// then stale: the next evaluation is of the stopped state, whose dashpots carry
+    /// nothing. (Kept, the last evaluation's dashpot forces would stand for motion
+    /// that was stopped, and a residual check right after a restart could pass on a
+    /// state whose forces at rest are above the tolerance.)
     pub(crate) fn stop_free_disks(&mut self) {
         for &(s, e) in &self.d.free_runs {
             for k in s..e {
@@ -293,6 +324,7 @@ impl Simulation {
                 self.omega[k] = 0.0;
             }
         }
+        self.forces_stale = true;
     }
 
     /// A quench's view of the free disks' motion: their velocities and spins to
@@ -361,26 +393,46 @@ impl Simulation {
 
     // ----- saving -------------------------------------------------------------------------
 
-    /// Every array needed to continue bit-identically, as used by save/load.
+    /// Every array needed to continue bit-identically, as used by save/load, in the
+    /// user's numbering, with the internal order.
     pub fn export_state(&self) -> StateArrays {
         StateArrays {
-            pos: self.pos.clone(),
-            vel: self.vel.clone(),
-            omega: self.omega.clone(),
-            force: self.force.clone(),
-            torque: self.torque.clone(),
-            history: self.pairs.iter().filter(|p| p.xi != 0.0).map(|p| (p.i, p.j, p.xi)).collect(),
-            loads: self.loads.clone(),
+            pos: self.positions(),
+            vel: self.velocities(),
+            omega: self.omega(),
+            force: self.in_user_order(&self.force),
+            torque: self.in_user_order(&self.torque),
+            history: self.history_of(|p| p.xi != 0.0),
+            loads: self.loads(),
             time: self.time,
             step: self.step,
             forces_stale: self.forces_stale,
+            order: self.sort.then(|| self.ids.clone()),
         }
+    }
+
+    /// `(i, j, ξ)` of the candidate pairs that pass `keep`, on the user's ids with
+    /// `i < j`, sorted.
+    pub(super) fn history_of(&self, keep: impl Fn(&crate::contact::Pair) -> bool) -> Vec<(u32, u32, f64)> {
+        let mut h: Vec<(u32, u32, f64)> = self
+            .pairs
+            .iter()
+            .filter(|p| keep(p))
+            .map(|p| {
+                let (a, b) = (self.ids[p.i as usize], self.ids[p.j as usize]);
+                (a.min(b), a.max(b), p.xi)
+            })
+            .collect();
+        h.sort_unstable_by_key(|h| (h.0, h.1));
+        h
     }
 
     /// Restores a state exported from a simulation of the same scene and options.
     /// Every array and id is checked first (lengths, finite values, disk ids in
     /// range, loads on free disks, history on pairs `i < j` that are not both
-    /// fixed): on an error nothing has changed, and the message names the field.
+    /// fixed, the internal order a permutation of the disks): on an error nothing
+    /// has changed, and the message names the field. An engine that sorts takes the
+    /// state's internal order (and keeps its own without one).
     pub fn import_state(&mut self, s: StateArrays) -> Result<()> {
         let n = self.len();
         let lens = [
@@ -413,7 +465,7 @@ impl Simulation {
         };
         for (k, l) in s.loads.iter().enumerate() {
             let d = id_range("load_disk", k, l.disk)?;
-            if self.fixed[d] {
+            if self.fixed[self.internal(d)] {
                 return Err(invalid!("load_disk[{k}] = {d}: disk {d} is fixed; a load needs a free disk"));
             }
             if !(l.force.is_finite() && l.t0.is_finite() && l.ramp.is_finite() && l.ramp >= 0.0) {
@@ -431,7 +483,7 @@ impl Simulation {
             if i >= j {
                 return Err(invalid!("history_i[{k}], history_j[{k}] = ({i}, {j}): a pair is stored with i < j"));
             }
-            if self.fixed[i] && self.fixed[j] {
+            if self.fixed[self.internal(i)] && self.fixed[self.internal(j)] {
                 return Err(invalid!(
                     "history_i[{k}], history_j[{k}] = ({i}, {j}): both disks are fixed, which never touch"
                 ));
@@ -440,17 +492,42 @@ impl Simulation {
                 return Err(invalid!("history_xi[{k}] = {}: must be finite", h.2));
             }
         }
-        self.pos = s.pos;
-        self.vel = s.vel;
-        self.omega = s.omega;
-        self.force = s.force;
-        self.torque = s.torque;
-        self.loads = s.loads;
+        if let Some(order) = &s.order {
+            let mut seen = vec![false; n];
+            if order.len() != n {
+                return Err(invalid!("order: {} ids, but the scene has {n} disks (one per disk)", order.len()));
+            }
+            for (k, &u) in order.iter().enumerate() {
+                let u = id_range("order", k, u)?;
+                if std::mem::replace(&mut seen[u], true) {
+                    return Err(invalid!("order[{k}] = {u}: disk {u} appears twice (the order is a permutation)"));
+                }
+            }
+        }
+        self.pairs.clear();
+        if let (Some(order), true) = (&s.order, self.sort) {
+            // Internal disk k is to be user disk order[k], now at slot[order[k]].
+            let perm: Vec<u32> = order.iter().map(|&u| self.slot[u as usize]).collect();
+            self.permute(&perm);
+        }
+        self.pos = self.in_internal_order(&s.pos);
+        self.vel = self.in_internal_order(&s.vel);
+        self.omega = self.in_internal_order(&s.omega);
+        self.force = self.in_internal_order(&s.force);
+        self.torque = self.in_internal_order(&s.torque);
+        self.loads = s.loads.iter().map(|l| Load { disk: self.slot[l.disk as usize], ..*l }).collect();
+        self.sort_loads();
         self.time = s.time;
         self.step = s.step;
-        self.pairs.clear();
         self.rebuild();
-        let mut hist = s.history;
+        let mut hist: Vec<(u32, u32, f64)> = s
+            .history
+            .iter()
+            .map(|&(i, j, xi)| {
+                let (a, b) = (self.slot[i as usize], self.slot[j as usize]);
+                (a.min(b), a.max(b), xi)
+            })
+            .collect();
         hist.sort_by_key(|h| (h.0, h.1));
         let mut k = 0;
         for p in self.pairs.iter_mut() {

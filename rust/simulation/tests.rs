@@ -1,4 +1,5 @@
-//! Tests of the run loop across the rooms: thread counts and the deferred half-kick give the same bits.
+//! Tests of the run loop across the rooms: thread counts, the deferred half-kick,
+//! the numbering of the scene and the internal order's resorts give the same bits.
 
 use super::*;
 
@@ -6,6 +7,18 @@ use super::*;
 /// gravity, random velocities (so that contacts open, close and slide); the
 /// disks in a random order when `shuffle`.
 fn lattice(shuffle: bool, threads: usize) -> Simulation {
+    lattice_numbered(shuffle, threads, true).0
+}
+
+/// [`lattice_numbered`] with its sites `spacing` apart (2.05: 0.05 gaps).
+fn lattice_numbered(shuffle: bool, threads: usize, sort: bool) -> (Simulation, Vec<usize>) {
+    lattice_spaced(shuffle, threads, sort, 2.05)
+}
+
+/// [`lattice`], with the engine's sort on or off and the sites `spacing` apart; also
+/// returns the lattice site of each disk (`idx[u]`: the site of user disk `u`; the
+/// velocities follow the sites).
+fn lattice_spaced(shuffle: bool, threads: usize, sort: bool, spacing: f64) -> (Simulation, Vec<usize>) {
     let (nx, nz) = (100usize, 100usize);
     let mut idx: Vec<usize> = (0..nx * nz).collect();
     let mut state = 12345u64;
@@ -16,21 +29,24 @@ fn lattice(shuffle: bool, threads: usize) -> Simulation {
         state ^= state << 17;
         (state >> 11) as f64 / (1u64 << 53) as f64
     };
+    // The velocities of the sites first, so that they do not depend on the shuffle.
+    let v_site: Vec<DVec2> = (0..nx * nz).map(|_| DVec2::new(next() - 0.5, next() - 0.5) * 2.0).collect();
     if shuffle {
         for k in (1..idx.len()).rev() {
             idx.swap(k, (next() * (k + 1) as f64) as usize);
         }
     }
-    let x: Vec<f64> = idx.iter().map(|&k| 1.025 + 2.05 * (k % nx) as f64).collect();
-    let z: Vec<f64> = idx.iter().map(|&k| 1.025 + 2.05 * (k / nx) as f64).collect();
+    let x: Vec<f64> = idx.iter().map(|&k| 0.5 * spacing + spacing * (k % nx) as f64).collect();
+    let z: Vec<f64> = idx.iter().map(|&k| 0.5 * spacing + spacing * (k / nx) as f64).collect();
     let params = ContactParams { mu: 0.5, damping_ratio: 0.3, ..ContactParams::default() };
-    let mut s = Scene::new(2.05 * nx as f64, 0.0, 1.0, params).unwrap();
+    let mut s = Scene::new(spacing * nx as f64, 0.0, 1.0, params).unwrap();
     s.add_disks(&x, &z, &vec![1.0; nx * nz], None, &vec![false; nx * nz]).unwrap();
-    let opts = Options { threads: Some(threads), parallel_min_pairs: 0, parallel_min_disks: 0, ..Default::default() };
+    let opts =
+        Options { threads: Some(threads), parallel_min_pairs: 0, parallel_min_disks: 0, sort, ..Default::default() };
     let mut sim = Simulation::new(&s, opts).unwrap();
-    let v: Vec<DVec2> = (0..nx * nz).map(|_| DVec2::new(next() - 0.5, next() - 0.5) * 2.0).collect();
+    let v: Vec<DVec2> = idx.iter().map(|&k| v_site[k]).collect();
     sim.set_velocities(&v).unwrap();
-    sim
+    (sim, idx)
 }
 
 /// Positions, velocities, spins, net forces and the contact history.
@@ -42,20 +58,81 @@ fn state(sim: &mut Simulation) -> State {
 }
 
 /// Both parallel force loops (row blocks for a spatially ordered scene, the
-/// per-pair buffer for a shuffled one) give the serial loop's bits.
+/// per-pair buffer for a shuffled one kept in its order) give the serial loop's
+/// bits; a shuffled scene in the engine's own order runs the row blocks.
 #[test]
 fn parallel_force_loops_match_the_serial_one() {
-    for shuffle in [false, true] {
-        let (mut one, mut two) = (lattice(shuffle, 1), lattice(shuffle, 2));
+    for (shuffle, sort) in [(false, false), (true, false), (true, true)] {
+        let (mut one, mut two) = (lattice_numbered(shuffle, 1, sort).0, lattice_numbered(shuffle, 2, sort).0);
+        let blocks = !shuffle || sort;
         assert!(one.blocks.len() > 3, "several row blocks expected");
-        assert_eq!(two.blocks.worthwhile(two.pairs.len()), !shuffle, "which parallel loop runs");
+        assert_eq!(two.blocks.worthwhile(two.pairs.len()), blocks, "which parallel loop runs");
         one.run(400).unwrap();
         two.run(400).unwrap();
         assert!(one.contacts().iter().any(|c| c.sliding), "the run should have sliding contacts");
         assert!(one.rebuild_count() > 1, "the run should rebuild its neighbour list");
-        assert_eq!(two.blocks.worthwhile(two.pairs.len()), !shuffle);
-        assert!(state(&mut one) == state(&mut two), "1 and 2 threads differ (shuffled: {shuffle})");
+        assert_eq!(two.blocks.worthwhile(two.pairs.len()), blocks);
+        assert!(state(&mut one) == state(&mut two), "1 and 2 threads differ (shuffled: {shuffle}, sorted: {sort})");
     }
+}
+
+/// The same scene numbered two ways gives the same bits, disk for disk, in the
+/// engine's own order, through resorts: positions, velocities, spins, net forces
+/// and the contact history (on the lattice sites). Kept in the given order, the
+/// two numberings sum in other orders and part in the last bits.
+#[test]
+fn any_numbering_of_a_scene_gives_the_same_bits() {
+    let steps = 2 * SORT_INTERVAL + 500;
+    let by_site = |shuffle: bool, sort: bool| {
+        let (mut sim, site) = lattice_numbered(shuffle, 2, sort);
+        sim.run(steps).unwrap();
+        let sorts = sim.sort_count();
+        let (p, v, w, f, h) = state(&mut sim);
+        let n = site.len();
+        let mut out = (vec![DVec2::ZERO; n], vec![DVec2::ZERO; n], vec![0.0; n], vec![DVec2::ZERO; n]);
+        for (u, &k) in site.iter().enumerate() {
+            (out.0[k], out.1[k], out.2[k], out.3[k]) = (p[u], v[u], w[u], f[u]);
+        }
+        let mut hist: Vec<(u32, u32, u64)> = h
+            .iter()
+            .map(|&(i, j, xi)| {
+                let (a, b) = (site[i as usize] as u32, site[j as usize] as u32);
+                (a.min(b), a.max(b), xi.to_bits())
+            })
+            .collect();
+        hist.sort_unstable();
+        (out, hist, sorts)
+    };
+    let (given, shuffled) = (by_site(false, true), by_site(true, true));
+    assert!(given.2 >= 2, "the run should resort (it did {} times)", given.2);
+    assert_eq!(given.2, shuffled.2, "the resorts follow the geometry");
+    assert!(given.0 == shuffled.0, "two numberings of one scene differ in the engine's order");
+    assert!(given.1 == shuffled.1, "two numberings of one scene have different contact histories");
+    let (plain, plain_shuffled) = (by_site(false, false), by_site(true, false));
+    assert_eq!(plain.2, 0, "the given order is never resorted");
+    assert!(plain.0 != plain_shuffled.0, "in the given order the summation order should show");
+}
+
+/// A state exported mid-run (after resorts) and imported into a new engine
+/// continues bit-identically: the internal order travels with it. Without the
+/// order, the new engine sorts afresh and the runs part in the last bits (the
+/// lattice is compressed, so that disks have three and four contacts, whose sum
+/// depends on the order).
+#[test]
+fn an_exported_state_continues_in_its_order() {
+    let mut sim = lattice_spaced(true, 1, true, 1.99).0;
+    sim.run(SORT_INTERVAL + 700).unwrap();
+    assert!(sim.sort_count() >= 1, "the run should resort before the export");
+    let mut again = sim.with_options(sim.options()).unwrap();
+    let mut fresh = Simulation::new(&sim.scene(), sim.options()).unwrap();
+    fresh.import_state(StateArrays { order: None, ..sim.export_state() }).unwrap();
+    assert_eq!(again.internal_order(), sim.internal_order());
+    assert_ne!(fresh.internal_order(), sim.internal_order(), "disks have changed cell since the last sort");
+    for s in [&mut sim, &mut again, &mut fresh] {
+        s.run(SORT_INTERVAL + 300).unwrap();
+    }
+    assert!(state(&mut sim) == state(&mut again), "the imported state parts from the original");
+    assert!(state(&mut sim).0 != state(&mut fresh).0, "a fresh order should sum differently");
 }
 
 /// The integrator's parallel pass over several runs of free disks (between rows
@@ -71,8 +148,14 @@ fn parallel_integrator_over_runs_matches_the_serial_one() {
         let params = ContactParams { mu: 0.5, damping_ratio: 0.3, ..ContactParams::default() };
         let mut s = Scene::new(2.05 * nx as f64, 1.0, 1.0, params).unwrap();
         s.add_disks(&x, &z, &vec![1.0; nx * nz], None, &fixed).unwrap();
-        let opts =
-            Options { threads: Some(threads), parallel_min_pairs: 0, parallel_min_disks: 0, ..Default::default() };
+        // In the given order: the free disks in runs between rows of fixed ones.
+        let opts = Options {
+            threads: Some(threads),
+            parallel_min_pairs: 0,
+            parallel_min_disks: 0,
+            sort: false,
+            ..Default::default()
+        };
         let mut sim = Simulation::new(&s, opts).unwrap();
         let v: Vec<DVec2> = (0..nx * nz)
             .map(|k| if fixed[k] { DVec2::ZERO } else { DVec2::new((k % 7) as f64 - 3.0, (k % 5) as f64 - 2.0) * 0.3 })
