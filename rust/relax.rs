@@ -196,15 +196,16 @@ pub fn residuals(sim: &mut Simulation) -> Result<Residuals> {
     let g = if sim.gravity() != 0.0 { sim.gravity().abs() } else { 1.0 };
     let fscale = sim.mean_free_mass() * g;
     let vscale = (g * sim.mean_diameter()).sqrt();
-    sim.net_forces()?;
-    let q = sim.quench_view();
+    sim.update_forces()?;
+    let (f, t) = (sim.last_forces(), sim.last_torques());
+    let (v, w, rad) = sim.motion();
     let (mut f2, mut torque, mut v2, mut omega) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
-    for &(s, e) in q.free_runs {
+    for &(s, e) in sim.free_runs() {
         for k in s..e {
-            f2 = f2.max(q.force[k].length_squared());
-            torque = torque.max(q.torque[k].abs() / q.radius[k]);
-            v2 = v2.max(q.vel[k].length_squared());
-            omega = omega.max(q.omega[k].abs() * q.radius[k]);
+            f2 = f2.max(f[k].length_squared());
+            torque = torque.max(t[k].abs() / rad[k]);
+            v2 = v2.max(v[k].length_squared());
+            omega = omega.max(w[k].abs() * rad[k]);
         }
     }
     Ok(Residuals {
@@ -500,7 +501,7 @@ impl Relaxer {
     /// With `P <= 0` (and something moving) the disks go back `Δt/2 v` and stop.
     fn fire2_before_step(&mut self, sim: &mut Simulation) -> Result<()> {
         let fp = self.fire;
-        sim.net_forces()?;
+        sim.update_forces()?;
         let (p, v2, f2) = self.power.take().unwrap_or_else(|| sim.power());
         if p > 0.0 {
             // This step mixes with the current alpha; the step it takes may grow.
@@ -619,13 +620,12 @@ mod tests {
         r.fused = fused;
         while !r.advance(&mut sim, chunk).unwrap() {}
         let rep = r.report(&sim);
-        let f = sim.net_forces().unwrap().to_vec();
-        let t = sim.net_torques().unwrap().to_vec();
+        let (f, t) = (sim.net_forces().unwrap(), sim.net_torques().unwrap());
         let mut bits: Vec<u64> = vec![];
-        for a in [sim.positions(), sim.velocities(), &f] {
+        for a in [sim.positions(), sim.velocities(), f] {
             bits.extend(a.iter().flat_map(|d| [d.x.to_bits(), d.y.to_bits()]));
         }
-        for a in [sim.omega(), &t] {
+        for a in [sim.omega(), t] {
             bits.extend(a.iter().map(|x| x.to_bits()));
         }
         bits.extend(sim.pairs_history().iter().flat_map(|&(i, j, xi)| [u64::from(i), u64::from(j), xi.to_bits()]));
@@ -638,7 +638,7 @@ mod tests {
         let mut sim = pile(Options::default());
         sim.run(3000).unwrap();
         let got = residuals(&mut sim).unwrap();
-        let (f, t) = (sim.net_forces().unwrap().to_vec(), sim.net_torques().unwrap().to_vec());
+        let (f, t) = (sim.net_forces().unwrap(), sim.net_torques().unwrap());
         let (v, w, rad) = (sim.velocities(), sim.omega(), sim.radius());
         let mut m = Residuals::default();
         for k in (0..sim.len()).filter(|&k| !sim.fixed()[k]) {
@@ -735,7 +735,7 @@ mod timing {
                 } else {
                     separate.push(ns)
                 }
-                results.push((sim.positions().to_vec(), sim.velocities().to_vec(), sim.omega().to_vec()));
+                results.push((sim.positions(), sim.velocities(), sim.omega()));
             }
             assert!(results[0] == results[1], "fused and separate passes differ");
             let mut sim = base.clone();
