@@ -303,13 +303,14 @@ impl Relaxer {
         if self.done {
             return Ok(true);
         }
-        let backup = sim.clone();
+        let backup = sim.checkpoint();
         let mark = sim.energy_mark();
         // A chunk is one period of the energy balance (`Simulation::run`'s check).
-        match self.advance_inner(sim, chunk).and_then(|d| sim.check_energy(&mark).map(|()| d)) {
+        let result = self.advance_inner(sim, chunk).and_then(|d| sim.check_energy(&mark).map(|()| d));
+        sim.end_chunk(backup, result.is_ok());
+        match result {
             Ok(d) => Ok(d),
             Err(e) => {
-                *sim = backup;
                 sim.set_dt_unchecked(self.dt0);
                 self.done = true;
                 Err(e)

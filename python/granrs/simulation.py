@@ -276,6 +276,21 @@ class Simulation:
         """How many times the neighbour list has been built (1 after construction)."""
         return self._engine.rebuilds
 
+    @property
+    def resorts(self) -> int:
+        """How many times the engine sorted its disks again into its spatial order
+        while running (every 1,000 steps at most, when a disk changed cell; see
+        ``sort``). Invisible in the results' numbering."""
+        return self._engine.sort_count
+
+    @property
+    def memory_bytes(self) -> int:
+        """Bytes the engine holds for this simulation's state (per-disk and per-pair
+        arrays at their allocated size, neighbour list included). After its first
+        run the engine also keeps a rollback copy of about the same size (a chunk
+        that goes numerically wrong is undone from it), not counted here."""
+        return self._engine.memory_bytes
+
     def set_velocities(self, v) -> None:
         """Sets all velocities from an (N, 2) array (fixed disks must get 0)."""
         self._engine.set_velocities(np.ascontiguousarray(v, dtype=np.float64).reshape(-1, 2))

@@ -158,11 +158,16 @@ fn fire_params(method: Method, fire_dt_max: f64, fire: Option<&Bound<'_, PyDict>
     Ok(p)
 }
 
-/// Steps per chunk so that a chunk takes about `CHUNK_TIME`.
+/// The fewest steps of a chunk after the first: a chunk's rollback copy and energy
+/// balance cost about two steps of any scene, which stays a few percent of a chunk
+/// even where one step takes longer than `CHUNK_TIME` (a million disks).
+const MIN_CHUNK: u64 = 64;
+
+/// Steps per chunk so that a chunk takes about `CHUNK_TIME` (at least [`MIN_CHUNK`]).
 fn next_chunk(chunk: u64, took: Duration) -> u64 {
     let secs = took.as_secs_f64().max(1e-6);
     let scaled = (chunk as f64 * CHUNK_TIME.as_secs_f64() / secs) as u64;
-    scaled.clamp(1, chunk.saturating_mul(4).max(16))
+    scaled.clamp(MIN_CHUNK, chunk.saturating_mul(4).max(MIN_CHUNK))
 }
 
 #[pyclass(module = "granrs._granrs")]
@@ -383,6 +388,16 @@ impl Engine {
     #[getter]
     fn mass<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
         self.sim.mass().into_pyarray(py)
+    }
+    /// Bytes the engine holds for its state (see `granrs.Simulation.memory_bytes`).
+    #[getter]
+    fn memory_bytes(&self) -> usize {
+        self.sim.memory_bytes()
+    }
+    /// How often the engine sorted its disks again while running.
+    #[getter]
+    fn sort_count(&self) -> u64 {
+        self.sim.sort_count()
     }
     #[getter]
     fn fixed<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<bool>> {

@@ -300,11 +300,17 @@ impl Simulation {
         self.history_of(|_| true)
     }
 
-    /// Elastic energy stored in the normal and tangential springs.
+    /// Elastic energy stored in the normal and tangential springs (summed in the
+    /// engine's pair order; the energy balance reads it every chunk, so it skips the
+    /// report's renumbering and sort).
     pub fn elastic_energy(&self) -> f64 {
-        self.contacts()
+        let parts =
+            Particles { pos: &self.pos, vel: &self.vel, vel_n: &self.vel, omega: &self.omega, radius: &self.radius };
+        let (kn, kt) = (self.params.kn, self.params.kt);
+        self.pairs
             .iter()
-            .map(|c| 0.5 * self.params.kn * c.overlap * c.overlap + 0.5 * self.params.kt * c.xi * c.xi)
+            .filter_map(|p| contact::report(p, &parts, &self.bx, &self.law, self.frictional))
+            .map(|c| 0.5 * kn * c.overlap * c.overlap + 0.5 * kt * c.xi * c.xi)
             .sum()
     }
 }

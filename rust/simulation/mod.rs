@@ -233,6 +233,20 @@ pub struct Simulation {
     skips: Skips,
     /// Everything that follows from the masses, radii and fixed flags.
     d: Derived,
+    /// The buffers of the last chunk's rollback copy, kept for the next chunk.
+    spare: Spare,
+}
+
+/// A rollback copy of a simulation, kept between chunks so that the next copy
+/// reuses its buffers (see [`Simulation::checkpoint`]). A clone of a simulation
+/// starts without one.
+#[derive(Default)]
+struct Spare(Option<Box<Simulation>>);
+
+impl Clone for Spare {
+    fn clone(&self) -> Self {
+        Spare(None)
+    }
 }
 impl Simulation {
     pub fn new(scene: &Scene, opts: Options) -> Result<Self> {
@@ -301,6 +315,7 @@ impl Simulation {
             auto_dt: opts.dt.is_none(),
             skips: opts.skips,
             d,
+            spare: Spare(None),
         };
         if sim.sort {
             sim.sort_geometrically();
@@ -377,6 +392,44 @@ impl Simulation {
     /// How often the step loop sorted the disks again (see [`order`]).
     pub fn sort_count(&self) -> u64 {
         self.sorts
+    }
+    /// Bytes the engine holds for its state: every per-disk and per-pair array at
+    /// its allocated capacity (the neighbour list, its rows and blocks included).
+    /// After its first run the engine also keeps a rollback copy of about the same
+    /// size (see [`Simulation::checkpoint`]), not counted here.
+    pub fn memory_bytes(&self) -> usize {
+        fn b<T>(v: &Vec<T>) -> usize {
+            v.capacity() * std::mem::size_of::<T>()
+        }
+        let disks = b(&self.pos)
+            + b(&self.vel)
+            + b(&self.vel_pred)
+            + b(&self.omega)
+            + b(&self.force)
+            + b(&self.torque)
+            + b(&self.radius)
+            + b(&self.mass)
+            + b(&self.fixed)
+            + b(&self.ids)
+            + b(&self.slot)
+            + b(&self.ref_pos)
+            + b(&self.d.inv_mass)
+            + b(&self.d.inv_inertia)
+            + b(&self.d.free_runs);
+        let (r, k) = (&self.rows, &self.blocks);
+        let pairs = b(&self.pairs)
+            + b(&self.pair_out)
+            + b(&self.cross_pairs)
+            + b(&self.cross_out)
+            + b(&r.row_start)
+            + b(&r.in_start)
+            + b(&r.in_pairs)
+            + b(&k.rows)
+            + b(&k.pairs)
+            + b(&k.cross)
+            + b(&k.cross_in)
+            + b(&k.cross_in_start);
+        disks + pairs + b(&self.loads) + std::mem::size_of::<Self>()
     }
     pub fn pair_count(&self) -> usize {
         self.pairs.len()
@@ -567,22 +620,129 @@ impl Simulation {
     /// The call is one chunk of the energy balance ([`guards`]): a run that
     /// creates energy is an instability too.
     pub fn run(&mut self, steps: u64) -> Result<()> {
-        let backup = self.clone();
+        let backup = self.checkpoint();
         let mark = self.energy_mark();
-        // Each step's second half-kick is done by the next step's first pass.
-        for s in 0..steps {
-            if let Err(e) = self.step_to_forces(0.0, s > 0) {
-                *self = backup;
-                return Err(e);
+        let mut chunk = || {
+            // Each step's second half-kick is done by the next step's first pass.
+            for s in 0..steps {
+                self.step_to_forces(0.0, s > 0)?;
             }
+            if steps > 0 {
+                self.kick(0.5 * self.dt, 0.0);
+            }
+            self.check_energy(&mark)
+        };
+        let result = chunk();
+        self.end_chunk(backup, result.is_ok());
+        result
+    }
+
+    /// A copy of the whole state to roll a chunk back to, written into the buffers
+    /// of the previous chunk's copy (no allocation, no fresh pages: for a large scene
+    /// a fresh copy costs more than a step). Hand it back with [`Self::end_chunk`].
+    pub(crate) fn checkpoint(&mut self) -> Box<Simulation> {
+        match self.spare.0.take() {
+            Some(mut copy) => {
+                copy.copy_from(self);
+                copy
+            }
+            None => Box::new(self.clone()),
         }
-        if steps > 0 {
-            self.kick(0.5 * self.dt, 0.0);
+    }
+
+    /// Ends a chunk begun with [`Self::checkpoint`]: keeps the state (`ok`) or goes
+    /// back to the copy; the copy's buffers are kept for the next chunk.
+    pub(crate) fn end_chunk(&mut self, mut copy: Box<Simulation>, ok: bool) {
+        if !ok {
+            std::mem::swap(self, &mut *copy);
         }
-        if let Err(e) = self.check_energy(&mark) {
-            *self = backup;
-            return Err(e);
-        }
-        Ok(())
+        self.spare = Spare(Some(copy));
+    }
+
+    /// Makes this simulation a copy of `src` (as `clone`), reusing its buffers.
+    /// Every field is named, so that a new one cannot be forgotten.
+    fn copy_from(&mut self, src: &Simulation) {
+        let Simulation {
+            bx,
+            gravity,
+            density,
+            params,
+            law,
+            frictional,
+            pos,
+            vel,
+            vel_pred,
+            omega,
+            force,
+            torque,
+            radius,
+            mass,
+            fixed,
+            ids,
+            slot,
+            sort,
+            loads,
+            pairs,
+            rows,
+            ref_pos,
+            pair_out,
+            blocks,
+            cross_pairs,
+            cross_out,
+            rebuilds,
+            sorts,
+            dt,
+            time,
+            step,
+            skin,
+            finder,
+            max_overlap,
+            parallel_min_pairs,
+            parallel_min_disks,
+            pool,
+            threads,
+            forces_stale,
+            auto_dt,
+            skips,
+            d,
+            spare: _,
+        } = src;
+        (self.bx, self.gravity, self.density, self.law, self.frictional) = (*bx, *gravity, *density, *law, *frictional);
+        self.params.clone_from(params);
+        self.pos.clone_from(pos);
+        self.vel.clone_from(vel);
+        self.vel_pred.clone_from(vel_pred);
+        self.omega.clone_from(omega);
+        self.force.clone_from(force);
+        self.torque.clone_from(torque);
+        self.radius.clone_from(radius);
+        self.mass.clone_from(mass);
+        self.fixed.clone_from(fixed);
+        self.ids.clone_from(ids);
+        self.slot.clone_from(slot);
+        self.sort = *sort;
+        self.loads.clone_from(loads);
+        self.pairs.clone_from(pairs);
+        let PairRows { row_start, in_start, in_pairs } = rows;
+        self.rows.row_start.clone_from(row_start);
+        self.rows.in_start.clone_from(in_start);
+        self.rows.in_pairs.clone_from(in_pairs);
+        self.ref_pos.clone_from(ref_pos);
+        self.pair_out.clone_from(pair_out);
+        let RowBlocks { rows: b_rows, pairs: b_pairs, cross, cross_in, cross_in_start } = blocks;
+        self.blocks.rows.clone_from(b_rows);
+        self.blocks.pairs.clone_from(b_pairs);
+        self.blocks.cross.clone_from(cross);
+        self.blocks.cross_in.clone_from(cross_in);
+        self.blocks.cross_in_start.clone_from(cross_in_start);
+        self.cross_pairs.clone_from(cross_pairs);
+        self.cross_out.clone_from(cross_out);
+        (self.rebuilds, self.sorts, self.dt, self.time, self.step) = (*rebuilds, *sorts, *dt, *time, *step);
+        (self.skin, self.finder, self.max_overlap) = (*skin, *finder, *max_overlap);
+        (self.parallel_min_pairs, self.parallel_min_disks) = (*parallel_min_pairs, *parallel_min_disks);
+        self.pool.clone_from(pool);
+        self.threads = *threads;
+        (self.forces_stale, self.auto_dt, self.skips) = (*forces_stale, *auto_dt, *skips);
+        self.d.copy_from(d);
     }
 }

@@ -136,6 +136,28 @@ impl Derived {
         }
     }
 
+    /// Makes this a copy of `src`, reusing its buffers (every field named).
+    pub(super) fn copy_from(&mut self, src: &Derived) {
+        let Derived {
+            inv_mass,
+            inv_inertia,
+            free_runs,
+            every_run,
+            n_free,
+            mean_free_mass,
+            mean_diameter,
+            r_min,
+            t_contact,
+            dt_limit,
+        } = src;
+        self.inv_mass.clone_from(inv_mass);
+        self.inv_inertia.clone_from(inv_inertia);
+        self.free_runs.clone_from(free_runs);
+        (self.every_run, self.n_free, self.mean_free_mass, self.mean_diameter) =
+            (*every_run, *n_free, *mean_free_mass, *mean_diameter);
+        (self.r_min, self.t_contact, self.dt_limit) = (*r_min, *t_contact, *dt_limit);
+    }
+
     pub(super) fn default_dt(&self) -> f64 {
         if self.t_contact.is_finite() { self.t_contact / 50.0 } else { 1.0 }
     }

@@ -184,3 +184,27 @@ fn deferred_half_kick_gives_the_same_steps() {
     assert!(s == state(&mut short), "run(300) and 300 × run(1) differ");
     assert!(s == state(&mut whole), "run(300) and 300 whole steps differ");
 }
+
+/// A failed chunk rolls back to the state before it, bit for bit, through the kept
+/// rollback copy (whose buffers earlier chunks reused): the rolled-back engine
+/// continues as a clone taken before the failed chunk does.
+#[test]
+fn a_failed_chunk_rolls_back_through_the_kept_copy() {
+    let mut sim = lattice(true, 1);
+    sim.run(SORT_INTERVAL + 200).unwrap(); // a resort, and the copy kept
+    sim.run(100).unwrap(); // the kept copy's buffers reused
+    let mut v = sim.velocities();
+    v[17] = DVec2::new(1e6, 0.0); // far too fast for the step
+    sim.set_velocities(&v).unwrap();
+    let before = sim.export_state();
+    let mut twin = sim.clone();
+    assert!(sim.run(100).is_err(), "the launched disk should stop the run");
+    assert!(sim.export_state() == before, "the failed chunk left its mark");
+    assert_eq!(sim.step_count(), twin.step_count());
+    v[17] = DVec2::ZERO;
+    for s in [&mut sim, &mut twin] {
+        s.set_velocities(&v).unwrap();
+        s.run(300).unwrap();
+    }
+    assert!(state(&mut sim) == state(&mut twin), "the rolled-back engine runs differently");
+}

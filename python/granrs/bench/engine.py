@@ -1,23 +1,33 @@
-"""Engine benchmark: ``python -m granrs bench engine``.
+"""Engine benchmark: ``python -m granrs bench engine [--large] [--lammps]``.
 
-Prints, for dense piles of about 3,600, 25,600 and 102,400 disks resting under
-gravity on a floor of fixed disks, the cost per particle-step on one thread and on
-all threads, steps per second, candidate pairs and contacts per particle, the
-neighbour-list build time of both finders (cell list and parry's BVH), and two
-error figures: the floor's weight balance of the relaxed pile (reference: the
-exact total weight) and the largest difference between the all-threads and
-one-thread runs (reference: bit identity).
+Prints, for dense piles of about 3,600, 25,600 and 102,400 disks (and 10⁶ with
+``--large``) resting under gravity on a floor of fixed disks, the cost per
+particle-step on one thread and on all threads, steps per second, the cost per disk
+relative to the smallest pile, candidate pairs and contacts per particle, the
+engine's memory per disk, the neighbour-list build time of both finders (cell list
+and parry's BVH), and the error figures: the floor's weight balance of the relaxed
+pile (reference: the exact total weight) and the largest difference of each run
+from the one-thread run of the same scene in its tiled numbering (reference: bit
+identity, for any thread count and any numbering).
 
 The larger piles are the relaxed 3,600-disk pile tiled side by side in the
 periodic direction, so that every size has the same structure and contacts per
-particle. Timings are medians of repeated runs; the machine is printed with them.
+particle. Each size runs numbered as tiled (copy after copy, each in its drop
+order) and numbered at random; the random numbering runs in the engine's own
+spatial order (the default) and, for comparison, in the given order
+(``sort=False``). With ``--lammps`` the smallest pile also runs in LAMMPS'
+``gran/hooke/history`` (serial, the same step and skin, the floor frozen) in the
+same process. Timings are medians of repeated runs; the machine is printed with
+them, and the process's peak memory at the end.
 """
 
 from __future__ import annotations
 
 import os
 import platform
+import resource
 import statistics
+import tempfile
 import time
 from pathlib import Path
 
@@ -99,17 +109,24 @@ def base_pile(progress: bool = True) -> Simulation:
     return sim
 
 
-def tiled(base: Simulation, copies: int, threads: int | None, force_parallel: bool = False) -> Simulation:
-    """`copies` side-by-side copies of `base` in a box `copies` times as wide. With
-    `force_parallel`, several threads run the parallel loops at any size (serial
-    thresholds 0; the results are the same)."""
+def tiled(base: Simulation, copies: int, threads: int | None, force_parallel: bool = False,
+          shuffle_seed: int | None = None, sort: bool = True) -> tuple[Simulation, np.ndarray]:
+    """`copies` side-by-side copies of `base` in a box `copies` times as wide, and the
+    tiled index of each disk (the identity unless `shuffle_seed` numbers the disks at
+    random). With `force_parallel`, several threads run the parallel loops at any size
+    (serial thresholds 0; the results are the same). `sort` as `Simulation`'s."""
     pos, w = base.positions, base.width
+    n = len(base.radius) * copies
+    x = np.concatenate([pos[:, 0] + c * w for c in range(copies)])
+    cols = {"z": np.tile(pos[:, 1], copies), "radius": np.tile(base.radius, copies),
+            "mass": np.tile(base.mass, copies), "fixed": np.tile(base.fixed, copies)}
+    site = np.arange(n) if shuffle_seed is None else np.random.default_rng(shuffle_seed).permutation(n)
     scene = Scene(**{k: v for k, v in base.params.items() if k != "width"}, width=w * copies)
-    for c in range(copies):
-        scene.add_disks(pos[:, 0] + c * w, pos[:, 1], base.radius, mass=base.mass, fixed=base.fixed)
+    scene.add_disks(x[site], cols["z"][site], cols["radius"][site], mass=cols["mass"][site], fixed=cols["fixed"][site])
     serial_below = 0 if force_parallel else None
-    return Simulation(scene, dt=base.dt, threads=threads, parallel_min_pairs=serial_below,
-                      parallel_min_disks=serial_below)
+    sim = Simulation(scene, dt=base.dt, threads=threads, parallel_min_pairs=serial_below,
+                     parallel_min_disks=serial_below, sort=sort)
+    return sim, site
 
 
 def _time_run(sim: Simulation, steps: int, repeats: int) -> float:
@@ -121,11 +138,63 @@ def _time_run(sim: Simulation, steps: int, repeats: int) -> float:
     return statistics.median(times)
 
 
+def _peak_rss_mb() -> float:
+    """The process's peak resident memory so far, MiB (Linux reports KiB)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def bench_lammps(base: Simulation, steps: int, repeats: int) -> float | None:
+    """ns per particle-step of LAMMPS' ``gran/hooke/history`` on `base` (serial, the
+    same step, skin 0.1 <d> checked every step, the floor frozen, gravity on the free
+    disks, no damping: it costs the same), or None without a working LAMMPS."""
+    try:
+        from lammps import lammps
+        lmp = lammps(cmdargs=["-log", "none", "-screen", "none", "-nocite"])
+    except Exception as e:  # noqa: BLE001 - no module, or a wheel whose libraries do not load
+        print(f"LAMMPS: not available ({type(e).__name__}: {e})")
+        return None
+    from .. import lammps as glmp
+    p = base.params
+    with tempfile.TemporaryDirectory() as tmp:
+        data = Path(tmp) / "pile.data"
+        glmp.write_data(base, data)
+        lmp.commands_string(f"""
+            dimension 2
+            units lj
+            boundary p f p
+            atom_style sphere
+            atom_modify map array
+            comm_modify vel yes
+            newton off
+            read_data {data}
+            group free type 1
+            group floor type 2
+            pair_style gran/hooke/history {p["kn"]!r} {p["kt"]!r} 0.0 0.0 {p["mu"]!r} 0
+            pair_coeff * *
+            neighbor {0.1 * base.mean_diameter!r} bin
+            neigh_modify delay 0 every 1 check yes
+            fix freeze floor freeze
+            fix integrate free nve/sphere disc
+            fix grav free gravity {p["gravity"]!r} vector 0 -1 0
+            fix 2d all enforce2d
+            timestep {base.dt!r}
+            run 100
+        """)
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            lmp.command(f"run {steps}")
+            times.append(time.perf_counter() - t0)
+        lmp.close()
+    return statistics.median(times) / steps / len(base.radius) * 1e9
+
+
 def bench_engine(sizes=(3600, 25600, 102400), steps: int | None = None, threads=None, repeats: int = 3,
-                 force_parallel: bool = False) -> list[dict]:
+                 force_parallel: bool = False, large: bool = False, lammps: bool = False) -> list[dict]:
     """Times the piles (see the module doc). `force_parallel` runs the parallel
     loops on several threads at every size; by default scenes below the serial
-    thresholds (`Simulation`'s ``parallel_min_pairs``) stay on one thread."""
+    thresholds (`Simulation`'s ``parallel_min_pairs``) stay on one thread. `large`
+    adds a pile of 10⁶ disks; `lammps` times LAMMPS on the smallest pile."""
     base = base_pile()
     n_base_bulk = int((~base.fixed).sum())
     all_threads = os.cpu_count() or 1
@@ -134,47 +203,75 @@ def bench_engine(sizes=(3600, 25600, 102400), steps: int | None = None, threads=
     floor = -base.net_forces()[fixed, 1].sum()
     weight = float(base.mass[~fixed].sum() * base.gravity)
     balance = abs(floor - weight) / weight
+    sizes = tuple(sizes) + ((1_000_000,) if large else ())
     print(f"machine: {machine()}")
     print(f"dt = {base.dt:.4g} (t_c/50), skin = 0.1 <d>, median of {repeats} runs"
           + (", parallel loops at every size" if force_parallel else ""))
     print(f"relaxed 3,600-disk pile: floor force vs total weight, relative error {balance:.2e} "
           f"(tol_force 1e-4 <m>g per disk)\n")
-    header = (f"{'disks':>8} {'thr':>4} {'ns/particle-step':>17} {'steps/s':>9} {'pairs/p':>8} {'contacts/p':>10}"
-              f" {'rebuilds':>8} {'grid build ms':>13} {'bvh build ms':>12} {'max |Δx| vs 1 thr':>17}")
+    header = (f"{'disks':>9} {'numbering':>9} {'order':>7} {'thr':>4} {'ns/particle-step':>17} {'steps/s':>9}"
+              f" {'x smallest':>10} {'pairs/p':>8} {'contacts/p':>10} {'bytes/disk':>10} {'grid ms':>8}"
+              f" {'bvh ms':>8} {'max |dx| vs tiled 1 thr':>23}")
     print(header)
     rows = []
+    unit = None
     for size in sizes:
         copies = max(1, round(size / n_base_bulk))
         ref_pos = None
-        for t in thread_counts:
-            sim = tiled(base, copies, threads=t, force_parallel=force_parallel)
+        runs = [("tiled", "engine", t) for t in thread_counts]
+        runs += [("random", "engine", 1), ("random", "given", 1)]
+        if size >= 1_000_000:
+            runs = [("tiled", "engine", 1), ("random", "engine", 1)] + [("random", "engine", t)
+                                                                       for t in thread_counts if t > 1]
+        for numbering, order, t in runs:
+            sim, site = tiled(base, copies, threads=t, force_parallel=force_parallel,
+                              shuffle_seed=None if numbering == "tiled" else 1, sort=order == "engine")
             n = len(sim)
-            sim.run(200)
-            nsteps = steps or max(200, int(3e6 / n))
+            sim.run(200 if n < 500_000 else 20)
+            nsteps = steps or max(40, int(1.6e7 / n))     # about 0.4 s per timing
             wall = _time_run(sim, nsteps, repeats)
             ns = wall / nsteps / n * 1e9
+            if unit is None:
+                unit = ns
             ncont = sim.contacts().height
-            pos = sim.positions
+            pos = np.empty((n, 2))
+            pos[site] = sim.positions     # back to the tiled numbering
+            # Every run of a size takes the same steps: compare with the first.
             if ref_pos is None:
-                ref_pos, err_thr = pos, 0.0
+                ref_pos, err = pos, 0.0
             else:
-                err_thr = float(np.abs(pos - ref_pos).max())
+                err = float(np.abs(pos - ref_pos).max())
             builds = {}
-            for finder in ("grid", "bvh"):
-                tb = []
-                for _ in range(repeats):
-                    t0 = time.perf_counter()
-                    _granrs.candidate_pairs(sim.width, pos, sim.radius, 0.1 * sim.mean_diameter, finder)
-                    tb.append(time.perf_counter() - t0)
-                builds[finder] = statistics.median(tb) * 1e3
-            row = dict(disks=n, threads=t, ns_per_particle_step=ns, steps_per_s=1 / (wall / nsteps),
+            if numbering == "tiled" and t == thread_counts[0]:
+                for finder in ("grid", "bvh"):
+                    tb = []
+                    for _ in range(repeats):
+                        t0 = time.perf_counter()
+                        _granrs.candidate_pairs(sim.width, sim.positions, sim.radius, 0.1 * sim.mean_diameter,
+                                                finder)
+                        tb.append(time.perf_counter() - t0)
+                    builds[finder] = statistics.median(tb) * 1e3
+            row = dict(disks=n, numbering=numbering, order=order, threads=t, ns_per_particle_step=ns,
+                       steps_per_s=1 / (wall / nsteps), relative_to_smallest=ns / unit,
                        pairs_per_particle=sim._engine.pair_count / n, contacts_per_particle=ncont / n,
-                       rebuilds=sim.neighbor_rebuilds, grid_build_ms=builds["grid"], bvh_build_ms=builds["bvh"],
-                       thread_difference=err_thr)
+                       bytes_per_disk=sim.memory_bytes / n, rebuilds=sim.neighbor_rebuilds,
+                       grid_build_ms=builds.get("grid"), bvh_build_ms=builds.get("bvh"), difference=err)
             rows.append(row)
-            print(f"{n:>8} {t:>4} {ns:>17.1f} {row['steps_per_s']:>9.0f} {row['pairs_per_particle']:>8.2f}"
-                  f" {row['contacts_per_particle']:>10.2f} {row['rebuilds']:>8} {builds['grid']:>13.2f}"
-                  f" {builds['bvh']:>12.2f} {err_thr:>17.1e}", flush=True)
+            fmt = lambda v: f"{v:>8.2f}" if v is not None else f"{'-':>8}"  # noqa: E731
+            print(f"{n:>9} {numbering:>9} {order:>7} {t:>4} {ns:>17.1f} {row['steps_per_s']:>9.1f}"
+                  f" {ns / unit:>10.2f} {row['pairs_per_particle']:>8.2f} {row['contacts_per_particle']:>10.2f}"
+                  f" {row['bytes_per_disk']:>10.0f} {fmt(builds.get('grid'))} {fmt(builds.get('bvh'))}"
+                  f" {err:>23.1e}", flush=True)
+            del sim
+    print(f"\npeak resident memory of this process: {_peak_rss_mb():.0f} MiB")
+    if lammps:
+        nsteps = steps or max(200, int(3e6 / len(base.radius)))
+        ns_lmp = bench_lammps(base, nsteps, repeats)
+        if ns_lmp is not None:
+            mine = [r for r in rows if r["disks"] == len(base.radius) and r["threads"] == 1
+                    and r["numbering"] == "tiled"][0]["ns_per_particle_step"]
+            print(f"LAMMPS gran/hooke/history, {len(base.radius)} disks, serial: {ns_lmp:.1f} ns/particle-step; "
+                  f"granrs one thread {mine:.1f}: {ns_lmp / mine:.2f}x faster")
+            rows.append(dict(disks=len(base.radius), engine="lammps", threads=1, ns_per_particle_step=ns_lmp))
     bench_skips(base, repeats=repeats)
     return rows
-
