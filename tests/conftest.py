@@ -1,27 +1,14 @@
 """Shared test setup: LAMMPS from PyPI.
 
-The ``lammps`` wheel (a test dependency) links ``libmpi.so.12`` from the ``mpich``
-wheel, which it installs into the environment's ``lib`` folder, outside the
-loader's search path. Preloading that library lets ``import lammps`` work in this
-process, and adding the folder to ``LD_LIBRARY_PATH`` lets the ``lmp`` executable
-run as a subprocess. Without the wheels nothing changes and the LAMMPS tests skip;
-a preload that fails is kept in `LAMMPS_PRELOAD_ERROR` for their skip reason.
+The ``lammps`` wheel (a test dependency) needs the MPI library of the ``mpich``
+wheel, outside the loader's search path: `granrs.lammps.preload_mpi` loads it into
+this process. Without the wheels nothing changes and the LAMMPS tests skip; a
+preload that fails is kept in `LAMMPS_PRELOAD_ERROR` for their skip reason.
 """
 
-import ctypes
-import os
-import sys
-from pathlib import Path
+from granrs.lammps import preload_mpi
 
-_lib = Path(sys.prefix) / "lib"
-LAMMPS_PRELOAD_ERROR: str | None = None
-if (_lib / "libmpi.so.12").exists():
-    os.environ["LD_LIBRARY_PATH"] = os.pathsep.join(
-        p for p in (str(_lib), os.environ.get("LD_LIBRARY_PATH", "")) if p)
-    try:
-        ctypes.CDLL(str(_lib / "libmpi.so.12"), mode=ctypes.RTLD_GLOBAL)
-    except OSError as e:
-        LAMMPS_PRELOAD_ERROR = f"{_lib / 'libmpi.so.12'} does not load: {e}"
+LAMMPS_PRELOAD_ERROR: str | None = preload_mpi()
 
 
 # ----- one tiny run of the paper's job, shared by the test files that look at it -----------

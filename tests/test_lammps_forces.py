@@ -55,27 +55,8 @@ def lammps_forces(sim, steps, tmp_path):
     """LAMMPS' per-atom forces and torques (free disks: the floor is frozen) after
     ``steps`` steps from the state of ``sim``, same step."""
     glmp.write_data(sim, tmp_path / "in.data")
-    p = sim.params
     lmp, _ = _lammps()
-    lmp.commands_string(f"""
-        dimension 2
-        units lj
-        boundary p f p
-        atom_style sphere
-        atom_modify map array
-        comm_modify vel yes
-        newton off
-        read_data {tmp_path / "in.data"}
-        group free type 1
-        group floor type 2
-        pair_style gran/hooke/history {p["kn"]!r} {p["kt"]!r} 0.0 0.0 {p["mu"]!r} 0
-        pair_coeff * *
-        neighbor 0.3 bin
-        neigh_modify delay 0 every 1 check yes
-        fix freeze floor freeze
-        fix integrate free nve/sphere disc
-        fix 2d all enforce2d
-        timestep {sim.dt!r}
+    lmp.commands_string(glmp.gran_hooke_history_input(sim, tmp_path / "in.data", skin=0.3) + f"""
         run {steps}
         write_dump free custom {tmp_path / "out.dump"} id x y vx vy omegaz fx fy tqz modify sort id format float %.17g
     """)

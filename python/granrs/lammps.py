@@ -54,10 +54,67 @@ from ._scene import Scene
 from ._util import atomic_write
 from .simulation import Simulation
 
-__all__ = ["write_data", "read_data", "read_data_simulation", "write_dump", "read_dump"]
+__all__ = ["write_data", "read_data", "read_data_simulation", "write_dump", "read_dump", "preload_mpi",
+           "gran_hooke_history_input"]
 
 _TITLE = "LAMMPS data file written by granrs (atom_style sphere, 2d; granrs z is LAMMPS y)"
 _SCENE_KEYS = ("width", "gravity", "kn", "kt", "mu", "damping_ratio", "density", "clamp_normal", "mu_fixed")
+
+
+def preload_mpi() -> str | None:
+    """Makes LAMMPS from PyPI loadable in this process; returns why not, or None.
+
+    The ``lammps`` wheel links ``libmpi.so.12`` from the ``mpich`` wheel, which it
+    installs into the environment's ``lib`` folder, outside the loader's search
+    path. This preloads that library (so that ``import lammps`` works here) and adds
+    the folder to ``LD_LIBRARY_PATH`` (so that the ``lmp`` executable runs as a
+    subprocess). Without the wheels it does nothing and returns None."""
+    import ctypes
+    import sys
+
+    lib = Path(sys.prefix) / "lib"
+    if not (lib / "libmpi.so.12").exists():
+        return None
+    os.environ["LD_LIBRARY_PATH"] = os.pathsep.join(p for p in (str(lib), os.environ.get("LD_LIBRARY_PATH", "")) if p)
+    try:
+        ctypes.CDLL(str(lib / "libmpi.so.12"), mode=ctypes.RTLD_GLOBAL)
+    except OSError as e:
+        return f"{lib / 'libmpi.so.12'} does not load: {e}"
+    return None
+
+
+def gran_hooke_history_input(sim: Simulation, data: str | os.PathLike, *, skin: float | None = None) -> str:
+    """The LAMMPS commands that run `sim` from the data file `data` (written by
+    `write_data`) with ``pair_style gran/hooke/history``: 2D, LJ units, periodic in
+    x, the scene's k_n, k_t and mu, the floor (type 2) frozen, the free disks (type 1)
+    integrated by ``nve/sphere disc``, gravity if the scene has it, the same step,
+    the neighbour skin `skin` (default 0.1 <d>) checked every step. Without
+    dashpots: LAMMPS' damping is per unit mass, not granrs' damping ratio (for
+    forces of undamped scenes, and timings, which it does not change)."""
+    p = sim.params
+    skin = 0.1 * sim.mean_diameter if skin is None else float(skin)
+    gravity = f"fix grav free gravity {p['gravity']!r} vector 0 -1 0" if p["gravity"] != 0 else ""
+    return f"""
+        dimension 2
+        units lj
+        boundary p f p
+        atom_style sphere
+        atom_modify map array
+        comm_modify vel yes
+        newton off
+        read_data {data}
+        group free type 1
+        group floor type 2
+        pair_style gran/hooke/history {p["kn"]!r} {p["kt"]!r} 0.0 0.0 {p["mu"]!r} 0
+        pair_coeff * *
+        neighbor {skin!r} bin
+        neigh_modify delay 0 every 1 check yes
+        fix freeze floor freeze
+        fix integrate free nve/sphere disc
+        {gravity}
+        fix 2d all enforce2d
+        timestep {sim.dt!r}
+    """
 
 
 def _arrays(obj):

@@ -147,37 +147,18 @@ def bench_lammps(base: Simulation, steps: int, repeats: int) -> float | None:
     """ns per particle-step of LAMMPS' ``gran/hooke/history`` on `base` (serial, the
     same step, skin 0.1 <d> checked every step, the floor frozen, gravity on the free
     disks, no damping: it costs the same), or None without a working LAMMPS."""
+    from .. import lammps as glmp
+    why_not = glmp.preload_mpi()
     try:
         from lammps import lammps
         lmp = lammps(cmdargs=["-log", "none", "-screen", "none", "-nocite"])
     except Exception as e:  # noqa: BLE001 - no module, or a wheel whose libraries do not load
-        print(f"LAMMPS: not available ({type(e).__name__}: {e})")
+        print(f"LAMMPS: not available ({type(e).__name__}: {e}{'; ' + why_not if why_not else ''})")
         return None
-    from .. import lammps as glmp
-    p = base.params
     with tempfile.TemporaryDirectory() as tmp:
         data = Path(tmp) / "pile.data"
         glmp.write_data(base, data)
-        lmp.commands_string(f"""
-            dimension 2
-            units lj
-            boundary p f p
-            atom_style sphere
-            atom_modify map array
-            comm_modify vel yes
-            newton off
-            read_data {data}
-            group free type 1
-            group floor type 2
-            pair_style gran/hooke/history {p["kn"]!r} {p["kt"]!r} 0.0 0.0 {p["mu"]!r} 0
-            pair_coeff * *
-            neighbor {0.1 * base.mean_diameter!r} bin
-            neigh_modify delay 0 every 1 check yes
-            fix freeze floor freeze
-            fix integrate free nve/sphere disc
-            fix grav free gravity {p["gravity"]!r} vector 0 -1 0
-            fix 2d all enforce2d
-            timestep {base.dt!r}
+        lmp.commands_string(glmp.gran_hooke_history_input(base, data) + """
             run 100
         """)
         times = []
