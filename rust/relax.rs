@@ -188,27 +188,32 @@ pub struct RelaxReport {
 }
 
 /// Residuals of the current state (forces from the last evaluation).
+///
+/// The largest force and speed are the square roots of the largest squared norms:
+/// the square root is correctly rounded and monotonic, so this is the largest of
+/// the norms bit for bit, for one root instead of one per disk.
 pub fn residuals(sim: &mut Simulation) -> Result<Residuals> {
     let g = if sim.gravity() != 0.0 { sim.gravity().abs() } else { 1.0 };
     let fscale = sim.mean_free_mass() * g;
     let vscale = (g * sim.mean_diameter()).sqrt();
     sim.update_forces()?;
-    let mut r = Residuals::default();
     let (f, t) = (sim.last_forces(), sim.last_torques());
     let (v, w, rad) = sim.motion();
+    let (mut f2, mut torque, mut v2, mut omega) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
     for &(s, e) in sim.free_runs() {
         for k in s..e {
-            r.max_force = r.max_force.max(f[k].length());
-            r.max_torque = r.max_torque.max(t[k].abs() / rad[k]);
-            r.max_velocity = r.max_velocity.max(v[k].length());
-            r.max_omega = r.max_omega.max(w[k].abs() * rad[k]);
+            f2 = f2.max(f[k].length_squared());
+            torque = torque.max(t[k].abs() / rad[k]);
+            v2 = v2.max(v[k].length_squared());
+            omega = omega.max(w[k].abs() * rad[k]);
         }
     }
-    r.max_force /= fscale;
-    r.max_torque /= fscale;
-    r.max_velocity /= vscale;
-    r.max_omega /= vscale;
-    Ok(r)
+    Ok(Residuals {
+        max_force: f2.sqrt() / fscale,
+        max_torque: torque / fscale,
+        max_velocity: v2.sqrt() / vscale,
+        max_omega: omega / vscale,
+    })
 }
 
 /// A relaxation in progress; it can be advanced in chunks (so that a caller can
@@ -228,6 +233,11 @@ pub struct Relaxer {
     done: bool,
     converged: bool,
     rebuilds0: u64,
+    /// The power of the state, where the last step's fused pass found it.
+    power: Option<(f64, f64, f64)>,
+    /// Each step's passes fused (the default); off: the separate passes, the
+    /// reference of the tests (the same bits).
+    fused: bool,
 }
 
 impl Relaxer {
@@ -276,6 +286,8 @@ impl Relaxer {
             done: false,
             converged: false,
             rebuilds0: sim.rebuild_count(),
+            power: None,
+            fused: true,
         })
     }
 
@@ -330,20 +342,56 @@ impl Relaxer {
             self.finish(sim);
             return Ok(true);
         }
+        // Local damping and the dashpots leave each step's second half-kick to the
+        // next step's pass (as `Simulation::run`), done before a check and at the end.
+        let deferred = matches!(self.opts.method, Method::LocalDamping(_) | Method::Viscous) && self.fused;
+        let mut pending = false;
+        let kick = |sim: &mut Simulation, pending: &mut bool| {
+            if std::mem::take(pending) {
+                sim.kick(0.5 * sim.dt(), damp);
+            }
+        };
+        // The power of the state as it stands, known from the last step's fused pass
+        // (the state is the caller's between chunks: found afresh).
+        self.power = None;
         for _ in 0..chunk {
             if self.steps >= self.opts.max_steps {
+                kick(sim, &mut pending);
                 self.finish(sim);
                 return Ok(true);
             }
-            if self.opts.method == Method::Fire2 {
-                self.fire2_before_step(sim)?;
-            }
-            sim.step_once(damp)?;
-            self.steps += 1;
-            if self.opts.method == Method::Fire {
-                self.fire_update(sim);
+            match self.opts.method {
+                Method::Fire => {
+                    let pw = if self.fused {
+                        sim.step_power()?
+                    } else {
+                        sim.step_once(0.0)?;
+                        sim.power()
+                    };
+                    self.steps += 1;
+                    self.fire_update(sim, pw);
+                }
+                Method::Fire2 => {
+                    self.fire2_before_step(sim)?;
+                    if self.fused {
+                        self.power = Some(sim.step_power()?);
+                    } else {
+                        sim.step_once(0.0)?;
+                    }
+                    self.steps += 1;
+                }
+                _ if deferred => {
+                    sim.step_deferred(damp, pending)?;
+                    pending = true;
+                    self.steps += 1;
+                }
+                _ => {
+                    sim.step_once(damp)?;
+                    self.steps += 1;
+                }
             }
             if self.steps % self.opts.check_every == 0 {
+                kick(sim, &mut pending);
                 self.last = residuals(sim)?;
                 let r = self.last;
                 if self.opts.trace {
@@ -369,6 +417,7 @@ impl Relaxer {
                 }
             }
         }
+        kick(sim, &mut pending);
         Ok(false)
     }
 
@@ -444,31 +493,6 @@ impl Relaxer {
         }
     }
 
-    /// `P = F·v` and the squared norms `|v|²`, `|F|²` over the free disks (rotations
-    /// as `ω R` and `τ/R`), summed serially in index order: deterministic for any
-    /// thread count.
-    fn power(sim: &Simulation) -> (f64, f64, f64) {
-        let (mut p, mut v2, mut f2) = (0.0, 0.0, 0.0);
-        let frictional = sim.frictional();
-        let (force, torque) = (sim.last_forces(), sim.last_torques());
-        let (vel, omega, radius) = sim.motion();
-        for &(s, e) in sim.free_runs() {
-            for k in s..e {
-                let (f, v) = (force[k], vel[k]);
-                p += f.dot(v);
-                v2 += v.length_squared();
-                f2 += f.length_squared();
-                if frictional {
-                    let r = radius[k];
-                    p += torque[k] * omega[k];
-                    v2 += (omega[k] * r).powi(2);
-                    f2 += (torque[k] / r).powi(2);
-                }
-            }
-        }
-        (p, v2, f2)
-    }
-
     /// FIRE 2.0's work before a velocity-Verlet step (the forces are those of the
     /// current state). With `P > 0` the mixing `v <- (1 - alpha) v' + alpha |v|/|F| F`
     /// of the half-kicked velocities `v' = v + F/m Δt/2` is folded into the
@@ -479,7 +503,7 @@ impl Relaxer {
     fn fire2_before_step(&mut self, sim: &mut Simulation) -> Result<()> {
         let fp = self.fire;
         sim.update_forces()?;
-        let (p, v2, f2) = Self::power(sim);
+        let (p, v2, f2) = self.power.take().unwrap_or_else(|| sim.power());
         if p > 0.0 {
             // This step mixes with the current alpha; the step it takes may grow.
             let alpha = self.alpha;
@@ -512,11 +536,11 @@ impl Relaxer {
         Ok(())
     }
 
-    /// FIRE's velocity mixing and step adaptation, after a completed step.
-    /// Sums run serially in index order: deterministic for any thread count.
-    fn fire_update(&mut self, sim: &mut Simulation) {
+    /// FIRE's velocity mixing and step adaptation, after a completed step of power
+    /// `(P, |v|², |F|²)` ([`Simulation::power`]: summed serially in index order,
+    /// deterministic for any thread count).
+    fn fire_update(&mut self, sim: &mut Simulation, (p, v2, f2): (f64, f64, f64)) {
         let fp = self.fire;
-        let (p, v2, f2) = Self::power(sim);
         if p > 0.0 {
             if f2 > 0.0 {
                 let mix = self.alpha * (v2 / f2).sqrt();
@@ -547,4 +571,194 @@ pub fn relax(sim: &mut Simulation, opts: RelaxOptions) -> Result<RelaxReport> {
     let mut r = Relaxer::new(sim, opts)?;
     while !r.advance(sim, 10_000)? {}
     Ok(r.report(sim))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::{ContactParams, Scene};
+    use crate::simulation::{Options, Skips};
+
+    /// A small frictional pile under gravity: a floor of fixed disks and free disks
+    /// of random radii on a loose lattice above, released from rest (they fall, land,
+    /// bounce and settle, so FIRE restarts and the neighbour list is rebuilt).
+    fn pile(opts: Options) -> Simulation {
+        pile_of(11, 12, opts)
+    }
+
+    /// [`pile`] with `per_row × rows` free disks.
+    pub(super) fn pile_of(per_row: usize, rows: usize, opts: Options) -> Simulation {
+        let mut state = 2024u64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let n_floor = 2 * per_row + 2;
+        let width = 2.1 * per_row as f64;
+        let params = ContactParams { mu: 0.5, damping_ratio: 1.0, ..ContactParams::default() };
+        let mut s = Scene::new(width, 1.0, 1.0, params).unwrap();
+        let xf: Vec<f64> = (0..n_floor).map(|k| (k as f64 + 0.5) * width / n_floor as f64).collect();
+        s.add_disks(&xf, &vec![0.0; n_floor], &vec![0.45; n_floor], None, &vec![true; n_floor]).unwrap();
+        let n = per_row * rows;
+        let x: Vec<f64> = (0..n).map(|k| (k % per_row) as f64 * 2.1 + 1.05 + 0.04 * (next() - 0.5)).collect();
+        let z: Vec<f64> = (0..n).map(|k| 1.6 + (k / per_row) as f64 * 2.1).collect();
+        let r: Vec<f64> = (0..n).map(|_| 0.5 + 0.5 * next()).collect();
+        s.add_disks(&x, &z, &r, None, &vec![false; n]).unwrap();
+        Simulation::new(&s, opts).unwrap()
+    }
+
+    type Bits = (Vec<u64>, u64, u64, u64, Vec<TraceRow>);
+
+    /// Every bit of the state after a relaxation in chunks of `chunk` steps: positions,
+    /// velocities, spins, net forces and torques, contact history; steps, restarts,
+    /// rebuilds and the trace.
+    fn relaxed(opts: Options, method: Method, fire: Option<FireParams>, fused: bool, chunk: u64) -> Bits {
+        let mut sim = pile(opts);
+        let ro = RelaxOptions { method, fire, max_steps: 6_000, trace: true, ..Default::default() };
+        let mut r = Relaxer::new(&sim, ro).unwrap();
+        r.fused = fused;
+        while !r.advance(&mut sim, chunk).unwrap() {}
+        let rep = r.report(&sim);
+        let (f, t) = (sim.net_forces().unwrap(), sim.net_torques().unwrap());
+        let mut bits: Vec<u64> = vec![];
+        for a in [sim.positions(), sim.velocities(), f] {
+            bits.extend(a.iter().flat_map(|d| [d.x.to_bits(), d.y.to_bits()]));
+        }
+        for a in [sim.omega(), t] {
+            bits.extend(a.iter().map(|x| x.to_bits()));
+        }
+        bits.extend(sim.pairs_history().iter().flat_map(|&(i, j, xi)| [u64::from(i), u64::from(j), xi.to_bits()]));
+        (bits, rep.steps, rep.restarts, rep.rebuilds, r.trace().to_vec())
+    }
+
+    /// The residuals are the largest norms over the free disks, bit for bit.
+    #[test]
+    fn residuals_are_the_largest_norms() {
+        let mut sim = pile(Options::default());
+        sim.run(3000).unwrap();
+        let got = residuals(&mut sim).unwrap();
+        let (f, t) = (sim.net_forces().unwrap(), sim.net_torques().unwrap());
+        let (v, w, rad) = (sim.velocities(), sim.omega(), sim.radius());
+        let mut m = Residuals::default();
+        for k in (0..sim.len()).filter(|&k| !sim.fixed()[k]) {
+            m.max_force = m.max_force.max(f[k].length());
+            m.max_torque = m.max_torque.max(t[k].abs() / rad[k]);
+            m.max_velocity = m.max_velocity.max(v[k].length());
+            m.max_omega = m.max_omega.max(w[k].abs() * rad[k]);
+        }
+        let g = sim.gravity();
+        let (fs, vs) = (sim.mean_free_mass() * g, (g * sim.mean_diameter()).sqrt());
+        let want = Residuals {
+            max_force: m.max_force / fs,
+            max_torque: m.max_torque / fs,
+            max_velocity: m.max_velocity / vs,
+            max_omega: m.max_omega / vs,
+        };
+        assert!(
+            got.max_force > 0.0 && got.max_torque > 0.0 && got.max_velocity > 0.0 && got.max_omega > 0.0,
+            "{got:?}"
+        );
+        assert!(got == want, "{got:?} != {want:?}");
+    }
+
+    /// The fused passes (FIRE's power with the second half-kick; the deferred half-kick
+    /// of local damping and the dashpots) give the separate passes' bits, for every
+    /// method, in chunks that end between checks, on one thread and on two (the
+    /// parallel integrator), with the fixed-disk skip on and off.
+    #[test]
+    fn fused_passes_give_the_separate_passes_bits() {
+        let one = Options { threads: Some(1), ..Default::default() };
+        let two = Options { threads: Some(2), parallel_min_pairs: 0, parallel_min_disks: 0, ..Default::default() };
+        let walk_fixed =
+            Options { threads: Some(1), skips: Skips::disabling(&["fixed"]).unwrap(), ..Default::default() };
+        let methods = [
+            (Method::Fire, None),
+            (Method::Fire, Some(FireParams { dt_max_factor: 1.0, ..FireParams::bitzek() })),
+            (Method::Fire, Some(FireParams { per_disk_mixing: true, stop_uphill: true, ..FireParams::bitzek() })),
+            (Method::Fire2, None),
+            (Method::LocalDamping(0.3), None),
+            (Method::Viscous, None),
+        ];
+        for (method, fire) in methods {
+            let reference = relaxed(one.clone(), method, fire, false, 1000);
+            assert!(reference.3 > 1, "{method:?}: the pile should rebuild its neighbour list");
+            if matches!(method, Method::Fire | Method::Fire2) {
+                assert!(reference.2 > 0, "{method:?}: the falling pile should restart FIRE");
+            }
+            for (opts, chunk) in [(one.clone(), 1000), (one.clone(), 7), (two.clone(), 333), (walk_fixed.clone(), 55)] {
+                let fused = relaxed(opts.clone(), method, fire, true, chunk);
+                assert!(fused == reference, "{method:?} {fire:?}: fused passes differ ({opts:?}, chunks of {chunk})");
+            }
+        }
+    }
+}
+
+/// A timing, not a check of the physics (run it on demand:
+/// `cargo test --release --lib -- --ignored --nocapture fire_step_cost`): FIRE with
+/// the fused passes against the separate ones (the passes of the build before them,
+/// but for the residual checks), and a plain run, on a pile of 3,600 free disks
+/// settled by 20,000 FIRE steps, one thread, in 41 blocks of 300 steps from the same
+/// state, alternated, so that a machine's varying load falls on both alike. Prints
+/// the minima and medians of ns per particle-step (all disks; on a shared machine
+/// the minimum is the least disturbed) and asserts that the two paths end every
+/// block in the same bits.
+#[cfg(test)]
+mod timing {
+    use super::tests::pile_of;
+    use super::*;
+    use crate::simulation::Options;
+    use std::time::Instant;
+
+    #[test]
+    #[ignore]
+    fn fire_step_cost() {
+        let mut base = pile_of(60, 60, Options { threads: Some(1), ..Default::default() });
+        let settle = RelaxOptions { max_steps: 20_000, ..Default::default() };
+        relax(&mut base, settle).unwrap();
+        let n = base.len() as f64;
+        let block = 300u64;
+        let (mut fused, mut separate, mut plain) = (vec![], vec![], vec![]);
+        for round in 0..41 {
+            let mut results = vec![];
+            for &on in if round % 2 == 0 { &[true, false] } else { &[false, true] } {
+                let mut sim = base.clone();
+                let opts =
+                    RelaxOptions { max_steps: block, tol_force: 1e-300, tol_velocity: 1e-300, ..Default::default() };
+                let mut r = Relaxer::new(&sim, opts).unwrap();
+                r.fused = on;
+                let t0 = Instant::now();
+                while !r.advance(&mut sim, block).unwrap() {}
+                let ns = t0.elapsed().as_secs_f64() * 1e9 / (block as f64 * n);
+                if on {
+                    fused.push(ns)
+                } else {
+                    separate.push(ns)
+                }
+                results.push((sim.positions(), sim.velocities(), sim.omega()));
+            }
+            assert!(results[0] == results[1], "fused and separate passes differ");
+            let mut sim = base.clone();
+            let t0 = Instant::now();
+            sim.run(block).unwrap();
+            plain.push(t0.elapsed().as_secs_f64() * 1e9 / (block as f64 * n));
+        }
+        for v in [&mut fused, &mut separate, &mut plain] {
+            v.sort_by(f64::total_cmp);
+        }
+        for (what, k) in [("minima", 0), ("medians", fused.len() / 2)] {
+            let (f, s, p) = (fused[k], separate[k], plain[k]);
+            println!(
+                "{} disks, ns per particle-step ({what} of {} blocks of {block} steps): FIRE fused {f:.2}, \
+                 FIRE separate passes {s:.2} (fused / separate {:.3}), plain run {p:.2} (FIRE fused / plain \
+                 {:.3}, separate / plain {:.3})",
+                base.len(),
+                fused.len(),
+                f / s,
+                f / p,
+                s / p
+            );
+        }
+    }
 }
