@@ -32,7 +32,7 @@ def main():
     base = base_pile(progress=False)
     for copies, steps in ((1, 3000), (7, 400)):
         for t in (1, 2):
-            sim = tiled(base, copies, threads=t, force_parallel=True) if a.force_parallel else tiled(base, copies, t)
+            sim, _ = tiled(base, copies, threads=t, force_parallel=a.force_parallel)
             # Stir the pile so that contacts open, close and slide.
             rng = np.random.default_rng(1)
             v = rng.normal(0, 0.3, sim.positions.shape)

@@ -27,7 +27,7 @@ def main():
     for size in map(int, a.sizes.split(",")):
         for t in map(int, a.threads.split(",")):
             copies = max(1, round(size / nb))
-            sim = tiled(base, copies, threads=t, force_parallel=True) if a.force_parallel else tiled(base, copies, t)
+            sim, _ = tiled(base, copies, threads=t, force_parallel=a.force_parallel)
             n = len(sim)
             sim.run(200)
             steps = max(100, int(a.work / n))

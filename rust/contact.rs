@@ -280,8 +280,8 @@ thread_local! {
 
 /// How many pairs the AVX pass of [`block_forces`] has evaluated on the calling
 /// thread since it started: a test that compares the AVX and scalar passes reads it
-/// to know that the AVX pass really ran (a serial run evaluates its pairs on the
-/// calling thread). One thread-local add per call of [`block_forces`], not per pair.
+/// to know that the AVX pass really ran (a serial run evaluates its pairs on the one
+/// thread of its pool). One thread-local add per call of [`block_forces`], not per pair.
 pub fn avx_pairs_on_this_thread() -> u64 {
     AVX_PAIRS.with(|c| c.get())
 }

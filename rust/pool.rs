@@ -30,3 +30,16 @@ pub fn install<R: Send>(pool: &Option<Arc<ThreadPool>>, f: impl FnOnce() -> R + 
         None => f(),
     }
 }
+
+/// Runs `f` on a thread of `pool` (of rayon's global pool if none), so that the
+/// parallel loops inside it start from a thread of the pool: handed from an outside
+/// thread, each loop would wake the pool and put the caller to sleep and back, some
+/// tens of microseconds a loop, and a step has three. A run of many steps enters
+/// once. Which thread runs `f` changes no result.
+pub fn enter<R: Send>(pool: &Option<Arc<ThreadPool>>, f: impl FnOnce() -> R + Send) -> R {
+    match pool {
+        Some(p) => p.install(f),
+        None if rayon::current_thread_index().is_some() => f(),
+        None => rayon::join(f, || ()).0,
+    }
+}

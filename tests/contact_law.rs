@@ -178,12 +178,15 @@ fn stirred_pile(threads: usize, scalar: bool) -> Simulation {
 
 #[test]
 fn simulation_runs_the_avx_pass_where_the_cpu_has_it() {
-    // A serial run (one thread) evaluates its pairs on the calling thread.
+    // A serial run (one thread) evaluates its pairs on the one thread of its pool.
     let avx = cfg!(target_arch = "x86_64") && std::arch::is_x86_feature_detected!("avx");
     for scalar in [false, true] {
-        let before = contact::avx_pairs_on_this_thread();
+        // A run steps on a thread of the simulation's pool (of one thread here): the
+        // count is read there.
         let mut sim = stirred_pile(1, scalar);
-        let ran = contact::avx_pairs_on_this_thread() - before;
+        let before = sim.install(contact::avx_pairs_on_this_thread);
+        sim.run(10).unwrap();
+        let ran = sim.install(contact::avx_pairs_on_this_thread) - before;
         if avx && !scalar {
             // At least every candidate pair, rounded down to whole quads, of the last step.
             assert!(ran >= (sim.pair_count() / 4 * 4) as u64, "AVX pass ran on {ran} pairs");

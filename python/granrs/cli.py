@@ -66,7 +66,7 @@ def _bench(args: argparse.Namespace) -> int:
         from .bench.engine import bench_engine
 
         bench_engine(sizes=args.sizes, steps=args.steps, threads=args.threads, force_parallel=args.force_parallel,
-                     large=args.large, lammps=args.lammps)
+                     large=args.large, lammps=args.lammps, repeats=args.repeats)
         return 0
     if args.what == "accuracy":
         from .bench.accuracy import bench_accuracy
@@ -133,6 +133,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="accuracy: a subset of dt, tolerance, dissipation, skin, cutoff_floor, cutoff_field")
     b.add_argument("--force-parallel", action="store_true",
                    help="engine: run the parallel loops at every size (default: small scenes stay on one thread)")
+    b.add_argument("--repeats", type=_positive_int, default=5,
+                   help="engine: timings per configuration, interleaved (default: 5; the median is printed)")
     b.add_argument("--large", action="store_true", help="engine: add a pile of 10^6 disks (about 1 GiB)")
     b.add_argument("--lammps", action="store_true",
                    help="engine: time LAMMPS' gran/hooke/history on the smallest pile in the same run")

@@ -82,10 +82,10 @@ pub struct Options {
     /// scene): a faster disk could pass the bound, or tunnel through another disk,
     /// between two force evaluations, and the run stops with an instability error.
     pub max_overlap: f64,
-    /// Below this many candidate pairs the force loop stays on the calling thread
+    /// Below this many candidate pairs the force loop stays on one thread
     /// (thread start-up costs more than it saves). Results do not depend on it.
     pub parallel_min_pairs: usize,
-    /// Below this many free disks the integrator stays on the calling thread.
+    /// Below this many free disks the integrator stays on one thread.
     pub parallel_min_disks: usize,
     /// Evaluate the pair forces with the portable scalar pass even where the AVX
     /// one is available (same results; see [`crate::contact::block_forces`]).
@@ -351,10 +351,6 @@ impl Simulation {
     }
     pub fn fixed(&self) -> Vec<bool> {
         self.in_user_order(&self.fixed)
-    }
-    /// Position of user disk `u`.
-    pub fn position(&self, u: usize) -> DVec2 {
-        self.pos[self.internal(u)]
     }
     pub fn width(&self) -> f64 {
         self.bx.width
@@ -622,19 +618,26 @@ impl Simulation {
     pub fn run(&mut self, steps: u64) -> Result<()> {
         let backup = self.checkpoint();
         let mark = self.energy_mark();
-        let mut chunk = || {
+        let chunk = |sim: &mut Self| {
             // Each step's second half-kick is done by the next step's first pass.
             for s in 0..steps {
-                self.step_to_forces(0.0, s > 0)?;
+                sim.step_to_forces(0.0, s > 0)?;
             }
             if steps > 0 {
-                self.kick(0.5 * self.dt, 0.0);
+                sim.kick(0.5 * sim.dt, 0.0);
             }
-            self.check_energy(&mark)
+            sim.check_energy(&mark)
         };
-        let result = chunk();
+        let result = self.entered(chunk);
         self.end_chunk(backup, result.is_ok());
         result
+    }
+
+    /// Runs `f` on this simulation from a thread of its pool (see [`pool::enter`]):
+    /// how a chunk of steps runs.
+    pub(crate) fn entered<R: Send>(&mut self, f: impl FnOnce(&mut Self) -> R + Send) -> R {
+        let pool = self.pool.clone();
+        pool::enter(&pool, || f(self))
     }
 
     /// A copy of the whole state to roll a chunk back to, written into the buffers

@@ -186,7 +186,7 @@ def bench_engine(sizes=(3600, 25600, 102400), steps: int | None = None, threads=
     balance = abs(floor - weight) / weight
     sizes = tuple(sizes) + ((1_000_000,) if large else ())
     print(f"machine: {machine()}")
-    print(f"dt = {base.dt:.4g} (t_c/50), skin = 0.1 <d>, median of {repeats} runs"
+    print(f"dt = {base.dt:.4g} (t_c/50), skin = 0.1 <d>, median of {repeats} interleaved runs"
           + (", parallel loops at every size" if force_parallel else ""))
     print(f"relaxed 3,600-disk pile: floor force vs total weight, relative error {balance:.2e} "
           f"(tol_force 1e-4 <m>g per disk)\n")
@@ -204,13 +204,22 @@ def bench_engine(sizes=(3600, 25600, 102400), steps: int | None = None, threads=
         if size >= 1_000_000:
             runs = [("tiled", "engine", 1), ("random", "engine", 1)] + [("random", "engine", t)
                                                                        for t in thread_counts if t > 1]
+        # Every configuration of a size is built and warmed up first, then timed in
+        # turn, round after round: the machine's drifts spread over all of them.
+        sims = []
         for numbering, order, t in runs:
             sim, site = tiled(base, copies, threads=t, force_parallel=force_parallel,
                               shuffle_seed=None if numbering == "tiled" else 1, sort=order == "engine")
-            n = len(sim)
-            sim.run(200 if n < 500_000 else 20)
-            nsteps = steps or max(40, int(1.6e7 / n))     # about 0.4 s per timing
-            wall = _time_run(sim, nsteps, repeats)
+            sim.run(200 if len(sim) < 500_000 else 20)
+            sims.append((numbering, order, t, sim, site))
+        n = len(sims[0][3])
+        nsteps = steps or max(40, int(1.6e7 / n))     # about 0.4 s per timing
+        walls = [[] for _ in sims]
+        for _ in range(repeats):
+            for k, (_, _, _, sim, _) in enumerate(sims):
+                walls[k].append(_time_run(sim, nsteps, 1))
+        for k, (numbering, order, t, sim, site) in enumerate(sims):
+            wall = statistics.median(walls[k])
             ns = wall / nsteps / n * 1e9
             if unit is None:
                 unit = ns
@@ -243,7 +252,7 @@ def bench_engine(sizes=(3600, 25600, 102400), steps: int | None = None, threads=
                   f" {ns / unit:>10.2f} {row['pairs_per_particle']:>8.2f} {row['contacts_per_particle']:>10.2f}"
                   f" {row['bytes_per_disk']:>10.0f} {fmt(builds.get('grid'))} {fmt(builds.get('bvh'))}"
                   f" {err:>23.1e}", flush=True)
-            del sim
+        del sims
     print(f"\npeak resident memory of this process: {_peak_rss_mb():.0f} MiB")
     if lammps:
         nsteps = steps or max(200, int(3e6 / len(base.radius)))
