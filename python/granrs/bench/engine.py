@@ -143,10 +143,13 @@ def _peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-def bench_lammps(base: Simulation, steps: int, repeats: int) -> float | None:
-    """ns per particle-step of LAMMPS' ``gran/hooke/history`` on `base` (serial, the
-    same step, skin 0.1 <d> checked every step, the floor frozen, gravity on the free
-    disks, no damping: it costs the same), or None without a working LAMMPS."""
+def bench_lammps(base: Simulation, steps: int, repeats: int) -> tuple[float, float, float] | None:
+    """LAMMPS' ``gran/hooke/history`` against granrs on one thread, on `base`, timed in
+    turn round after round (so that the machine's drifts hit both): ns per
+    particle-step of each (medians) and the median of the rounds' ratios; None
+    without a working LAMMPS. LAMMPS runs serially with the same step, skin 0.1 <d>
+    checked every step, the floor frozen, gravity on the free disks, no dashpots
+    (see `granrs.lammps.gran_hooke_history_input`; they cost the same)."""
     from .. import lammps as glmp
     why_not = glmp.preload_mpi()
     try:
@@ -155,19 +158,24 @@ def bench_lammps(base: Simulation, steps: int, repeats: int) -> float | None:
     except Exception as e:  # noqa: BLE001 - no module, or a wheel whose libraries do not load
         print(f"LAMMPS: not available ({type(e).__name__}: {e}{'; ' + why_not if why_not else ''})")
         return None
+    mine, _ = tiled(base, 1, threads=1)
+    mine.run(200)
+    n = len(base.radius)
     with tempfile.TemporaryDirectory() as tmp:
         data = Path(tmp) / "pile.data"
         glmp.write_data(base, data)
         lmp.commands_string(glmp.gran_hooke_history_input(base, data) + """
             run 100
         """)
-        times = []
+        t_lmp, t_mine = [], []
         for _ in range(repeats):
             t0 = time.perf_counter()
             lmp.command(f"run {steps}")
-            times.append(time.perf_counter() - t0)
+            t_lmp.append(time.perf_counter() - t0)
+            t_mine.append(_time_run(mine, steps, 1))
         lmp.close()
-    return statistics.median(times) / steps / len(base.radius) * 1e9
+    ns = lambda t: statistics.median(t) / steps / n * 1e9  # noqa: E731
+    return ns(t_lmp), ns(t_mine), statistics.median(a / b for a, b in zip(t_lmp, t_mine))
 
 
 def bench_engine(sizes=(3600, 25600, 102400), steps: int | None = None, threads=None, repeats: int = 3,
@@ -255,13 +263,14 @@ def bench_engine(sizes=(3600, 25600, 102400), steps: int | None = None, threads=
         del sims
     print(f"\npeak resident memory of this process: {_peak_rss_mb():.0f} MiB")
     if lammps:
-        nsteps = steps or max(200, int(3e6 / len(base.radius)))
-        ns_lmp = bench_lammps(base, nsteps, repeats)
-        if ns_lmp is not None:
-            mine = [r for r in rows if r["disks"] == len(base.radius) and r["threads"] == 1
-                    and r["numbering"] == "tiled"][0]["ns_per_particle_step"]
+        nsteps = steps or max(200, int(1.6e7 / len(base.radius)))
+        got = bench_lammps(base, nsteps, repeats)
+        if got is not None:
+            ns_lmp, ns_mine, ratio = got
             print(f"LAMMPS gran/hooke/history, {len(base.radius)} disks, serial: {ns_lmp:.1f} ns/particle-step; "
-                  f"granrs one thread {mine:.1f}: {ns_lmp / mine:.2f}x faster")
-            rows.append(dict(disks=len(base.radius), engine="lammps", threads=1, ns_per_particle_step=ns_lmp))
+                  f"granrs one thread, timed in turn with it: {ns_mine:.1f}; granrs {ratio:.2f}x faster "
+                  f"(median of the rounds' ratios)")
+            rows.append(dict(disks=len(base.radius), engine="lammps", threads=1, ns_per_particle_step=ns_lmp,
+                             granrs_ns_per_particle_step=ns_mine, speedup=ratio))
     bench_skips(base, repeats=repeats)
     return rows
