@@ -315,3 +315,45 @@ def test_step_above_half_the_two_body_limit_warns_of_packings():
         sim.dt = 0.6 * sim.dt_limit
     with pytest.warns(RuntimeWarning, match="0.90 of the two-body stability limit"):
         granrs.Simulation(scene, dt=0.9 * sim.dt_limit)
+
+
+def _numbered_lattice(perm, sort=True):
+    """A compressed 20 x 20 lattice (three and four contacts a disk, so that the
+    order of a sum shows) with random velocities, its disks numbered by ``perm``
+    (disk ``u`` is site ``perm[u]``)."""
+    rng = np.random.default_rng(4)
+    site = np.arange(400)
+    x, z = 0.725 + 1.45 * (site % 20), 0.725 + 1.45 * (site // 20)
+    r, v = rng.uniform(0.727, 0.731, 400), rng.normal(0.0, 0.3, (400, 2))
+    scene = granrs.Scene(width=29.0, gravity=0.0, mu=0.5, damping_ratio=0.2)
+    scene.add_disks(x[perm], z[perm], r[perm])
+    sim = granrs.Simulation(scene, sort=sort)
+    sim.set_velocities(v[perm])
+    return sim
+
+
+def test_any_numbering_of_a_scene_gives_the_same_bits():
+    # The engine keeps its own spatial order, a function of the geometry, and
+    # resorts it as disks change cells: the same scene numbered two ways runs the
+    # same sums, so every disk ends with the same bits. Kept in the given order
+    # (sort=False), the numbering sets the summation order and the runs part.
+    perm = np.random.default_rng(7).permutation(400)
+    runs = {}
+    for sort in (True, False):
+        a, b = _numbered_lattice(np.arange(400), sort), _numbered_lattice(perm, sort)
+        for s in (a, b):
+            s.run(2500)
+        back = np.empty((400, 2))
+        back[perm] = b.positions
+        runs[sort] = (a, back)
+        c = b.contacts()
+        ij = np.sort(np.stack([perm[c["i"].to_numpy()], perm[c["j"].to_numpy()]], 1), axis=1)
+        ref = a.contacts()
+        assert sorted(map(tuple, ij)) == sorted(zip(ref["i"].to_list(), ref["j"].to_list()))
+    a, back = runs[True]
+    assert a.resorts >= 1 and np.array_equal(a.positions, back)
+    a, back = runs[False]
+    assert a.resorts == 0 and not np.array_equal(a.positions, back)
+    np.testing.assert_allclose(a.positions, back, rtol=0, atol=1e-6)
+    # What the engine holds per disk: positions, velocities, forces, the neighbour list.
+    assert 150 < runs[True][0].memory_bytes / 400 < 1000
