@@ -34,6 +34,20 @@ pub mod simulation;
 pub mod space;
 pub mod stiffness;
 
+/// Uniform numbers in [0, 1) from a xorshift generator seeded with `seed`: the unit
+/// tests' one source of reproducible scenes (no dependency, and the same numbers on
+/// every machine).
+#[cfg(test)]
+pub(crate) fn xorshift(seed: u64) -> impl FnMut() -> f64 {
+    let mut state = seed;
+    move || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
 #[cfg(feature = "python")]
 mod python;
 

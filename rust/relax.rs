@@ -589,13 +589,7 @@ mod tests {
 
     /// [`pile`] with `per_row × rows` free disks.
     pub(super) fn pile_of(per_row: usize, rows: usize, opts: Options) -> Simulation {
-        let mut state = 2024u64;
-        let mut next = || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            (state >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut next = crate::xorshift(2024);
         let n_floor = 2 * per_row + 2;
         let width = 2.1 * per_row as f64;
         let params = ContactParams { mu: 0.5, damping_ratio: 1.0, ..ContactParams::default() };

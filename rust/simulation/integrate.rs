@@ -279,16 +279,14 @@ unsafe fn kick_power_avx(r: &mut KickRun, h: f64, frictional: bool, pw: &mut Pow
     while k < n4 {
         // SAFETY (all loads and stores): k + 3 < n4 <= len of every array of the run.
         unsafe {
-            // [h/m_k, h/m_k, h/m_k+1, h/m_k+1] from two adjacent scalars (`h · im` as the scalar pass).
-            let spread = |p: *const f64| _mm256_permute_pd(_mm256_broadcast_pd(&*(p as *const __m128d)), 0b1100);
             let (xa, xb) = (2 * k, 2 * k + 4);
             let fa = _mm256_loadu_pd(force.add(xa));
             let fb = _mm256_loadu_pd(force.add(xb));
             let va =
-                _mm256_add_pd(_mm256_loadu_pd(vel.add(xa)), _mm256_mul_pd(fa, _mm256_mul_pd(hv, spread(im.add(k)))));
+                _mm256_add_pd(_mm256_loadu_pd(vel.add(xa)), _mm256_mul_pd(fa, _mm256_mul_pd(hv, spread2(im.add(k)))));
             let vb = _mm256_add_pd(
                 _mm256_loadu_pd(vel.add(xb)),
-                _mm256_mul_pd(fb, _mm256_mul_pd(hv, spread(im.add(k + 2)))),
+                _mm256_mul_pd(fb, _mm256_mul_pd(hv, spread2(im.add(k + 2)))),
             );
             _mm256_storeu_pd(vel.add(xa), va);
             _mm256_storeu_pd(vel.add(xb), vb);
@@ -674,13 +672,11 @@ unsafe fn kick_drift_avx(bx: &PeriodicBox, c: &StepConsts, r: &mut RunArrays) ->
     while k < n4 {
         // SAFETY (all loads and stores): k + 3 < n4 <= len of every array of the run.
         unsafe {
-            // [h/m_k, h/m_k, h/m_k+1, h/m_k+1] from two adjacent scalars (`h · im` as the scalar pass).
-            let spread = |p: *const f64| _mm256_permute_pd(_mm256_broadcast_pd(&*(p as *const __m128d)), 0b1100);
             let (xa, xb) = (2 * k, 2 * k + 4);
             let fa = _mm256_loadu_pd(force.add(xa));
             let fb = _mm256_loadu_pd(force.add(xb));
-            let fca = _mm256_mul_pd(fa, _mm256_mul_pd(hv, spread(im.add(k))));
-            let fcb = _mm256_mul_pd(fb, _mm256_mul_pd(hv, spread(im.add(k + 2))));
+            let fca = _mm256_mul_pd(fa, _mm256_mul_pd(hv, spread2(im.add(k))));
+            let fcb = _mm256_mul_pd(fb, _mm256_mul_pd(hv, spread2(im.add(k + 2))));
             let (va, mut pa, ina) = step(k, fca);
             let (vb, mut pb, inb) = step(k + 2, fcb);
             if _mm256_movemask_pd(_mm256_and_pd(ina, inb)) & 0b0101 != 0b0101 {
@@ -751,6 +747,21 @@ unsafe fn kick_drift_avx(bx: &PeriodicBox, c: &StepConsts, r: &mut RunArrays) ->
     (n4, acc)
 }
 
+/// `[x_k, x_k, x_{k+1}, x_{k+1}]` from two adjacent scalars at `p` (for `h/m` of the
+/// two disks of a register, multiplied by `h` as the scalar pass does): the one copy
+/// both AVX passes use.
+///
+/// # Safety
+/// The CPU must have AVX; `p` and `p + 1` must be readable.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+#[inline]
+unsafe fn spread2(p: *const f64) -> std::arch::x86_64::__m256d {
+    use std::arch::x86_64::*;
+    // SAFETY: the caller guarantees AVX and two readable f64 at p.
+    unsafe { _mm256_permute_pd(_mm256_broadcast_pd(&*(p as *const __m128d)), 0b1100) }
+}
+
 /// Fraction of the two-body stability limit ([`stability`]) a step should stay
 /// under in a packing: a disk pressed by several neighbours has a higher top
 /// frequency than one contact, and whole piles measured unstable from 0.55
@@ -800,13 +811,7 @@ mod tests {
     /// and with non-finite values (which the sums carry alike).
     #[test]
     fn fused_kick_power_avx_matches_scalar() {
-        let mut state = 1234567u64;
-        let mut next = || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            (state >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut next = crate::xorshift(1234567);
         let n = 1003;
         let scale = |x: f64| (x - 0.5) * 2f64.powi((1e4 * x) as i32 % 7 - 3);
         let mut vel: Vec<DVec2> = (0..n).map(|_| DVec2::new(scale(next()), scale(next()))).collect();
@@ -858,13 +863,7 @@ mod tests {
     #[test]
     fn fused_drift_avx_matches_scalar() {
         let bx = PeriodicBox::new(10.0);
-        let mut state = 987654321u64;
-        let mut next = || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            (state >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut next = crate::xorshift(987654321);
         let n = 1001;
         let mut pos: Vec<DVec2> = (0..n).map(|_| DVec2::new(10.0 * next(), 5.0 * next() - 1.0)).collect();
         let mut vel: Vec<DVec2> = (0..n).map(|_| DVec2::new(next() - 0.5, next() - 0.5)).collect();

@@ -21,14 +21,7 @@ fn lattice_numbered(shuffle: bool, threads: usize, sort: bool) -> (Simulation, V
 fn lattice_spaced(shuffle: bool, threads: usize, sort: bool, spacing: f64) -> (Simulation, Vec<usize>) {
     let (nx, nz) = (100usize, 100usize);
     let mut idx: Vec<usize> = (0..nx * nz).collect();
-    let mut state = 12345u64;
-    let mut next = || {
-        // xorshift: deterministic and good enough for a permutation and speeds.
-        state ^= state << 13;
-        state ^= state >> 7;
-        state ^= state << 17;
-        (state >> 11) as f64 / (1u64 << 53) as f64
-    };
+    let mut next = crate::xorshift(12345);
     // The velocities of the sites first, so that they do not depend on the shuffle.
     let v_site: Vec<DVec2> = (0..nx * nz).map(|_| DVec2::new(next() - 0.5, next() - 0.5) * 2.0).collect();
     if shuffle {
