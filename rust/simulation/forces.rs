@@ -276,12 +276,8 @@ impl Simulation {
     /// is reported turned: `n` and `f` (from and on `i`) change sign; the normal and
     /// tangential components, the overlap and `ξ` do not depend on which disk is first.
     pub fn contacts(&self) -> Vec<ContactReport> {
-        let parts =
-            Particles { pos: &self.pos, vel: &self.vel, vel_n: &self.vel, omega: &self.omega, radius: &self.radius };
         let mut c: Vec<ContactReport> = self
-            .pairs
-            .iter()
-            .filter_map(|p| contact::report(p, &parts, &self.bx, &self.law, self.frictional))
+            .reports()
             .map(|mut c| {
                 (c.i, c.j) = (self.ids[c.i as usize], self.ids[c.j as usize]);
                 if c.i > c.j {
@@ -304,14 +300,15 @@ impl Simulation {
     /// engine's pair order; the energy balance reads it every chunk, so it skips the
     /// report's renumbering and sort).
     pub fn elastic_energy(&self) -> f64 {
+        let (kn, kt) = (self.params.kn, self.params.kt);
+        self.reports().map(|c| 0.5 * kn * c.overlap * c.overlap + 0.5 * kt * c.xi * c.xi).sum()
+    }
+
+    /// The report of every touching pair, in the engine's pair order and numbering.
+    fn reports(&self) -> impl Iterator<Item = ContactReport> + '_ {
         let parts =
             Particles { pos: &self.pos, vel: &self.vel, vel_n: &self.vel, omega: &self.omega, radius: &self.radius };
-        let (kn, kt) = (self.params.kn, self.params.kt);
-        self.pairs
-            .iter()
-            .filter_map(|p| contact::report(p, &parts, &self.bx, &self.law, self.frictional))
-            .map(|c| 0.5 * kn * c.overlap * c.overlap + 0.5 * kt * c.xi * c.xi)
-            .sum()
+        self.pairs.iter().filter_map(move |p| contact::report(p, &parts, &self.bx, &self.law, self.frictional))
     }
 }
 

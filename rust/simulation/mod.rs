@@ -12,7 +12,8 @@
 //! - [`guards`]: the instability checks' messages (overlap, non-finite state, a
 //!   disk too fast for the step) and the energy balance checked once per chunk;
 //! - [`order`]: the engine's internal (spatial) order of the disks, apart from the
-//!   user's numbering, and when it is sorted again.
+//!   user's numbering, and when it is sorted again;
+//! - [`quench`]: a quench's step, its second half-kick fused with FIRE's power sums.
 //!
 //! This module owns the struct, its options, the neighbour-list rebuild (the
 //! candidate pairs from [`crate::neighbor`] with their history carried over, its
@@ -35,6 +36,7 @@ mod forces;
 mod guards;
 mod integrate;
 mod order;
+mod quench;
 mod state;
 #[cfg(test)]
 mod tests;
@@ -240,7 +242,6 @@ pub struct Simulation {
 /// A rollback copy of a simulation, kept between chunks so that the next copy
 /// reuses its buffers (see [`Simulation::checkpoint`]). A clone of a simulation
 /// starts without one.
-#[derive(Default)]
 struct Spare(Option<Box<Simulation>>);
 
 impl Clone for Spare {

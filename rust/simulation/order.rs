@@ -107,33 +107,15 @@ pub(super) fn permuted<T: Copy>(v: &[T], perm: &[u32]) -> Vec<T> {
 }
 
 impl Simulation {
-    /// The cell keys of the disks in internal order, if they are out of key order
-    /// (some disk changed cell since the last sort); `None` if in order.
-    fn keys_if_unsorted(&self) -> Option<Vec<u64>> {
-        let grid = KeyGrid::new(self.bx.width, &self.radius);
-        let mut last = 0u64;
-        let mut sorted = true;
-        for (p, &f) in self.pos.iter().zip(&self.fixed) {
-            let k = grid.key(*p, f);
-            if k < last {
-                sorted = false;
-                break;
-            }
-            last = k;
-        }
-        if sorted {
-            return None;
-        }
-        Some(self.pos.iter().zip(&self.fixed).map(|(p, &f)| grid.key(*p, f)).collect())
-    }
-
     /// The step loop's check of the order (every [`SORT_INTERVAL`] steps): sorts the
     /// disks again, stably by cell key, if one changed cell; returns whether it did
     /// (the neighbour list is then rebuilt).
     pub(super) fn resort_if_needed(&mut self) -> bool {
-        let Some(keys) = self.keys_if_unsorted() else {
+        let grid = KeyGrid::new(self.bx.width, &self.radius);
+        let keys: Vec<u64> = self.pos.iter().zip(&self.fixed).map(|(&p, &f)| grid.key(p, f)).collect();
+        if keys.is_sorted() {
             return false;
-        };
+        }
         let mut perm: Vec<u32> = (0..self.len() as u32).collect();
         perm.sort_by_key(|&k| keys[k as usize]); // stable: disks of one cell keep their order
         self.permute(&perm);

@@ -247,8 +247,9 @@ impl Simulation {
 
     /// Adds disks to a running simulation (at rest), e.g. for sequential
     /// deposition; returns the index of the first. The existing disks keep their
-    /// indices and contact history; the new ones are sorted into the internal order. Fails, adding nothing, if a value is rejected or
-    /// if the lighter new disks put the current step above the stability limit.
+    /// indices and contact history; the new ones are sorted into the internal
+    /// order. Fails, adding nothing, if a value is rejected or if the lighter new
+    /// disks put the current step above the stability limit.
     pub fn add_disks(
         &mut self,
         x: &[f64],
