@@ -343,7 +343,21 @@ pub fn block_forces<const FRICTION: bool>(
 pub trait Sink {
     /// Pair number `k` of the run (its history already advanced) and its force.
     fn put(&mut self, k: usize, pair: &Pair, pf: PairForce);
+
+    /// A hint that a pair of disk `j` comes soon: the sink may fetch what it will
+    /// write for it into the cache.
+    #[inline(always)]
+    fn prefetch(&self, _j: usize) {}
 }
+
+/// When the AVX pass fetches the second disks' data a block ahead.
+///
+/// Scenes from this many disks up fetch the data of each block's second disks (and
+/// the sink's net forces of them) while the block before computes. Below, the data
+/// is in the caches and the fetches cost instructions: on an Intel Xeon VM (2 MiB of
+/// L2 per core, a large shared L3) they cost 20% at 3,760 disks and 10% at 120k, and
+/// saved 10% at 300k and 25% at 10⁶ disks. The choice changes no result.
+const PREFETCH_MIN_DISKS: usize = 200_000;
 
 /// A sink seen from a later start: pair `k` of a sub-run is pair `k + by` of the run.
 struct Offset<'a, S: Sink> {
@@ -498,7 +512,28 @@ unsafe fn pairs_avx<const FRICTION: bool>(
         // Pass 1's results for pass 2 (set up once: filling it per block was a
         // measurable memset).
         let mut geo = [[z4; 4]; AVX_GROUPS];
-        for (b, block) in pairs.chunks_mut(4 * AVX_GROUPS).enumerate() {
+        let per = 4 * AVX_GROUPS;
+        let np = pairs.len();
+        let prefetch = p.pos.len() >= PREFETCH_MIN_DISKS;
+        let nb = np.div_ceil(per);
+        for b in 0..nb {
+            // The second disks of the next block into the cache while this one
+            // computes (the first disks come in order, and the hardware fetches them).
+            if prefetch {
+                for pair in &pairs[((b + 1) * per).min(np)..((b + 2) * per).min(np)] {
+                    let j = pair.j as usize;
+                    let fetch = |a: *const f64| _mm_prefetch::<_MM_HINT_T0>(a as *const i8);
+                    fetch(p.pos.as_ptr().add(j) as *const f64);
+                    fetch(p.vel_n.as_ptr().add(j) as *const f64);
+                    fetch(p.radius.as_ptr().add(j));
+                    if FRICTION {
+                        fetch(p.vel.as_ptr().add(j) as *const f64);
+                        fetch(p.omega.as_ptr().add(j));
+                    }
+                    sink.prefetch(j);
+                }
+            }
+            let block = &mut pairs[b * per..((b + 1) * per).min(np)];
             // Pass 1, geometry: n, the overlap and the touching mask of every group.
             for (g, quad) in block.chunks_exact(4).enumerate() {
                 let (mut d, mut r) = ([z2; 4], [z2; 4]);

@@ -119,14 +119,7 @@ impl Simulation {
     pub(super) fn forces_serial<const FRICTION: bool>(&mut self, dt_hist: f64, predicted: bool) -> f64 {
         let vel_n = if predicted { &self.vel_pred } else { &self.vel };
         let parts = Particles { pos: &self.pos, vel: &self.vel, vel_n, omega: &self.omega, radius: &self.radius };
-        let mut sink = Scatter::<FRICTION> {
-            force: &mut self.force,
-            torque: &mut self.torque,
-            radius: &self.radius,
-            r0: 0,
-            end: usize::MAX,
-            excess: f64::NEG_INFINITY,
-        };
+        let mut sink = Scatter::<FRICTION>::serial(&mut self.force, &mut self.torque, &self.radius);
         contact::block_forces::<FRICTION>(
             &mut self.pairs,
             &parts,
@@ -296,16 +289,28 @@ impl Simulation {
         self.history_of(|_| true)
     }
 
-    /// Elastic energy stored in the normal and tangential springs (summed in the
-    /// engine's pair order; the energy balance reads it every chunk, so it skips the
-    /// report's renumbering and sort).
+    /// Elastic energy stored in the normal and tangential springs, summed in the
+    /// engine's pair order. The energy balance reads it twice per chunk, so it takes
+    /// only the overlap of each pair from the contact law's geometry (the report's
+    /// overlap, the same operations) and the stored history.
     pub fn elastic_energy(&self) -> f64 {
         let (kn, kt) = (self.params.kn, self.params.kt);
-        self.reports().map(|c| 0.5 * kn * c.overlap * c.overlap + 0.5 * kt * c.xi * c.xi).sum()
+        let mut e = 0.0;
+        for p in &self.pairs {
+            let (i, j) = (p.i as usize, p.j as usize);
+            let d = self.bx.delta(self.pos[i], self.pos[j]);
+            let rs = self.radius[i] + self.radius[j];
+            let g = contact::pair_geometry(d.x, d.y, rs);
+            if g.on != 0.0 {
+                let overlap = rs - g.dist;
+                e += 0.5 * kn * overlap * overlap + 0.5 * kt * p.xi * p.xi;
+            }
+        }
+        e
     }
 
     /// The report of every touching pair, in the engine's pair order and numbering.
-    fn reports(&self) -> impl Iterator<Item = ContactReport> + '_ {
+    pub(super) fn reports(&self) -> impl Iterator<Item = ContactReport> + '_ {
         let parts =
             Particles { pos: &self.pos, vel: &self.vel, vel_n: &self.vel, omega: &self.omega, radius: &self.radius };
         self.pairs.iter().filter_map(move |p| contact::report(p, &parts, &self.bx, &self.law, self.frictional))
@@ -316,14 +321,21 @@ impl Simulation {
 /// and one row block of the parallel one. `force[0]` and `torque[0]` are disk
 /// `r0`'s; the force on a `j` at or beyond `end` (a cross pair of the block) is left
 /// to the block that holds `j`.
-struct Scatter<'a, const FRICTION: bool> {
+pub(super) struct Scatter<'a, const FRICTION: bool> {
     force: &'a mut [DVec2],
     torque: &'a mut [f64],
     radius: &'a [f64],
     r0: usize,
     end: usize,
     /// The largest overlap excess seen (see [`PairForce::excess`]).
-    excess: f64,
+    pub(super) excess: f64,
+}
+
+impl<'a, const FRICTION: bool> Scatter<'a, FRICTION> {
+    /// The sink of the serial loop: every disk, from disk 0.
+    pub(super) fn serial(force: &'a mut [DVec2], torque: &'a mut [f64], radius: &'a [f64]) -> Self {
+        Self { force, torque, radius, r0: 0, end: usize::MAX, excess: f64::NEG_INFINITY }
+    }
 }
 
 impl<const FRICTION: bool> Sink for Scatter<'_, FRICTION> {
@@ -341,6 +353,21 @@ impl<const FRICTION: bool> Sink for Scatter<'_, FRICTION> {
             }
         }
         self.excess = self.excess.max(pf.excess);
+    }
+
+    #[inline(always)]
+    fn prefetch(&self, j: usize) {
+        #[cfg(target_arch = "x86_64")]
+        if j < self.end {
+            use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+            // SAFETY: prefetching has no effect on memory; the addresses are in the slices.
+            unsafe {
+                _mm_prefetch::<_MM_HINT_T0>(self.force.as_ptr().add(j - self.r0) as *const i8);
+                if FRICTION {
+                    _mm_prefetch::<_MM_HINT_T0>(self.torque.as_ptr().add(j - self.r0) as *const i8);
+                }
+            }
+        }
     }
 }
 

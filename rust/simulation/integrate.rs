@@ -83,15 +83,7 @@ impl Simulation {
     /// afterwards: `forces_stale` says so until the evaluation completes them.
     pub(super) fn kick_drift(&mut self, damp: f64, pending: bool) -> (f64, f64) {
         let parallel = self.parallel_disks();
-        let c = StepConsts {
-            h: 0.5 * self.dt,
-            dt: self.dt,
-            damp,
-            pending,
-            frictional: self.frictional,
-            weight: self.weighs().then_some(self.gravity),
-            simd: !self.law.force_scalar,
-        };
+        let c = self.step_consts(damp, pending);
         let bx = self.bx;
         let Self { pos, vel, vel_pred, omega, force, torque, mass, fixed, ref_pos, d, pool, skips, .. } = self;
         let runs = d.walked(skips.fixed);
@@ -116,6 +108,19 @@ impl Simulation {
         };
         self.forces_stale = true;
         m
+    }
+
+    /// The constants of [`Self::kick_drift`]'s pass.
+    pub(super) fn step_consts(&self, damp: f64, pending: bool) -> StepConsts {
+        StepConsts {
+            h: 0.5 * self.dt,
+            dt: self.dt,
+            damp,
+            pending,
+            frictional: self.frictional,
+            weight: self.weighs().then_some(self.gravity),
+            simd: !self.law.force_scalar,
+        }
     }
 }
 
@@ -189,7 +194,7 @@ fn local_damping_torque(t: f64, w: f64, damp: f64) -> f64 {
 
 /// The constants of the first half of a step (see [`Simulation::kick_drift`]).
 #[derive(Clone, Copy, Debug)]
-struct StepConsts {
+pub(super) struct StepConsts {
     /// The half step `Δt/2`, of the half-kick and of the dashpot's prediction.
     h: f64,
     dt: f64,
@@ -207,19 +212,19 @@ struct StepConsts {
 }
 
 /// One run of disks, as [`Simulation::kick_drift`] walks it.
-struct RunArrays<'a> {
-    pos: &'a mut [DVec2],
-    vel: &'a mut [DVec2],
-    vel_pred: &'a mut [DVec2],
-    omega: &'a mut [f64],
-    force: &'a mut [DVec2],
-    torque: &'a mut [f64],
-    inv_mass: &'a [f64],
-    inv_inertia: &'a [f64],
-    mass: &'a [f64],
-    ref_pos: &'a [DVec2],
+pub(super) struct RunArrays<'a> {
+    pub(super) pos: &'a mut [DVec2],
+    pub(super) vel: &'a mut [DVec2],
+    pub(super) vel_pred: &'a mut [DVec2],
+    pub(super) omega: &'a mut [f64],
+    pub(super) force: &'a mut [DVec2],
+    pub(super) torque: &'a mut [f64],
+    pub(super) inv_mass: &'a [f64],
+    pub(super) inv_inertia: &'a [f64],
+    pub(super) mass: &'a [f64],
+    pub(super) ref_pos: &'a [DVec2],
     /// The fixed flags where the run may hold fixed disks (`None`: all are free).
-    fixed: Option<&'a [bool]>,
+    pub(super) fixed: Option<&'a [bool]>,
 }
 
 impl<'a> RunArrays<'a> {
@@ -266,7 +271,7 @@ impl<'a> RunArrays<'a> {
 }
 
 /// The maxima of two parts of a run: exact in any order; NaN is carried explicitly.
-fn max_both(a: (f64, f64), b: (f64, f64)) -> (f64, f64) {
+pub(super) fn max_both(a: (f64, f64), b: (f64, f64)) -> (f64, f64) {
     (max_nan(a.0, b.0), a.1.max(b.1))
 }
 
@@ -343,7 +348,7 @@ struct Maxima {
 /// the choice changes no bit; `tests` check this on wrapped, edge and non-finite
 /// positions.
 #[inline]
-fn kick_drift_slice(bx: &PeriodicBox, c: &StepConsts, mut run: RunArrays) -> (f64, f64) {
+pub(super) fn kick_drift_slice(bx: &PeriodicBox, c: &StepConsts, mut run: RunArrays) -> (f64, f64) {
     let mut acc = Maxima { disp2: 0.0, speed2: 0.0, finite: true };
     let mut done = 0;
     #[cfg(target_arch = "x86_64")]

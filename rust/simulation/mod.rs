@@ -9,6 +9,8 @@
 //!   loops (serial, row blocks, per-pair buffer) with their sinks;
 //! - [`integrate`]: velocity Verlet: the kick, the fused kick–drift pass and its
 //!   AVX copy, the contact time and the stability limit;
+//! - [`fused`]: the serial step in one pass: the pair forces of a step and the
+//!   first half of the next, disk by disk as their forces complete;
 //! - [`guards`]: the instability checks' messages (overlap, non-finite state, a
 //!   disk too fast for the step) and the energy balance checked once per chunk;
 //! - [`order`]: the engine's internal (spatial) order of the disks, apart from the
@@ -33,6 +35,7 @@
 //! geometry, so the same scene in any numbering gives the same bits; see [`order`].
 
 mod forces;
+mod fused;
 mod guards;
 mod integrate;
 mod order;
@@ -591,7 +594,15 @@ impl Simulation {
     /// [`Self::kick`] after the last step.
     fn step_to_forces(&mut self, damp: f64, pending: bool) -> Result<()> {
         self.ensure_forces()?;
-        let (max2, maxv2) = self.kick_drift(damp, pending);
+        let drift = self.kick_drift(damp, pending);
+        self.after_drift(drift)?;
+        self.pair_forces(self.dt, true)
+    }
+
+    /// What a step does between its drift and its pair forces, given the drift's
+    /// largest squared displacement and speed: the checks, the order's check, the
+    /// neighbour list, the clock and the body forces.
+    fn after_drift(&mut self, (max2, maxv2): (f64, f64)) -> Result<()> {
         if !max2.is_finite() {
             self.step += 1;
             return Err(self.nonfinite_error());
@@ -609,7 +620,36 @@ impl Simulation {
         self.time += self.dt;
         self.step += 1;
         self.body_forces(true);
-        self.pair_forces(self.dt, true)
+        Ok(())
+    }
+
+    /// `steps` steps of [`Self::run`], the last one's second half-kick included, and
+    /// the energy balance; with `fused`, the serial steps in one pass each (see
+    /// [`fused`]).
+    fn chunk(&mut self, steps: u64, mark: &guards::EnergyMark, fused: bool) -> Result<()> {
+        if steps == 0 {
+            return self.check_energy(mark);
+        }
+        if fused {
+            self.ensure_forces()?;
+            let drift = self.kick_drift(0.0, false);
+            self.after_drift(drift)?;
+            for _ in 1..steps {
+                let (excess, drift) = self.forces_and_next_drift();
+                if excess > 0.0 {
+                    return Err(self.overlap_error(false));
+                }
+                self.after_drift(drift)?;
+            }
+            self.pair_forces(self.dt, true)?;
+        } else {
+            // Each step's second half-kick is done by the next step's first pass.
+            for s in 0..steps {
+                self.step_to_forces(0.0, s > 0)?;
+            }
+        }
+        self.kick(0.5 * self.dt, 0.0);
+        self.check_energy(mark)
     }
 
     /// Advances `steps` steps. On an instability the state is rolled back to
@@ -619,17 +659,15 @@ impl Simulation {
     pub fn run(&mut self, steps: u64) -> Result<()> {
         let backup = self.checkpoint();
         let mark = self.energy_mark();
-        let chunk = |sim: &mut Self| {
-            // Each step's second half-kick is done by the next step's first pass.
-            for s in 0..steps {
-                sim.step_to_forces(0.0, s > 0)?;
-            }
-            if steps > 0 {
-                sim.kick(0.5 * sim.dt, 0.0);
-            }
-            sim.check_energy(&mark)
-        };
-        let result = self.entered(chunk);
+        let fused = self.fuses();
+        let mut result = self.entered(|sim| sim.chunk(steps, &mark, fused));
+        if result.is_err() && fused {
+            // The fused pass drifts the disks before it knows that a step failed: the
+            // passes apart, from the copy, give the same bits up to the failed step
+            // and its error as of that step's state.
+            self.copy_from(&backup);
+            result = self.entered(|sim| sim.chunk(steps, &mark, false));
+        }
         self.end_chunk(backup, result.is_ok());
         result
     }

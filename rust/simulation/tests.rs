@@ -201,3 +201,85 @@ fn a_failed_chunk_rolls_back_through_the_kept_copy() {
     }
     assert!(state(&mut sim) == state(&mut twin), "the rolled-back engine runs differently");
 }
+
+/// The free disks of [`parallel_integrator_over_runs_matches_the_serial_one`]'s
+/// scene kept in the given order: rows of fixed disks between runs of free ones,
+/// under gravity, with random velocities; frictional or not.
+fn rows_between_floors(threads: usize, mu: f64) -> Simulation {
+    let (nx, nz) = (60usize, 60usize);
+    let fixed: Vec<bool> = (0..nx * nz).map(|k| (k / nx) % 20 == 0).collect();
+    let x: Vec<f64> = (0..nx * nz).map(|k| 1.025 + 2.05 * (k % nx) as f64).collect();
+    let z: Vec<f64> = (0..nx * nz).map(|k| 1.025 + 2.05 * (k / nx) as f64).collect();
+    let params = ContactParams { mu, damping_ratio: 0.3, ..ContactParams::default() };
+    let mut s = Scene::new(2.05 * nx as f64, 1.0, 1.0, params).unwrap();
+    s.add_disks(&x, &z, &vec![1.0; nx * nz], None, &fixed).unwrap();
+    let opts = Options { threads: Some(threads), sort: false, ..Default::default() };
+    let mut sim = Simulation::new(&s, opts).unwrap();
+    let mut next = crate::xorshift(2024);
+    let v: Vec<DVec2> =
+        (0..nx * nz).map(|k| if fixed[k] { DVec2::ZERO } else { DVec2::new(next() - 0.5, next() - 0.5) }).collect();
+    sim.set_velocities(&v).unwrap();
+    sim
+}
+
+/// The serial step in one pass (pair forces, then each disk's half-kicks and drift
+/// as its net force completes) gives the bits of the passes apart: frictional and
+/// frictionless, free disks in runs between fixed rows, a ramped load, rebuilds,
+/// and a scene in the engine's order through a resort.
+#[test]
+fn the_fused_step_gives_the_bits_of_the_passes_apart() {
+    let mut loaded = rows_between_floors(1, 0.5);
+    let disks: Vec<usize> = (0..loaded.len()).filter(|&k| !loaded.fixed[k]).step_by(97).collect();
+    let f = vec![DVec2::new(3.0, -5.0); disks.len()];
+    loaded.apply_force(&disks, &f, 40.0 * loaded.dt()).unwrap();
+    let scenes = [
+        (loaded, 400),
+        (rows_between_floors(1, 0.0), 400),
+        (lattice_spaced(true, 1, true, 1.99).0, SORT_INTERVAL + 100),
+    ];
+    for (k, (sim, steps)) in scenes.into_iter().enumerate() {
+        assert!(sim.fuses(), "scene {k}: a serial scene takes the fused pass");
+        let (mut fused, mut apart) = (sim.clone(), sim);
+        let mark = fused.energy_mark();
+        fused.chunk(steps, &mark, true).unwrap();
+        apart.chunk(steps, &mark, false).unwrap();
+        assert!(fused.rebuild_count() > 1, "scene {k}: the run should rebuild its neighbour list");
+        assert_eq!((fused.rebuild_count(), fused.sort_count()), (apart.rebuild_count(), apart.sort_count()));
+        assert!(state(&mut fused) == state(&mut apart), "scene {k}: the fused pass and the passes apart differ");
+    }
+}
+
+/// A chunk whose step fails in the fused pass (which has already drifted the disks
+/// when it finds the overlap) replays with the passes apart: the error names the
+/// step and the disks that the step-by-step loop names, and the state rolls back.
+#[test]
+fn a_failed_fused_chunk_reports_the_failed_step() {
+    let mut sim = rows_between_floors(1, 0.5);
+    sim.run(50).unwrap();
+    // Two free disks driven into each other, hard enough to pass the overlap bound
+    // within a few steps, but not so fast that one step moves a disk too far.
+    let (a, b) = (61usize, 62usize);
+    let mut v = sim.velocities();
+    (v[a], v[b]) = (DVec2::new(40.0, 0.0), DVec2::new(-40.0, 0.0));
+    sim.set_velocities(&v).unwrap();
+    let before = sim.export_state();
+    let mut apart = sim.clone();
+    let err = sim.run(200).unwrap_err().to_string();
+    let mark = apart.energy_mark();
+    let want = apart.chunk(200, &mark, false).unwrap_err().to_string();
+    assert!(err.contains("overlap"), "the step should fail on an overlap: {err}");
+    assert_eq!(err, want, "the fused chunk's error differs from the step-by-step one");
+    assert!(sim.export_state() == before, "the failed chunk left its mark");
+}
+
+/// The elastic energy's own loop gives the bits of the contact reports' sum, in
+/// the engine's pair order.
+#[test]
+fn elastic_energy_sums_the_reports() {
+    let mut sim = lattice_spaced(true, 1, true, 1.99).0;
+    sim.run(200).unwrap();
+    let (kn, kt) = (sim.params.kn, sim.params.kt);
+    let want: f64 = sim.reports().map(|c| 0.5 * kn * c.overlap * c.overlap + 0.5 * kt * c.xi * c.xi).sum();
+    assert!(sim.reports().any(|c| c.xi != 0.0), "some contacts should carry a history");
+    assert_eq!(sim.elastic_energy().to_bits(), want.to_bits());
+}
