@@ -318,8 +318,7 @@ impl Relaxer {
         let backup = sim.checkpoint();
         let mark = sim.energy_mark();
         // A chunk is one period of the energy balance (`Simulation::run`'s check).
-        let result =
-            sim.entered(|sim| self.advance_inner(sim, chunk).and_then(|d| sim.check_energy(&mark).map(|()| d)));
+        let result = sim.entered(|sim| self.advance_inner(sim, chunk).and_then(|d| sim.check_energy(&mark).map(|_| d)));
         sim.end_chunk(backup, result.is_ok());
         match result {
             Ok(d) => Ok(d),

@@ -269,11 +269,14 @@ impl Engine {
     fn run(&mut self, py: Python<'_>, steps: u64, progress: Option<Py<PyAny>>) -> PyResult<()> {
         let mut done = 0u64;
         let mut chunk = 16u64;
+        // Nothing changes the state between chunks: each starts from the energy
+        // balance's mark of the one before.
+        let mut mark = None;
         while done < steps {
             let n = chunk.min(steps - done);
             let t0 = Instant::now();
-            let sim = &mut self.sim;
-            py.detach(|| sim.run(n)).map_err(to_py)?;
+            let (sim, mark) = (&mut self.sim, &mut mark);
+            py.detach(|| sim.run_from(n, mark)).map_err(to_py)?;
             done += n;
             chunk = next_chunk(n, t0.elapsed());
             py.check_signals()?;

@@ -221,6 +221,7 @@ impl Simulation {
             pool,
             ..
         } = self;
+        pair_out.resize(pairs.len(), PairForce::default());
         let vel_n = if predicted { &*vel_pred } else { &*vel };
         let parts = Particles { pos, vel, vel_n, omega, radius };
         let (bx, law, max_overlap) = (&*bx, &*law, *max_overlap);

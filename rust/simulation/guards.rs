@@ -29,9 +29,9 @@ use crate::error::{Error, Result};
 pub const ENERGY_TOLERANCE: f64 = 0.25;
 
 /// The energy balance's view of the start of a chunk.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq)]
 pub(crate) struct EnergyMark {
-    step: u64,
+    pub(super) step: u64,
     time: f64,
     kinetic: f64,
     elastic: f64,
@@ -127,12 +127,17 @@ impl Simulation {
 
     /// The energy balance of the chunk since `mark` (see the module doc): an
     /// instability error naming the chunk's last step and the disk with the most
-    /// kinetic energy when the chunk created more energy than it may.
-    pub(crate) fn check_energy(&self, mark: &EnergyMark) -> Result<()> {
-        if self.step == mark.step || self.loads.len() != mark.loaded.len() {
-            return Ok(());
+    /// kinetic energy when the chunk created more energy than it may. Otherwise the
+    /// mark of the state now, the start of a next chunk.
+    pub(crate) fn check_energy(&self, mark: &EnergyMark) -> Result<EnergyMark> {
+        if self.step == mark.step && self.loads.len() == mark.loaded.len() {
+            return Ok(mark.clone());
         }
-        let (kinetic, elastic, potential) = (self.kinetic_energy(), self.elastic_energy(), self.potential_energy());
+        let now = self.energy_mark();
+        if self.loads.len() != mark.loaded.len() {
+            return Ok(now);
+        }
+        let (kinetic, elastic, potential) = (now.kinetic, now.elastic, now.potential);
         // Work of the loads: a constant force does F·Δr over any path; a ramped one
         // is taken at the mean of its end values, off by at most |ΔF|/2 times the
         // path (estimated from the end speeds), which goes into the slack.
@@ -152,7 +157,7 @@ impl Simulation {
         let rounding = 1e-12 * (mark.potential.abs() + potential.abs() + in_play);
         let slack = ENERGY_TOLERANCE * in_play + work_err + rounding;
         if created.is_finite() && created <= slack {
-            return Ok(());
+            return Ok(now);
         }
         let particle = (0..self.len())
             .filter(|&k| !self.fixed[k])

@@ -59,6 +59,7 @@ use crate::scene::{ContactParams, Scene};
 use crate::space::PeriodicBox;
 
 pub use guards::ENERGY_TOLERANCE;
+pub(crate) use guards::EnergyMark;
 use integrate::check_dt;
 pub use integrate::{PACKING_LIMIT_FRACTION, contact_time, stability};
 pub use order::SORT_INTERVAL;
@@ -211,6 +212,8 @@ pub struct Simulation {
     pairs: Vec<Pair>,
     rows: PairRows,
     ref_pos: Vec<DVec2>,
+    /// The per-pair forces of the gather loop (a scene kept in an incoherent order,
+    /// on several threads); sized when that loop runs.
     pair_out: Vec<PairForce>,
     /// Row blocks of the pair list for the parallel force loop, and its buffers:
     /// copies of the cross pairs and their forces.
@@ -573,7 +576,8 @@ impl Simulation {
             pairs.push(Pair { i, j, gamma: zeta2 * (kn / inv).sqrt(), xi, mu });
         }
         self.rows = PairRows::new(n, &cand);
-        self.pair_out = vec![PairForce::default(); pairs.len()];
+        // Sized by the loop that uses it (a scene in the engine's order never does).
+        self.pair_out = vec![];
         self.blocks = RowBlocks::new(n, &cand);
         self.cross_pairs = vec![Pair::default(); self.blocks.cross.len()];
         self.cross_out = vec![PairForce::default(); self.blocks.cross.len()];
@@ -626,7 +630,7 @@ impl Simulation {
     /// `steps` steps of [`Self::run`], the last one's second half-kick included, and
     /// the energy balance; with `fused`, the serial steps in one pass each (see
     /// [`fused`]).
-    fn chunk(&mut self, steps: u64, mark: &guards::EnergyMark, fused: bool) -> Result<()> {
+    fn chunk(&mut self, steps: u64, mark: &EnergyMark, fused: bool) -> Result<EnergyMark> {
         if steps == 0 {
             return self.check_energy(mark);
         }
@@ -657,8 +661,19 @@ impl Simulation {
     /// The call is one chunk of the energy balance ([`guards`]): a run that
     /// creates energy is an instability too.
     pub fn run(&mut self, steps: u64) -> Result<()> {
+        self.run_from(steps, &mut None)
+    }
+
+    /// [`Self::run`] as one of consecutive chunks: `carried`, the energy balance's
+    /// mark left by the chunk before (when nothing has changed the state since),
+    /// saves evaluating the energies at the start; it is left holding the mark of the
+    /// state after this chunk (`None` after an error).
+    pub(crate) fn run_from(&mut self, steps: u64, carried: &mut Option<EnergyMark>) -> Result<()> {
         let backup = self.checkpoint();
-        let mark = self.energy_mark();
+        let mark = match carried.take() {
+            Some(m) if m.step == self.step => m,
+            _ => self.energy_mark(),
+        };
         let fused = self.fuses();
         let mut result = self.entered(|sim| sim.chunk(steps, &mark, fused));
         if result.is_err() && fused {
@@ -669,7 +684,8 @@ impl Simulation {
             result = self.entered(|sim| sim.chunk(steps, &mark, false));
         }
         self.end_chunk(backup, result.is_ok());
-        result
+        *carried = result.as_ref().ok().cloned();
+        result.map(|_| ())
     }
 
     /// Runs `f` on this simulation from a thread of its pool (see [`pool::enter`]):
@@ -770,15 +786,16 @@ impl Simulation {
         self.rows.in_start.clone_from(in_start);
         self.rows.in_pairs.clone_from(in_pairs);
         self.ref_pos.clone_from(ref_pos);
-        self.pair_out.clone_from(pair_out);
+        // Scratch, written before every read: sized, not copied.
+        self.pair_out.resize(pair_out.len(), PairForce::default());
         let RowBlocks { rows: b_rows, pairs: b_pairs, cross, cross_in, cross_in_start } = blocks;
         self.blocks.rows.clone_from(b_rows);
         self.blocks.pairs.clone_from(b_pairs);
         self.blocks.cross.clone_from(cross);
         self.blocks.cross_in.clone_from(cross_in);
         self.blocks.cross_in_start.clone_from(cross_in_start);
-        self.cross_pairs.clone_from(cross_pairs);
-        self.cross_out.clone_from(cross_out);
+        self.cross_pairs.resize(cross_pairs.len(), Pair::default());
+        self.cross_out.resize(cross_out.len(), PairForce::default());
         (self.rebuilds, self.sorts, self.dt, self.time, self.step) = (*rebuilds, *sorts, *dt, *time, *step);
         (self.skin, self.finder, self.max_overlap) = (*skin, *finder, *max_overlap);
         (self.parallel_min_pairs, self.parallel_min_disks) = (*parallel_min_pairs, *parallel_min_disks);

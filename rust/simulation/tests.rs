@@ -283,3 +283,23 @@ fn elastic_energy_sums_the_reports() {
     assert!(sim.reports().any(|c| c.xi != 0.0), "some contacts should carry a history");
     assert_eq!(sim.elastic_energy().to_bits(), want.to_bits());
 }
+
+/// A chunk leaves the energy balance's mark of the state after it, for the next
+/// chunk: the mark a fresh evaluation gives, bit for bit; a mark of another step
+/// is not taken.
+#[test]
+fn a_chunk_carries_the_mark_of_its_end() {
+    let mut sim = lattice_spaced(true, 1, true, 1.99).0;
+    let mut carried = None;
+    for _ in 0..3 {
+        sim.run_from(150, &mut carried).unwrap();
+        assert_eq!(carried.as_ref(), Some(&sim.energy_mark()));
+    }
+    let stale = carried.clone();
+    sim.run(10).unwrap();
+    let mut twin = sim.clone();
+    sim.run_from(50, &mut carried).unwrap();
+    twin.run(50).unwrap();
+    assert_ne!(stale.map(|m| m.step), Some(sim.step_count() - 50));
+    assert!(state(&mut sim) == state(&mut twin));
+}

@@ -221,7 +221,10 @@ def bench_engine(sizes=(3600, 25600, 102400), steps: int | None = None, threads=
             sim.run(200 if len(sim) < 500_000 else 20)
             sims.append((numbering, order, t, sim, site))
         n = len(sims[0][3])
-        nsteps = steps or max(40, int(1.6e7 / n))     # about 0.4 s per timing
+        # About 0.4 s per timing, and at least 200 steps: the chunks of a run (about
+        # 0.1 s, at least 64 steps) each pay a rollback copy and an energy balance,
+        # which a short timing would count more often than a long run does.
+        nsteps = steps or max(200, int(1.6e7 / n))
         walls = [[] for _ in sims]
         for _ in range(repeats):
             for k, (_, _, _, sim, _) in enumerate(sims):
