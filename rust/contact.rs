@@ -177,7 +177,10 @@ pub fn pair_law<const FRICTION: bool>(p: &PairInput, g: &Geometry, law: &Law, dt
     }
 }
 
-/// Read-only particle data the kernel needs.
+/// Read-only particle data the kernel needs: the disks `first..` (`pos[0]` is disk
+/// `first`'s). The kernel reads no disk at or beyond `end`: a pair whose `j` lies
+/// there (a cross pair of a row block, evaluated beforehand) is evaluated on disk
+/// `i` twice, a placeholder that the sink replaces (see [`Sink::put`]).
 pub struct Particles<'a> {
     pub pos: &'a [DVec2],
     /// Velocities for the tangential increment (half-step inside a step).
@@ -185,7 +188,45 @@ pub struct Particles<'a> {
     /// Velocities for the normal dashpot (predicted end-of-step inside a step).
     pub vel_n: &'a [DVec2],
     pub omega: &'a [f64],
+    /// Radii of every disk (from disk 0; never written during a step).
     pub radius: &'a [f64],
+    pub first: usize,
+    pub end: usize,
+    /// Which disks' data the AVX pass fetches a block of pairs ahead.
+    pub fetch: Fetch,
+}
+
+/// Which disks of the pairs a block ahead the AVX pass fetches into the cache while
+/// a block computes.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Fetch {
+    None,
+    /// The second disks (the first come in order, and the hardware fetches them).
+    Second,
+    /// Both (pairs far apart in the disk order, such as a row block's cross pairs).
+    Both,
+}
+
+impl<'a> Particles<'a> {
+    /// Every disk.
+    pub fn all(pos: &'a [DVec2], vel: &'a [DVec2], vel_n: &'a [DVec2], omega: &'a [f64], radius: &'a [f64]) -> Self {
+        let fetch = if radius.len() >= PREFETCH_MIN_DISKS { Fetch::Second } else { Fetch::None };
+        Self { pos, vel, vel_n, omega, radius, first: 0, end: usize::MAX, fetch }
+    }
+
+    /// The slots of a pair's disks in the slices and their indices into `radius`.
+    /// `SPAN`: the particles are a span (`first`, `end` as given; `j` is `i`'s for a
+    /// pair beyond `end`); otherwise every disk (`first = 0`, no `end`), for which
+    /// the kernel is compiled without the checks.
+    #[inline(always)]
+    fn slots<const SPAN: bool>(&self, pair: &Pair) -> (usize, usize, usize, usize) {
+        let (i, j) = (pair.i as usize, pair.j as usize);
+        if !SPAN {
+            return (i, j, i, j);
+        }
+        let j = if j < self.end { j } else { i };
+        (i - self.first, j - self.first, i, j)
+    }
 }
 
 /// What one touching pair contributes.
@@ -314,7 +355,7 @@ pub fn avx_pairs_on_this_thread() -> u64 {
 /// and never become `−0.0`. Each pair's result depends on that pair alone, so
 /// blocking changes no bit.
 #[inline(always)]
-pub fn block_forces<const FRICTION: bool>(
+pub fn block_forces<const FRICTION: bool, const SPAN: bool>(
     pairs: &mut [Pair],
     p: &Particles,
     bx: &PeriodicBox,
@@ -328,21 +369,23 @@ pub fn block_forces<const FRICTION: bool>(
         let done = pairs.len() / 4 * 4;
         let (head, tail) = pairs.split_at_mut(done);
         // SAFETY: `pairs_avx` needs AVX, which `has_avx` has just detected on this CPU.
-        unsafe { pairs_avx::<FRICTION>(head, p, bx, law, dt_hist, max_overlap, sink) };
+        unsafe { pairs_avx::<FRICTION, SPAN>(head, p, bx, law, dt_hist, max_overlap, sink) };
         AVX_PAIRS.with(|c| c.set(c.get() + done as u64));
         // The last few pairs through the scalar pass, which gives the same bits.
-        lanes_forces::<FRICTION>(tail, p, bx, law, dt_hist, max_overlap, &mut Offset { sink, by: done });
+        lanes_forces::<FRICTION, SPAN>(tail, p, bx, law, dt_hist, max_overlap, &mut Offset { sink, by: done });
         return;
     }
-    lanes_forces::<FRICTION>(pairs, p, bx, law, dt_hist, max_overlap, sink);
+    lanes_forces::<FRICTION, SPAN>(pairs, p, bx, law, dt_hist, max_overlap, sink);
 }
 
 /// Where [`block_forces`] hands the result of each pair, in pair order. (A trait
 /// with inlined methods rather than a closure: the AVX pass is large enough that a
 /// closure sink was left out of line, a call per pair.)
 pub trait Sink {
-    /// Pair number `k` of the run (its history already advanced) and its force.
-    fn put(&mut self, k: usize, pair: &Pair, pf: PairForce);
+    /// Pair number `k` of the run (its history already advanced) and its force. A
+    /// pair whose `j` lies beyond [`Particles::end`] comes with a placeholder force
+    /// and history, which the sink replaces by the pair's own (evaluated beforehand).
+    fn put(&mut self, k: usize, pair: &mut Pair, pf: PairForce);
 
     /// A hint that a pair of disk `j` comes soon: the sink may fetch what it will
     /// write for it into the cache.
@@ -367,7 +410,7 @@ struct Offset<'a, S: Sink> {
 
 impl<S: Sink> Sink for Offset<'_, S> {
     #[inline(always)]
-    fn put(&mut self, k: usize, pair: &Pair, pf: PairForce) {
+    fn put(&mut self, k: usize, pair: &mut Pair, pf: PairForce) {
         self.sink.put(k + self.by, pair, pf);
     }
 }
@@ -375,7 +418,7 @@ impl<S: Sink> Sink for Offset<'_, S> {
 /// [`block_forces`] with the portable scalar force pass: gather into lanes,
 /// forces, scatter, a block of `BLOCK` pairs at a time.
 #[inline(always)]
-fn lanes_forces<const FRICTION: bool>(
+fn lanes_forces<const FRICTION: bool, const SPAN: bool>(
     pairs: &mut [Pair],
     p: &Particles,
     bx: &PeriodicBox,
@@ -388,10 +431,10 @@ fn lanes_forces<const FRICTION: bool>(
     for (b, block) in pairs.chunks_mut(BLOCK).enumerate() {
         let m = block.len();
         for (k, pair) in block.iter().enumerate() {
-            let (i, j) = (pair.i as usize, pair.j as usize);
+            let (i, j, gi, gj) = p.slots::<SPAN>(pair);
             l.dx[k] = bx.min_image_x(p.pos[i].x - p.pos[j].x);
             l.dz[k] = p.pos[i].y - p.pos[j].y;
-            let (ri, rj) = (p.radius[i], p.radius[j]);
+            let (ri, rj) = (p.radius[gi], p.radius[gj]);
             l.rs[k] = ri + rj;
             l.rmin[k] = ri.min(rj);
             l.dvnx[k] = p.vel_n[i].x - p.vel_n[j].x;
@@ -469,7 +512,7 @@ fn forces_scalar<const FRICTION: bool>(l: &mut Lanes, m: usize, law: &Law, dt_hi
 /// the value it reads or writes, obtained with bounds-checked indexing.)
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx")]
-unsafe fn pairs_avx<const FRICTION: bool>(
+unsafe fn pairs_avx<const FRICTION: bool, const SPAN: bool>(
     pairs: &mut [Pair],
     p: &Particles,
     bx: &PeriodicBox,
@@ -514,23 +557,26 @@ unsafe fn pairs_avx<const FRICTION: bool>(
         let mut geo = [[z4; 4]; AVX_GROUPS];
         let per = 4 * AVX_GROUPS;
         let np = pairs.len();
-        let prefetch = p.pos.len() >= PREFETCH_MIN_DISKS;
+
         let nb = np.div_ceil(per);
         for b in 0..nb {
             // The second disks of the next block into the cache while this one
             // computes (the first disks come in order, and the hardware fetches them).
-            if prefetch {
+            if p.fetch != Fetch::None {
+                let both = p.fetch == Fetch::Both;
                 for pair in &pairs[((b + 1) * per).min(np)..((b + 2) * per).min(np)] {
-                    let j = pair.j as usize;
+                    let (i, j, gi, gj) = p.slots::<SPAN>(pair);
                     let fetch = |a: *const f64| _mm_prefetch::<_MM_HINT_T0>(a as *const i8);
-                    fetch(p.pos.as_ptr().add(j) as *const f64);
-                    fetch(p.vel_n.as_ptr().add(j) as *const f64);
-                    fetch(p.radius.as_ptr().add(j));
-                    if FRICTION {
-                        fetch(p.vel.as_ptr().add(j) as *const f64);
-                        fetch(p.omega.as_ptr().add(j));
+                    for (k, gk) in [(j, gj), (i, gi)].into_iter().take(1 + both as usize) {
+                        fetch(p.pos.as_ptr().add(k) as *const f64);
+                        fetch(p.vel_n.as_ptr().add(k) as *const f64);
+                        fetch(p.radius.as_ptr().add(gk));
+                        if FRICTION {
+                            fetch(p.vel.as_ptr().add(k) as *const f64);
+                            fetch(p.omega.as_ptr().add(k));
+                        }
                     }
-                    sink.prefetch(j);
+                    sink.prefetch(gj);
                 }
             }
             let block = &mut pairs[b * per..((b + 1) * per).min(np)];
@@ -538,9 +584,9 @@ unsafe fn pairs_avx<const FRICTION: bool>(
             for (g, quad) in block.chunks_exact(4).enumerate() {
                 let (mut d, mut r) = ([z2; 4], [z2; 4]);
                 for (k, pair) in quad.iter().enumerate() {
-                    let (i, j) = (pair.i as usize, pair.j as usize);
+                    let (i, j, gi, gj) = p.slots::<SPAN>(pair);
                     d[k] = _mm_sub_pd(vec2(&p.pos[i]), vec2(&p.pos[j]));
-                    r[k] = two(&p.radius[i], &p.radius[j]);
+                    r[k] = two(&p.radius[gi], &p.radius[gj]);
                 }
                 let (dx, dz) = transpose(d);
                 let dx = _mm256_blendv_pd(dx, _mm256_sub_pd(dx, width), _mm256_cmp_pd::<_CMP_GT_OQ>(dx, half));
@@ -559,9 +605,9 @@ unsafe fn pairs_avx<const FRICTION: bool>(
                 let [nx, nz, overlap, on] = geo[g];
                 let (mut dvn, mut dv, mut r, mut w, mut gx) = ([z2; 4], [z2; 4], [z2; 4], [z2; 4], [z2; 4]);
                 for (k, pair) in quad.iter().enumerate() {
-                    let (i, j) = (pair.i as usize, pair.j as usize);
+                    let (i, j, gi, gj) = p.slots::<SPAN>(pair);
                     dvn[k] = _mm_sub_pd(vec2(&p.vel_n[i]), vec2(&p.vel_n[j]));
-                    r[k] = two(&p.radius[i], &p.radius[j]);
+                    r[k] = two(&p.radius[gi], &p.radius[gj]);
                     if FRICTION {
                         dv[k] = _mm_sub_pd(vec2(&p.vel[i]), vec2(&p.vel[j]));
                         w[k] = two(&p.omega[i], &p.omega[j]);

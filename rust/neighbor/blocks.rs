@@ -89,6 +89,15 @@ impl RowBlocks {
         self.len() == 0
     }
 
+    /// Block `b`'s own cross pairs (those leaving it) in `cross_pairs` and
+    /// `cross_out` (indexed as [`RowBlocks::cross`]): a run of them, in pair order.
+    pub fn outgoing<'a, P, F>(&self, b: usize, cross_pairs: &'a [P], cross_out: &'a [F]) -> (&'a [P], &'a [F]) {
+        let (lo, hi) = (self.pairs[b], self.pairs[b + 1]);
+        let s = self.cross.partition_point(|&k| (k as usize) < lo);
+        let e = self.cross.partition_point(|&k| (k as usize) < hi);
+        (&cross_pairs[s..e], &cross_out[s..e])
+    }
+
     /// Whether the cross pairs are few enough (at most a quarter of `n_pairs`) for
     /// the block scheme to pay: they are evaluated twice.
     pub fn worthwhile(&self, n_pairs: usize) -> bool {

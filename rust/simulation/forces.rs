@@ -23,6 +23,7 @@ use rayon::prelude::*;
 use super::{CHUNK, Simulation};
 use crate::contact::{self, ContactReport, Pair, PairForce, Particles, Sink};
 use crate::error::Result;
+use crate::neighbor::blocks::RowBlocks;
 use crate::pool;
 
 impl Simulation {
@@ -118,9 +119,9 @@ impl Simulation {
 
     pub(super) fn forces_serial<const FRICTION: bool>(&mut self, dt_hist: f64, predicted: bool) -> f64 {
         let vel_n = if predicted { &self.vel_pred } else { &self.vel };
-        let parts = Particles { pos: &self.pos, vel: &self.vel, vel_n, omega: &self.omega, radius: &self.radius };
-        let mut sink = Scatter::<FRICTION>::serial(&mut self.force, &mut self.torque, &self.radius);
-        contact::block_forces::<FRICTION>(
+        let parts = Particles::all(&self.pos, &self.vel, vel_n, &self.omega, &self.radius);
+        let mut sink = Scatter::<FRICTION, false>::serial(&mut self.force, &mut self.torque, &self.radius);
+        contact::block_forces::<FRICTION, false>(
             &mut self.pairs,
             &parts,
             &self.bx,
@@ -135,9 +136,9 @@ impl Simulation {
     /// The parallel force loop over row blocks (see [`crate::neighbor::blocks`]):
     /// first the cross pairs, evaluated into a buffer; then every block on its own
     /// slice of the force arrays, adding the incoming cross pairs and then its own
-    /// pairs in pair order, exactly as the serial loop does. A block evaluates its
-    /// cross pairs again (the same inputs give the same bits) for their force on
-    /// `i` and their history.
+    /// pairs in pair order, exactly as the serial loop does; its own cross pairs
+    /// come from the buffer (force on `i` and history), so a block reads no disk of
+    /// another.
     pub(super) fn forces_blocks<const FRICTION: bool>(&mut self, dt_hist: f64, predicted: bool) -> f64 {
         let Self {
             pos,
@@ -158,7 +159,7 @@ impl Simulation {
             ..
         } = self;
         let vel_n = if predicted { &*vel_pred } else { &*vel };
-        let parts = Particles { pos, vel, vel_n, omega, radius };
+        let parts = Particles::all(pos, vel, vel_n, omega, radius);
         let (bx, law, max_overlap) = (&*bx, &*law, *max_overlap);
         for (c, &k) in cross_pairs.iter_mut().zip(&blocks.cross) {
             *c = pairs[k as usize];
@@ -176,23 +177,18 @@ impl Simulation {
         let run = move || {
             cross_pairs.par_chunks_mut(CHUNK).zip(cross_out.par_chunks_mut(CHUNK)).for_each(|(ps, out)| {
                 let mut sink = Store { out, excess: f64::NEG_INFINITY };
-                contact::block_forces::<FRICTION>(ps, &parts, bx, law, dt_hist, max_overlap, &mut sink);
+                contact::block_forces::<FRICTION, false>(ps, &parts, bx, law, dt_hist, max_overlap, &mut sink);
             });
             let (cross_pairs, cross_out, radius) = (&*cross_pairs, &*cross_out, parts.radius);
             work.into_par_iter()
                 .map(|(b, ps, fs, ts)| {
-                    let r0 = blocks.rows[b];
-                    let end = blocks.rows[b + 1];
-                    for &c in &blocks.cross_in[blocks.cross_in_start[b]..blocks.cross_in_start[b + 1]] {
-                        let (pf, j) = (&cross_out[c as usize], cross_pairs[c as usize].j as usize);
-                        fs[j - r0] -= pf.f;
-                        if FRICTION {
-                            ts[j - r0] -= radius[j] * pf.ft;
-                        }
-                    }
-                    let mut sink =
-                        Scatter::<FRICTION> { force: fs, torque: ts, radius, r0, end, excess: f64::NEG_INFINITY };
-                    contact::block_forces::<FRICTION>(ps, &parts, bx, law, dt_hist, max_overlap, &mut sink);
+                    let (r0, end) = (blocks.rows[b], blocks.rows[b + 1]);
+                    incoming_cross::<FRICTION>(blocks, b, cross_pairs, cross_out, radius, fs, ts);
+                    let (pairs, out) = blocks.outgoing(b, cross_pairs, cross_out);
+                    let cross = Cross { out, pairs, next: 0 };
+                    let mut sink = Scatter::<FRICTION, true>::block(fs, ts, radius, r0, end, cross);
+                    let parts = Particles { end, ..parts };
+                    contact::block_forces::<FRICTION, true>(ps, &parts, bx, law, dt_hist, max_overlap, &mut sink);
                     sink.excess
                 })
                 .reduce(|| f64::NEG_INFINITY, f64::max)
@@ -223,7 +219,7 @@ impl Simulation {
         } = self;
         pair_out.resize(pairs.len(), PairForce::default());
         let vel_n = if predicted { &*vel_pred } else { &*vel };
-        let parts = Particles { pos, vel, vel_n, omega, radius };
+        let parts = Particles::all(pos, vel, vel_n, omega, radius);
         let (bx, law, max_overlap) = (&*bx, &*law, *max_overlap);
         let (row_start, in_start, in_pairs) = (&rows.row_start, &rows.in_start, &rows.in_pairs);
         let run = move || {
@@ -232,7 +228,7 @@ impl Simulation {
                 .zip(pair_out.par_chunks_mut(CHUNK))
                 .map(|(ps, out)| {
                     let mut sink = Store { out, excess: f64::NEG_INFINITY };
-                    contact::block_forces::<FRICTION>(ps, &parts, bx, law, dt_hist, max_overlap, &mut sink);
+                    contact::block_forces::<FRICTION, false>(ps, &parts, bx, law, dt_hist, max_overlap, &mut sink);
                     sink.excess
                 })
                 .reduce(|| f64::NEG_INFINITY, f64::max);
@@ -312,37 +308,71 @@ impl Simulation {
 
     /// The report of every touching pair, in the engine's pair order and numbering.
     pub(super) fn reports(&self) -> impl Iterator<Item = ContactReport> + '_ {
-        let parts =
-            Particles { pos: &self.pos, vel: &self.vel, vel_n: &self.vel, omega: &self.omega, radius: &self.radius };
+        let parts = Particles::all(&self.pos, &self.vel, &self.vel, &self.omega, &self.radius);
         self.pairs.iter().filter_map(move |p| contact::report(p, &parts, &self.bx, &self.law, self.frictional))
     }
 }
 
 /// Adds each pair's force to its two disks, in pair order: the serial force loop,
 /// and one row block of the parallel one. `force[0]` and `torque[0]` are disk
-/// `r0`'s; the force on a `j` at or beyond `end` (a cross pair of the block) is left
-/// to the block that holds `j`.
-pub(super) struct Scatter<'a, const FRICTION: bool> {
+/// `r0`'s. A pair whose `j` lies at or beyond `end` (a cross pair of the block,
+/// which the kernel does not evaluate: see [`Particles`]) takes its force and
+/// advanced history from `cross`, the block's cross pairs evaluated beforehand, in
+/// pair order; its force on `j` is left to the block that holds `j`.
+pub(super) struct Scatter<'a, 'c, const FRICTION: bool, const SPAN: bool> {
     force: &'a mut [DVec2],
     torque: &'a mut [f64],
     radius: &'a [f64],
     r0: usize,
     end: usize,
+    cross: Cross<'c>,
     /// The largest overlap excess seen (see [`PairForce::excess`]).
     pub(super) excess: f64,
 }
 
-impl<'a, const FRICTION: bool> Scatter<'a, FRICTION> {
+/// A block's cross pairs as evaluated beforehand, with a cursor: their forces, and
+/// the pairs with their advanced histories.
+#[derive(Clone, Copy, Default)]
+pub(super) struct Cross<'a> {
+    pub(super) out: &'a [PairForce],
+    pub(super) pairs: &'a [Pair],
+    pub(super) next: usize,
+}
+
+impl<'a, 'c, const FRICTION: bool, const SPAN: bool> Scatter<'a, 'c, FRICTION, SPAN> {
     /// The sink of the serial loop: every disk, from disk 0.
     pub(super) fn serial(force: &'a mut [DVec2], torque: &'a mut [f64], radius: &'a [f64]) -> Self {
-        Self { force, torque, radius, r0: 0, end: usize::MAX, excess: f64::NEG_INFINITY }
+        Self::block(force, torque, radius, 0, usize::MAX, Cross::default())
+    }
+
+    /// The sink of the row block of disks `r0..end`.
+    pub(super) fn block(
+        force: &'a mut [DVec2],
+        torque: &'a mut [f64],
+        radius: &'a [f64],
+        r0: usize,
+        end: usize,
+        cross: Cross<'c>,
+    ) -> Self {
+        Self { force, torque, radius, r0, end, cross, excess: f64::NEG_INFINITY }
+    }
+
+    /// The block's cross pairs with the cursor where this sink left it.
+    pub(super) fn cross(&self) -> Cross<'c> {
+        self.cross
     }
 }
 
-impl<const FRICTION: bool> Sink for Scatter<'_, FRICTION> {
+impl<const FRICTION: bool, const SPAN: bool> Sink for Scatter<'_, '_, FRICTION, SPAN> {
     #[inline(always)]
-    fn put(&mut self, _: usize, pair: &Pair, pf: PairForce) {
+    fn put(&mut self, _: usize, pair: &mut Pair, mut pf: PairForce) {
         let (i, j) = (pair.i as usize, pair.j as usize);
+        if SPAN && j >= self.end {
+            let c = self.cross.next;
+            pf = self.cross.out[c];
+            pair.xi = self.cross.pairs[c].xi;
+            self.cross.next = c + 1;
+        }
         self.force[i - self.r0] += pf.f;
         if FRICTION {
             self.torque[i - self.r0] -= self.radius[i] * pf.ft;
@@ -372,6 +402,28 @@ impl<const FRICTION: bool> Sink for Scatter<'_, FRICTION> {
     }
 }
 
+/// Adds the forces of block `b`'s incoming cross pairs (from earlier blocks) to its
+/// disks' slices `fs`, `ts` (from the block's first disk): the first terms of their
+/// sums, in pair order.
+pub(super) fn incoming_cross<const FRICTION: bool>(
+    blocks: &RowBlocks,
+    b: usize,
+    cross_pairs: &[Pair],
+    cross_out: &[PairForce],
+    radius: &[f64],
+    fs: &mut [DVec2],
+    ts: &mut [f64],
+) {
+    let r0 = blocks.rows[b];
+    for &c in &blocks.cross_in[blocks.cross_in_start[b]..blocks.cross_in_start[b + 1]] {
+        let (pf, j) = (&cross_out[c as usize], cross_pairs[c as usize].j as usize);
+        fs[j - r0] -= pf.f;
+        if FRICTION {
+            ts[j - r0] -= radius[j] * pf.ft;
+        }
+    }
+}
+
 /// Stores each pair's force in a per-pair buffer (of the run handed to the kernel).
 struct Store<'a> {
     out: &'a mut [PairForce],
@@ -380,7 +432,7 @@ struct Store<'a> {
 
 impl Sink for Store<'_> {
     #[inline(always)]
-    fn put(&mut self, k: usize, _: &Pair, pf: PairForce) {
+    fn put(&mut self, k: usize, _: &mut Pair, pf: PairForce) {
         self.out[k] = pf;
         self.excess = self.excess.max(pf.excess);
     }

@@ -206,7 +206,7 @@ fn a_failed_chunk_rolls_back_through_the_kept_copy() {
 /// scene kept in the given order: rows of fixed disks between runs of free ones,
 /// under gravity, with random velocities; frictional or not.
 fn rows_between_floors(threads: usize, mu: f64) -> Simulation {
-    let (nx, nz) = (60usize, 60usize);
+    let (nx, nz) = (100usize, 100usize);
     let fixed: Vec<bool> = (0..nx * nz).map(|k| (k / nx) % 20 == 0).collect();
     let x: Vec<f64> = (0..nx * nz).map(|k| 1.025 + 2.05 * (k % nx) as f64).collect();
     let z: Vec<f64> = (0..nx * nz).map(|k| 1.025 + 2.05 * (k / nx) as f64).collect();
@@ -228,17 +228,27 @@ fn rows_between_floors(threads: usize, mu: f64) -> Simulation {
 /// and a scene in the engine's order through a resort.
 #[test]
 fn the_fused_step_gives_the_bits_of_the_passes_apart() {
-    let mut loaded = rows_between_floors(1, 0.5);
-    let disks: Vec<usize> = (0..loaded.len()).filter(|&k| !loaded.fixed[k]).step_by(97).collect();
-    let f = vec![DVec2::new(3.0, -5.0); disks.len()];
-    loaded.apply_force(&disks, &f, 40.0 * loaded.dt()).unwrap();
+    let loaded = |threads: usize| {
+        let mut sim = rows_between_floors(threads, 0.5);
+        let disks: Vec<usize> = (0..sim.len()).filter(|&k| !sim.fixed[k]).step_by(97).collect();
+        let f = vec![DVec2::new(3.0, -5.0); disks.len()];
+        sim.apply_force(&disks, &f, 40.0 * sim.dt()).unwrap();
+        sim
+    };
     let scenes = [
-        (loaded, 400),
+        (loaded(1), 400),
         (rows_between_floors(1, 0.0), 400),
         (lattice_spaced(true, 1, true, 1.99).0, SORT_INTERVAL + 100),
+        // On two threads, over row blocks.
+        (loaded(2), 400),
+        (rows_between_floors(2, 0.0), 400),
+        (lattice_spaced(true, 2, true, 1.99).0, SORT_INTERVAL + 100),
     ];
     for (k, (sim, steps)) in scenes.into_iter().enumerate() {
-        assert!(sim.fuses(), "scene {k}: a serial scene takes the fused pass");
+        assert!(sim.fuses(), "scene {k}: the scene takes the fused pass");
+        if sim.threads() > 1 {
+            assert!(sim.blocks.len() > 3 && !sim.blocks.cross.is_empty(), "scene {k}: row blocks with cross pairs");
+        }
         let (mut fused, mut apart) = (sim.clone(), sim);
         let mark = fused.energy_mark();
         fused.chunk(steps, &mark, true).unwrap();
@@ -254,11 +264,18 @@ fn the_fused_step_gives_the_bits_of_the_passes_apart() {
 /// step and the disks that the step-by-step loop names, and the state rolls back.
 #[test]
 fn a_failed_fused_chunk_reports_the_failed_step() {
-    let mut sim = rows_between_floors(1, 0.5);
+    for threads in [1, 2] {
+        failed_fused_chunk(threads);
+    }
+}
+
+fn failed_fused_chunk(threads: usize) {
+    let mut sim = rows_between_floors(threads, 0.5);
+    assert!(sim.fuses());
     sim.run(50).unwrap();
     // Two free disks driven into each other, hard enough to pass the overlap bound
     // within a few steps, but not so fast that one step moves a disk too far.
-    let (a, b) = (61usize, 62usize);
+    let (a, b) = (161usize, 162usize);
     let mut v = sim.velocities();
     (v[a], v[b]) = (DVec2::new(40.0, 0.0), DVec2::new(-40.0, 0.0));
     sim.set_velocities(&v).unwrap();
