@@ -161,6 +161,8 @@ impl Simulation {
         let vel_n = if predicted { &*vel_pred } else { &*vel };
         let parts = Particles::all(pos, vel, vel_n, omega, radius);
         let (bx, law, max_overlap) = (&*bx, &*law, *max_overlap);
+        cross_pairs.resize(blocks.cross.len(), Pair::default());
+        cross_out.resize(blocks.cross.len(), PairForce::default());
         for (c, &k) in cross_pairs.iter_mut().zip(&blocks.cross) {
             *c = pairs[k as usize];
         }

@@ -579,8 +579,9 @@ impl Simulation {
         // Sized by the loop that uses it (a scene in the engine's order never does).
         self.pair_out = vec![];
         self.blocks = RowBlocks::new(n, &cand);
-        self.cross_pairs = vec![Pair::default(); self.blocks.cross.len()];
-        self.cross_out = vec![PairForce::default(); self.blocks.cross.len()];
+        // Sized by the loops over row blocks (a serial run never uses them).
+        self.cross_pairs = vec![];
+        self.cross_out = vec![];
         self.pairs = pairs;
         self.ref_pos.copy_from_slice(&self.pos);
         self.rebuilds += 1;
