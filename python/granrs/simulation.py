@@ -102,13 +102,14 @@ class Simulation:
         ``"gravity"`` (no weight pass without gravity), ``"fixed"`` (fixed disks are
         not integrated), ``"rebuild"`` (the neighbour list is rebuilt only when a disk
         has moved half the skin; off: every step). ``True`` turns all off.
-    parallel_min_pairs : below this many candidate pairs the force loop stays on the
-        calling thread, where starting threads costs more than it saves (``None``:
-        4096, about 2,000 disks of a dense pile; the 3,760-disk bench pile, 7,800
-        pairs, runs 1.23x faster on 2 threads). Results do not depend on it, bit
-        for bit; 0 runs every scene in parallel when ``threads`` is above 1.
-    parallel_min_disks : the same for the integrator's passes, in free disks
-        (``None``: 2048).
+    parallel_min_pairs : below this many candidate pairs the step stays on one
+        thread, where handing work between threads costs more than it saves
+        (``None``: 32768, about 16,000 disks of a dense pile: on a 2-core Xeon VM,
+        two threads were slower than one at 7,520 disks and 1.2x faster at 15,040).
+        Results do not depend on it, bit for bit; 0 runs every scene in parallel
+        when ``threads`` is above 1.
+    parallel_min_disks : the same for the integrator's passes outside ``run`` (a
+        relaxation's steps), in free disks (``None``: 16384).
     sort : keep the disks in the engine's own spatial order (default). The engine
         stores its arrays with neighbours in space next to each other in memory
         (fixed disks first, then the free ones along a Z-order curve of cells about a

@@ -171,8 +171,10 @@ impl Default for Options {
             finder: Finder::Grid,
             threads: None,
             max_overlap: 0.25,
-            parallel_min_pairs: 4096,
-            parallel_min_disks: 2048,
+            // Measured on a 2-core Xeon VM: two threads slower than one at 7,520
+            // disks (15,600 pairs), 1.2× faster at 15,040.
+            parallel_min_pairs: 32_768,
+            parallel_min_disks: 16_384,
             scalar_kernel: false,
             skips: Skips::ALL,
             sort: true,

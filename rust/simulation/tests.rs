@@ -213,7 +213,7 @@ fn rows_between_floors(threads: usize, mu: f64) -> Simulation {
     let params = ContactParams { mu, damping_ratio: 0.3, ..ContactParams::default() };
     let mut s = Scene::new(2.05 * nx as f64, 1.0, 1.0, params).unwrap();
     s.add_disks(&x, &z, &vec![1.0; nx * nz], None, &fixed).unwrap();
-    let opts = Options { threads: Some(threads), sort: false, ..Default::default() };
+    let opts = Options { threads: Some(threads), parallel_min_pairs: 0, sort: false, ..Default::default() };
     let mut sim = Simulation::new(&s, opts).unwrap();
     let mut next = crate::xorshift(2024);
     let v: Vec<DVec2> =
@@ -247,6 +247,7 @@ fn the_fused_step_gives_the_bits_of_the_passes_apart() {
     for (k, (sim, steps)) in scenes.into_iter().enumerate() {
         assert!(sim.fuses(), "scene {k}: the scene takes the fused pass");
         if sim.threads() > 1 {
+            assert!(sim.pairs.len() >= sim.parallel_min_pairs, "scene {k}: the pairs run in parallel");
             assert!(sim.blocks.len() > 3 && !sim.blocks.cross.is_empty(), "scene {k}: row blocks with cross pairs");
         }
         let (mut fused, mut apart) = (sim.clone(), sim);
