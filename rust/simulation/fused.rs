@@ -44,6 +44,14 @@ use crate::space::PeriodicBox;
 /// they complete (about 2,000) are still in the core's cache.
 const FUSE_PAIRS: usize = 4096;
 
+/// How a step runs (see [`Simulation::step_path`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Path {
+    Serial,
+    Blocks,
+    Apart,
+}
+
 /// What every part of the fused pass reads: the constants, and the disks' arrays
 /// that no step changes.
 struct Shared<'a> {
@@ -77,11 +85,21 @@ struct Span<'a> {
 }
 
 impl Simulation {
-    /// Whether [`Simulation::run`]'s steps take the fused pass: when the force loop
-    /// runs serially (and so does the integrator), or over row blocks.
-    pub(super) fn fuses(&self) -> bool {
+    /// How a step of [`Simulation::run`] runs now: fused on one thread (where the
+    /// force loop and the integrator run serially), fused over row blocks (where the
+    /// force loop runs over them), or the passes apart.
+    fn step_path(&self) -> Path {
         let parallel_pairs = self.threads() > 1 && self.pairs.len() >= self.parallel_min_pairs;
-        if parallel_pairs { self.blocks.worthwhile(self.pairs.len()) } else { !self.parallel_disks() }
+        match parallel_pairs {
+            true if self.blocks.worthwhile(self.pairs.len()) => Path::Blocks,
+            false if !self.parallel_disks() => Path::Serial,
+            _ => Path::Apart,
+        }
+    }
+
+    /// Whether [`Simulation::run`]'s steps take the fused pass.
+    pub(super) fn fuses(&self) -> bool {
+        self.step_path() != Path::Apart
     }
 
     /// The pair forces of the step in progress (its history advanced, the dashpot on
@@ -92,20 +110,19 @@ impl Simulation {
     /// that [`Self::fuses`] no longer (its neighbour list rebuilt into another
     /// shape) takes the passes apart, with the same results.
     pub(super) fn forces_and_next_drift(&mut self) -> (f64, (f64, f64)) {
-        let parallel_pairs = self.threads() > 1 && self.pairs.len() >= self.parallel_min_pairs;
-        if parallel_pairs && !self.blocks.worthwhile(self.pairs.len()) || !parallel_pairs && self.parallel_disks() {
-            if self.pair_forces(self.dt, true).is_err() {
-                // The failed step, for the replay to state.
-                return (f64::INFINITY, (0.0, 0.0));
-            }
-            return (f64::NEG_INFINITY, self.kick_drift(0.0, true));
-        }
         let c = self.step_consts(0.0, true);
-        let got = match (self.frictional, parallel_pairs) {
-            (true, false) => self.fused::<true>(&c),
-            (false, false) => self.fused::<false>(&c),
-            (true, true) => self.fused_blocks::<true>(&c),
-            (false, true) => self.fused_blocks::<false>(&c),
+        let got = match (self.step_path(), self.frictional) {
+            (Path::Apart, _) => {
+                if self.pair_forces(self.dt, true).is_err() {
+                    // The failed step, for the replay to state.
+                    return (f64::INFINITY, (0.0, 0.0));
+                }
+                return (f64::NEG_INFINITY, self.kick_drift(0.0, true));
+            }
+            (Path::Serial, true) => self.fused::<true>(&c),
+            (Path::Serial, false) => self.fused::<false>(&c),
+            (Path::Blocks, true) => self.fused_blocks::<true>(&c),
+            (Path::Blocks, false) => self.fused_blocks::<false>(&c),
         };
         self.forces_stale = true;
         got
