@@ -32,9 +32,10 @@
 use glam::DVec2;
 use rayon::prelude::*;
 
-use super::Simulation;
 use super::forces::{Cross, Scatter, incoming_cross};
 use super::integrate::{RunArrays, StepConsts, kick_drift_slice, max_both};
+use super::state::Derived;
+use super::{Simulation, Skips};
 use crate::contact::{self, Fetch, Law, Pair, Particles};
 use crate::pool;
 use crate::space::PeriodicBox;
@@ -52,14 +53,20 @@ enum Path {
     Apart,
 }
 
-/// What every part of the fused pass reads: the constants, and the disks' arrays
-/// that no step changes.
-struct Shared<'a> {
+/// The constants of a fused pass.
+#[derive(Clone, Copy)]
+struct Consts<'a> {
     c: &'a StepConsts,
     bx: PeriodicBox,
     law: Law,
     dt_hist: f64,
     max_overlap: f64,
+}
+
+/// What every part of the fused pass reads: the constants, and the disks' arrays
+/// that no step changes.
+struct Shared<'a> {
+    k: Consts<'a>,
     radius: &'a [f64],
     mass: &'a [f64],
     inv_mass: &'a [f64],
@@ -131,22 +138,9 @@ impl Simulation {
     /// The fused pass on one thread: the whole scene as one span.
     fn fused<const FRICTION: bool>(&mut self, c: &StepConsts) -> (f64, (f64, f64)) {
         let n = self.len();
-        let (dt_hist, max_overlap, bx, law) = (self.dt, self.max_overlap, self.bx, self.law);
+        let k = Consts { c, bx: self.bx, law: self.law, dt_hist: self.dt, max_overlap: self.max_overlap };
         let Self { pos, vel, vel_pred, omega, force, torque, radius, mass, fixed, ref_pos, pairs, d, skips, .. } = self;
-        let sh = Shared {
-            c,
-            bx,
-            law,
-            dt_hist,
-            max_overlap,
-            radius,
-            mass,
-            inv_mass: &d.inv_mass,
-            inv_inertia: &d.inv_inertia,
-            ref_pos,
-            fixed: (!skips.fixed).then_some(&fixed[..]),
-            runs: d.walked(skips.fixed),
-        };
+        let sh = Shared::of(k, radius, mass, ref_pos, fixed, d, skips);
         let span = Span { r0: 0, r1: n, pos, vel, vel_pred, omega, force, torque, pairs };
         span_pass::<FRICTION, false>(&sh, span, Cross::default())
     }
@@ -154,7 +148,7 @@ impl Simulation {
     /// The fused pass over row blocks, in parallel: the cross pairs into their
     /// buffer, then every block's span with its incoming and its own cross pairs.
     fn fused_blocks<const FRICTION: bool>(&mut self, c: &StepConsts) -> (f64, (f64, f64)) {
-        let (dt_hist, max_overlap, bx, law) = (self.dt, self.max_overlap, self.bx, self.law);
+        let k = Consts { c, bx: self.bx, law: self.law, dt_hist: self.dt, max_overlap: self.max_overlap };
         let Self {
             pos,
             vel,
@@ -175,20 +169,7 @@ impl Simulation {
             pool,
             ..
         } = self;
-        let sh = Shared {
-            c,
-            bx,
-            law,
-            dt_hist,
-            max_overlap,
-            radius,
-            mass,
-            inv_mass: &d.inv_mass,
-            inv_inertia: &d.inv_inertia,
-            ref_pos,
-            fixed: (!skips.fixed).then_some(&fixed[..]),
-            runs: d.walked(skips.fixed),
-        };
+        let sh = Shared::of(k, radius, mass, ref_pos, fixed, d, skips);
         cross_pairs.resize(blocks.cross.len(), Pair::default());
         cross_out.resize(blocks.cross.len(), Default::default());
         for (c, &k) in cross_pairs.iter_mut().zip(&blocks.cross) {
@@ -205,10 +186,10 @@ impl Simulation {
                     contact::block_forces::<FRICTION, false>(
                         ps,
                         &parts,
-                        &sh.bx,
-                        &sh.law,
-                        sh.dt_hist,
-                        sh.max_overlap,
+                        &sh.k.bx,
+                        &sh.k.law,
+                        sh.k.dt_hist,
+                        sh.k.max_overlap,
                         &mut sink,
                     );
                 },
@@ -232,6 +213,29 @@ impl Simulation {
                 .reduce(|| (f64::NEG_INFINITY, (0.0, 0.0)), |a, b| (a.0.max(b.0), max_both(a.1, b.1)))
         };
         pool::install(pool, run)
+    }
+}
+
+impl<'a> Shared<'a> {
+    fn of(
+        k: Consts<'a>,
+        radius: &'a [f64],
+        mass: &'a [f64],
+        ref_pos: &'a [DVec2],
+        fixed: &'a [bool],
+        d: &'a Derived,
+        skips: &Skips,
+    ) -> Self {
+        Self {
+            k,
+            radius,
+            mass,
+            inv_mass: &d.inv_mass,
+            inv_inertia: &d.inv_inertia,
+            ref_pos,
+            fixed: (!skips.fixed).then_some(fixed),
+            runs: d.walked(skips.fixed),
+        }
     }
 }
 
@@ -297,10 +301,10 @@ fn span_pass<const FRICTION: bool, const SPAN: bool>(sh: &Shared, sp: Span, cros
             contact::block_forces::<FRICTION, SPAN>(
                 &mut pairs[p0..p1],
                 &parts,
-                &sh.bx,
-                &sh.law,
-                sh.dt_hist,
-                sh.max_overlap,
+                &sh.k.bx,
+                &sh.k.law,
+                sh.k.dt_hist,
+                sh.k.max_overlap,
                 &mut sink,
             );
             excess = excess.max(sink.excess);
@@ -325,7 +329,7 @@ fn span_pass<const FRICTION: bool, const SPAN: bool>(sh: &Shared, sp: Span, cros
                     ref_pos: &sh.ref_pos[s..e],
                     fixed: sh.fixed.map(|f| &f[s..e]),
                 };
-                acc = max_both(acc, kick_drift_slice(&sh.bx, sh.c, span));
+                acc = max_both(acc, kick_drift_slice(&sh.k.bx, sh.k.c, span));
             }
             if sh.runs[run].1 > complete {
                 break;
