@@ -15,7 +15,7 @@ use rand_chacha::ChaCha8Rng;
 struct Collect(Vec<(Pair, PairForce)>);
 
 impl Sink for Collect {
-    fn put(&mut self, k: usize, pair: &Pair, pf: PairForce) {
+    fn put(&mut self, k: usize, pair: &mut Pair, pf: PairForce) {
         assert_eq!(k, self.0.len(), "pairs must come in pair order");
         self.0.push((*pair, pf));
     }
@@ -105,10 +105,10 @@ fn check_kernel<const F: bool>(clamp: bool, dt: f64, force_scalar: bool) -> (usi
     let r = random_pairs(1003, 7 + clamp as u64);
     let bx = PeriodicBox::new(10.0);
     let law = Law { force_scalar, ..law_of(clamp) };
-    let parts = Particles { pos: &r.pos, vel: &r.vel, vel_n: &r.vel_n, omega: &r.omega, radius: &r.radius };
+    let parts = Particles::all(&r.pos, &r.vel, &r.vel_n, &r.omega, &r.radius);
     let mut pairs = r.pairs.clone();
     let mut sink = Collect(vec![]);
-    contact::block_forces::<F>(&mut pairs, &parts, &bx, &law, dt, 0.25, &mut sink);
+    contact::block_forces::<F, false>(&mut pairs, &parts, &bx, &law, dt, 0.25, &mut sink);
     assert_eq!(sink.0.len(), r.pairs.len());
     let (mut touching, mut sliding) = (0, 0);
     for (k, (after, pf)) in sink.0.iter().enumerate() {

@@ -161,7 +161,7 @@ struct Net {
 }
 
 impl Sink for Net {
-    fn put(&mut self, _: usize, pair: &Pair, pf: PairForce) {
+    fn put(&mut self, _: usize, pair: &mut Pair, pf: PairForce) {
         let (i, j) = (pair.i as usize, pair.j as usize);
         self.q[i][0] += pf.f.x;
         self.q[i][1] += pf.f.y;
@@ -182,14 +182,14 @@ fn engine_q(s: &StaticState, st: &Stiffness, xi: &[f64], mu: &[f64], dq: &[[f64;
     let vel: Vec<DVec2> = (0..n).map(|k| DVec2::new(dq[k][0], dq[k][1]) * h).collect();
     let omega: Vec<f64> = (0..n).map(|k| dq[k][2] * h / s.radius[k]).collect();
     let mut pairs = pairs_of(st, xi, mu);
-    let parts = Particles { pos: &pos, vel: &vel, vel_n: &vel, omega: &omega, radius: &s.radius };
+    let parts = Particles::all(&pos, &vel, &vel, &omega, &s.radius);
     let law = Law::new(&s.params);
     let mut net = Net { q: vec![[0.0; 3]; n] };
     let bx = PeriodicBox::new(s.width);
     if st.frictional() {
-        contact::block_forces::<true>(&mut pairs, &parts, &bx, &law, 1.0, 1.0, &mut net);
+        contact::block_forces::<true, false>(&mut pairs, &parts, &bx, &law, 1.0, 1.0, &mut net);
     } else {
-        contact::block_forces::<false>(&mut pairs, &parts, &bx, &law, 1.0, 1.0, &mut net);
+        contact::block_forces::<false, false>(&mut pairs, &parts, &bx, &law, 1.0, 1.0, &mut net);
     }
     net.q
 }
@@ -212,9 +212,10 @@ fn settled(s: &StaticState, st: &Stiffness) -> Vec<f64> {
     let n = s.pos.len();
     let zero = vec![DVec2::ZERO; n];
     let mut pairs = pairs_of(st, &xi, &mu);
-    let parts = Particles { pos: &s.pos, vel: &zero, vel_n: &zero, omega: &vec![0.0; n], radius: &s.radius };
+    let spin = vec![0.0; n];
+    let parts = Particles::all(&s.pos, &zero, &zero, &spin, &s.radius);
     let mut net = Net { q: vec![[0.0; 3]; n] };
-    contact::block_forces::<true>(
+    contact::block_forces::<true, false>(
         &mut pairs,
         &parts,
         &PeriodicBox::new(s.width),
