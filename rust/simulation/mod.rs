@@ -9,6 +9,8 @@
 //!   loops (serial, row blocks, per-pair buffer) with their sinks;
 //! - [`integrate`]: velocity Verlet: the kick, the fused kick–drift pass and its
 //!   AVX copy, the contact time and the stability limit;
+//! - [`fused`]: the serial step in one pass: the pair forces of a step and the
+//!   first half of the next, disk by disk as their forces complete;
 //! - [`guards`]: the instability checks' messages (overlap, non-finite state, a
 //!   disk too fast for the step) and the energy balance checked once per chunk;
 //! - [`order`]: the engine's internal (spatial) order of the disks, apart from the
@@ -33,6 +35,7 @@
 //! geometry, so the same scene in any numbering gives the same bits; see [`order`].
 
 mod forces;
+mod fused;
 mod guards;
 mod integrate;
 mod order;
@@ -56,6 +59,7 @@ use crate::scene::{ContactParams, Scene};
 use crate::space::PeriodicBox;
 
 pub use guards::ENERGY_TOLERANCE;
+pub(crate) use guards::EnergyMark;
 use integrate::check_dt;
 pub use integrate::{PACKING_LIMIT_FRACTION, contact_time, stability};
 pub use order::SORT_INTERVAL;
@@ -167,8 +171,10 @@ impl Default for Options {
             finder: Finder::Grid,
             threads: None,
             max_overlap: 0.25,
-            parallel_min_pairs: 4096,
-            parallel_min_disks: 2048,
+            // Measured on a 2-core Xeon VM: two threads slower than one at 7,520
+            // disks (15,600 pairs), 1.2× faster at 15,040.
+            parallel_min_pairs: 32_768,
+            parallel_min_disks: 16_384,
             scalar_kernel: false,
             skips: Skips::ALL,
             sort: true,
@@ -208,6 +214,8 @@ pub struct Simulation {
     pairs: Vec<Pair>,
     rows: PairRows,
     ref_pos: Vec<DVec2>,
+    /// The per-pair forces of the gather loop (a scene kept in an incoherent order,
+    /// on several threads); sized when that loop runs.
     pair_out: Vec<PairForce>,
     /// Row blocks of the pair list for the parallel force loop, and its buffers:
     /// copies of the cross pairs and their forces.
@@ -570,10 +578,12 @@ impl Simulation {
             pairs.push(Pair { i, j, gamma: zeta2 * (kn / inv).sqrt(), xi, mu });
         }
         self.rows = PairRows::new(n, &cand);
-        self.pair_out = vec![PairForce::default(); pairs.len()];
+        // Sized by the loop that uses it (a scene in the engine's order never does).
+        self.pair_out = vec![];
         self.blocks = RowBlocks::new(n, &cand);
-        self.cross_pairs = vec![Pair::default(); self.blocks.cross.len()];
-        self.cross_out = vec![PairForce::default(); self.blocks.cross.len()];
+        // Sized by the loops over row blocks (a serial run never uses them).
+        self.cross_pairs = vec![];
+        self.cross_out = vec![];
         self.pairs = pairs;
         self.ref_pos.copy_from_slice(&self.pos);
         self.rebuilds += 1;
@@ -591,7 +601,15 @@ impl Simulation {
     /// [`Self::kick`] after the last step.
     fn step_to_forces(&mut self, damp: f64, pending: bool) -> Result<()> {
         self.ensure_forces()?;
-        let (max2, maxv2) = self.kick_drift(damp, pending);
+        let drift = self.kick_drift(damp, pending);
+        self.after_drift(drift)?;
+        self.pair_forces(self.dt, true)
+    }
+
+    /// What a step does between its drift and its pair forces, given the drift's
+    /// largest squared displacement and speed: the checks, the order's check, the
+    /// neighbour list, the clock and the body forces.
+    fn after_drift(&mut self, (max2, maxv2): (f64, f64)) -> Result<()> {
         if !max2.is_finite() {
             self.step += 1;
             return Err(self.nonfinite_error());
@@ -609,7 +627,36 @@ impl Simulation {
         self.time += self.dt;
         self.step += 1;
         self.body_forces(true);
-        self.pair_forces(self.dt, true)
+        Ok(())
+    }
+
+    /// `steps` steps of [`Self::run`], the last one's second half-kick included, and
+    /// the energy balance; with `fused`, the serial steps in one pass each (see
+    /// [`fused`]).
+    fn chunk(&mut self, steps: u64, mark: &EnergyMark, fused: bool) -> Result<EnergyMark> {
+        if steps == 0 {
+            return self.check_energy(mark);
+        }
+        if fused {
+            self.ensure_forces()?;
+            let drift = self.kick_drift(0.0, false);
+            self.after_drift(drift)?;
+            for _ in 1..steps {
+                let (excess, drift) = self.forces_and_next_drift();
+                if excess > 0.0 {
+                    return Err(self.overlap_error(false));
+                }
+                self.after_drift(drift)?;
+            }
+            self.pair_forces(self.dt, true)?;
+        } else {
+            // Each step's second half-kick is done by the next step's first pass.
+            for s in 0..steps {
+                self.step_to_forces(0.0, s > 0)?;
+            }
+        }
+        self.kick(0.5 * self.dt, 0.0);
+        self.check_energy(mark)
     }
 
     /// Advances `steps` steps. On an instability the state is rolled back to
@@ -617,21 +664,31 @@ impl Simulation {
     /// The call is one chunk of the energy balance ([`guards`]): a run that
     /// creates energy is an instability too.
     pub fn run(&mut self, steps: u64) -> Result<()> {
+        self.run_from(steps, &mut None)
+    }
+
+    /// [`Self::run`] as one of consecutive chunks: `carried`, the energy balance's
+    /// mark left by the chunk before (when nothing has changed the state since),
+    /// saves evaluating the energies at the start; it is left holding the mark of the
+    /// state after this chunk (`None` after an error).
+    pub(crate) fn run_from(&mut self, steps: u64, carried: &mut Option<EnergyMark>) -> Result<()> {
         let backup = self.checkpoint();
-        let mark = self.energy_mark();
-        let chunk = |sim: &mut Self| {
-            // Each step's second half-kick is done by the next step's first pass.
-            for s in 0..steps {
-                sim.step_to_forces(0.0, s > 0)?;
-            }
-            if steps > 0 {
-                sim.kick(0.5 * sim.dt, 0.0);
-            }
-            sim.check_energy(&mark)
+        let mark = match carried.take() {
+            Some(m) if m.step == self.step => m,
+            _ => self.energy_mark(),
         };
-        let result = self.entered(chunk);
+        let fused = self.fuses();
+        let mut result = self.entered(|sim| sim.chunk(steps, &mark, fused));
+        if result.is_err() && fused {
+            // The fused pass drifts the disks before it knows that a step failed: the
+            // passes apart, from the copy, give the same bits up to the failed step
+            // and its error as of that step's state.
+            self.copy_from(&backup);
+            result = self.entered(|sim| sim.chunk(steps, &mark, false));
+        }
         self.end_chunk(backup, result.is_ok());
-        result
+        *carried = result.as_ref().ok().cloned();
+        result.map(|_| ())
     }
 
     /// Runs `f` on this simulation from a thread of its pool (see [`pool::enter`]):
@@ -732,15 +789,16 @@ impl Simulation {
         self.rows.in_start.clone_from(in_start);
         self.rows.in_pairs.clone_from(in_pairs);
         self.ref_pos.clone_from(ref_pos);
-        self.pair_out.clone_from(pair_out);
+        // Scratch, written before every read: sized, not copied.
+        self.pair_out.resize(pair_out.len(), PairForce::default());
         let RowBlocks { rows: b_rows, pairs: b_pairs, cross, cross_in, cross_in_start } = blocks;
         self.blocks.rows.clone_from(b_rows);
         self.blocks.pairs.clone_from(b_pairs);
         self.blocks.cross.clone_from(cross);
         self.blocks.cross_in.clone_from(cross_in);
         self.blocks.cross_in_start.clone_from(cross_in_start);
-        self.cross_pairs.clone_from(cross_pairs);
-        self.cross_out.clone_from(cross_out);
+        self.cross_pairs.resize(cross_pairs.len(), Pair::default());
+        self.cross_out.resize(cross_out.len(), PairForce::default());
         (self.rebuilds, self.sorts, self.dt, self.time, self.step) = (*rebuilds, *sorts, *dt, *time, *step);
         (self.skin, self.finder, self.max_overlap) = (*skin, *finder, *max_overlap);
         (self.parallel_min_pairs, self.parallel_min_disks) = (*parallel_min_pairs, *parallel_min_disks);
