@@ -99,7 +99,8 @@ impl RowBlocks {
     }
 
     /// Whether the cross pairs are few enough (at most a quarter of `n_pairs`) for
-    /// the block scheme to pay: they are evaluated twice.
+    /// the block scheme to pay: they go through a buffer, evaluated before the
+    /// blocks, with their disks far apart in memory.
     pub fn worthwhile(&self, n_pairs: usize) -> bool {
         self.len() > 1 && 4 * self.cross.len() <= n_pairs
     }
