@@ -181,7 +181,7 @@ fn angular_momentum_conserved_for_a_cluster_away_from_the_seam() {
     let pos = sim.positions().to_vec();
     let x: Vec<f64> = pos.iter().map(|p| p.x + 400.0).collect();
     let z: Vec<f64> = pos.iter().map(|p| p.y).collect();
-    s.add_disks(&x, &z, &sim.radius(), Some(&sim.mass()), &vec![false; 100]).unwrap();
+    s.add_disks(&x, &z, &sim.radius(), Some(&sim.mass()), &[false; 100]).unwrap();
     let v = sim.velocities().to_vec();
     sim = Simulation::new(&s, Options::default()).unwrap();
     sim.set_velocities(&v).unwrap();

@@ -194,8 +194,9 @@ fn contact_time_and_default_step_follow_from_the_two_lightest_free_masses() {
     s.add_disks(&x, &[2.0; 5], &radii, None, &fixed).unwrap();
     let sim = Simulation::new(&s, Options::default()).unwrap();
     let m = |r: f64| rho * PI * r * r;
-    for k in 0..5 {
-        assert!((sim.mass()[k] - m(radii[k])).abs() <= 1e-15 * m(radii[k]), "mass of disk {k}");
+    let mass = sim.mass();
+    for (k, (&mk, &r)) in mass.iter().zip(&radii).enumerate() {
+        assert!((mk - m(r)).abs() <= 1e-15 * m(r), "mass of disk {k}");
     }
     let (m1, m2) = (m(0.35), m(0.6));
     let tc = PI * (m1 * m2 / (m1 + m2) / kn).sqrt();

@@ -272,8 +272,8 @@ fn stress_point<K: CgFunction>(k: &K, bonds: &[Bond], cells: &Cells, reach: f64,
                 k.point(p.length_squared())
             };
             if psi != 0.0 {
-                for c in 0..4 {
-                    s[c] += b.t[c] * psi;
+                for (sc, tc) in s.iter_mut().zip(&b.t) {
+                    *sc += tc * psi;
                 }
             }
         }

@@ -27,8 +27,8 @@ pub fn candidate_pairs(bx: &PeriodicBox, pos: &[DVec2], radius: &[f64], fixed: &
         leaves.push(Aabb::new(c - Vector::splat(r), c + Vector::splat(r)));
         owner.push(k as u32);
     };
-    for k in 0..n {
-        let x = bx.wrap_x(pos[k].x);
+    for (k, p) in pos.iter().enumerate().take(n) {
+        let x = bx.wrap_x(p.x);
         push(k, x);
         if x < reach {
             push(k, x + bx.width);
