@@ -21,10 +21,11 @@ use glam::DVec2;
 use rayon::prelude::*;
 
 use super::{CHUNK, Simulation};
-use crate::contact::{self, ContactReport, Pair, PairForce, Particles, Sink};
+use crate::contact::{self, ContactReport, Fetch, Law, Pair, PairForce, Particles, Sink};
 use crate::error::Result;
 use crate::neighbor::blocks::RowBlocks;
 use crate::pool;
+use crate::space::PeriodicBox;
 
 impl Simulation {
     // ----- forces -------------------------------------------------------------------
@@ -47,7 +48,7 @@ impl Simulation {
     /// [`Self::compute_forces`] on net forces that already start at the body forces
     /// (see [`Self::body_forces`]): the pair forces added, in pair order.
     pub(super) fn pair_forces(&mut self, dt_hist: f64, predicted: bool) -> Result<()> {
-        let parallel = self.threads() > 1 && self.pairs.len() >= self.parallel_min_pairs;
+        let parallel = self.parallel_pairs();
         let excess = match (self.frictional, parallel) {
             (true, false) => self.forces_serial::<true>(dt_hist, predicted),
             (false, false) => self.forces_serial::<false>(dt_hist, predicted),
@@ -65,6 +66,11 @@ impl Simulation {
             return Err(self.overlap_error(dt_hist == 0.0 && !predicted));
         }
         Ok(())
+    }
+
+    /// Whether the pair forces run on several threads (results do not depend on it).
+    pub(super) fn parallel_pairs(&self) -> bool {
+        self.threads() > 1 && self.pairs.len() >= self.parallel_min_pairs
     }
 
     /// Gravity and loads: the starting value of each disk's net force. With
@@ -161,11 +167,7 @@ impl Simulation {
         let vel_n = if predicted { &*vel_pred } else { &*vel };
         let parts = Particles::all(pos, vel, vel_n, omega, radius);
         let (bx, law, max_overlap) = (&*bx, &*law, *max_overlap);
-        cross_pairs.resize(blocks.cross.len(), Pair::default());
-        cross_out.resize(blocks.cross.len(), PairForce::default());
-        for (c, &k) in cross_pairs.iter_mut().zip(&blocks.cross) {
-            *c = pairs[k as usize];
-        }
+        gather_cross(blocks, pairs, cross_pairs, cross_out);
         // Each block's own slices of the pairs and of the force arrays.
         let mut work = Vec::with_capacity(blocks.len());
         let (mut ps, mut fs, mut ts) = (&mut pairs[..], &mut force[..], &mut torque[..]);
@@ -177,17 +179,13 @@ impl Simulation {
             (ps, fs, ts) = (rest, frest, trest);
         }
         let run = move || {
-            cross_pairs.par_chunks_mut(CHUNK).zip(cross_out.par_chunks_mut(CHUNK)).for_each(|(ps, out)| {
-                let mut sink = Store { out, excess: f64::NEG_INFINITY };
-                contact::block_forces::<FRICTION, false>(ps, &parts, bx, law, dt_hist, max_overlap, &mut sink);
-            });
+            eval_cross::<FRICTION>(cross_pairs, cross_out, &parts, bx, law, dt_hist, max_overlap);
             let (cross_pairs, cross_out, radius) = (&*cross_pairs, &*cross_out, parts.radius);
             work.into_par_iter()
                 .map(|(b, ps, fs, ts)| {
                     let (r0, end) = (blocks.rows[b], blocks.rows[b + 1]);
                     incoming_cross::<FRICTION>(blocks, b, cross_pairs, cross_out, radius, fs, ts);
-                    let (pairs, out) = blocks.outgoing(b, cross_pairs, cross_out);
-                    let cross = Cross { out, pairs, next: 0 };
+                    let cross = Cross::outgoing(blocks, b, cross_pairs, cross_out);
                     let mut sink = Scatter::<FRICTION, true>::block(fs, ts, radius, r0, end, cross);
                     let parts = Particles { end, ..parts };
                     contact::block_forces::<FRICTION, true>(ps, &parts, bx, law, dt_hist, max_overlap, &mut sink);
@@ -336,9 +334,51 @@ pub(super) struct Scatter<'a, 'c, const FRICTION: bool, const SPAN: bool> {
 /// the pairs with their advanced histories.
 #[derive(Clone, Copy, Default)]
 pub(super) struct Cross<'a> {
-    pub(super) out: &'a [PairForce],
-    pub(super) pairs: &'a [Pair],
-    pub(super) next: usize,
+    out: &'a [PairForce],
+    pairs: &'a [Pair],
+    next: usize,
+}
+
+impl<'a> Cross<'a> {
+    /// Block `b`'s own cross pairs (those leaving it), from the buffers of every
+    /// block's (indexed as [`RowBlocks::cross`]).
+    pub(super) fn outgoing(blocks: &RowBlocks, b: usize, cross_pairs: &'a [Pair], cross_out: &'a [PairForce]) -> Self {
+        let (pairs, out) = blocks.outgoing(b, cross_pairs, cross_out);
+        Self { out, pairs, next: 0 }
+    }
+}
+
+/// Copies the row blocks' cross pairs into their buffer (sized here, with the
+/// buffer of their forces): the first part of the loops over row blocks.
+pub(super) fn gather_cross(
+    blocks: &RowBlocks,
+    pairs: &[Pair],
+    cross_pairs: &mut Vec<Pair>,
+    cross_out: &mut Vec<PairForce>,
+) {
+    cross_pairs.clear();
+    cross_pairs.extend(blocks.cross.iter().map(|&k| pairs[k as usize]));
+    cross_out.resize(blocks.cross.len(), PairForce::default());
+}
+
+/// Evaluates the gathered cross pairs in parallel from the state before the blocks
+/// run (their histories advanced in the buffer), their forces into `cross_out`.
+/// Their disks lie far apart in memory: both are fetched ahead.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn eval_cross<const FRICTION: bool>(
+    cross_pairs: &mut [Pair],
+    cross_out: &mut [PairForce],
+    parts: &Particles,
+    bx: &PeriodicBox,
+    law: &Law,
+    dt_hist: f64,
+    max_overlap: f64,
+) {
+    let parts = Particles { fetch: Fetch::Both, ..*parts };
+    cross_pairs.par_chunks_mut(CHUNK).zip(cross_out.par_chunks_mut(CHUNK)).for_each(|(ps, out)| {
+        let mut sink = Store { out, excess: f64::NEG_INFINITY };
+        contact::block_forces::<FRICTION, false>(ps, &parts, bx, law, dt_hist, max_overlap, &mut sink);
+    });
 }
 
 impl<'a, 'c, const FRICTION: bool, const SPAN: bool> Scatter<'a, 'c, FRICTION, SPAN> {

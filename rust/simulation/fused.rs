@@ -32,11 +32,11 @@
 use glam::DVec2;
 use rayon::prelude::*;
 
-use super::forces::{Cross, Scatter, incoming_cross};
+use super::forces::{Cross, Scatter, eval_cross, gather_cross, incoming_cross};
 use super::integrate::{RunArrays, StepConsts, kick_drift_slice, max_both};
 use super::state::Derived;
 use super::{Simulation, Skips};
-use crate::contact::{self, Fetch, Law, Pair, Particles};
+use crate::contact::{self, Law, Pair, Particles};
 use crate::pool;
 use crate::space::PeriodicBox;
 
@@ -96,8 +96,7 @@ impl Simulation {
     /// force loop and the integrator run serially), fused over row blocks (where the
     /// force loop runs over them), or the passes apart.
     fn step_path(&self) -> Path {
-        let parallel_pairs = self.threads() > 1 && self.pairs.len() >= self.parallel_min_pairs;
-        match parallel_pairs {
+        match self.parallel_pairs() {
             true if self.blocks.worthwhile(self.pairs.len()) => Path::Blocks,
             false if !self.parallel_disks() => Path::Serial,
             _ => Path::Apart,
@@ -170,30 +169,12 @@ impl Simulation {
             ..
         } = self;
         let sh = Shared::of(k, radius, mass, ref_pos, fixed, d, skips);
-        cross_pairs.resize(blocks.cross.len(), Pair::default());
-        cross_out.resize(blocks.cross.len(), Default::default());
-        for (c, &k) in cross_pairs.iter_mut().zip(&blocks.cross) {
-            *c = pairs[k as usize];
-        }
+        gather_cross(blocks, pairs, cross_pairs, cross_out);
         let (blocks, sh) = (&*blocks, &sh);
         let run = move || {
-            // The cross pairs, from the state before the step.
-            // Their disks are far apart: fetched ahead, both of them.
-            let parts = Particles { fetch: Fetch::Both, ..Particles::all(pos, vel, vel_pred, omega, sh.radius) };
-            cross_pairs.par_chunks_mut(super::CHUNK).zip(cross_out.par_chunks_mut(super::CHUNK)).for_each(
-                |(ps, out)| {
-                    let mut sink = Store { out };
-                    contact::block_forces::<FRICTION, false>(
-                        ps,
-                        &parts,
-                        &sh.k.bx,
-                        &sh.k.law,
-                        sh.k.dt_hist,
-                        sh.k.max_overlap,
-                        &mut sink,
-                    );
-                },
-            );
+            let k = &sh.k;
+            let parts = Particles::all(pos, vel, vel_pred, omega, sh.radius);
+            eval_cross::<FRICTION>(cross_pairs, cross_out, &parts, &k.bx, &k.law, k.dt_hist, k.max_overlap);
             // Each block's span: its rows of every disk array, and its pairs.
             let mut spans = Vec::with_capacity(blocks.len());
             let mut rest = Span { r0: 0, r1: pos.len(), pos, vel, vel_pred, omega, force, torque, pairs };
@@ -207,8 +188,7 @@ impl Simulation {
                 .into_par_iter()
                 .map(|(b, span)| {
                     incoming_cross::<FRICTION>(blocks, b, cross_pairs, cross_out, sh.radius, span.force, span.torque);
-                    let (pairs, out) = blocks.outgoing(b, cross_pairs, cross_out);
-                    span_pass::<FRICTION, true>(sh, span, Cross { out, pairs, next: 0 })
+                    span_pass::<FRICTION, true>(sh, span, Cross::outgoing(blocks, b, cross_pairs, cross_out))
                 })
                 .reduce(|| (f64::NEG_INFINITY, (0.0, 0.0)), |a, b| (a.0.max(b.0), max_both(a.1, b.1)))
         };
@@ -264,18 +244,6 @@ impl<'a> Span<'a> {
                 pairs: pairs2,
             },
         )
-    }
-}
-
-/// Stores each cross pair's force in the buffer (its history is advanced in place).
-struct Store<'a> {
-    out: &'a mut [contact::PairForce],
-}
-
-impl contact::Sink for Store<'_> {
-    #[inline(always)]
-    fn put(&mut self, k: usize, _: &mut Pair, pf: contact::PairForce) {
-        self.out[k] = pf;
     }
 }
 
