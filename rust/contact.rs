@@ -227,6 +227,19 @@ impl<'a> Particles<'a> {
         let j = if j < self.end { j } else { i };
         (i - self.first, j - self.first, i, j)
     }
+
+    /// Whether a pair's slots ([`Self::slots`]) lie in the arrays, so that the
+    /// kernel may index them unchecked (see [`block_forces_unchecked`]).
+    pub fn holds<const SPAN: bool>(&self, pair: &Pair) -> bool {
+        let len = self.pos.len().min(self.vel.len()).min(self.vel_n.len()).min(self.omega.len());
+        let (i, j) = (pair.i as usize, pair.j as usize);
+        let radii = i < self.radius.len() && j < self.radius.len();
+        if !SPAN {
+            return radii && i < len && j < len;
+        }
+        let within = |k: usize| k >= self.first && k - self.first < len;
+        radii && within(i) && (j >= self.end || within(j))
+    }
 }
 
 /// What one touching pair contributes.
@@ -234,8 +247,11 @@ impl<'a> Particles<'a> {
 pub struct PairForce {
     /// Force by j on i.
     pub f: DVec2,
-    /// Tangential component `F_t` (for the torques).
+    /// Tangential component `F_t`.
     pub ft: f64,
+    /// The torque terms `R_i F_t` and `R_j F_t` (each disk's torque takes `−R F_t`).
+    pub ti: f64,
+    pub tj: f64,
     /// Overlap `δ` minus the allowed bound (> 0 flags an instability).
     pub excess: f64,
 }
@@ -274,6 +290,11 @@ struct Lanes {
     fx: [f64; BLOCK],
     fz: [f64; BLOCK],
     ft: [f64; BLOCK],
+    ti: [f64; BLOCK],
+    tj: [f64; BLOCK],
+    /// `R_i`, `R_j`; frictional kernel only.
+    ri: [f64; BLOCK],
+    rj: [f64; BLOCK],
     excess: [f64; BLOCK],
 }
 
@@ -296,6 +317,10 @@ impl Lanes {
             fx: z,
             fz: z,
             ft: z,
+            ti: z,
+            tj: z,
+            ri: z,
+            rj: z,
             excess: z,
         }
     }
@@ -354,8 +379,37 @@ pub fn avx_pairs_on_this_thread() -> u64 {
 /// `−0.0`) contributions leave every sum unchanged, since the sums start at `+0.0`
 /// and never become `−0.0`. Each pair's result depends on that pair alone, so
 /// blocking changes no bit.
-#[inline(always)]
+///
+/// Checks first that every pair's disks lie in `p`'s arrays (a pass over the pairs;
+/// the engine, whose pair list holds that by construction, calls
+/// [`block_forces_unchecked`]). Panics if one does not.
 pub fn block_forces<const FRICTION: bool, const SPAN: bool>(
+    pairs: &mut [Pair],
+    p: &Particles,
+    bx: &PeriodicBox,
+    law: &Law,
+    dt_hist: f64,
+    max_overlap: f64,
+    sink: &mut impl Sink,
+) {
+    if let Some(bad) = pairs.iter().find(|pair| !p.holds::<SPAN>(pair)) {
+        panic!("pair ({}, {}) names a disk outside the particle arrays", bad.i, bad.j);
+    }
+    // SAFETY: every pair's slots lie in the arrays (just checked).
+    unsafe { block_forces_unchecked::<FRICTION, SPAN>(pairs, p, bx, law, dt_hist, max_overlap, sink) }
+}
+
+/// [`block_forces`] without its check of the pairs: the AVX pass indexes the disk
+/// arrays without bounds checks, which cost 8% of the serial step at 3,760 disks
+/// (twelve per pair).
+///
+/// # Safety
+/// Every pair's slots ([`Particles::slots`]) lie in `p`'s arrays, as
+/// [`Particles::holds`] checks: without `SPAN` `i` and `j` index every array; with
+/// `SPAN`, `first ≤ i`, `i − first` and (where `j < end`) `j − first` index the
+/// span's arrays, and `i`, `j` the radii.
+#[inline(always)]
+pub unsafe fn block_forces_unchecked<const FRICTION: bool, const SPAN: bool>(
     pairs: &mut [Pair],
     p: &Particles,
     bx: &PeriodicBox,
@@ -368,7 +422,8 @@ pub fn block_forces<const FRICTION: bool, const SPAN: bool>(
     if !law.force_scalar && has_avx() {
         let done = pairs.len() / 4 * 4;
         let (head, tail) = pairs.split_at_mut(done);
-        // SAFETY: `pairs_avx` needs AVX, which `has_avx` has just detected on this CPU.
+        // SAFETY: `pairs_avx` needs AVX, which `has_avx` has just detected on this
+        // CPU, and pairs within the arrays (the caller's promise).
         unsafe { pairs_avx::<FRICTION, SPAN>(head, p, bx, law, dt_hist, max_overlap, sink) };
         AVX_PAIRS.with(|c| c.set(c.get() + done as u64));
         // The last few pairs through the scalar pass, which gives the same bits.
@@ -446,6 +501,7 @@ fn lanes_forces<const FRICTION: bool, const SPAN: bool>(
                 l.w[k] = ri * p.omega[i] + rj * p.omega[j];
                 l.xi[k] = pair.xi;
                 l.mu[k] = pair.mu;
+                (l.ri[k], l.rj[k]) = (ri, rj);
             }
         }
         forces_scalar::<FRICTION>(&mut l, m, law, dt_hist, max_overlap);
@@ -453,7 +509,13 @@ fn lanes_forces<const FRICTION: bool, const SPAN: bool>(
             if FRICTION {
                 pair.xi = l.xi[k];
             }
-            let pf = PairForce { f: DVec2::new(l.fx[k], l.fz[k]), ft: l.ft[k], excess: l.excess[k] };
+            let pf = PairForce {
+                f: DVec2::new(l.fx[k], l.fz[k]),
+                ft: l.ft[k],
+                ti: l.ti[k],
+                tj: l.tj[k],
+                excess: l.excess[k],
+            };
             sink.put(b * BLOCK + k, pair, pf);
         }
     }
@@ -488,6 +550,9 @@ fn forces_scalar<const FRICTION: bool>(l: &mut Lanes, m: usize, law: &Law, dt_hi
             l.xi[k] = out.xi;
         }
         (l.fx[k], l.fz[k], l.ft[k]) = (out.f.x, out.f.y, out.ft);
+        if FRICTION {
+            (l.ti[k], l.tj[k]) = (l.ri[k] * out.ft, l.rj[k] * out.ft);
+        }
     }
 }
 
@@ -507,9 +572,10 @@ fn forces_scalar<const FRICTION: bool>(l: &mut Lanes, m: usize, law: &Law, dt_hi
 /// saves most of the stores, which limited the gather (one store per cycle).
 ///
 /// # Safety
-/// The CPU must support AVX. (`unsafe` only for that, and for the raw-pointer
-/// loads and stores the intrinsics take; every pointer comes from a reference to
-/// the value it reads or writes, obtained with bounds-checked indexing.)
+/// The CPU must support AVX, and every pair's slots lie in `p`'s arrays (see
+/// [`block_forces_unchecked`]): the disk data is read without bounds checks. The
+/// other pointers the intrinsics take come from references to the values they read
+/// or write.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx")]
 unsafe fn pairs_avx<const FRICTION: bool, const SPAN: bool>(
@@ -585,8 +651,8 @@ unsafe fn pairs_avx<const FRICTION: bool, const SPAN: bool>(
                 let (mut d, mut r) = ([z2; 4], [z2; 4]);
                 for (k, pair) in quad.iter().enumerate() {
                     let (i, j, gi, gj) = p.slots::<SPAN>(pair);
-                    d[k] = _mm_sub_pd(vec2(&p.pos[i]), vec2(&p.pos[j]));
-                    r[k] = two(&p.radius[gi], &p.radius[gj]);
+                    d[k] = _mm_sub_pd(vec2(p.pos.get_unchecked(i)), vec2(p.pos.get_unchecked(j)));
+                    r[k] = two(p.radius.get_unchecked(gi), p.radius.get_unchecked(gj));
                 }
                 let (dx, dz) = transpose(d);
                 let dx = _mm256_blendv_pd(dx, _mm256_sub_pd(dx, width), _mm256_cmp_pd::<_CMP_GT_OQ>(dx, half));
@@ -606,11 +672,11 @@ unsafe fn pairs_avx<const FRICTION: bool, const SPAN: bool>(
                 let (mut dvn, mut dv, mut r, mut w, mut gx) = ([z2; 4], [z2; 4], [z2; 4], [z2; 4], [z2; 4]);
                 for (k, pair) in quad.iter().enumerate() {
                     let (i, j, gi, gj) = p.slots::<SPAN>(pair);
-                    dvn[k] = _mm_sub_pd(vec2(&p.vel_n[i]), vec2(&p.vel_n[j]));
-                    r[k] = two(&p.radius[gi], &p.radius[gj]);
+                    dvn[k] = _mm_sub_pd(vec2(p.vel_n.get_unchecked(i)), vec2(p.vel_n.get_unchecked(j)));
+                    r[k] = two(p.radius.get_unchecked(gi), p.radius.get_unchecked(gj));
                     if FRICTION {
-                        dv[k] = _mm_sub_pd(vec2(&p.vel[i]), vec2(&p.vel[j]));
-                        w[k] = two(&p.omega[i], &p.omega[j]);
+                        dv[k] = _mm_sub_pd(vec2(p.vel.get_unchecked(i)), vec2(p.vel.get_unchecked(j)));
+                        w[k] = two(p.omega.get_unchecked(i), p.omega.get_unchecked(j));
                         let gamma = (pair as *const Pair as *const u8).add(std::mem::offset_of!(Pair, gamma));
                         gx[k] = _mm_loadu_pd(gamma as *const f64);
                     } else {
@@ -627,7 +693,7 @@ unsafe fn pairs_avx<const FRICTION: bool, const SPAN: bool>(
                 let fnorm = _mm256_and_pd(fnorm, on);
                 // Negative for pairs that do not touch, so needs no mask.
                 let excess = _mm256_sub_pd(overlap, _mm256_mul_pd(max_ov, _mm256_min_pd(ri, rj)));
-                let (fx, fz, ft, xi) = if FRICTION {
+                let (fx, fz, ft, xi, ti, tj) = if FRICTION {
                     let (dvx, dvz) = transpose(dv);
                     let (wi, wj) = transpose(w);
                     let mu = _mm256_set_pd(quad[3].mu, quad[2].mu, quad[1].mu, quad[0].mu);
@@ -643,9 +709,9 @@ unsafe fn pairs_avx<const FRICTION: bool, const SPAN: bool>(
                     let xi = _mm256_blendv_pd(xi, _mm256_mul_pd(neg_inv_kt, ft), sliding);
                     let fx = _mm256_sub_pd(_mm256_mul_pd(nx, fnorm), _mm256_mul_pd(nz, ft));
                     let fz = _mm256_add_pd(_mm256_mul_pd(nz, fnorm), _mm256_mul_pd(nx, ft));
-                    (fx, fz, ft, _mm256_and_pd(xi, on))
+                    (fx, fz, ft, _mm256_and_pd(xi, on), _mm256_mul_pd(ri, ft), _mm256_mul_pd(rj, ft))
                 } else {
-                    (_mm256_mul_pd(nx, fnorm), _mm256_mul_pd(nz, fnorm), zero, zero)
+                    (_mm256_mul_pd(nx, fnorm), _mm256_mul_pd(nz, fnorm), zero, zero, zero, zero)
                 };
                 // Scatter, in pair order.
                 let (lo, hi) = (_mm256_unpacklo_pd(fx, fz), _mm256_unpackhi_pd(fx, fz));
@@ -662,14 +728,18 @@ unsafe fn pairs_avx<const FRICTION: bool, const SPAN: bool>(
                     _mm_storeu_pd(&mut f[k] as *mut DVec2 as *mut f64, v);
                 }
                 let (mut fto, mut xio, mut exo) = ([0.0f64; 4], [0.0f64; 4], [0.0f64; 4]);
+                let (mut tio, mut tjo) = ([0.0f64; 4], [0.0f64; 4]);
                 _mm256_storeu_pd(fto.as_mut_ptr(), ft);
+                _mm256_storeu_pd(tio.as_mut_ptr(), ti);
+                _mm256_storeu_pd(tjo.as_mut_ptr(), tj);
                 _mm256_storeu_pd(xio.as_mut_ptr(), xi);
                 _mm256_storeu_pd(exo.as_mut_ptr(), excess);
                 for (k, pair) in quad.iter_mut().enumerate() {
                     if FRICTION {
                         pair.xi = xio[k];
                     }
-                    sink.put(4 * (AVX_GROUPS * b + g) + k, pair, PairForce { f: f[k], ft: fto[k], excess: exo[k] });
+                    let pf = PairForce { f: f[k], ft: fto[k], ti: tio[k], tj: tjo[k], excess: exo[k] };
+                    sink.put(4 * (AVX_GROUPS * b + g) + k, pair, pf);
                 }
             }
         }

@@ -115,6 +115,10 @@ fn check_kernel<const F: bool>(clamp: bool, dt: f64, force_scalar: bool) -> (usi
         let want = scalar::<F>(&r, &bx, &law, &r.pairs[k], dt);
         let ok = same(pf.f.x, want.f.x) && same(pf.f.y, want.f.y) && same(pf.ft, want.ft) && same(after.xi, want.xi);
         assert!(ok, "pair {k}: kernel {pf:?} xi {}, scalar function {want:?}", after.xi);
+        // The torque terms R F_t, multiplied in the kernel as the scatter did.
+        let (ri, rj) = (r.radius[after.i as usize], r.radius[after.j as usize]);
+        let torques = if F { (ri * want.ft, rj * want.ft) } else { (0.0, 0.0) };
+        assert!(same(pf.ti, torques.0) && same(pf.tj, torques.1), "pair {k}: torque terms {pf:?}, want {torques:?}");
         assert!(pf.f.is_finite(), "pair {k}: non-finite force {pf:?}");
         assert_eq!(pairs[k].xi.to_bits(), after.xi.to_bits());
         touching += (want.fnorm != 0.0) as usize;
@@ -245,4 +249,43 @@ fn contact_report_is_the_law_the_engine_sums() {
         // The order is the engine's own, not the given one.
         assert!(order.iter().enumerate().any(|(k, &u)| k != u), "the pile should be sorted in space");
     }
+}
+
+/// The checked kernel refuses a pair that names a disk beyond the particle arrays
+/// (the unchecked one, which the engine calls on its own pair list, would read
+/// outside them), in both force passes and as a span.
+#[test]
+fn block_forces_refuses_pairs_outside_the_arrays() {
+    let r = random_pairs(64, 3);
+    let bx = PeriodicBox::new(10.0);
+    let n = r.radius.len() as u32;
+    for force_scalar in [false, true] {
+        let law = Law { force_scalar, ..law_of(false) };
+        for (i, j) in [(0, n), (n, n + 1), (n - 1, u32::MAX)] {
+            let parts = Particles::all(&r.pos, &r.vel, &r.vel_n, &r.omega, &r.radius);
+            let mut pairs = r.pairs.clone();
+            pairs[5].i = i;
+            pairs[5].j = j;
+            let got = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                contact::block_forces::<true, false>(&mut pairs, &parts, &bx, &law, 1e-3, 0.25, &mut Collect(vec![]))
+            }));
+            let msg = *got.expect_err("an out-of-range pair must panic").downcast::<String>().unwrap();
+            assert!(msg.contains(&format!("pair ({i}, {j})")), "{msg}");
+        }
+    }
+    // As a span of disks 8..40: a pair before it, or with j in the span's tail
+    // beyond its arrays, is refused; a j at or beyond `end` stands for a cross pair.
+    let (a, b) = (8usize, 40usize);
+    let span = Particles {
+        first: a,
+        end: b,
+        ..Particles::all(&r.pos[a..b], &r.vel[a..b], &r.vel_n[a..b], &r.omega[a..b], &r.radius)
+    };
+    let pair = |i: u32, j: u32| Pair { i, j, ..r.pairs[0] };
+    assert!(span.holds::<true>(&pair(8, 39)));
+    assert!(span.holds::<true>(&pair(39, 50)), "a cross pair reads disk i only");
+    assert!(!span.holds::<true>(&pair(7, 9)), "i before the span");
+    assert!(!span.holds::<true>(&pair(8, n)), "j beyond the radii");
+    let short = Particles { end: usize::MAX, ..span };
+    assert!(!short.holds::<true>(&pair(8, 45)), "j beyond the span's arrays");
 }

@@ -126,17 +126,21 @@ impl Simulation {
     pub(super) fn forces_serial<const FRICTION: bool>(&mut self, dt_hist: f64, predicted: bool) -> f64 {
         let vel_n = if predicted { &self.vel_pred } else { &self.vel };
         let parts = Particles::all(&self.pos, &self.vel, vel_n, &self.omega, &self.radius);
-        let mut sink = Scatter::<FRICTION, false>::serial(&mut self.force, &mut self.torque, &self.radius);
-        contact::block_forces::<FRICTION, false>(
-            &mut self.pairs,
-            &parts,
-            &self.bx,
-            &self.law,
-            dt_hist,
-            self.max_overlap,
-            &mut sink,
-        );
-        sink.excess
+        // SAFETY: the engine's pairs have `i < j < n` (the invariant of
+        // `Simulation::pairs`), and every array here holds the n disks.
+        unsafe {
+            let mut sink = Scatter::<FRICTION, false>::serial(&mut self.force, &mut self.torque);
+            contact::block_forces_unchecked::<FRICTION, false>(
+                &mut self.pairs,
+                &parts,
+                &self.bx,
+                &self.law,
+                dt_hist,
+                self.max_overlap,
+                &mut sink,
+            );
+            sink.excess
+        }
     }
 
     /// The parallel force loop over row blocks (see [`crate::neighbor::blocks`]):
@@ -180,16 +184,23 @@ impl Simulation {
         }
         let run = move || {
             eval_cross::<FRICTION>(cross_pairs, cross_out, &parts, bx, law, dt_hist, max_overlap);
-            let (cross_pairs, cross_out, radius) = (&*cross_pairs, &*cross_out, parts.radius);
+            let (cross_pairs, cross_out) = (&*cross_pairs, &*cross_out);
             work.into_par_iter()
                 .map(|(b, ps, fs, ts)| {
                     let (r0, end) = (blocks.rows[b], blocks.rows[b + 1]);
-                    incoming_cross::<FRICTION>(blocks, b, cross_pairs, cross_out, radius, fs, ts);
+                    incoming_cross::<FRICTION>(blocks, b, cross_pairs, cross_out, fs, ts);
                     let cross = Cross::outgoing(blocks, b, cross_pairs, cross_out);
-                    let mut sink = Scatter::<FRICTION, true>::block(fs, ts, radius, r0, end, cross);
                     let parts = Particles { end, ..parts };
-                    contact::block_forces::<FRICTION, true>(ps, &parts, bx, law, dt_hist, max_overlap, &mut sink);
-                    sink.excess
+                    // SAFETY: the block's pairs have `r0 ≤ i < j < n` and `i < end` (its
+                    // rows; `Simulation::pairs`' invariant), `fs` holds its disks `r0..end`
+                    // and `parts` every disk.
+                    unsafe {
+                        let mut sink = Scatter::<FRICTION, true>::block(fs, ts, r0, end, cross);
+                        contact::block_forces_unchecked::<FRICTION, true>(
+                            ps, &parts, bx, law, dt_hist, max_overlap, &mut sink,
+                        );
+                        sink.excess
+                    }
                 })
                 .reduce(|| f64::NEG_INFINITY, f64::max)
         };
@@ -233,22 +244,20 @@ impl Simulation {
                 })
                 .reduce(|| f64::NEG_INFINITY, f64::max);
             let out = &*pair_out;
-            let radius = &*parts.radius;
             force.par_chunks_mut(CHUNK).zip(torque.par_chunks_mut(CHUNK)).enumerate().for_each(|(c, (fs, ts))| {
                 for (o, (f, t)) in fs.iter_mut().zip(ts.iter_mut()).enumerate() {
                     let k = c * CHUNK + o;
-                    let rk = radius[k];
                     for &p in &in_pairs[in_start[k] as usize..in_start[k + 1] as usize] {
                         let pf = &out[p as usize];
                         *f -= pf.f;
                         if FRICTION {
-                            *t -= rk * pf.ft;
+                            *t -= pf.tj;
                         }
                     }
                     for pf in &out[row_start[k] as usize..row_start[k + 1] as usize] {
                         *f += pf.f;
                         if FRICTION {
-                            *t -= rk * pf.ft;
+                            *t -= pf.ti;
                         }
                     }
                 }
@@ -319,10 +328,12 @@ impl Simulation {
 /// which the kernel does not evaluate: see [`Particles`]) takes its force and
 /// advanced history from `cross`, the block's cross pairs evaluated beforehand, in
 /// pair order; its force on `j` is left to the block that holds `j`.
+///
+/// It indexes the net forces without bounds checks (see [`Scatter::block`] for what
+/// its creator promises): the checks cost 4% of the serial step at 3,760 disks.
 pub(super) struct Scatter<'a, 'c, const FRICTION: bool, const SPAN: bool> {
     force: &'a mut [DVec2],
     torque: &'a mut [f64],
-    radius: &'a [f64],
     r0: usize,
     end: usize,
     cross: Cross<'c>,
@@ -383,20 +394,30 @@ pub(super) fn eval_cross<const FRICTION: bool>(
 
 impl<'a, 'c, const FRICTION: bool, const SPAN: bool> Scatter<'a, 'c, FRICTION, SPAN> {
     /// The sink of the serial loop: every disk, from disk 0.
-    pub(super) fn serial(force: &'a mut [DVec2], torque: &'a mut [f64], radius: &'a [f64]) -> Self {
-        Self::block(force, torque, radius, 0, usize::MAX, Cross::default())
+    ///
+    /// # Safety
+    /// As for [`Self::block`]: every pair handed to it has `i < j < force.len()`.
+    pub(super) unsafe fn serial(force: &'a mut [DVec2], torque: &'a mut [f64]) -> Self {
+        // SAFETY: the caller's promise is `block`'s with `r0 = 0`, `end = ∞`.
+        unsafe { Self::block(force, torque, 0, usize::MAX, Cross::default()) }
     }
 
     /// The sink of the row block of disks `r0..end`.
-    pub(super) fn block(
+    ///
+    /// # Safety
+    /// Every pair handed to [`Sink::put`] has `r0 ≤ i < r0 + force.len()` and, if
+    /// `j < end`, `r0 ≤ j < r0 + force.len()` (the engine's pairs, by
+    /// [`Simulation`](super::Simulation)'s invariant, and its row blocks'). The
+    /// torques are checked here: with friction as many as the forces.
+    pub(super) unsafe fn block(
         force: &'a mut [DVec2],
         torque: &'a mut [f64],
-        radius: &'a [f64],
         r0: usize,
         end: usize,
         cross: Cross<'c>,
     ) -> Self {
-        Self { force, torque, radius, r0, end, cross, excess: f64::NEG_INFINITY }
+        assert!(!FRICTION || torque.len() == force.len(), "a torque per net force");
+        Self { force, torque, r0, end, cross, excess: f64::NEG_INFINITY }
     }
 
     /// The block's cross pairs with the cursor where this sink left it.
@@ -415,14 +436,18 @@ impl<const FRICTION: bool, const SPAN: bool> Sink for Scatter<'_, '_, FRICTION, 
             pair.xi = self.cross.pairs[c].xi;
             self.cross.next = c + 1;
         }
-        self.force[i - self.r0] += pf.f;
-        if FRICTION {
-            self.torque[i - self.r0] -= self.radius[i] * pf.ft;
-        }
-        if j < self.end {
-            self.force[j - self.r0] -= pf.f;
+        // SAFETY: `i - r0` and, where `j < end`, `j - r0` are below `force.len()`,
+        // and `torque.len()` with friction (the creator's promise, see `block`).
+        unsafe {
+            *self.force.get_unchecked_mut(i - self.r0) += pf.f;
             if FRICTION {
-                self.torque[j - self.r0] -= self.radius[j] * pf.ft;
+                *self.torque.get_unchecked_mut(i - self.r0) -= pf.ti;
+            }
+            if j < self.end {
+                *self.force.get_unchecked_mut(j - self.r0) -= pf.f;
+                if FRICTION {
+                    *self.torque.get_unchecked_mut(j - self.r0) -= pf.tj;
+                }
             }
         }
         self.excess = self.excess.max(pf.excess);
@@ -452,7 +477,6 @@ pub(super) fn incoming_cross<const FRICTION: bool>(
     b: usize,
     cross_pairs: &[Pair],
     cross_out: &[PairForce],
-    radius: &[f64],
     fs: &mut [DVec2],
     ts: &mut [f64],
 ) {
@@ -461,7 +485,7 @@ pub(super) fn incoming_cross<const FRICTION: bool>(
         let (pf, j) = (&cross_out[c as usize], cross_pairs[c as usize].j as usize);
         fs[j - r0] -= pf.f;
         if FRICTION {
-            ts[j - r0] -= radius[j] * pf.ft;
+            ts[j - r0] -= pf.tj;
         }
     }
 }

@@ -187,7 +187,7 @@ impl Simulation {
             spans
                 .into_par_iter()
                 .map(|(b, span)| {
-                    incoming_cross::<FRICTION>(blocks, b, cross_pairs, cross_out, sh.radius, span.force, span.torque);
+                    incoming_cross::<FRICTION>(blocks, b, cross_pairs, cross_out, span.force, span.torque);
                     span_pass::<FRICTION, true>(sh, span, Cross::outgoing(blocks, b, cross_pairs, cross_out))
                 })
                 .reduce(|| (f64::NEG_INFINITY, (0.0, 0.0)), |a, b| (a.0.max(b.0), max_both(a.1, b.1)))
@@ -265,18 +265,23 @@ fn span_pass<const FRICTION: bool, const SPAN: bool>(sh: &Shared, sp: Span, cros
         let p1 = (p0 + FUSE_PAIRS).min(np);
         {
             let parts = Particles { first: r0, end: r1, ..Particles::all(pos, vel, vel_pred, omega, sh.radius) };
-            let mut sink = Scatter::<FRICTION, SPAN>::block(force, torque, sh.radius, r0, r1, cross);
-            contact::block_forces::<FRICTION, SPAN>(
-                &mut pairs[p0..p1],
-                &parts,
-                &sh.k.bx,
-                &sh.k.law,
-                sh.k.dt_hist,
-                sh.k.max_overlap,
-                &mut sink,
-            );
-            excess = excess.max(sink.excess);
-            cross = sink.cross();
+            // SAFETY: the span's pairs have `r0 ≤ i < r1` and `i < j < n` (its rows;
+            // the invariant of `Simulation::pairs`); `parts` and the net forces hold
+            // its disks `r0..r1` (indexed from `r0`), the radii every disk.
+            unsafe {
+                let mut sink = Scatter::<FRICTION, SPAN>::block(force, torque, r0, r1, cross);
+                contact::block_forces_unchecked::<FRICTION, SPAN>(
+                    &mut pairs[p0..p1],
+                    &parts,
+                    &sh.k.bx,
+                    &sh.k.law,
+                    sh.k.dt_hist,
+                    sh.k.max_overlap,
+                    &mut sink,
+                );
+                excess = excess.max(sink.excess);
+                cross = sink.cross();
+            }
         }
         let complete = if p1 < np { pairs[p1].i as usize } else { r1 };
         // The free disks in [done, complete), run by run.

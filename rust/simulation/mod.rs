@@ -211,6 +211,10 @@ pub struct Simulation {
     loads: Vec<Load>,
 
     // Neighbour list: pairs sorted by (i, j), and their rows (by i, incoming by j).
+    /// Invariant: every pair has `i < j < len()`. The pair kernel and the force sinks
+    /// index the disk arrays without bounds checks on it (see
+    /// [`crate::contact::block_forces_unchecked`]). Only [`Self::rebuild`] makes pairs (and
+    /// asserts it), and [`Self::permute`] renumbers them with a permutation.
     pairs: Vec<Pair>,
     rows: PairRows,
     ref_pos: Vec<DVec2>,
@@ -562,6 +566,8 @@ impl Simulation {
     fn rebuild(&mut self) {
         let n = self.len();
         let cand = self.install(|| self.finder.find(&self.bx, &self.pos, &self.radius, &self.fixed, self.skin));
+        // The invariant of `pairs`, which the kernels rely on.
+        assert!(cand.iter().all(|&(i, j)| i < j && (j as usize) < n), "a candidate pair outside i < j < n");
         let old = std::mem::take(&mut self.pairs);
         let zeta2 = 2.0 * self.params.damping_ratio;
         let kn = self.params.kn;
