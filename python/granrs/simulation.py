@@ -5,7 +5,8 @@ out, tables as polars DataFrames, progress bars, files. The engine owns the whol
 state — scene, options, particles, history, loads — and serializes itself
 (`Engine.to_state`, `Engine.from_state`); this class keeps nothing beside it but
 free-form ``metadata``. Long runs release the GIL and return to Python every
-~0.1 s, so Ctrl-C stops them cleanly with the state at a completed step.
+~0.1 s (or every 200 steps, where those take up to 2.5 s), so Ctrl-C stops them
+cleanly with the state at a completed step.
 
 Save files (`Simulation.save`) are ``.npz`` archives: the engine's arrays under
 their own names and one JSON ``meta`` entry with the format, its version
@@ -340,7 +341,8 @@ class Simulation:
 
         Raises `granrs.InstabilityError` (naming the step and the disk) if the run
         goes numerically wrong — an overlap or a one-step move beyond the bounds, a
-        non-finite state, or a chunk (about 0.1 s of work) that gains more than a
+        non-finite state, or a chunk (about 0.1 s of work, at least
+        200 steps where those take up to 2.5 s) that gains more than a
         quarter of the energy in play beyond the work of the loads; the state is
         then that before the failing chunk.
         """

@@ -158,22 +158,48 @@ fn fire_params(method: Method, fire_dt_max: f64, fire: Option<&Bound<'_, PyDict>
     Ok(p)
 }
 
-/// The fewest steps of a chunk after the first: a chunk's rollback copy and energy
-/// balance cost about two steps of any scene, which stays a few percent of a chunk
-/// even where one step takes longer than `CHUNK_TIME` (a million disks).
-const MIN_CHUNK: u64 = 64;
+/// The fewest steps of a chunk after the first, as long as they take at most
+/// [`MAX_STRETCH`]: a chunk's rollback copy and energy balance cost about three steps
+/// of any scene (measured on a 2-vCPU Xeon: 0.2 ms against 0.077 ms per step at
+/// 3,760 disks, 9 ms against 2.9 ms at 120,320), so 1.5% of 200 steps. At 120,320
+/// disks a chunk of `CHUNK_TIME` would be 34 steps, its fixed costs 9% (4.5% at the
+/// 64 steps that were the floor before).
+const MIN_CHUNK: u64 = 200;
 
-/// Steps per chunk so that a chunk takes about `CHUNK_TIME` (at least [`MIN_CHUNK`]).
+/// The longest a chunk is stretched to [`MIN_CHUNK`] steps (Ctrl-C and the progress
+/// wait for a chunk to end).
+const MAX_STRETCH: Duration = Duration::from_millis(2500);
+
+/// The fewest steps of a chunk after the first in any case: where even
+/// [`MAX_STRETCH`] holds fewer steps (a step of more than 40 ms, millions of disks),
+/// 64 steps keep the fixed costs under 5%.
+const MIN_CHUNK_ANY: u64 = 64;
+
+/// Steps per chunk after a chunk of `chunk` steps took `took`: about `CHUNK_TIME`,
+/// at least [`MIN_CHUNK`] where those take at most [`MAX_STRETCH`] (and at least
+/// [`MIN_CHUNK_ANY`]), and at most 4 times the chunk before.
 fn next_chunk(chunk: u64, took: Duration) -> u64 {
-    let secs = took.as_secs_f64().max(1e-6);
-    let scaled = (chunk as f64 * CHUNK_TIME.as_secs_f64() / secs) as u64;
-    scaled.clamp(MIN_CHUNK, chunk.saturating_mul(4).max(MIN_CHUNK))
+    let per_step = took.as_secs_f64().max(1e-6) / chunk.max(1) as f64;
+    let steps_in = |t: Duration| (t.as_secs_f64() / per_step) as u64;
+    let floor = steps_in(MAX_STRETCH).clamp(MIN_CHUNK_ANY, MIN_CHUNK);
+    steps_in(CHUNK_TIME).max(floor).min(chunk.saturating_mul(4).max(floor))
+}
+
+/// The chunk length [`Engine::run`] settled on, kept for the first chunk of its next
+/// call while the scene keeps its size: a loop of short runs (a bench, a ramp in
+/// stages) would otherwise start every call at 16 steps and pay a chunk's fixed
+/// costs several times per call. Chunks change no result.
+#[derive(Clone, Copy, Default)]
+struct Pace {
+    steps: u64,
+    disks: usize,
 }
 
 #[pyclass(module = "granrs._granrs")]
 #[derive(Clone)]
 pub struct Engine {
     sim: Simulation,
+    pace: Pace,
 }
 
 impl Engine {
@@ -193,7 +219,7 @@ impl Engine {
         let scene = config::scene_from(scene)?;
         let opts = config::options_from(options)?;
         let sim = py.detach(|| Simulation::new(&scene, opts)).map_err(to_py)?;
-        Ok(Self { sim })
+        Ok(Self { sim, pace: Pace::default() })
     }
 
     /// Everything needed to rebuild this engine and continue bit-identically: a dict
@@ -206,7 +232,7 @@ impl Engine {
     /// checked (a `ValueError` names the field).
     #[staticmethod]
     fn from_state(py: Python<'_>, state: &Bound<'_, PyDict>) -> PyResult<Self> {
-        Ok(Self { sim: config::state_from(py, state)? })
+        Ok(Self { sim: config::state_from(py, state)?, pace: Pace::default() })
     }
 
     /// A new engine in this one's state with other options (`None` keeps one).
@@ -233,7 +259,7 @@ impl Engine {
             o.max_overlap = m;
         }
         let sim = &self.sim;
-        Ok(Self { sim: py.detach(|| sim.with_options(o)).map_err(to_py)? })
+        Ok(Self { sim: py.detach(|| sim.with_options(o)).map_err(to_py)?, pace: Pace::default() })
     }
 
     /// The scene's scalar parameters (width, gravity, kn, kt, mu, damping_ratio,
@@ -263,12 +289,14 @@ impl Engine {
         self.sim.len()
     }
 
-    /// Advances `steps` steps in chunks of about 0.1 s with the GIL released.
+    /// Advances `steps` steps in chunks of about 0.1 s (at least 200 steps where
+    /// those take up to 2.5 s; see [`next_chunk`]) with the GIL released.
     /// `progress(done, total)` is called between chunks.
     #[pyo3(signature = (steps, progress=None))]
     fn run(&mut self, py: Python<'_>, steps: u64, progress: Option<Py<PyAny>>) -> PyResult<()> {
         let mut done = 0u64;
-        let mut chunk = 16u64;
+        let n_disks = self.sim.len();
+        let mut chunk = if self.pace.disks == n_disks && self.pace.steps > 0 { self.pace.steps } else { 16 };
         // Nothing changes the state between chunks: each starts from the energy
         // balance's mark of the one before.
         let mut mark = None;
@@ -279,6 +307,7 @@ impl Engine {
             py.detach(|| sim.run_from(n, mark)).map_err(to_py)?;
             done += n;
             chunk = next_chunk(n, t0.elapsed());
+            self.pace = Pace { steps: chunk, disks: n_disks };
             py.check_signals()?;
             if let Some(cb) = &progress {
                 cb.call1(py, (done, steps))?;
