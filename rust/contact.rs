@@ -620,7 +620,7 @@ unsafe fn pairs_avx<const FRICTION: bool, const SPAN: bool>(
         let z4 = _mm256_setzero_pd();
         // Pass 1's results for pass 2 (set up once: filling it per block was a
         // measurable memset).
-        let mut geo = [[z4; 4]; AVX_GROUPS];
+        let mut geo = [[z4; 6]; AVX_GROUPS];
         let per = 4 * AVX_GROUPS;
         let np = pairs.len();
 
@@ -646,7 +646,8 @@ unsafe fn pairs_avx<const FRICTION: bool, const SPAN: bool>(
                 }
             }
             let block = &mut pairs[b * per..((b + 1) * per).min(np)];
-            // Pass 1, geometry: n, the overlap and the touching mask of every group.
+            // Pass 1, geometry: n, the overlap and the touching mask of every group, and
+            // the radii (loaded once for both passes: 2% of the serial step).
             for (g, quad) in block.chunks_exact(4).enumerate() {
                 let (mut d, mut r) = ([z2; 4], [z2; 4]);
                 for (k, pair) in quad.iter().enumerate() {
@@ -664,16 +665,15 @@ unsafe fn pairs_avx<const FRICTION: bool, const SPAN: bool>(
                 let dist = _mm256_sqrt_pd(r2);
                 // Coincident centres give n = 0 (no force) instead of NaN.
                 let inv_d = _mm256_div_pd(one, _mm256_max_pd(dist, tiny));
-                geo[g] = [_mm256_mul_pd(dx, inv_d), _mm256_mul_pd(dz, inv_d), _mm256_sub_pd(rs, dist), on];
+                geo[g] = [_mm256_mul_pd(dx, inv_d), _mm256_mul_pd(dz, inv_d), _mm256_sub_pd(rs, dist), on, ri, rj];
             }
             // Pass 2, forces and scatter.
             for (g, quad) in block.chunks_exact_mut(4).enumerate() {
-                let [nx, nz, overlap, on] = geo[g];
-                let (mut dvn, mut dv, mut r, mut w, mut gx) = ([z2; 4], [z2; 4], [z2; 4], [z2; 4], [z2; 4]);
+                let [nx, nz, overlap, on, ri, rj] = geo[g];
+                let (mut dvn, mut dv, mut w, mut gx) = ([z2; 4], [z2; 4], [z2; 4], [z2; 4]);
                 for (k, pair) in quad.iter().enumerate() {
-                    let (i, j, gi, gj) = p.slots::<SPAN>(pair);
+                    let (i, j, _, _) = p.slots::<SPAN>(pair);
                     dvn[k] = _mm_sub_pd(vec2(p.vel_n.get_unchecked(i)), vec2(p.vel_n.get_unchecked(j)));
-                    r[k] = two(p.radius.get_unchecked(gi), p.radius.get_unchecked(gj));
                     if FRICTION {
                         dv[k] = _mm_sub_pd(vec2(p.vel.get_unchecked(i)), vec2(p.vel.get_unchecked(j)));
                         w[k] = two(p.omega.get_unchecked(i), p.omega.get_unchecked(j));
@@ -684,7 +684,6 @@ unsafe fn pairs_avx<const FRICTION: bool, const SPAN: bool>(
                     }
                 }
                 let (dvnx, dvnz) = transpose(dvn);
-                let (ri, rj) = transpose(r);
                 let (gamma, xi_in) = transpose(gx);
                 let vn = _mm256_add_pd(_mm256_mul_pd(dvnx, nx), _mm256_mul_pd(dvnz, nz));
                 let fnorm = _mm256_sub_pd(_mm256_mul_pd(kn, overlap), _mm256_mul_pd(gamma, vn));

@@ -199,6 +199,20 @@ def test_serial_thresholds_do_not_change_results(tmp_path):
             granrs.Simulation(scene, parallel_min_pairs=bad)
 
 
+def test_the_split_of_a_run_into_calls_and_chunks_changes_no_bit():
+    # One call of 2,000 steps (chunks of 16, then growing) against calls of 1, 7,
+    # 300 and 1,692 steps: the later calls start from the chunk length the earlier
+    # ones settled on, so the chunk boundaries fall elsewhere; no bit may move.
+    whole, split = small_pile(), small_pile()
+    whole.run(2000)
+    for steps in (1, 7, 300, 1692):
+        split.run(steps)
+    assert split.step_count == whole.step_count == 2000
+    for name in ("positions", "velocities", "omega"):
+        assert np.array_equal(getattr(split, name), getattr(whole, name)), name
+    assert np.array_equal(split.net_forces(), whole.net_forces())
+
+
 def test_copy_is_independent():
     sim = small_pile()
     sim.run(500)
