@@ -54,38 +54,46 @@ pub fn candidate_pairs(bx: &PeriodicBox, pos: &[DVec2], radius: &[f64], fixed: &
     }
 
     // Neighbouring x cells, without repeats when the box is less than three cells wide.
-    let x_stencil = |cx: usize| -> Vec<usize> {
-        let mut v = vec![(cx + nx - 1) % nx, cx, (cx + 1) % nx];
-        v.sort_unstable();
-        v.dedup();
-        v
+    let x_stencil = |cx: usize| -> ([usize; 3], usize) {
+        match nx {
+            1 => ([0; 3], 1),
+            2 => ([0, 1, 0], 2),
+            _ => ([(cx + nx - 1) % nx, cx, (cx + 1) % nx], 3),
+        }
     };
 
-    let rows: Vec<Vec<u32>> = (0..n)
+    // The rows of `ROWS` disks at a time, each row sorted by `j`, into one buffer per
+    // run of rows: no allocation per disk (which was most of a rebuild's cost at a
+    // few thousand disks).
+    const ROWS: usize = 1024;
+    let runs: Vec<Vec<(u32, u32)>> = (0..n.div_ceil(ROWS))
         .into_par_iter()
-        .map(|i| {
-            let c = cells[i];
-            let (cx, cz) = (c % nx, c / nx);
-            let mut row = Vec::new();
-            for zz in cz.saturating_sub(1)..=(cz + 1).min(nz - 1) {
-                for xx in x_stencil(cx) {
-                    let cc = zz * nx + xx;
-                    for &j in &members[start[cc] as usize..start[cc + 1] as usize] {
-                        let j = j as usize;
-                        if j > i && is_candidate(bx, pos, radius, fixed, skin, i, j) {
-                            row.push(j as u32);
+        .map(|r| {
+            let mut out = Vec::new();
+            for i in r * ROWS..((r + 1) * ROWS).min(n) {
+                let c = cells[i];
+                let (cx, cz) = (c % nx, c / nx);
+                let row = out.len();
+                let (xs, m) = x_stencil(cx);
+                for zz in cz.saturating_sub(1)..=(cz + 1).min(nz - 1) {
+                    for &xx in &xs[..m] {
+                        let cc = zz * nx + xx;
+                        for &j in &members[start[cc] as usize..start[cc + 1] as usize] {
+                            let j = j as usize;
+                            if j > i && is_candidate(bx, pos, radius, fixed, skin, i, j) {
+                                out.push((i as u32, j as u32));
+                            }
                         }
                     }
                 }
+                out[row..].sort_unstable_by_key(|&(_, j)| j);
             }
-            row.sort_unstable();
-            row
+            out
         })
         .collect();
-    let total = rows.iter().map(Vec::len).sum();
-    let mut pairs = Vec::with_capacity(total);
-    for (i, row) in rows.into_iter().enumerate() {
-        pairs.extend(row.into_iter().map(|j| (i as u32, j)));
+    let mut pairs = Vec::with_capacity(runs.iter().map(Vec::len).sum());
+    for run in runs {
+        pairs.extend(run);
     }
     pairs
 }
