@@ -70,8 +70,7 @@ pub fn candidate_pairs(bx: &PeriodicBox, pos: &[DVec2], radius: &[f64], fixed: &
         .into_par_iter()
         .map(|r| {
             let mut out = Vec::new();
-            for i in r * ROWS..((r + 1) * ROWS).min(n) {
-                let c = cells[i];
+            for (i, &c) in cells.iter().enumerate().skip(r * ROWS).take(ROWS) {
                 let (cx, cz) = (c % nx, c / nx);
                 let row = out.len();
                 let (xs, m) = x_stencil(cx);
