@@ -197,7 +197,13 @@ impl Simulation {
                     unsafe {
                         let mut sink = Scatter::<FRICTION, true>::block(fs, ts, r0, end, cross);
                         contact::block_forces_unchecked::<FRICTION, true>(
-                            ps, &parts, bx, law, dt_hist, max_overlap, &mut sink,
+                            ps,
+                            &parts,
+                            bx,
+                            law,
+                            dt_hist,
+                            max_overlap,
+                            &mut sink,
                         );
                         sink.excess
                     }
