@@ -380,6 +380,12 @@ pub fn avx_pairs_on_this_thread() -> u64 {
 /// and never become `−0.0`. Each pair's result depends on that pair alone, so
 /// blocking changes no bit.
 ///
+/// Returns the largest overlap excess of the pairs ([`PairForce::excess`]; `−∞`
+/// for none), taken lane-wise in the force pass rather than pair by pair in the
+/// sink (a maximum is exact in any order). With `SPAN` it returns `−∞`: a span's
+/// placeholder pairs (see [`Particles`]) carry a false excess, so the sink takes
+/// each pair's own from the [`PairForce`] it is handed.
+///
 /// Checks first that every pair's disks lie in `p`'s arrays (a pass over the pairs;
 /// the engine, whose pair list holds that by construction, calls
 /// [`block_forces_unchecked`]). Panics if one does not.
@@ -391,7 +397,7 @@ pub fn block_forces<const FRICTION: bool, const SPAN: bool>(
     dt_hist: f64,
     max_overlap: f64,
     sink: &mut impl Sink,
-) {
+) -> f64 {
     if let Some(bad) = pairs.iter().find(|pair| !p.holds::<SPAN>(pair)) {
         panic!("pair ({}, {}) names a disk outside the particle arrays", bad.i, bad.j);
     }
@@ -417,20 +423,20 @@ pub unsafe fn block_forces_unchecked<const FRICTION: bool, const SPAN: bool>(
     dt_hist: f64,
     max_overlap: f64,
     sink: &mut impl Sink,
-) {
+) -> f64 {
     #[cfg(target_arch = "x86_64")]
     if !law.force_scalar && has_avx() {
         let done = pairs.len() / 4 * 4;
         let (head, tail) = pairs.split_at_mut(done);
         // SAFETY: `pairs_avx` needs AVX, which `has_avx` has just detected on this
         // CPU, and pairs within the arrays (the caller's promise).
-        unsafe { pairs_avx::<FRICTION, SPAN>(head, p, bx, law, dt_hist, max_overlap, sink) };
+        let excess = unsafe { pairs_avx::<FRICTION, SPAN>(head, p, bx, law, dt_hist, max_overlap, sink) };
         AVX_PAIRS.with(|c| c.set(c.get() + done as u64));
         // The last few pairs through the scalar pass, which gives the same bits.
-        lanes_forces::<FRICTION, SPAN>(tail, p, bx, law, dt_hist, max_overlap, &mut Offset { sink, by: done });
-        return;
+        let sink = &mut Offset { sink, by: done };
+        return excess.max(lanes_forces::<FRICTION, SPAN>(tail, p, bx, law, dt_hist, max_overlap, sink));
     }
-    lanes_forces::<FRICTION, SPAN>(pairs, p, bx, law, dt_hist, max_overlap, sink);
+    lanes_forces::<FRICTION, SPAN>(pairs, p, bx, law, dt_hist, max_overlap, sink)
 }
 
 /// Where [`block_forces`] hands the result of each pair, in pair order. (A trait
@@ -481,8 +487,9 @@ fn lanes_forces<const FRICTION: bool, const SPAN: bool>(
     dt_hist: f64,
     max_overlap: f64,
     sink: &mut impl Sink,
-) {
+) -> f64 {
     let mut l = Lanes::new();
+    let mut excess = f64::NEG_INFINITY;
     for (b, block) in pairs.chunks_mut(BLOCK).enumerate() {
         let m = block.len();
         for (k, pair) in block.iter().enumerate() {
@@ -516,9 +523,13 @@ fn lanes_forces<const FRICTION: bool, const SPAN: bool>(
                 tj: l.tj[k],
                 excess: l.excess[k],
             };
+            if !SPAN {
+                excess = excess.max(pf.excess);
+            }
             sink.put(b * BLOCK + k, pair, pf);
         }
     }
+    excess
 }
 
 /// The force pass, portable: lanes `0..m`, each through [`pair_geometry`] and
@@ -560,10 +571,10 @@ fn forces_scalar<const FRICTION: bool>(l: &mut Lanes, m: usize, law: &Law, dt_hi
 /// arrays (`pairs.len()` must be a multiple of 4). Exactly the operations of
 /// [`lanes_forces`] with [`forces_scalar`], in their order (no FMA, on purpose: see
 /// the module doc); masks and selects replace their branches and their
-/// multiplications by 0 or 1: the minimum image is two blends, `max(F_n, 0)` is
-/// blended in when `law.clamp_normal`, a pair that does not touch has its normal
-/// force and history masked to `+0.0`, and the sliding history is blended in lane
-/// by lane.
+/// multiplications by 0 or 1: the minimum image is two blends, a pair that does
+/// not touch has its normal force and history masked to `+0.0`, and the sliding
+/// history is blended in lane by lane; `max(F_n, 0)` (`law.clamp_normal`) is the
+/// one branch, the same way for every pair.
 ///
 /// The particle data of a pair (position, velocities, radius and spin of both
 /// disks) is loaded as 128-bit pairs, subtracted where the kernel wants a
@@ -586,7 +597,7 @@ unsafe fn pairs_avx<const FRICTION: bool, const SPAN: bool>(
     dt_hist: f64,
     max_overlap: f64,
     sink: &mut impl Sink,
-) {
+) -> f64 {
     use std::arch::x86_64::*;
     // SAFETY: the intrinsics need AVX (the caller's promise); the loads read a
     // `DVec2` (`repr(C)`: x, y), two `f64`s behind references, or `Pair::gamma`
@@ -614,8 +625,8 @@ unsafe fn pairs_avx<const FRICTION: bool, const SPAN: bool>(
         let neg_inv_kt = _mm256_set1_pd(-law.inv_kt);
         let dt = _mm256_set1_pd(dt_hist);
         let max_ov = _mm256_set1_pd(max_overlap);
-        // All ones where `max(F_n, 0)` applies.
-        let clamp = _mm256_castsi256_pd(_mm256_set1_epi64x(if law.clamp_normal { -1 } else { 0 }));
+        // The largest excess of each lane (without `SPAN`).
+        let mut excess_max = _mm256_set1_pd(f64::NEG_INFINITY);
         let z2 = _mm_setzero_pd();
         let z4 = _mm256_setzero_pd();
         // Pass 1's results for pass 2 (set up once: filling it per block was a
@@ -687,11 +698,17 @@ unsafe fn pairs_avx<const FRICTION: bool, const SPAN: bool>(
                 let (gamma, xi_in) = transpose(gx);
                 let vn = _mm256_add_pd(_mm256_mul_pd(dvnx, nx), _mm256_mul_pd(dvnz, nz));
                 let fnorm = _mm256_sub_pd(_mm256_mul_pd(kn, overlap), _mm256_mul_pd(gamma, vn));
-                // `max_pd(x, 0)` gives 0 for NaN, like `f64::max`.
-                let fnorm = _mm256_blendv_pd(fnorm, _mm256_max_pd(fnorm, zero), clamp);
+                // `max_pd(x, 0)` gives 0 for NaN, like `f64::max`. (A branch the same
+                // way for every pair: a blend with the mask cost 5 instructions a group
+                // to rebuild the mask.)
+                let fnorm = if law.clamp_normal { _mm256_max_pd(fnorm, zero) } else { fnorm };
                 let fnorm = _mm256_and_pd(fnorm, on);
                 // Negative for pairs that do not touch, so needs no mask.
                 let excess = _mm256_sub_pd(overlap, _mm256_mul_pd(max_ov, _mm256_min_pd(ri, rj)));
+                if !SPAN {
+                    // `max_pd(x, m)` keeps `m` where `x` is NaN, like `f64::max`.
+                    excess_max = _mm256_max_pd(excess, excess_max);
+                }
                 let (fx, fz, ft, xi, ti, tj) = if FRICTION {
                     let (dvx, dvz) = transpose(dv);
                     let (wi, wj) = transpose(w);
@@ -742,6 +759,9 @@ unsafe fn pairs_avx<const FRICTION: bool, const SPAN: bool>(
                 }
             }
         }
+        let mut lanes = [0.0f64; 4];
+        _mm256_storeu_pd(lanes.as_mut_ptr(), excess_max);
+        lanes.into_iter().fold(f64::NEG_INFINITY, f64::max)
     }
 }
 

@@ -21,6 +21,10 @@ impl Sink for Collect {
     }
 }
 
+fn largest_excess(v: &[(Pair, PairForce)]) -> f64 {
+    v.iter().map(|(_, pf)| pf.excess).fold(f64::NEG_INFINITY, f64::max)
+}
+
 /// Equal bits, except that +0.0 and −0.0 count as equal (the passes may differ in
 /// the sign of a zero contribution, which no sum sees: sums start at +0.0).
 fn same(a: f64, b: f64) -> bool {
@@ -108,8 +112,10 @@ fn check_kernel<const F: bool>(clamp: bool, dt: f64, force_scalar: bool) -> (usi
     let parts = Particles::all(&r.pos, &r.vel, &r.vel_n, &r.omega, &r.radius);
     let mut pairs = r.pairs.clone();
     let mut sink = Collect(vec![]);
-    contact::block_forces::<F, false>(&mut pairs, &parts, &bx, &law, dt, 0.25, &mut sink);
+    let excess = contact::block_forces::<F, false>(&mut pairs, &parts, &bx, &law, dt, 0.25, &mut sink);
     assert_eq!(sink.0.len(), r.pairs.len());
+    // The kernel's excess is the largest of the pairs', each the law's (below).
+    assert_eq!(excess.to_bits(), largest_excess(&sink.0).to_bits());
     let (mut touching, mut sliding) = (0, 0);
     for (k, (after, pf)) in sink.0.iter().enumerate() {
         let want = scalar::<F>(&r, &bx, &law, &r.pairs[k], dt);
@@ -120,11 +126,35 @@ fn check_kernel<const F: bool>(clamp: bool, dt: f64, force_scalar: bool) -> (usi
         let torques = if F { (ri * want.ft, rj * want.ft) } else { (0.0, 0.0) };
         assert!(same(pf.ti, torques.0) && same(pf.tj, torques.1), "pair {k}: torque terms {pf:?}, want {torques:?}");
         assert!(pf.f.is_finite(), "pair {k}: non-finite force {pf:?}");
+        let bound = want.overlap - 0.25 * ri.min(rj);
+        assert!(same(pf.excess, bound), "pair {k}: excess {}, the law's {bound}", pf.excess);
         assert_eq!(pairs[k].xi.to_bits(), after.xi.to_bits());
         touching += (want.fnorm != 0.0) as usize;
         sliding += want.sliding as usize;
     }
     (touching, sliding)
+}
+
+/// The excess the kernel returns is the largest of its pairs' on any run of them:
+/// whole AVX groups, the scalar tail alone, both; through either force pass.
+#[test]
+fn the_kernel_returns_the_largest_excess_of_any_run() {
+    let r = random_pairs(400, 11);
+    let bx = PeriodicBox::new(10.0);
+    let parts = Particles::all(&r.pos, &r.vel, &r.vel_n, &r.omega, &r.radius);
+    for force_scalar in [false, true] {
+        let law = Law { force_scalar, ..law_of(false) };
+        // Runs that start past the coincident pairs (every 8th, from pair 0) too, so
+        // that the largest is not always one of theirs.
+        for (start, len) in [(1, 1), (1, 3), (1, 7), (9, 4), (9, 33), (17, 64), (1, 300), (0, 400)] {
+            let mut run = Collect(vec![]);
+            let mut pairs = r.pairs[start..start + len].to_vec();
+            let got = contact::block_forces::<true, false>(&mut pairs, &parts, &bx, &law, 1e-3, 0.25, &mut run);
+            let want = largest_excess(&run.0);
+            assert!(want.is_finite(), "a run of pairs has an excess");
+            assert_eq!(got.to_bits(), want.to_bits(), "pairs {start}..{} (scalar {force_scalar})", start + len);
+        }
+    }
 }
 
 #[test]

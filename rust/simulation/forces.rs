@@ -138,8 +138,7 @@ impl Simulation {
                 dt_hist,
                 self.max_overlap,
                 &mut sink,
-            );
-            sink.excess
+            )
         }
     }
 
@@ -196,7 +195,7 @@ impl Simulation {
                     // and `parts` every disk.
                     unsafe {
                         let mut sink = Scatter::<FRICTION, true>::block(fs, ts, r0, end, cross);
-                        contact::block_forces_unchecked::<FRICTION, true>(
+                        let kernel = contact::block_forces_unchecked::<FRICTION, true>(
                             ps,
                             &parts,
                             bx,
@@ -205,7 +204,8 @@ impl Simulation {
                             max_overlap,
                             &mut sink,
                         );
-                        sink.excess
+                        // A span: the sink keeps the excess of its pairs.
+                        kernel.max(sink.excess)
                     }
                 })
                 .reduce(|| f64::NEG_INFINITY, f64::max)
@@ -244,9 +244,7 @@ impl Simulation {
                 .par_chunks_mut(CHUNK)
                 .zip(pair_out.par_chunks_mut(CHUNK))
                 .map(|(ps, out)| {
-                    let mut sink = Store { out, excess: f64::NEG_INFINITY };
-                    contact::block_forces::<FRICTION, false>(ps, &parts, bx, law, dt_hist, max_overlap, &mut sink);
-                    sink.excess
+                    contact::block_forces::<FRICTION, false>(ps, &parts, bx, law, dt_hist, max_overlap, &mut Store(out))
                 })
                 .reduce(|| f64::NEG_INFINITY, f64::max);
             let out = &*pair_out;
@@ -335,6 +333,11 @@ impl Simulation {
 /// advanced history from `cross`, the block's cross pairs evaluated beforehand, in
 /// pair order; its force on `j` is left to the block that holds `j`.
 ///
+/// Without `SPAN` (the serial loop, and the fused pass on one thread) the sink
+/// holds every disk from disk 0 (`r0 = 0`, no pair beyond `end`), so it neither
+/// offsets nor tests the indices, and the kernel takes the excess of the pairs;
+/// with `SPAN` it keeps the excess of its pairs (the cross pairs' from `cross`).
+///
 /// It indexes the net forces without bounds checks (see [`Scatter::block`] for what
 /// its creator promises): the checks cost 4% of the serial step at 3,760 disks.
 pub(super) struct Scatter<'a, 'c, const FRICTION: bool, const SPAN: bool> {
@@ -343,7 +346,8 @@ pub(super) struct Scatter<'a, 'c, const FRICTION: bool, const SPAN: bool> {
     r0: usize,
     end: usize,
     cross: Cross<'c>,
-    /// The largest overlap excess seen (see [`PairForce::excess`]).
+    /// With `SPAN`, the largest overlap excess of its pairs (see
+    /// [`PairForce::excess`]); `−∞` without.
     pub(super) excess: f64,
 }
 
@@ -393,8 +397,8 @@ pub(super) fn eval_cross<const FRICTION: bool>(
 ) {
     let parts = Particles { fetch: Fetch::Both, ..*parts };
     cross_pairs.par_chunks_mut(CHUNK).zip(cross_out.par_chunks_mut(CHUNK)).for_each(|(ps, out)| {
-        let mut sink = Store { out, excess: f64::NEG_INFINITY };
-        contact::block_forces::<FRICTION, false>(ps, &parts, bx, law, dt_hist, max_overlap, &mut sink);
+        // Their excess is taken where the blocks meet them (see `Scatter`).
+        contact::block_forces::<FRICTION, false>(ps, &parts, bx, law, dt_hist, max_overlap, &mut Store(out));
     });
 }
 
@@ -414,7 +418,8 @@ impl<'a, 'c, const FRICTION: bool, const SPAN: bool> Scatter<'a, 'c, FRICTION, S
     /// Every pair handed to [`Sink::put`] has `r0 ≤ i < r0 + force.len()` and, if
     /// `j < end`, `r0 ≤ j < r0 + force.len()` (the engine's pairs, by
     /// [`Simulation`](super::Simulation)'s invariant, and its row blocks'). The
-    /// torques are checked here: with friction as many as the forces.
+    /// torques are checked here: with friction as many as the forces; and without
+    /// `SPAN`, that the sink starts at disk 0 and ends at or beyond the last.
     pub(super) unsafe fn block(
         force: &'a mut [DVec2],
         torque: &'a mut [f64],
@@ -423,6 +428,7 @@ impl<'a, 'c, const FRICTION: bool, const SPAN: bool> Scatter<'a, 'c, FRICTION, S
         cross: Cross<'c>,
     ) -> Self {
         assert!(!FRICTION || torque.len() == force.len(), "a torque per net force");
+        assert!(SPAN || (r0 == 0 && end >= force.len()), "a sink without SPAN holds every disk");
         Self { force, torque, r0, end, cross, excess: f64::NEG_INFINITY }
     }
 
@@ -442,21 +448,25 @@ impl<const FRICTION: bool, const SPAN: bool> Sink for Scatter<'_, '_, FRICTION, 
             pair.xi = self.cross.pairs[c].xi;
             self.cross.next = c + 1;
         }
+        // Without `SPAN`, `r0 = 0` and every `j < end` (checked in `block`).
+        let r0 = if SPAN { self.r0 } else { 0 };
         // SAFETY: `i - r0` and, where `j < end`, `j - r0` are below `force.len()`,
         // and `torque.len()` with friction (the creator's promise, see `block`).
         unsafe {
-            *self.force.get_unchecked_mut(i - self.r0) += pf.f;
+            *self.force.get_unchecked_mut(i - r0) += pf.f;
             if FRICTION {
-                *self.torque.get_unchecked_mut(i - self.r0) -= pf.ti;
+                *self.torque.get_unchecked_mut(i - r0) -= pf.ti;
             }
-            if j < self.end {
-                *self.force.get_unchecked_mut(j - self.r0) -= pf.f;
+            if !SPAN || j < self.end {
+                *self.force.get_unchecked_mut(j - r0) -= pf.f;
                 if FRICTION {
-                    *self.torque.get_unchecked_mut(j - self.r0) -= pf.tj;
+                    *self.torque.get_unchecked_mut(j - r0) -= pf.tj;
                 }
             }
         }
-        self.excess = self.excess.max(pf.excess);
+        if SPAN {
+            self.excess = self.excess.max(pf.excess);
+        }
     }
 
     #[inline(always)]
@@ -497,15 +507,11 @@ pub(super) fn incoming_cross<const FRICTION: bool>(
 }
 
 /// Stores each pair's force in a per-pair buffer (of the run handed to the kernel).
-struct Store<'a> {
-    out: &'a mut [PairForce],
-    excess: f64,
-}
+struct Store<'a>(&'a mut [PairForce]);
 
 impl Sink for Store<'_> {
     #[inline(always)]
     fn put(&mut self, k: usize, _: &mut Pair, pf: PairForce) {
-        self.out[k] = pf;
-        self.excess = self.excess.max(pf.excess);
+        self.0[k] = pf;
     }
 }

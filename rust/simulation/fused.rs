@@ -270,7 +270,7 @@ fn span_pass<const FRICTION: bool, const SPAN: bool>(sh: &Shared, sp: Span, cros
             // its disks `r0..r1` (indexed from `r0`), the radii every disk.
             unsafe {
                 let mut sink = Scatter::<FRICTION, SPAN>::block(force, torque, r0, r1, cross);
-                contact::block_forces_unchecked::<FRICTION, SPAN>(
+                let kernel = contact::block_forces_unchecked::<FRICTION, SPAN>(
                     &mut pairs[p0..p1],
                     &parts,
                     &sh.k.bx,
@@ -279,7 +279,8 @@ fn span_pass<const FRICTION: bool, const SPAN: bool>(sh: &Shared, sp: Span, cros
                     sh.k.max_overlap,
                     &mut sink,
                 );
-                excess = excess.max(sink.excess);
+                // The kernel's excess without `SPAN`, the sink's with it.
+                excess = excess.max(kernel).max(sink.excess);
                 cross = sink.cross();
             }
         }
