@@ -249,7 +249,8 @@ pub struct PairForce {
     pub f: DVec2,
     /// Tangential component `F_t`.
     pub ft: f64,
-    /// The torque terms `R_i F_t` and `R_j F_t` (each disk's torque takes `−R F_t`).
+    /// The torques of the pair on `i` and on `j`, `τ_i = −R_i F_t` and `τ_j = −R_j F_t`
+    /// (multiplied as `R (−F_t)`, which is `−(R F_t)` exactly): a sink adds them.
     pub ti: f64,
     pub tj: f64,
     /// Overlap `δ` minus the allowed bound (> 0 flags an instability).
@@ -562,7 +563,7 @@ fn forces_scalar<const FRICTION: bool>(l: &mut Lanes, m: usize, law: &Law, dt_hi
         }
         (l.fx[k], l.fz[k], l.ft[k]) = (out.f.x, out.f.y, out.ft);
         if FRICTION {
-            (l.ti[k], l.tj[k]) = (l.ri[k] * out.ft, l.rj[k] * out.ft);
+            (l.ti[k], l.tj[k]) = (l.ri[k] * -out.ft, l.rj[k] * -out.ft);
         }
     }
 }
@@ -725,7 +726,10 @@ unsafe fn pairs_avx<const FRICTION: bool, const SPAN: bool>(
                     let xi = _mm256_blendv_pd(xi, _mm256_mul_pd(neg_inv_kt, ft), sliding);
                     let fx = _mm256_sub_pd(_mm256_mul_pd(nx, fnorm), _mm256_mul_pd(nz, ft));
                     let fz = _mm256_add_pd(_mm256_mul_pd(nz, fnorm), _mm256_mul_pd(nx, ft));
-                    (fx, fz, ft, _mm256_and_pd(xi, on), _mm256_mul_pd(ri, ft), _mm256_mul_pd(rj, ft))
+                    // The torques `R (−F_t)`: a sink adds them (an add takes its operand
+                    // from memory, a subtraction from it does not).
+                    let neg_ft = _mm256_xor_pd(ft, sign);
+                    (fx, fz, ft, _mm256_and_pd(xi, on), _mm256_mul_pd(ri, neg_ft), _mm256_mul_pd(rj, neg_ft))
                 } else {
                     (_mm256_mul_pd(nx, fnorm), _mm256_mul_pd(nz, fnorm), zero, zero, zero, zero)
                 };

@@ -121,9 +121,9 @@ fn check_kernel<const F: bool>(clamp: bool, dt: f64, force_scalar: bool) -> (usi
         let want = scalar::<F>(&r, &bx, &law, &r.pairs[k], dt);
         let ok = same(pf.f.x, want.f.x) && same(pf.f.y, want.f.y) && same(pf.ft, want.ft) && same(after.xi, want.xi);
         assert!(ok, "pair {k}: kernel {pf:?} xi {}, scalar function {want:?}", after.xi);
-        // The torque terms R F_t, multiplied in the kernel as the scatter did.
+        // The torques −R F_t, as the scatter subtracted R F_t before (bit for bit).
         let (ri, rj) = (r.radius[after.i as usize], r.radius[after.j as usize]);
-        let torques = if F { (ri * want.ft, rj * want.ft) } else { (0.0, 0.0) };
+        let torques = if F { (-(ri * want.ft), -(rj * want.ft)) } else { (0.0, 0.0) };
         assert!(same(pf.ti, torques.0) && same(pf.tj, torques.1), "pair {k}: torque terms {pf:?}, want {torques:?}");
         assert!(pf.f.is_finite(), "pair {k}: non-finite force {pf:?}");
         let bound = want.overlap - 0.25 * ri.min(rj);

@@ -255,13 +255,13 @@ impl Simulation {
                         let pf = &out[p as usize];
                         *f -= pf.f;
                         if FRICTION {
-                            *t -= pf.tj;
+                            *t += pf.tj;
                         }
                     }
                     for pf in &out[row_start[k] as usize..row_start[k + 1] as usize] {
                         *f += pf.f;
                         if FRICTION {
-                            *t -= pf.ti;
+                            *t += pf.ti;
                         }
                     }
                 }
@@ -455,12 +455,12 @@ impl<const FRICTION: bool, const SPAN: bool> Sink for Scatter<'_, '_, FRICTION, 
         unsafe {
             *self.force.get_unchecked_mut(i - r0) += pf.f;
             if FRICTION {
-                *self.torque.get_unchecked_mut(i - r0) -= pf.ti;
+                *self.torque.get_unchecked_mut(i - r0) += pf.ti;
             }
             if !SPAN || j < self.end {
                 *self.force.get_unchecked_mut(j - r0) -= pf.f;
                 if FRICTION {
-                    *self.torque.get_unchecked_mut(j - r0) -= pf.tj;
+                    *self.torque.get_unchecked_mut(j - r0) += pf.tj;
                 }
             }
         }
@@ -501,7 +501,7 @@ pub(super) fn incoming_cross<const FRICTION: bool>(
         let (pf, j) = (&cross_out[c as usize], cross_pairs[c as usize].j as usize);
         fs[j - r0] -= pf.f;
         if FRICTION {
-            ts[j - r0] -= pf.tj;
+            ts[j - r0] += pf.tj;
         }
     }
 }
