@@ -416,10 +416,11 @@ impl<'a, 'c, const FRICTION: bool, const SPAN: bool> Scatter<'a, 'c, FRICTION, S
     ///
     /// # Safety
     /// Every pair handed to [`Sink::put`] has `r0 ≤ i < r0 + force.len()` and, if
-    /// `j < end`, `r0 ≤ j < r0 + force.len()` (the engine's pairs, by
-    /// [`Simulation`](super::Simulation)'s invariant, and its row blocks'). The
-    /// torques are checked here: with friction as many as the forces; and without
-    /// `SPAN`, that the sink starts at disk 0 and ends at or beyond the last.
+    /// `j < end`, `r0 ≤ j < r0 + force.len()`; without `SPAN`, every pair has
+    /// `j < end` too (the sink writes `j` without testing it). The engine's pairs
+    /// hold this by [`Simulation`](super::Simulation)'s invariant, and its row
+    /// blocks'. Checked here: with friction as many torques as forces, and without
+    /// `SPAN` that the sink starts at disk 0 and ends at or beyond the last.
     pub(super) unsafe fn block(
         force: &'a mut [DVec2],
         torque: &'a mut [f64],
@@ -448,10 +449,11 @@ impl<const FRICTION: bool, const SPAN: bool> Sink for Scatter<'_, '_, FRICTION, 
             pair.xi = self.cross.pairs[c].xi;
             self.cross.next = c + 1;
         }
-        // Without `SPAN`, `r0 = 0` and every `j < end` (checked in `block`).
+        // Without `SPAN`, `r0 = 0` (checked in `block`) and every `j < end` (promised).
         let r0 = if SPAN { self.r0 } else { 0 };
-        // SAFETY: `i - r0` and, where `j < end`, `j - r0` are below `force.len()`,
-        // and `torque.len()` with friction (the creator's promise, see `block`).
+        // SAFETY: `i - r0` and, where `j < end` (every pair without `SPAN`), `j - r0`
+        // are below `force.len()`, and `torque.len()` with friction (the creator's
+        // promise, see `block`).
         unsafe {
             *self.force.get_unchecked_mut(i - r0) += pf.f;
             if FRICTION {
