@@ -3,6 +3,7 @@ keys follow every default, runs that share a cache share its work, and a worker 
 mid-task is retried with the same bits."""
 
 import concurrent.futures as cf
+from concurrent.futures.process import BrokenProcessPool
 import hashlib
 import json
 import os
@@ -261,3 +262,47 @@ def test_a_worker_killed_mid_task_is_retried_with_the_same_bits(reference, tmp_p
     assert run.timings["pool_restarts"] >= 1
     assert bits(run) == reference[2]
     assert not list(tmp_path.rglob("*.claim"))
+
+
+class Inline(cf.Executor):
+    """Runs each task in `submit`; refuses the submissions numbered in `refuse` (from 1)
+    as a process pool does once one of its workers has died."""
+
+    def __init__(self, refuse=()):
+        self.refuse, self.calls = set(refuse), 0
+
+    def submit(self, fn, *args, **kwargs):
+        self.calls += 1
+        if self.calls in self.refuse:
+            raise BrokenProcessPool("a worker died")
+        fut = cf.Future()
+        try:
+            fut.set_result(fn(*args, **kwargs))
+        except BaseException as e:  # noqa: BLE001 - handed to the caller, as a pool does
+            fut.set_exception(e)
+        return fut
+
+
+def test_a_pool_that_breaks_between_its_results_and_the_next_submission_is_replaced(
+        reference, tmp_path, monkeypatch):
+    """A worker can die after the pool's last result and before the run submits the
+    next task (the loads of a sample just prepared): the pool then refuses the task.
+    The run gives its tasks to a new pool, with the same bits; a pool the caller
+    handed in is the caller's, and its failure is raised."""
+    pools = []
+
+    def pool(max_workers):
+        # The first pool refuses its third submission (a load, after both samples).
+        pools.append(Inline(refuse={3} if not pools else ()))
+        return pools[-1]
+
+    monkeypatch.setattr(ensemble, "process_pool", pool)
+    run = run_ensemble(EnsembleSpec(**SMALL), tmp_path / "own", max_workers=1, progress=False)
+    assert run.timings["pool_restarts"] == 1 and len(pools) == 2
+    assert computed(run) == 2 + 4 and bits(run) == reference[2]
+    with pytest.raises(BrokenProcessPool):
+        run_ensemble(EnsembleSpec(**SMALL), tmp_path / "given", executor=Inline(refuse={3}), progress=False)
+    # A pool that breaks again and again: given up after 3 restarts per worker.
+    monkeypatch.setattr(ensemble, "process_pool", lambda max_workers: Inline(refuse=range(1, 100)))
+    with pytest.raises(BrokenProcessPool, match="broke 4 times"):
+        run_ensemble(EnsembleSpec(**SMALL), tmp_path / "always", max_workers=1, progress=False)

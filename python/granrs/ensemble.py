@@ -609,14 +609,45 @@ def run_ensemble(
     t0 = time.perf_counter()
     tasks: dict[cf.Future, tuple] = {}   # future -> (function, args), to resubmit
     later: list[tuple[float, tuple]] = []  # (when, (function, args)): claimed elsewhere
+    unsent: list[tuple] = []  # tasks a broken pool refused, for the next pool
 
     def submit(task: tuple) -> None:
-        tasks[executor.submit(task[0], *task[1])] = task
+        try:
+            tasks[executor.submit(task[0], *task[1])] = task
+        except BrokenProcessPool:
+            # A worker died since the pool's last result (the pool refuses new work
+            # from then on): the task goes to the next pool.
+            if not own:
+                raise
+            unsent.append(task)
+
+    def restart(failed: list[tuple]) -> None:
+        # A worker died mid-task (killed, out of memory): every task of the pool not
+        # done yet fails with it. A new pool runs them again, with those the broken one
+        # refused (results it gave before are kept); the dead worker's claims are
+        # stale (its process is gone).
+        nonlocal executor
+        timings["pool_restarts"] += 1
+        lost = [f for f in tasks if not f.done() or f.exception() is not None]
+        broken = failed + unsent + [tasks.pop(f) for f in lost]
+        unsent.clear()
+        executor.shutdown(wait=False, cancel_futures=True)
+        executor = process_pool(n_workers)
+        for t in broken:
+            submit(t)
+
+    def may_restart() -> bool:
+        return own and timings["pool_restarts"] < 3 * n_workers
 
     try:
         for seed in seeds:
             submit((prepare_task, (spec, seed, str(cache), sharing)))
-        while tasks or later:
+        while tasks or later or unsent:
+            if unsent:
+                if not may_restart():
+                    raise BrokenProcessPool(f"the worker pool broke {timings['pool_restarts'] + 1} times")
+                restart([])
+                continue
             if not tasks:
                 time.sleep(max(0.0, min(w for w, _ in later) - time.monotonic()))
             else:
@@ -631,17 +662,9 @@ def run_ensemble(
                 try:
                     r = fut.result()
                 except BrokenProcessPool:
-                    if not own or timings["pool_restarts"] >= 3 * n_workers:
+                    if not may_restart():
                         raise
-                    # A worker died mid-task (killed, out of memory): every task of the
-                    # pool fails with it. A new pool runs them again; the dead worker's
-                    # claims are stale (its process is gone).
-                    timings["pool_restarts"] += 1
-                    broken = [task] + [tasks.pop(f) for f in list(tasks)]
-                    executor.shutdown(wait=False, cancel_futures=True)
-                    executor = process_pool(n_workers)
-                    for t in broken:
-                        submit(t)
+                    restart([task])
                     break
                 if r.get("wait"):
                     timings["waits"] += 1
