@@ -609,7 +609,7 @@ def run_ensemble(
     t0 = time.perf_counter()
     tasks: dict[cf.Future, tuple] = {}   # future -> (function, args), to resubmit
     later: list[tuple[float, tuple]] = []  # (when, (function, args)): claimed elsewhere
-    unsent: list[tuple] = []  # tasks a broken pool refused, for the next pool
+    unsent: list[tuple] = []  # tasks a broken pool refused or failed, for the next pool
 
     def submit(task: tuple) -> None:
         try:
@@ -621,32 +621,29 @@ def run_ensemble(
                 raise
             unsent.append(task)
 
-    def restart(failed: list[tuple]) -> None:
+    def restart() -> None:
         # A worker died mid-task (killed, out of memory): every task of the pool not
         # done yet fails with it. A new pool runs them again, with those the broken one
-        # refused (results it gave before are kept); the dead worker's claims are
-        # stale (its process is gone).
+        # refused; what it did finish is kept. The dead worker's claims are stale (its
+        # process is gone).
         nonlocal executor
         timings["pool_restarts"] += 1
-        lost = [f for f in tasks if not f.done() or f.exception() is not None]
-        broken = failed + unsent + [tasks.pop(f) for f in lost]
+        lost = [f for f in tasks if not f.done() or isinstance(f.exception(), BrokenProcessPool)]
+        broken = unsent + [tasks.pop(f) for f in lost]
         unsent.clear()
         executor.shutdown(wait=False, cancel_futures=True)
         executor = process_pool(n_workers)
         for t in broken:
             submit(t)
 
-    def may_restart() -> bool:
-        return own and timings["pool_restarts"] < 3 * n_workers
-
     try:
         for seed in seeds:
             submit((prepare_task, (spec, seed, str(cache), sharing)))
         while tasks or later or unsent:
             if unsent:
-                if not may_restart():
+                if timings["pool_restarts"] >= 3 * n_workers:
                     raise BrokenProcessPool(f"the worker pool broke {timings['pool_restarts'] + 1} times")
-                restart([])
+                restart()
                 continue
             if not tasks:
                 time.sleep(max(0.0, min(w for w, _ in later) - time.monotonic()))
@@ -662,9 +659,9 @@ def run_ensemble(
                 try:
                     r = fut.result()
                 except BrokenProcessPool:
-                    if not may_restart():
+                    if not own:
                         raise
-                    restart([task])
+                    unsent.append(task)   # the loop's next turn starts the new pool
                     break
                 if r.get("wait"):
                     timings["waits"] += 1
