@@ -41,6 +41,7 @@ __all__ = [
     "default_x",
     "default_w",
     "mean_response",
+    "noise_amplitude",
     "synthetic_ensemble",
     "synthetic_uniform",
     "synthetic_floor_forces",
@@ -84,6 +85,14 @@ def mean_response(x, w, width: float = 170.0, W: float = 17.5, kind: str = "gaus
     raise ValueError(f"kind must be 'gaussian' or 'elastic', got {kind!r}")
 
 
+def noise_amplitude(x, w, m, noise: float, exponent: float, decay_length: float) -> np.ndarray:
+    """The noise's standard deviation ``a(x, w) = c w^p m(0, w) exp(−|x|/λ)`` of
+    `synthetic_ensemble` (shape ``(len(w), len(x))``), for the mean ``m`` on that grid."""
+    x = np.asarray(x, dtype=float)
+    w = np.asarray(w, dtype=float)
+    return noise * w[:, None] ** exponent * m[:, [int(np.argmin(np.abs(x)))]] * np.exp(-np.abs(x) / decay_length)[None, :]
+
+
 def _field(rng, n_x, dx, corr_length):
     """Unit-variance periodic Gaussian field, Gaussian correlation of length corr_length."""
     white = rng.standard_normal(n_x)
@@ -108,6 +117,7 @@ def synthetic_ensemble(
     decay_length: float = 20.0,
     corr_length: float = 2.0,
     seed: int = 0,
+    sample_share: float = 0.0,
 ) -> pl.DataFrame:
     """Tidy table of ``n_samples × n_loads`` synthetic responses (see module doc).
 
@@ -120,6 +130,13 @@ def synthetic_ensemble(
     corr_length : correlation length ``ℓ`` of the noise in x; at width ``w`` the
         noise has a Gaussian correlation of length ``√(ℓ² + w²)`` (as if coarse grained).
     seed : ``numpy.random.default_rng(seed)``.
+    sample_share : the share ``ρ`` of the noise's variance that a sample's loads have
+        in common (0: every load independent; 1: the loads of one sample identical).
+        The noise of load ``j`` of sample ``s`` is ``√ρ ζ_s + √(1 − ρ) ξ_sj`` with
+        ``ζ_s`` and ``ξ_sj`` independent fields of the kind above, so at every
+        ``(x, w)`` the variance components are known: between samples
+        ``ρ a(x, w)²`` and within a sample ``(1 − ρ) a(x, w)²``, ``a`` the noise
+        amplitude (`noise_amplitude`).
 
     Notes
     -----
@@ -133,13 +150,15 @@ def synthetic_ensemble(
         raise ValueError(f"noise must be >= 0, got {noise}")
     if decay_length <= 0:
         raise ValueError(f"decay_length must be positive, got {decay_length}")
+    if not 0.0 <= sample_share <= 1.0:
+        raise ValueError(f"sample_share = {sample_share!r}: must be in [0, 1]")
     x = default_x(width) if x is None else np.asarray(x, dtype=float)
     w = default_w() if w is None else np.asarray(w, dtype=float)
     if np.any(w <= 0):
         raise ValueError("w must be positive")
     rng = np.random.default_rng(seed)
     m = mean_response(x, w, width, W, kind)
-    amp = noise * w[:, None] ** exponent * m[:, [int(np.argmin(np.abs(x)))]] * np.exp(-np.abs(x) / decay_length)[None, :]
+    amp = noise_amplitude(x, w, m, noise, exponent, decay_length)
     lw = np.log(w)
     theta = 0.5 * np.pi * (lw - lw.min()) / max(np.ptp(lw), 1e-300)
     dx = float(np.median(np.diff(x))) if x.size > 1 else 1.0
@@ -149,12 +168,19 @@ def synthetic_ensemble(
     filt = np.exp(-(k[None, :] ** 2) * (corr_length**2 + w[:, None] ** 2) / 4)
     filt /= np.sqrt(np.sum(filt**2, axis=1, keepdims=True) / x.size)
     c, s_ = np.cos(theta)[:, None], np.sin(theta)[:, None]
-    vals = np.empty((n_r, w.size, x.size))
-    for r in range(n_r):
+
+    def field():
         wh = np.fft.fft(rng.standard_normal((2, x.size)), axis=-1)
         xi1 = np.fft.ifft(wh[0][None, :] * filt, axis=-1).real
         xi2 = np.fft.ifft(wh[1][None, :] * filt, axis=-1).real
-        vals[r] = m + amp * (c * xi1 + s_ * xi2)
+        return c * xi1 + s_ * xi2
+
+    vals = np.empty((n_r, w.size, x.size))
+    a_s, a_l = np.sqrt(sample_share), np.sqrt(1.0 - sample_share)
+    for si in range(n_samples):
+        common = field() if sample_share > 0 else 0.0
+        for j in range(n_loads):
+            vals[si * n_loads + j] = m + amp * (a_s * common + a_l * field())
     sample = np.repeat(np.arange(n_samples), n_loads)
     load = np.tile(np.arange(n_loads), n_samples)
     return pl.DataFrame(

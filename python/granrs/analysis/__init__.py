@@ -9,7 +9,11 @@ stresses in ``F0/l``. The ensemble comes as the tidy table of
   exponent, decay lengths, ``Δw`` vs ``N_e``, the curvature relation;
 * :mod:`.derivatives` — exact x-derivatives of the Gaussian floor stress from
   floor forces, and from a sampled profile;
-* :mod:`.elastic` — the elastic layer on a rigid base.
+* :mod:`.elastic` — the elastic layer on a rigid base;
+* :mod:`.resampling` — error bars that resample whole samples (the cluster
+  bootstrap) and the variance components between and within samples;
+* :mod:`.findings` — the job's findings (W, exponents, plateaus, tail) of an
+  ensemble, each with its hierarchical error.
 """
 
 from .derivatives import gaussian_floor_stress, mean_floor_derivatives, profile_derivatives
@@ -33,25 +37,39 @@ from .fits import (
     plateau_vs_ensemble_size,
     relative_std,
 )
+from .findings import FindingsSpec, findings
 from .plateau import Plateau, all_plateaus, plateau_width
+from .resampling import (
+    Estimate,
+    VarianceComponents,
+    bootstrap_components,
+    hierarchical_bootstrap,
+    variance_components,
+)
 
 __all__ = [
     "ConvolutionCheck",
     "Ensemble",
+    "Estimate",
+    "FindingsSpec",
     "GaussianFit",
     "Plateau",
     "PowerLawFit",
+    "VarianceComponents",
     "all_plateaus",
+    "bootstrap_components",
     "convolution_check",
     "curvature_check",
     "decay_lengths",
     "elastic_response",
     "ensemble_from_table",
     "fit_gaussian",
+    "findings",
     "fit_power_law",
     "fluctuation_exponent",
     "gaussian",
     "gaussian_floor_stress",
+    "hierarchical_bootstrap",
     "kappa_2d",
     "mean_floor_derivatives",
     "nearest_index",
@@ -62,4 +80,5 @@ __all__ = [
     "profile_derivatives",
     "relative_std",
     "transfer_function",
+    "variance_components",
 ]

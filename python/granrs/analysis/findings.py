@@ -1,0 +1,163 @@
+"""The findings of an ensemble of point loads, each with its hierarchical error.
+
+What ``python -m granrs reproduce`` reports, computed from the ensemble's mean
+response (and, for the exponents, its spread) and resampled by samples
+(:mod:`granrs.analysis.resampling`):
+
+* ``W_d``: the half-width of the Gaussian ``A exp(−x²/W²)`` fitted to the mean
+  response at ``w = 1 <d>`` (every ``x`` of the grid);
+* ``W0_d``: the intrinsic width of the convolution check, ``W(w)² − w²``
+  averaged over ``w = 1, 2, …, 8 <d>`` (weights from each fit's error);
+* ``exponent_<lo>_<hi>``: the exponent ``p`` of ``Δσ/σ ∝ w^p`` at ``x = 0`` over
+  ``lo ≤ w ≤ hi`` (0.1–10, 0.1–1 and 1–10 ``<d>``);
+* ``delta_w_d@x``: the plateau width ``Δw`` (ε = 5 %) of the mean response at
+  each ``x`` of the plateau table;
+* ``tail_mean_<X>``: the mean response at ``w = 4 <d>`` averaged over
+  ``|x| ≥ X <d>`` (both sides; only where the box reaches that far);
+  ``tail_min`` and ``tail_min_x_d``: its minimum and where (``|x|``).
+
+Each is a function of the realizations in the ensemble: resampling recomputes it
+on each replicate (the fit refitted, the plateau found again). Lengths in ``<d>``,
+stresses in ``F0/l``.
+
+Examples
+--------
+>>> from granrs.synthetic import synthetic_ensemble
+>>> from granrs.analysis import ensemble_from_table
+>>> ens = ensemble_from_table(synthetic_ensemble(n_samples=4, n_loads=3, seed=0))
+>>> f = FindingsSpec.for_ensemble(ens)
+>>> v = f.values(ens)
+>>> bool(abs(v["W_d"] - (17.5**2 + 1) ** 0.5) < 1.0)
+True
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .fits import convolution_check, fit_gaussian, fit_power_law, nearest_index
+from .plateau import plateau_width
+from .resampling import Estimate, bootstrap_components, hierarchical_bootstrap
+
+__all__ = ["FindingsSpec", "EXPONENT_RANGES", "TAIL_FROM", "PLATEAU_X", "findings"]
+
+#: ``(w_min, w_max)`` of the fluctuation exponents, in ``<d>``.
+EXPONENT_RANGES = ((0.1, 10.0), (0.1, 1.0), (1.0, 10.0))
+#: ``|x|`` (``<d>``) beyond which the tail is averaged.
+TAIL_FROM = (40.0, 60.0)
+#: The positions of the plateau table, in ``<d>``.
+PLATEAU_X = (0, 5, 10, 15, 20, 25, 30, 40)
+
+
+@dataclass(frozen=True)
+class FindingsSpec:
+    """Where each finding is read off the ensemble's grids (the defaults are the job's).
+
+    ``w_fit``: the width of the Gaussian fit; ``w_conv``: the widths of the
+    convolution check; ``w_tail``: the width of the tail; ``x_plateau``: the
+    positions of the plateau table (those inside the grid); ``tail_from``: the
+    tail averages' ``|x|`` (those inside the grid); ``eps``: the plateaus' tolerance.
+    """
+
+    x_plateau: tuple = PLATEAU_X
+    tail_from: tuple = TAIL_FROM
+    exponent_ranges: tuple = EXPONENT_RANGES
+    w_fit: float = 1.0
+    w_conv: tuple = (1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0)
+    w_tail: float = 4.0
+    eps: float = 0.05
+    _grid: dict = field(default_factory=dict, compare=False, repr=False)
+
+    @classmethod
+    def for_ensemble(cls, ens, **kw) -> "FindingsSpec":
+        """The spec with its plateau positions and tails cut to ``ens``'s grid."""
+        spec = cls(**kw)
+        xmax = float(np.max(np.abs(ens.x)))
+        return cls(**{**kw, "x_plateau": tuple(x for x in spec.x_plateau if x <= xmax + 1e-9),
+                      "tail_from": tuple(t for t in spec.tail_from if t < xmax)})
+
+    def names(self) -> list[str]:
+        out = ["W_d", "W0_d"] + [f"exponent_{lo:g}_{hi:g}" for lo, hi in self.exponent_ranges]
+        out += [f"delta_w_d@{x:g}" for x in self.x_plateau]
+        out += [f"tail_mean_{t:g}" for t in self.tail_from] + ["tail_min", "tail_min_x_d"]
+        return out
+
+    def statistic(self, ens, only=None):
+        """``f(idx) -> dict``: the findings of the realizations ``idx`` of ``ens``
+        (for :func:`granrs.analysis.resampling.hierarchical_bootstrap`); ``only``: the
+        names to compute (default all)."""
+        want = set(self.names() if only is None else only)
+        w, x, v = ens.w, ens.x, ens.values
+        iw_fit = int(nearest_index(w, self.w_fit))
+        iw_conv = np.unique(nearest_index(w, np.asarray(self.w_conv)))
+        iw_tail = int(nearest_index(w, self.w_tail))
+        ix0 = int(nearest_index(x, 0.0))
+        ix_pl = np.atleast_1d(nearest_index(x, np.asarray(self.x_plateau, dtype=float))) if self.x_plateau else None
+        ax = np.abs(x)
+        at0 = v[:, :, ix0]
+        ranges = [(lo, hi, f"exponent_{lo:g}_{hi:g}") for lo, hi in self.exponent_ranges]
+
+        def f(idx) -> dict:
+            idx = np.asarray(idx)
+            # a reduction over the rows in their order (no BLAS): the same bits on every CPU
+            mean = v[idx].mean(axis=0)
+            out = {}
+            if "W_d" in want:
+                out["W_d"] = _try(lambda: fit_gaussian(x, mean[iw_fit]).W)
+            if "W0_d" in want:
+                out["W0_d"] = _try(lambda: convolution_check(x, w[iw_conv], mean[iw_conv]).W0)
+            if want.intersection(r[2] for r in ranges):
+                s0 = at0[idx]
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    rel = s0.std(axis=0, ddof=1) / np.abs(s0.mean(axis=0)) if idx.size > 1 else np.full(w.size, np.nan)
+                for lo, hi, name in ranges:
+                    out[name] = _try(lambda: fit_power_law(w, rel, lo, hi).exponent)
+            if ix_pl is not None and any(k.startswith("delta_w_d@") for k in want):
+                p = plateau_width(w, mean[:, ix_pl], eps=self.eps)
+                for xv, dw in zip(self.x_plateau, np.atleast_1d(p.delta_w)):
+                    out[f"delta_w_d@{xv:g}"] = float(dw)
+            tail = mean[iw_tail]
+            for t in self.tail_from:
+                out[f"tail_mean_{t:g}"] = float(tail[ax >= t].mean())
+            k = int(np.argmin(tail))
+            out["tail_min"] = float(tail[k])
+            out["tail_min_x_d"] = float(ax[k])
+            return {k: v for k, v in out.items() if k in want}
+
+        return f
+
+    def values(self, ens) -> dict:
+        """The findings of the whole ensemble."""
+        return self.statistic(ens)(np.arange(ens.n_e))
+
+
+def _try(fn) -> float:
+    try:
+        return float(fn())
+    except (ValueError, RuntimeError):  # a fit that fails (curve_fit: RuntimeError)
+        return float("nan")
+
+
+def findings(ens, spec: FindingsSpec | None = None, n_boot: int = 2000, seed: int = 0, loads: str = "keep",
+             components: tuple = ("W_d", "tail_mean_40", "tail_mean_60", "tail_min"), n_boot_components: int = 500,
+             progress=None) -> dict[str, Estimate]:
+    """Every finding of ``ens`` (an `granrs.analysis.Ensemble` with its ``sample``
+    labels) as an `Estimate`: value, hierarchical standard error, 95 % interval; the
+    ``components`` also carry their variance components (between samples, between
+    loads of a sample; `granrs.analysis.resampling.bootstrap_components`). The same
+    ``seed`` gives the same errors."""
+    spec = FindingsSpec.for_ensemble(ens) if spec is None else spec
+    stat = spec.statistic(ens)
+    est = hierarchical_bootstrap(ens.sample, stat, n_boot=n_boot, seed=seed, loads=loads, progress=progress)
+    want = [c for c in components if c in est]
+    if want and ens.n_e > len(np.unique(ens.sample)):
+        comp = bootstrap_components(ens.sample, spec.statistic(ens, only=want), n_boot=n_boot_components,
+                                    seed=seed + 7)
+        for k in want:
+            e = est[k]
+            if math.isfinite(e.value):
+                est[k] = Estimate(e.value, e.stderr, e.ci95, e.n_boot, comp[k])
+    return est
