@@ -31,7 +31,7 @@ from .analysis.fits import (
 from .analysis.derivatives import profile_derivatives
 from .analysis.plateau import plateau_width
 
-__all__ = ["fig1", "fig2", "fig3", "fig4", "all_figures"]
+__all__ = ["fig1", "fig2", "fig3", "fig4", "all_figures", "convergence_figure"]
 
 _W = r"$w\ /\ \langle d\rangle$"
 _X = r"$x\ /\ \langle d\rangle$"
@@ -274,3 +274,45 @@ def all_figures(table, out_dir, uniform=None, width: float | None = None, deriva
     fig3(ens, eps=eps, width=width, derivatives=derivatives, path=paths[2])
     fig4(ens, path=paths[3])
     return paths
+
+
+#: What the convergence figure draws: (quantity, axis label, the paper's value or None).
+CONVERGENCE_PANELS = (
+    ("W_d", r"$W\ /\ \langle d\rangle$ (Gaussian fit, $w = \langle d\rangle$)", 17.5),
+    ("exponent_0.1_10", r"exponent of $\Delta\sigma/\sigma$, $0.1 \leq w/\langle d\rangle \leq 10$", -2 / 3),
+    ("delta_w_d@0", r"$\Delta w\ /\ \langle d\rangle$ at $x = 0$", None),
+    ("tail", r"far tail (mean response, $w = 4\langle d\rangle$)", None),
+)
+
+
+def convergence_figure(table, path=None):
+    """The findings against the ensemble size ``N_e`` (whole samples), each with its
+    95 % interval (`granrs.analysis.findings.findings_vs_samples`'s table). The tail
+    panel shows the mean beyond ``|x| = 40 <d>`` where the box reaches it, else the
+    tail's minimum; dotted lines mark the paper's values."""
+    import polars as pl
+
+    fig = Figure(figsize=(9.0, 6.4), dpi=150, layout="constrained")
+    axes = fig.subplots(2, 2).ravel()
+    names = set(table["quantity"].to_list())
+    for ax, (q, label, paper) in zip(axes, CONVERGENCE_PANELS):
+        if q == "tail":
+            q = "tail_mean_40" if "tail_mean_40" in names else "tail_min"
+            label = label if q == "tail_mean_40" else r"tail minimum (mean response, $w = 4\langle d\rangle$)"
+            label += (r", $|x| \geq 40\langle d\rangle$" if q == "tail_mean_40" else "")
+        t = table.filter(pl.col("quantity") == q).sort("n_e")
+        if t.height:
+            n, v = t["n_e"].to_numpy(), t["value"].to_numpy()
+            lo, hi = t["ci95_lo"].to_numpy(), t["ci95_hi"].to_numpy()
+            err = np.vstack([np.clip(v - lo, 0, None), np.clip(hi - v, 0, None)])
+            err = np.where(np.isfinite(err), err, 0.0)
+            ax.errorbar(n, v, yerr=err, fmt="o-", ms=4, capsize=3, color="C0", label="95 % interval (samples resampled)")
+        if paper is not None:
+            ax.axhline(paper, ls=":", color="k", lw=1.0, label="paper")
+        if q.startswith("tail"):
+            ax.axhline(0.0, color="0.6", lw=0.6)
+        ax.set_xscale("log")
+        ax.set_xlabel(r"$N_e$ (loads; whole samples)")
+        ax.set_ylabel(label, fontsize=8)
+        ax.legend(fontsize=7, frameon=False)
+    return _save(fig, path)

@@ -42,7 +42,7 @@ from .fits import convolution_check, fit_gaussian, fit_power_law, nearest_index
 from .plateau import plateau_width
 from .resampling import Estimate, bootstrap_components, hierarchical_bootstrap
 
-__all__ = ["FindingsSpec", "EXPONENT_RANGES", "TAIL_FROM", "PLATEAU_X", "findings"]
+__all__ = ["FindingsSpec", "EXPONENT_RANGES", "TAIL_FROM", "PLATEAU_X", "findings", "findings_vs_samples", "sample_counts"]
 
 #: ``(w_min, w_max)`` of the fluctuation exponents, in ``<d>``.
 EXPONENT_RANGES = ((0.1, 10.0), (0.1, 1.0), (1.0, 10.0))
@@ -161,3 +161,39 @@ def findings(ens, spec: FindingsSpec | None = None, n_boot: int = 2000, seed: in
             if math.isfinite(e.value):
                 est[k] = Estimate(e.value, e.stderr, e.ci95, e.n_boot, comp[k])
     return est
+
+
+def sample_counts(n_samples: int) -> list[int]:
+    """The geometric series 2, 4, 8, ... below ``n_samples``, then ``n_samples``
+    (the sub-ensembles of the convergence table; a hierarchical error needs two)."""
+    out, s = [], 2
+    while s < n_samples:
+        out.append(s)
+        s *= 2
+    return out + ([n_samples] if n_samples >= 2 else [])
+
+
+def findings_vs_samples(ens, spec: FindingsSpec | None = None, counts=None, n_boot: int = 400, seed: int = 0,
+                        only=None, progress=None):
+    """The findings of the sub-ensembles of the first ``s`` samples (whole samples,
+    in the order of their labels), for each ``s`` of ``counts`` (default
+    `sample_counts`): does an estimate settle as the ensemble grows? A polars table
+    with columns ``n_samples, n_e, quantity, value, stderr, ci95_lo, ci95_hi``;
+    ``only``: the quantities (default all)."""
+    import polars as pl
+
+    spec = FindingsSpec.for_ensemble(ens) if spec is None else spec
+    labels = np.unique(ens.sample)
+    counts = sample_counts(labels.size) if counts is None else [int(c) for c in counts]
+    bad = [c for c in counts if not 2 <= c <= labels.size]
+    if bad:
+        raise ValueError(f"counts {bad}: each must be in [2, {labels.size}] (the ensemble's samples)")
+    rows = []
+    for c in counts:
+        sub = ens.subset(np.flatnonzero(np.isin(ens.sample, labels[:c])))
+        est = hierarchical_bootstrap(sub.sample, spec.statistic(sub, only=only), n_boot=n_boot, seed=seed,
+                                     progress=progress)
+        for name, e in est.items():
+            rows.append({"n_samples": c, "n_e": sub.n_e, "quantity": name, "value": e.value, "stderr": e.stderr,
+                         "ci95_lo": e.ci95[0], "ci95_hi": e.ci95[1]})
+    return pl.DataFrame(rows)

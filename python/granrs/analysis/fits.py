@@ -184,6 +184,12 @@ def gaussian(x, A, W):
     return A * np.exp(-((np.asarray(x) / W) ** 2))
 
 
+def _gaussian_jac(x, A, W):
+    """``∂/∂(A, W)`` of `gaussian` (an exact Jacobian: fewer evaluations than finite differences)."""
+    e = np.exp(-((x / W) ** 2))
+    return np.column_stack([e, A * e * 2 * x**2 / W**3])
+
+
 @dataclass(frozen=True)
 class GaussianFit:
     """``A exp(−x²/W²)`` fitted to a profile; ``*_err`` are one standard error."""
@@ -238,7 +244,7 @@ def fit_gaussian(x, sigma, sigma_err=None, x_max: float | None = None) -> Gaussi
     pos = np.clip(ys / A0, 0, None)
     W0 = np.sqrt(2.0 * np.sum(pos * xs**2) / max(np.sum(pos), 1e-300)) or (np.ptp(xs) / 4)
     popt, pcov = optimize.curve_fit(
-        gaussian, xs, ys, p0=[A0, W0], sigma=es, absolute_sigma=es is not None, maxfev=20000
+        gaussian, xs, ys, p0=[A0, W0], sigma=es, absolute_sigma=es is not None, maxfev=20000, jac=_gaussian_jac
     )
     resid = (ys - gaussian(xs, *popt)) / (1.0 if es is None else es)
     dof = max(xs.size - 2, 1)
@@ -329,6 +335,20 @@ class PowerLawFit:
     extra: dict = field(default_factory=dict)
 
 
+def _ols(u, v) -> tuple[float, float, float]:
+    """Ordinary least squares ``v = a + b u``: ``(b, a, stderr of b)`` (the formulas of
+    ``scipy.stats.linregress``, without its per-call overhead: the bootstraps call it
+    thousands of times)."""
+    um, vm = u.mean(), v.mean()
+    du, dv = u - um, v - vm
+    sxx = float(np.sum(du * du))  # NumPy's own sums, not BLAS: the same bits on every CPU
+    b = float(np.sum(du * dv)) / sxx
+    a = float(vm - b * um)
+    n = u.size
+    sse = float(np.sum((dv - b * du) ** 2))
+    return b, a, (float(np.sqrt(sse / (n - 2) / sxx)) if n > 2 else float("nan"))
+
+
 def fit_power_law(w, y, w_min: float | None = None, w_max: float | None = None) -> PowerLawFit:
     """Fit ``log y = log C + p log w`` on ``w_min ≤ w ≤ w_max`` (finite, positive y only).
 
@@ -352,11 +372,11 @@ def fit_power_law(w, y, w_min: float | None = None, w_max: float | None = None) 
         raise ValueError(
             f"need at least 3 positive points in [{w_min}, {w_max}] to fit a power law, got {int(keep.sum())}"
         )
-    r = stats.linregress(np.log(w[keep]), np.log(y[keep]))
+    slope, intercept, stderr = _ols(np.log(w[keep]), np.log(y[keep]))
     return PowerLawFit(
-        exponent=float(r.slope),
-        stderr=float(r.stderr),
-        prefactor=float(np.exp(r.intercept)),
+        exponent=slope,
+        stderr=stderr,
+        prefactor=float(np.exp(intercept)),
         n=int(keep.sum()),
         w_range=(float(w[keep].min()), float(w[keep].max())),
     )
