@@ -65,11 +65,11 @@ def truncate(path: Path) -> None:
 def test_a_truncated_response_is_recomputed_with_a_warning_naming_it(reference, tmp_path):
     cache = copy_cache(reference, tmp_path)
     run_dir = cache / reference[1].cache.name
-    victim = run_dir / "point_0001_01.npz"
+    victim = run_dir / "point_0001_01of02.npz"
     truncate(victim)
-    with pytest.raises(ValueError, match="point_0001_01.npz: not a readable response file"):
+    with pytest.raises(ValueError, match="point_0001_01of02.npz: not a readable response file"):
         ensemble.read_response(victim)
-    with pytest.warns(RuntimeWarning, match=r"point_0001_01\.npz: corrupt cache entry, recomputed"):
+    with pytest.warns(RuntimeWarning, match=r"point_0001_01of02\.npz: corrupt cache entry, recomputed"):
         run = run_ensemble(EnsembleSpec(**SMALL), cache, executor=cf.ThreadPoolExecutor(1), progress=False)
     assert run.timings["recomputed_corrupt"] == [str(victim)]
     assert computed(run) == 1 and len(run.timings["point_s"]) == 1
@@ -90,13 +90,13 @@ def test_a_truncated_sample_is_recomputed_with_a_warning_naming_it(reference, tm
 def test_an_incomplete_response_and_a_damaged_file_after_the_run(reference, tmp_path):
     cache = copy_cache(reference, tmp_path)
     run_dir = cache / reference[1].cache.name
-    np.savez(run_dir / "point_0000_00.npz", x_floor=np.zeros(3), dfz=np.zeros(4))
-    with pytest.warns(RuntimeWarning, match="point_0000_00.npz: corrupt cache entry, recomputed.*missing"):
+    np.savez(run_dir / "point_0000_00of02.npz", x_floor=np.zeros(3), dfz=np.zeros(4))
+    with pytest.warns(RuntimeWarning, match="point_0000_00of02.npz: corrupt cache entry, recomputed.*missing"):
         run = run_ensemble(EnsembleSpec(**SMALL), cache, executor=cf.ThreadPoolExecutor(1), progress=False)
     assert bits(run) == reference[2]
     # Damaged after the run: reading it is an error naming the file, not a zipfile traceback.
-    truncate(run_dir / "point_0000_01.npz")
-    with pytest.raises(ValueError, match="point_0000_01.npz"):
+    truncate(run_dir / "point_0000_01of02.npz")
+    with pytest.raises(ValueError, match="point_0000_01of02.npz"):
         run.responses("point")
 
 

@@ -48,7 +48,8 @@ def test_sample_and_ensemble_bars(capsys, tmp_path):
     with cf.ThreadPoolExecutor(1) as ex:
         run_ensemble(spec, tmp_path, executor=ex, progress=True)
     lines = renders(capsys.readouterr().err)
-    assert any(re.match(r"ensemble: +100%.*\b3/3\b", s) for s in lines), lines
+    # the sample, its 2 point loads and the F0/2 load of the linearity check
+    assert any(re.match(r"ensemble: +100%.*\b4/4\b", s) for s in lines), lines
     with cf.ThreadPoolExecutor(1) as ex:
         run_ensemble(spec, tmp_path, executor=ex, progress=None)  # not a terminal: no bar
     assert "ensemble" not in capsys.readouterr().err

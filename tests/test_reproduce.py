@@ -50,8 +50,8 @@ def test_an_interrupted_ensemble_resumes_without_recomputing(tmp_path):
     first = run_ensemble(spec, tmp_path, executor=cf.ThreadPoolExecutor(1), progress=False)
     cache = first.cache
     # "interrupt": lose one response, keep the sample and the other response
-    lost = cache / "point_0000_01.npz"
-    kept = cache / "point_0000_00.npz"
+    lost = cache / "point_0000_01of02.npz"
+    kept = cache / "point_0000_00of02.npz"
     before = kept.stat().st_mtime_ns
     ref = np.load(lost)["dfz"]
     lost.unlink()

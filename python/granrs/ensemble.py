@@ -11,6 +11,31 @@ Everything finished is cached on disk under ``cache_dir`` (samples with
 `Simulation.save`, responses as small ``.npz`` files, both written atomically), so
 an interrupted run resumes where it stopped and nothing is recomputed.
 
+An entry is named by its seed and index (``sample_<seed>.npz``,
+``point_<seed>_<index>of<n_loads>.npz``, ``half_...`` likewise,
+``uniform_<seed>_<angle index>.npz``), never by its rank in one run, and the
+counts are not in the keys: a larger ensemble of the same ``seed0`` (``n_samples``
+10 -> 30 -> 100), or one whose seeds overlap it, reuses every sample and load
+already cached and computes only the new ones; ensembles that differ only in their
+loads (``F0``, ``n_loads``, the load keywords) share their samples, and those that
+differ only in ``n_loads`` share their uniform loads too (a point load's position
+depends on ``n_loads``, hence its place in the file name).
+
+Besides its ``n_loads`` point loads at ``F0``, each sample answers the first
+``linearity_loads`` of them at ``F0 / 2`` too (kind ``"half"``: the linearity check).
+
+Ctrl-C (``SIGINT``, to the main process alone or to the whole process group, as a
+terminal sends it) stops a run of the default process pool within seconds: the
+pending tasks are cancelled, the running ones interrupted (the workers ignore
+``SIGINT`` between tasks, and a task stops at its next check of the signals, about
+every 0.1 s in the engine, removing its claim and temporary file), a worker that
+does not stop within ``interrupt_grace_s`` is terminated, and whatever claims and
+temporary files the run's processes left are removed; `KeyboardInterrupt` is then
+raised. Every finished entry stays, and the next run resumes from them. On an
+executor the caller passes in, only the run's pending tasks are cancelled
+(`stop_process_pool` stops a `process_pool` of the caller's the same way). A Ctrl-C
+in the milliseconds while `process_pool` starts its workers is ignored.
+
 The cache is safe to trust and to share:
 
 - **Keys.** A folder's name fingerprints everything that can change what is in it:
@@ -37,7 +62,8 @@ The cache is safe to trust and to share:
 
 The tidy table (`response_table`) has one row per (sample, load, x, w) with ``x``
 measured from the load (wrapped into ``[-l/2, l/2)``) and ``w`` in ``<d>``, and the
-floor stress response ``sigma_zz`` in units of ``F0 / l``.
+floor stress response ``sigma_zz`` in units of the load applied over the width:
+``F0 / l``, or ``(F0 / 2) / l`` for the half loads.
 """
 
 from __future__ import annotations
@@ -50,6 +76,8 @@ import json
 import math
 import multiprocessing
 import os
+import re
+import signal
 import socket
 import threading
 import time
@@ -66,7 +94,8 @@ import numpy as np
 from ._util import atomic_write, progress_bar
 from .protocol import PAPER
 
-__all__ = ["EnsembleSpec", "run_ensemble", "response_table", "load_positions", "read_response", "PROTOCOL_VERSION"]
+__all__ = ["EnsembleSpec", "run_ensemble", "response_table", "load_positions", "read_response", "stop_process_pool",
+           "PROTOCOL_VERSION", "KINDS"]
 
 #: Version of the algorithms behind every cached sample and response; part of every
 #: cache key. Rule: bump it with any change that alters a bit of a prepared sample or
@@ -102,16 +131,24 @@ class EnsembleSpec:
     #: how a load is answered: ``"dem"`` (a relaxed load ramp) or ``"linear"`` (the
     #: linear response of the sample at rest, `granrs.linear`)
     response: str = "dem"
+    #: point-load positions (the first ones of each sample) also loaded with ``F0 / 2``
+    #: (kind ``"half"``), for the linearity check
+    linearity_loads: int = 1
 
     def __post_init__(self):
         for name in ("n_samples", "n_loads", "n_bulk", "n_floor"):
             v = getattr(self, name)
-            if int(v) != v or v < 1:
+            if not _is_int(v) or v < 1:
                 raise ValueError(f"{name} = {v!r}: must be a positive integer")
+        if not _is_int(self.seed0) or self.seed0 < 0:
+            raise ValueError(f"seed0 = {self.seed0!r}: must be an integer >= 0 (the samples are seeds "
+                             f"seed0 ... seed0 + n_samples - 1)")
         if not (math.isfinite(self.F0) and self.F0 > 0):
             raise ValueError(f"F0 = {self.F0!r}: must be a finite force > 0")
-        if not 0 <= self.uniform_samples <= self.n_samples:
+        if not _is_int(self.uniform_samples) or not 0 <= self.uniform_samples <= self.n_samples:
             raise ValueError(f"uniform_samples = {self.uniform_samples}: must be in [0, n_samples]")
+        if not _is_int(self.linearity_loads) or not 0 <= self.linearity_loads <= self.n_loads:
+            raise ValueError(f"linearity_loads = {self.linearity_loads!r}: must be an integer in [0, n_loads]")
         if self.response not in RESPONSES:
             raise ValueError(f"response = {self.response!r}: expected one of {', '.join(map(repr, RESPONSES))}")
 
@@ -119,10 +156,19 @@ class EnsembleSpec:
         """A short fingerprint of everything that changes the responses (for the cache):
         the spec (but the counts, which only say how many entries there are), the loads'
         resolved parameters, the defaults of the functions that make a response, the
-        protocol's constants and `PROTOCOL_VERSION`."""
+        protocol's constants and `PROTOCOL_VERSION`.
+
+        ``n_loads`` is left out although it moves the point loads (``load_positions(l,
+        n_loads)[index]``): it is in the point (and half) responses' file names instead
+        (`_response_path`), so that ensembles that differ only in their number of loads
+        share one folder and its uniform responses, which do not depend on it, and
+        every key written before stays valid. ``seed0`` is left out too (each file names
+        its seed): ensembles of overlapping seeds share their entries. It stays in the
+        key as 0, the value every key written before it was left out holds."""
         d = asdict(self)
-        for k in ("n_samples", "n_loads", "uniform_samples", "uniform_angles"):
+        for k in ("n_samples", "n_loads", "uniform_samples", "uniform_angles", "linearity_loads"):
             d.pop(k)
+        d["seed0"] = 0
         if self.response == "linear":
             from .linear import LinearSolver
 
@@ -140,6 +186,16 @@ class EnsembleSpec:
         call = _resolved(_prepare_sample(), ("seed", "threads", "progress"),
                          n_bulk=self.n_bulk, n_floor=self.n_floor, **self.prepare_kw)
         return _fingerprint({"prepare_sample": call, **_protocol_state(_sample_functions())})
+
+
+def _is_int(v) -> bool:
+    """An integer value (an int, or a float or NumPy number equal to one); not a bool."""
+    if isinstance(v, bool):
+        return False
+    try:
+        return int(v) == v
+    except (TypeError, ValueError, OverflowError):
+        return False
 
 
 def _fingerprint(d: dict) -> str:
@@ -446,6 +502,151 @@ def _shared_entry(path: Path, check, compute, sharing: Sharing | None, note: dic
     return {**note, **out, "cached": False, "corrupt": corrupt}
 
 
+# --- Ctrl-C: interrupting a run and what its processes leave ----------------------------
+
+#: In a worker of `process_pool`: whether it had a SIGINT, and whether a task runs.
+_INTERRUPTED = False
+_IN_TASK = False
+
+
+def _worker_init() -> None:
+    """The initializer of `process_pool`'s workers: a SIGINT stops the running task
+    once (`KeyboardInterrupt`: its ``finally`` blocks remove its claim and temporary
+    file) and makes the worker refuse the tasks still queued for it; between tasks it
+    is ignored, so that an idle worker neither dies nor prints a traceback. The main
+    process decides what happens next (`_stop_pool`)."""
+    signal.signal(signal.SIGINT, _worker_sigint)
+
+
+def _worker_sigint(signum, frame) -> None:
+    global _INTERRUPTED
+    first = not _INTERRUPTED
+    _INTERRUPTED = True
+    if first and _IN_TASK:  # once: a second one would cut the task's clean-up short
+        raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def _task():
+    """Marks a task running in this process (for `_worker_sigint`); a worker that has
+    been interrupted refuses new tasks."""
+    global _IN_TASK
+    if _INTERRUPTED:
+        raise KeyboardInterrupt
+    _IN_TASK = True
+    try:
+        yield
+    finally:
+        _IN_TASK = False
+
+
+def _noop() -> None:
+    return None
+
+
+def _in_main_thread() -> bool:
+    return threading.current_thread() is threading.main_thread()
+
+
+@contextlib.contextmanager
+def _sigint_ignored():
+    """SIGINT ignored by this process for the block (only possible in the main thread;
+    elsewhere nothing changes: signals reach only the main thread anyway)."""
+    if not _in_main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+def _pool_processes(executor) -> dict:
+    """The worker processes (pid -> `multiprocessing.Process`) of a process pool."""
+    return dict(getattr(executor, "_processes", None) or {})
+
+
+def _stop_pool(executor: cf.ProcessPoolExecutor, grace_s: float) -> set[int]:
+    """Stops a process pool at once: its pending tasks cancelled, a SIGINT to each
+    worker (a second one, ignored, when the terminal sent it to the whole group), up to
+    ``grace_s`` seconds for the running tasks to stop, then SIGTERM, then SIGKILL, for
+    the workers still alive. Returns the workers' pids."""
+    from multiprocessing.connection import wait
+
+    procs = _pool_processes(executor)
+    executor.shutdown(wait=False, cancel_futures=True)
+    for p in procs.values():
+        with contextlib.suppress(OSError):
+            if p.exitcode is None:
+                os.kill(p.pid, signal.SIGINT)
+
+    def wait_all(timeout: float) -> list:
+        end = time.monotonic() + timeout
+        alive = list(procs.values())
+        while alive and time.monotonic() < end:
+            ready = set(wait([p.sentinel for p in alive], timeout=max(0.0, end - time.monotonic())))
+            alive = [p for p in alive if p.sentinel not in ready]
+        return alive
+
+    for stop in ("terminate", "kill"):
+        alive = wait_all(grace_s if stop == "terminate" else 2.0)
+        for p in alive:
+            with contextlib.suppress(OSError):
+                getattr(p, stop)()
+    wait_all(2.0)
+    return set(procs)
+
+
+#: Names of the temporary files a process (its pid in group 1) may leave in a cache
+#: folder: `_util.atomic_write`'s, a claim being taken (`_unique`), a stale claim being
+#: broken, the file system clock's probe (`_fs_now`).
+_LEFTOVERS = (
+    re.compile(r".+\.(\d+)\.[0-9a-f]{12}\.tmp"),
+    re.compile(r".+\.claim\.(?:new|stale)\." + re.escape(_HOST) + r"\.(\d+)\.[0-9a-f]{8}"),
+    re.compile(r"\.clock\." + re.escape(_HOST) + r"\.(\d+)\.\d+"),
+)
+
+
+def _sweep(folders, pids: set[int]) -> list[Path]:
+    """Removes what the processes ``pids`` of this host left in ``folders`` (their
+    claims and temporary files), once they are stopped; returns the paths removed.
+    Another run's files (other pids, other hosts) stay."""
+    removed = []
+    for folder in folders:
+        folder = Path(folder)
+        if not folder.is_dir():
+            continue
+        for path in folder.iterdir():
+            name = path.name
+            if name.endswith(".claim"):
+                try:
+                    info = json.loads(path.read_text() or "{}")
+                except (OSError, ValueError):
+                    continue
+                mine = info.get("host") == _HOST and info.get("pid") in pids
+            else:
+                m = next((m for m in (rx.fullmatch(name) for rx in _LEFTOVERS) if m), None)
+                mine = m is not None and int(m.group(1)) in pids
+            if mine:
+                with contextlib.suppress(FileNotFoundError):
+                    path.unlink()
+                removed.append(path)
+    return removed
+
+
+def stop_process_pool(executor: cf.ProcessPoolExecutor, cache_dir: str | os.PathLike | None = None,
+                      grace_s: float = 3.0) -> None:
+    """Stops a pool of `process_pool` after a Ctrl-C (see the module doc) and removes
+    the claims and temporary files its workers and this process left in every folder
+    under ``cache_dir``. For the callers that hand `run_ensemble` a pool of their own
+    (`granrs.study`): `run_ensemble` does this itself for the pool it makes."""
+    with _sigint_ignored():   # a second Ctrl-C does not cut the clean-up short
+        pids = _stop_pool(executor, grace_s) | {os.getpid()}
+        if cache_dir is not None and Path(cache_dir).is_dir():
+            _sweep([Path(cache_dir), *(p for p in Path(cache_dir).iterdir() if p.is_dir())], pids)
+
+
 # --- tasks (module level, so that process pools can pickle them) -----------------------
 
 def _sample_path(cache: Path, seed: int) -> Path:
@@ -467,21 +668,40 @@ def prepare_task(spec: EnsembleSpec, seed: int, cache: str, sharing: Sharing | N
         sim.save(path)  # atomic, through a temporary file of its own
         return {"wall_s": time.perf_counter() - t0}
 
-    return _shared_entry(path, _check_sample, compute, sharing, {"seed": seed, "path": str(path)})
+    with _task():
+        return _shared_entry(path, _check_sample, compute, sharing, {"seed": seed, "path": str(path)})
 
 
-def _response_path(cache: Path, kind: str, seed: int, index: int) -> Path:
-    return cache / f"{kind}_{seed:04d}_{index:02d}.npz"
+#: The kinds of load of an ensemble: ``point`` (``F0`` at each of the ``n_loads``
+#: positions), ``half`` (``F0 / 2`` at the first ``linearity_loads`` of them) and
+#: ``uniform`` (``F0`` spread over the top layer, at each of ``uniform_angles``).
+KINDS = ("point", "half", "uniform")
+
+
+def _response_path(cache: Path, kind: str, seed: int, index: int, n_loads: int) -> Path:
+    """A point (or half) load's position is ``load_positions(l, n_loads)[index]``: its
+    file names ``n_loads`` too, so that runs with other numbers of loads never take it
+    for one of theirs (`EnsembleSpec.key` leaves ``n_loads`` out)."""
+    if kind == "uniform":
+        return cache / f"{kind}_{seed:04d}_{index:02d}.npz"
+    return cache / f"{kind}_{seed:04d}_{index:02d}of{n_loads:02d}.npz"
+
+
+def _load_force(spec: EnsembleSpec, kind: str) -> float:
+    """The force a load of ``kind`` applies: ``F0``, or ``F0 / 2`` for ``"half"``."""
+    return spec.F0 / 2 if kind == "half" else spec.F0
 
 
 def load_task(spec: EnsembleSpec, seed: int, kind: str, index: int, cache: str,
               sharing: Sharing | None = None) -> dict:
-    """Loads a copy of sample ``seed``: ``kind="point"`` at load position ``index``, or
-    ``kind="uniform"`` at angle ``spec.uniform_angles[index]``; caches the floor response."""
+    """Loads a copy of sample ``seed``: ``kind="point"`` at load position ``index``,
+    ``kind="half"`` there with ``F0 / 2``, or ``kind="uniform"`` at angle
+    ``spec.uniform_angles[index]``; caches the floor response."""
+    if kind not in KINDS:
+        raise ValueError(f"kind = {kind!r}: expected one of {', '.join(map(repr, KINDS))}")
     cache = Path(cache)
-    path = _response_path(cache, kind, seed, index)
-    if kind not in ("point", "uniform"):
-        raise ValueError(f"kind = {kind!r}: expected 'point' or 'uniform'")
+    path = _response_path(cache, kind, seed, index, spec.n_loads)
+    force = _load_force(spec, kind)
 
     def compute() -> dict:
         from . import protocol
@@ -492,18 +712,18 @@ def load_task(spec: EnsembleSpec, seed: int, kind: str, index: int, cache: str,
             # One factorised stiffness per sample and process, for all its loads.
             solver = _linear_solver(str(_sample_path(cache, seed)), tuple(sorted(spec.load_kw.items())))
             sample = solver.sample
-            if kind == "point":
+            if kind != "uniform":
                 x_load = float(load_positions(sample.width, spec.n_loads)[index])
-                r = solver.point_load(x_load, F0=spec.F0)
+                r = solver.point_load(x_load, F0=force)
             else:
                 x_load = 0.0
                 r = solver.uniform_load(F0=spec.F0, angle=spec.uniform_angles[index])
         else:
             sample = Simulation.load(_sample_path(cache, seed))
             kw = {"progress": False, **spec.load_kw}
-            if kind == "point":
+            if kind != "uniform":
                 x_load = float(load_positions(sample.width, spec.n_loads)[index])
-                r = protocol.point_load(sample, x_load, F0=spec.F0, **kw)
+                r = protocol.point_load(sample, x_load, F0=force, **kw)
             else:
                 x_load = 0.0
                 r = protocol.uniform_load(sample, F0=spec.F0, angle=spec.uniform_angles[index], **kw)
@@ -514,8 +734,9 @@ def load_task(spec: EnsembleSpec, seed: int, kind: str, index: int, cache: str,
                       **(protocol.contact_changes(sample, r.sim) if r.sim is not None else {}))
         return {"wall_s": time.perf_counter() - t0, "steps": r.steps}
 
-    return _shared_entry(path, _check_response, compute, sharing,
-                         {"seed": seed, "kind": kind, "index": index, "path": str(path)})
+    with _task():
+        return _shared_entry(path, _check_response, compute, sharing,
+                             {"seed": seed, "kind": kind, "index": index, "path": str(path)})
 
 
 @functools.lru_cache(maxsize=2)
@@ -540,13 +761,15 @@ class EnsembleRun:
         """The cached responses of ``kind`` as dicts of arrays, in (sample, index) order.
         A file damaged since the run is a ``ValueError`` naming it (`run_ensemble`
         again recomputes it)."""
+        if kind not in KINDS:
+            raise ValueError(f"kind = {kind!r}: expected one of {', '.join(map(repr, KINDS))}")
         out = []
         for s in range(self.spec.n_samples):
             seed = self.spec.seed0 + s
-            n = self.spec.n_loads if kind == "point" else (
-                len(self.spec.uniform_angles) if s < self.spec.uniform_samples else 0)
+            n = {"point": self.spec.n_loads, "half": self.spec.linearity_loads,
+                 "uniform": len(self.spec.uniform_angles) if s < self.spec.uniform_samples else 0}[kind]
             for k in range(n):
-                data = read_response(_response_path(self.cache, kind, seed, k))
+                data = read_response(_response_path(self.cache, kind, seed, k, self.spec.n_loads))
                 out.append({"sample": s, "load": k, **data})
         return out
 
@@ -560,8 +783,18 @@ def process_pool(max_workers: int) -> cf.ProcessPoolExecutor:
     """The default executor: a pool of fresh worker processes ("spawn"). A worker
     forked from a process whose thread pools have run (an earlier simulation, coarse
     graining or sparse solve in this process) inherits locks held by threads that do
-    not exist in the child, and can hang on them."""
-    return cf.ProcessPoolExecutor(max_workers=max_workers, mp_context=multiprocessing.get_context("spawn"))
+    not exist in the child, and can hang on them.
+
+    Its workers handle Ctrl-C as the module doc says (`_worker_init`). They are all
+    started here, with SIGINT ignored for the moment of their start (from the main
+    thread): a child inherits that, so a Ctrl-C while it is still starting up (before
+    its initializer runs) does not kill it with a traceback."""
+    pool = cf.ProcessPoolExecutor(max_workers=max_workers, mp_context=multiprocessing.get_context("spawn"),
+                                  initializer=_worker_init)
+    with _sigint_ignored():
+        for _ in range(max_workers):   # each submission starts a worker while none is idle
+            pool.submit(_noop)
+    return pool
 
 
 def run_ensemble(
@@ -573,6 +806,7 @@ def run_ensemble(
     *,
     stale_after_s: float = 300.0,
     poll_s: float = 2.0,
+    interrupt_grace_s: float = 3.0,
 ) -> EnsembleRun:
     """Runs (or resumes) the ensemble of ``spec``, caching under ``cache_dir/<spec key>``.
 
@@ -586,6 +820,12 @@ def run_ensemble(
     ``poll_s`` seconds until its entry appears, or until the claim has not been
     refreshed for ``stale_after_s`` seconds (its run died), when this run takes it
     over. A corrupt entry is recomputed with a `RuntimeWarning` naming the file.
+
+    Ctrl-C (`KeyboardInterrupt`) stops the run's own pool (``executor=None``), giving
+    the running tasks ``interrupt_grace_s`` seconds to stop before their workers are
+    terminated, and removes the claims and temporary files its processes left (module
+    doc); with an executor of the caller's, only this run's pending tasks are
+    cancelled. The `KeyboardInterrupt` is raised again; the finished entries stay.
     """
     if not (math.isfinite(stale_after_s) and stale_after_s > 0):
         raise ValueError(f"stale_after_s = {stale_after_s!r}: must be a finite time > 0")
@@ -602,10 +842,12 @@ def run_ensemble(
     if own:
         executor = process_pool(n_workers)
     seeds = [spec.seed0 + s for s in range(spec.n_samples)]
-    n_tasks = spec.n_samples * (1 + spec.n_loads) + spec.uniform_samples * len(spec.uniform_angles)
+    n_tasks = (spec.n_samples * (1 + spec.n_loads + spec.linearity_loads)
+               + spec.uniform_samples * len(spec.uniform_angles))
     bar = progress_bar(progress, n_tasks, "ensemble", "task", leave=True)
-    timings = {"prepare_s": [], "point_s": [], "uniform_s": [], "point_steps": [], "waits": 0,
+    timings = {"prepare_s": [], "point_s": [], "half_s": [], "uniform_s": [], "point_steps": [], "waits": 0,
                "pool_restarts": 0, "recomputed_corrupt": []}
+    pids: set[int] = set()   # the workers of the pools this run made (for the clean-up after a Ctrl-C)
     t0 = time.perf_counter()
     tasks: dict[cf.Future, tuple] = {}   # future -> (function, args), to resubmit
     later: list[tuple[float, tuple]] = []  # (when, (function, args)): claimed elsewhere
@@ -631,6 +873,7 @@ def run_ensemble(
         lost = [f for f in tasks if not f.done() or isinstance(f.exception(), BrokenProcessPool)]
         broken = unsent + [tasks.pop(f) for f in lost]
         unsent.clear()
+        pids.update(_pool_processes(executor))
         executor.shutdown(wait=False, cancel_futures=True)
         executor = process_pool(n_workers)
         for t in broken:
@@ -681,6 +924,8 @@ def run_ensemble(
                     s = r["seed"] - spec.seed0
                     for k in range(spec.n_loads):
                         submit((load_task, (spec, r["seed"], "point", k, str(cache), sharing)))
+                    for k in range(spec.linearity_loads):
+                        submit((load_task, (spec, r["seed"], "half", k, str(cache), sharing)))
                     if s < spec.uniform_samples:
                         for k in range(len(spec.uniform_angles)):
                             submit((load_task, (spec, r["seed"], "uniform", k, str(cache), sharing)))
@@ -688,6 +933,14 @@ def run_ensemble(
                     timings[f"{r['kind']}_s"].append(r["wall_s"])
                     if r["kind"] == "point":
                         timings["point_steps"].append(r["steps"])
+    except KeyboardInterrupt:
+        with _sigint_ignored():   # a second Ctrl-C does not cut the clean-up short
+            for f in tasks:
+                f.cancel()
+            if own:
+                pids.update(_stop_pool(executor, interrupt_grace_s))
+                _sweep([cache, _sample_path(cache, 0).parent], pids | {os.getpid()})
+        raise
     finally:
         if bar is not None:
             bar.close()
@@ -700,7 +953,9 @@ def run_ensemble(
 def response_table(run: EnsembleRun, x_d, w_d, kind: str = "point", kernel: str = "gaussian", d: float | None = None):
     """The tidy polars table of floor-stress responses: columns ``sample, load, x, w,
     sigma_zz`` with ``x`` from the load and ``w`` in ``<d>`` (``d``: the length of
-    ``<d>``; default each sample's mean bulk diameter), ``sigma_zz`` in ``F0 / l``."""
+    ``<d>``; default each sample's mean bulk diameter), ``sigma_zz`` in units of the
+    load applied over the width: ``F0 / l``, or ``(F0 / 2) / l`` for ``kind="half"``
+    (a linear response gives the same table for both)."""
     import polars as pl
 
     from .cg import floor_stress_from_forces
@@ -712,7 +967,7 @@ def response_table(run: EnsembleRun, x_d, w_d, kind: str = "point", kernel: str 
         dd, width = float(r["d"] if d is None else d), float(r["width"])
         x = (float(r["x_load"]) + x_d * dd) % width
         sig = floor_stress_from_forces(r["x_floor"], r["dfz"], width, x, w_d * dd, kernel=kernel)
-        sig = sig * width / run.spec.F0
+        sig = sig * width / _load_force(run.spec, kind)   # in units of the load applied
         nw, nx = sig.shape
         frames.append(pl.DataFrame({
             "sample": np.full(nw * nx, r["sample"], dtype=np.int64),
