@@ -1,13 +1,23 @@
-"""Command line: ``python -m granrs reproduce [--quick] [--response dem|linear] [--out DIR]``,
-``python -m granrs bench engine``, ``python -m granrs bench accuracy [--quick] [--out DIR]``,
-``python -m granrs show SAMPLE.npz --out FILE.png`` and ``python -m granrs study protocol [--quick] [--out DIR]``."""
+"""Command line: ``python -m granrs reproduce [--quick] [--samples N] [--loads K] [--f0 F] [--seed S]
+[--response dem|linear] [--out DIR]``, ``python -m granrs bench engine``, ``python -m granrs bench accuracy
+[--quick] [--out DIR]``, ``python -m granrs show SAMPLE.npz --out FILE.png`` and ``python -m granrs study
+protocol [--quick] [--samples N] [--loads K] [--seed S] [--out DIR]``.
+
+A bad argument is one line of error on stderr and exit status 2. Ctrl-C stops a
+command with one line on stderr and exit status 130; ``reproduce`` and ``study``
+keep every finished sample and load in their cache (and leave no partial file
+there), so the same command run again resumes where it stopped."""
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
+
+#: The exit status of a command stopped by Ctrl-C (128 + SIGINT, the shells' convention).
+INTERRUPTED = 130
 
 
 def _positive_int(text: str) -> int:
@@ -18,6 +28,28 @@ def _positive_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
     if value < 1:
         raise argparse.ArgumentTypeError(f"{value}: must be an integer >= 1")
+    return value
+
+
+def _nonnegative_int(text: str) -> int:
+    """argparse type: an integer >= 0."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{value}: must be an integer >= 0")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    """argparse type: a finite number > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"{text}: must be a finite number > 0")
     return value
 
 
@@ -37,23 +69,51 @@ def _check_writable_dir(parser: argparse.ArgumentParser, option: str, path: str)
 
 
 def _reproduce(args: argparse.Namespace) -> int:
+    from . import reproduce as job
+
+    overrides = {}
+    if args.samples is not None:
+        least = getattr(job, "MIN_SAMPLES", 1)   # what the job's analysis needs, if it says
+        if args.samples < least:
+            args.parser.error(f"argument --samples: {args.samples}: must be an integer >= {least} (the job's "
+                              f"errors resample whole samples)")
+        # the uniform loads stay on the scene's first samples, as many as there are
+        default = (job.QUICK if args.quick else job.PAPER)["uniform_samples"]
+        overrides.update(n_samples=args.samples, uniform_samples=min(default, args.samples))
+    if args.loads is not None:
+        overrides["n_loads"] = args.loads
+    if args.f0 is not None:
+        overrides["F0"] = args.f0
+    if args.seed is not None:
+        overrides["seed0"] = args.seed
     _check_writable_dir(args.parser, "--out", args.out)
     if args.cache is not None:
         _check_writable_dir(args.parser, "--cache", args.cache)
-    from .reproduce import reproduce
-
-    summary = reproduce(args.out, quick=args.quick, max_workers=args.workers, cache_dir=args.cache,
-                        response=args.response)
+    summary = job.reproduce(args.out, quick=args.quick, max_workers=args.workers, cache_dir=args.cache,
+                            response=args.response, **overrides)
     print(json.dumps(summary, indent=2))
     print(f"wrote fig1.png ... fig4.png, profiles.parquet, summary.json into {Path(args.out).resolve()}")
     return 0
 
 
 def _study(args: argparse.Namespace) -> int:
-    from .study import study_protocols
+    from .study import SCALES, study_protocols
 
+    scale = args.scale or ("quick" if args.quick else "mid")
+    overrides = {}
+    if args.samples is not None:
+        sc = SCALES[scale]
+        need = max(sc["n_reference"], sc["n_nu"])
+        if args.samples < need:
+            args.parser.error(f"argument --samples: {args.samples}: the {scale} scene applies its reference load "
+                              f"to {sc['n_reference']} samples and measures the Poisson ratio on {sc['n_nu']}: "
+                              f"must be an integer >= {need}")
+        overrides["n_samples"] = args.samples
+    if args.loads is not None:
+        overrides["n_loads"] = args.loads
     table = study_protocols(args.out, quick=args.quick, protocols=args.protocols, scale=args.scale,
-                            cache_dir=args.cache, max_workers=args.workers)
+                            cache_dir=args.cache, max_workers=args.workers,
+                            seed0=0 if args.seed is None else args.seed, **overrides)
     cols = ["protocol", "F0", "packing_fraction", "coordination", "nu", "W_d", "exponent_0.1_1",
             "exponent_1_10", "tail_min", "tail_min_x_d", "linearity"]
     print(table.select(cols))
@@ -105,6 +165,17 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--quick", action="store_true",
                    help="a small ensemble: 6 samples x 4 point loads of 900 grains on 40 floor disks (about 40 s on "
                         "two idle cores; default: 10 x 11 loads of 3,600 grains on 160, about 10 min)")
+    r.add_argument("--samples", type=_positive_int, default=None, metavar="N",
+                   help="samples in the ensemble: the seeds S, S+1, ..., S+N-1 (default: 6 with --quick, else 10); "
+                        "the uniform loads go on the first 2 of them with --quick, else 3 (all N if fewer). A larger "
+                        "N, or another K or F, on the same cache reuses the samples and loads already computed")
+    r.add_argument("--loads", type=_positive_int, default=None, metavar="K",
+                   help="point loads per sample, evenly spaced over the periodic width, l/K apart (default: 4 "
+                        "with --quick, else 11); the first of them is also loaded with F0/2 (linearity check)")
+    r.add_argument("--f0", type=_positive_float, default=None, metavar="F",
+                   help="the point load, in <m> g (mean grain weights; default: the protocol's 7)")
+    r.add_argument("--seed", type=_nonnegative_int, default=None, metavar="S",
+                   help="seed of the first sample, an integer >= 0 (default: 0): sample i is seed S+i")
     r.add_argument("--out", default="out", help="output directory (default: out)")
     r.add_argument("--workers", type=_positive_int, default=None, help="worker processes (default: all cores)")
     r.add_argument("--cache", default=None, help="cache of samples and responses (default: OUT/cache)")
@@ -120,7 +191,16 @@ def main(argv: list[str] | None = None) -> int:
     st.add_argument("--protocols", nargs="+", default=None, help="a subset of gentle, pile, paper, mu0")
     st.add_argument("--workers", type=_positive_int, default=None, help="worker processes (default: all cores)")
     st.add_argument("--cache", default=None, help="cache of samples and responses (default: OUT/cache)")
-    st.set_defaults(func=_study)
+    st.add_argument("--samples", type=_positive_int, default=None, metavar="N",
+                    help="samples per protocol and load: the seeds S, ..., S+N-1 (default: the scene's, 2 quick, "
+                         "10 mid and paper); at least the scene's reference-load and Poisson-ratio samples "
+                         "(2 quick, 3 mid and paper)")
+    st.add_argument("--loads", type=_positive_int, default=None, metavar="K",
+                    help="point loads per sample, evenly spaced (default: the scene's, 3 quick, 11 mid and paper); "
+                         "the load sizes are the study's own (granrs.study.LOADS)")
+    st.add_argument("--seed", type=_nonnegative_int, default=None, metavar="S",
+                    help="seed of the first sample, an integer >= 0 (default: 0): sample i is seed S+i")
+    st.set_defaults(func=_study, parser=st)
     b = sub.add_parser("bench", help="benchmarks")
     b.add_argument("what", choices=["engine", "accuracy"])
     b.add_argument("--sizes", type=int, nargs="+", default=[3600, 25600, 102400], help="engine: pile sizes")
@@ -150,7 +230,17 @@ def main(argv: list[str] | None = None) -> int:
                    help="the unloaded sample of a loaded state (a .npz): draw the response, loaded minus unloaded")
     s.set_defaults(func=_show)
     args = p.parse_args(argv)
-    return args.func(args)
+    try:
+        return args.func(args)
+    except KeyboardInterrupt:
+        # The ensembles have stopped their workers and removed their claims and
+        # temporary files on the way (granrs.ensemble): one line, no traceback.
+        where = ""
+        if args.command in ("reproduce", "study"):
+            cache = Path(args.cache if args.cache is not None else Path(args.out) / "cache")
+            where = f"; finished samples and loads stay in {cache}: run the same command again to resume"
+        print(f"python -m granrs {args.command}: interrupted{where}", file=sys.stderr)
+        return INTERRUPTED
 
 
 if __name__ == "__main__":

@@ -44,7 +44,7 @@ import numpy as np
 
 from . import analysis
 from ._util import atomic_write
-from .ensemble import EnsembleSpec, process_pool, response_table, run_ensemble
+from .ensemble import EnsembleSpec, process_pool, response_table, run_ensemble, stop_process_pool
 
 __all__ = ["PROTOCOLS", "LOADS", "REFERENCE", "SCALES", "study_protocols", "protocol_figure", "curves_figure",
            "markdown_table"]
@@ -212,12 +212,18 @@ def study_protocols(
     cache_dir: str | os.PathLike | None = None,
     max_workers: int | None = None,
     progress: bool | None = True,
+    seed0: int = 0,
     **scale_overrides,
 ):
     """Runs the protocol study and writes ``protocols.parquet`` and ``protocols.png``
     into ``out``; returns the table (polars). ``scale``: a key of `SCALES` (default
     ``"quick"`` with ``quick``, else ``"mid"``); ``scale_overrides`` change its entries;
-    ``protocols``: names of `PROTOCOLS` (default all)."""
+    ``protocols``: names of `PROTOCOLS` (default all); ``seed0``: the first sample's
+    seed (the samples are seeds ``seed0, ..., seed0 + n_samples - 1``; a larger
+    ``n_samples`` on the same cache reuses what is there).
+
+    Ctrl-C stops the study's worker pool and leaves no claim or temporary file in the
+    cache (`granrs.ensemble.stop_process_pool`); the finished entries stay."""
     import polars as pl
 
     t_start = time.perf_counter()
@@ -231,6 +237,9 @@ def study_protocols(
             raise ValueError(f"protocol {n!r}: expected one of {', '.join(map(repr, PROTOCOLS))}")
     if not 1 <= sc["n_reference"] <= sc["n_samples"] or not 1 <= sc["n_nu"] <= sc["n_samples"]:
         raise ValueError(f"n_reference = {sc['n_reference']}, n_nu = {sc['n_nu']}: must be in [1, n_samples]")
+    if isinstance(seed0, bool) or int(seed0) != seed0 or seed0 < 0:
+        raise ValueError(f"seed0 = {seed0!r}: must be an integer >= 0")
+    seed0 = int(seed0)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     cache = Path(cache_dir) if cache_dir is not None else out / "cache"
@@ -241,8 +250,9 @@ def study_protocols(
     try:
         for name in names:
             kw = PROTOCOLS[name][1]
+            # no F0/2 loads (linearity_loads=0): the study measures linearity against REFERENCE
             base = dict(n_bulk=sc["n_bulk"], n_floor=sc["n_floor"], n_loads=sc["n_loads"], uniform_samples=0,
-                        prepare_kw=kw)
+                        linearity_loads=0, seed0=seed0, prepare_kw=kw)
             specs = {REFERENCE: EnsembleSpec(n_samples=sc["n_reference"], F0=REFERENCE, **base)}
             specs.update({F: EnsembleSpec(n_samples=sc["n_samples"], F0=F, **base) for F in LOADS})
             # The linear response (F0 -> 0): one per unit load, in the row F0 = 0.
@@ -256,9 +266,10 @@ def study_protocols(
             big = runs[max(LOADS)]
             samples = _per_sample(big, sc["n_samples"])
             sample_dir = big.cache.parent / f"samples-{big.spec.sample_key()}"
+            nu_seeds = range(seed0, seed0 + sc["n_nu"])
             nus = list(ex.map(_nu_task,
-                              [str(sample_dir / f"sample_{s:04d}.npz") for s in range(sc["n_nu"])],
-                              [str(sample_dir / f"nu_{s:04d}.json") for s in range(sc["n_nu"])],
+                              [str(sample_dir / f"sample_{s:04d}.npz") for s in nu_seeds],
+                              [str(sample_dir / f"nu_{s:04d}.json") for s in nu_seeds],
                               [max(LOADS)] * sc["n_nu"]))
             nu = np.array([r["nu"] for r in nus])
             common = {"protocol": name, "n_bulk": sc["n_bulk"], "n_floor": sc["n_floor"],
@@ -294,6 +305,9 @@ def study_protocols(
                 row["converged_fraction"] = float(np.mean([bool(r["converged"]) for r in resp]))
                 row["protocol_wall_s"] = wall
                 rows.append(row)
+    except KeyboardInterrupt:
+        stop_process_pool(ex, cache)
+        raise
     finally:
         ex.shutdown(cancel_futures=True)
     first = ["protocol", "F0", "packing_fraction", "coordination", "sliding_fraction", "nu", "W_d",
@@ -306,7 +320,7 @@ def study_protocols(
     curve_table.write_parquet(out / "protocol_curves.parquet")
     curves_figure(curve_table, table, out / "protocol_curves.png")
     (out / "protocols.json").write_text(json.dumps(
-        {"scale": scale, **sc, "protocols": {n: PROTOCOLS[n][0] for n in names}, "loads": list(LOADS),
+        {"scale": scale, **sc, "seed0": seed0, "protocols": {n: PROTOCOLS[n][0] for n in names}, "loads": list(LOADS),
          "reference": REFERENCE, "wall_s": time.perf_counter() - t_start}, indent=1))
     return table
 
