@@ -160,3 +160,13 @@ def test_a_bootstrap_needs_two_samples_and_a_known_scheme():
         hierarchical_bootstrap(np.arange(4) // 2, lambda i: 1.0, n_boot=10, loads="all")
     with pytest.raises(ValueError, match="n_boot = 1"):
         resample_indices(np.arange(4) // 2, 1)
+
+
+def test_sub_ensembles_double_in_samples_up_to_the_whole():
+    from granrs.analysis.findings import findings_vs_samples, sample_counts
+
+    assert sample_counts(10) == [2, 4, 8, 10] and sample_counts(8) == [2, 4, 8] and sample_counts(2) == [2]
+    assert sample_counts(100) == [2, 4, 8, 16, 32, 64, 100]
+    ens = _ensemble(3, 2, 0.3, seed=8)
+    with pytest.raises(ValueError, match=r"counts \[4\]"):
+        findings_vs_samples(ens, counts=[2, 4])

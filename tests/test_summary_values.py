@@ -119,15 +119,20 @@ def check_summary(out, spec, summary):
         inside = (w >= rec["w_lo_d"] - 1e-12) & (w <= rec["w_hi_d"] + 1e-12)
         assert ok[inside].all() and 0 < rec["w0_d"] < 5, rec
 
-    # Linearity: the response to F0/2, doubled, against that to F0 (sample 0, load 0),
-    # Gaussian floor profiles at w = 2 <d>, largest difference over the largest value.
-    x0 = float(load_positions(samples[0].width, spec.n_loads)[0])
-    half = granrs.point_load(samples[0], x0, F0=spec.F0 / 2, progress=False)
-    xs = (x0 + x * d) % samples[0].width
-    s_full = granrs.floor_stress_from_forces(point[0]["x_floor"], point[0]["dfz"], samples[0].width, xs, 2 * d)
-    s_half = granrs.floor_stress_from_forces(half.x_floor, half.dfz, samples[0].width, xs, 2 * d)
-    lin = np.abs(s_full - 2 * s_half).max() / np.abs(s_full).max()
-    assert s["linearity_rel_error"] == pytest.approx(lin, rel=1e-12)
+    # Linearity: the response to F0/2, doubled, against that to F0 (load 0 of every
+    # sample), Gaussian floor profiles at w = 2 <d>, largest difference over the
+    # largest value; the summary gives the mean over the samples.
+    lins = []
+    for k, sample in enumerate(samples):
+        x0 = float(load_positions(sample.width, spec.n_loads)[0])
+        half = granrs.point_load(sample, x0, F0=spec.F0 / 2, progress=False)
+        full = next(r for r in point if r["sample"] == k and r["load"] == 0)
+        xs = (x0 + x * d) % sample.width
+        s_full = granrs.floor_stress_from_forces(full["x_floor"], full["dfz"], sample.width, xs, 2 * d)
+        s_half = granrs.floor_stress_from_forces(half.x_floor, half.dfz, sample.width, xs, 2 * d)
+        lins.append(np.abs(s_full - 2 * s_half).max() / np.abs(s_full).max())
+    assert s["linearity_loads"] == len(samples)
+    assert s["linearity_rel_error"] == pytest.approx(np.mean(lins), rel=1e-12)
 
     log = s["time_log_s"]
     parts = ("ensemble_s", "coarse_graining_s", "analysis_s", "linearity_check_s", "figures_s")

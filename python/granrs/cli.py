@@ -53,6 +53,14 @@ def _positive_float(text: str) -> float:
     return value
 
 
+def _calibration_count(text: str) -> int:
+    """argparse type: an integer >= 3 (the calibration's ensembles)."""
+    value = _positive_int(text)
+    if value < 3:
+        raise argparse.ArgumentTypeError(f"{value}: must be an integer >= 3")
+    return value
+
+
 def _check_writable_dir(parser: argparse.ArgumentParser, option: str, path: str) -> None:
     """``parser.error`` (one line, exit status 2) unless ``path`` is, or can be made, a
     folder this process can write into."""
@@ -131,9 +139,19 @@ def _bench(args: argparse.Namespace) -> int:
     if args.what == "accuracy":
         from .bench.accuracy import bench_accuracy
 
-        bench_accuracy(args.out, "quick" if args.quick else "full", seed=args.seed, knobs=args.knobs)
+        bench_accuracy(args.out or "out_accuracy", "quick" if args.quick else "full", seed=args.seed, knobs=args.knobs)
         return 0
-    raise SystemExit(f"unknown benchmark {args.what!r}; expected 'engine' or 'accuracy'")
+    if args.what == "calibration":
+        out = args.out or "out_calibration"
+        _check_writable_dir(args.parser, "--out", out)
+        if args.cache is not None:
+            _check_writable_dir(args.parser, "--cache", args.cache)
+        from .bench.calibration import bench_calibration
+
+        bench_calibration(out, quick=args.quick, n_ensembles=args.ensembles, seed=args.seed, cache_dir=args.cache,
+                          max_workers=args.workers)
+        return 0
+    raise SystemExit(f"unknown benchmark {args.what!r}; expected 'engine', 'accuracy' or 'calibration'")
 
 
 def _show(args: argparse.Namespace) -> int:
@@ -202,13 +220,22 @@ def main(argv: list[str] | None = None) -> int:
                     help="seed of the first sample, an integer >= 0 (default: 0): sample i is seed S+i")
     st.set_defaults(func=_study, parser=st)
     b = sub.add_parser("bench", help="benchmarks")
-    b.add_argument("what", choices=["engine", "accuracy"])
+    b.add_argument("what", choices=["engine", "accuracy", "calibration"])
     b.add_argument("--sizes", type=int, nargs="+", default=[3600, 25600, 102400], help="engine: pile sizes")
     b.add_argument("--steps", type=int, default=None, help="engine: steps per timing (default: scaled to size)")
     b.add_argument("--threads", type=int, nargs="+", default=None, help="engine: thread counts (default: 1 and all)")
-    b.add_argument("--quick", action="store_true", help="accuracy: 900 bulk disks on 40 (default: the paper's 3,600 on 160)")
-    b.add_argument("--out", default="out_accuracy", help="accuracy: output directory (default: out_accuracy)")
-    b.add_argument("--seed", type=int, default=0, help="accuracy: sample seed (default: 0)")
+    b.add_argument("--quick", action="store_true",
+                   help="accuracy: 900 bulk disks on 40 (default: the paper's 3,600 on 160); calibration: ensembles "
+                        "of 4 x 3 loads of 150 disks on 16 (default: reproduce --quick's 6 x 4 of 900 on 40)")
+    b.add_argument("--out", default=None,
+                   help="accuracy, calibration: output directory (default: out_accuracy, out_calibration)")
+    b.add_argument("--seed", type=_nonnegative_int, default=0,
+                   help="accuracy: sample seed; calibration: seed of the first ensemble's first sample (default: 0)")
+    b.add_argument("--ensembles", type=_calibration_count, default=8, metavar="K",
+                   help="calibration: independent ensembles, an integer >= 3 (default: 8)")
+    b.add_argument("--cache", default=None, help="calibration: cache of samples and responses (default: OUT/cache)")
+    b.add_argument("--workers", type=_positive_int, default=None,
+                   help="calibration: worker processes (default: all cores)")
     b.add_argument("--knobs", nargs="+", default=None,
                    help="accuracy: a subset of dt, tolerance, dissipation, skin, cutoff_floor, cutoff_field")
     b.add_argument("--force-parallel", action="store_true",
@@ -218,7 +245,7 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument("--large", action="store_true", help="engine: add a pile of 10^6 disks (about 1 GiB)")
     b.add_argument("--lammps", action="store_true",
                    help="engine: time LAMMPS' gran/hooke/history on the smallest pile in the same run")
-    b.set_defaults(func=_bench)
+    b.set_defaults(func=_bench, parser=b)
     what = "draw a saved simulation: force chains, a coarse-grained stress map, the floor stress"
     s = sub.add_parser("show", help=what, description=what[0].upper() + what[1:] + ".")
     s.add_argument("sample", help="a .npz file written by Simulation.save (e.g. a cached sample)")

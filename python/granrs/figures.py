@@ -45,7 +45,10 @@ def _new(figsize=(6.4, 4.6)):
 
 def _save(fig, path):
     if path is not None:
-        fig.savefig(path, dpi=150)
+        from ._util import atomic_write
+
+        with atomic_write(path) as fh:  # whole or not at all
+            fig.savefig(fh, dpi=150, format="png")
     return fig
 
 

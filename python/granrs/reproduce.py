@@ -5,7 +5,11 @@
 2. the floor-stress responses coarse-grained on one shared grid of ``x`` (from the
    load) and ``w`` (tidy table, ``profiles.parquet``);
 3. the analysis (plateaus, fits, fluctuations) and the paper's four figures;
-4. ``summary.json`` with the measured quantities and a log of where time went.
+4. every finding with its hierarchical error (`granrs.analysis.findings`: whole
+   samples resampled, since the loads of one sample share its packing), and the
+   same findings for sub-ensembles of 2, 4, 8, ... samples (``convergence.parquet``,
+   ``convergence.png``);
+5. ``summary.json`` with the measured quantities and a log of where time went.
 
 ``--quick`` runs a small ensemble on a small scene (minutes); without it, the
 paper's scale: 10 samples × 11 point loads of 3,600 disks on 160 floor disks.
@@ -22,8 +26,12 @@ from pathlib import Path
 import numpy as np
 
 from . import analysis
-from .ensemble import EnsembleSpec, load_positions, response_table, run_ensemble
+from ._util import atomic_write
+from .ensemble import EnsembleSpec, response_table, run_ensemble
 from .protocol import paper as _paper
+
+#: The fewest samples of a run: the errors resample whole samples.
+MIN_SAMPLES = 2
 
 QUICK = dict(n_samples=6, n_loads=4, n_bulk=900, n_floor=40, uniform_samples=2)
 #: The paper's ensemble (`granrs.protocol.PAPER`), with the uniform loads on 3 samples.
@@ -37,20 +45,62 @@ def _grids(half_width_d: float):
     return x_d, w_d
 
 
+def _write_parquet(table, path: Path) -> None:
+    """Written whole or not at all (an interrupted run leaves no half file)."""
+    with atomic_write(path) as fh:
+        table.write_parquet(fh)
+
+
+def _with_size(base: dict, overrides: dict) -> dict:
+    """The scene's ensemble with ``overrides``; the uniform loads stay on at most as
+    many samples as there are."""
+    spec = {**base, **overrides}
+    if "uniform_samples" not in overrides:
+        spec["uniform_samples"] = min(base["uniform_samples"], spec.get("n_samples", base["n_samples"]))
+    return spec
+
+
+def _linearity(pairs: list[tuple[dict, dict]], x_scene: np.ndarray, w: float) -> np.ndarray:
+    """Per load answered at ``F0`` and ``F0/2``: ``max |σ(F0) − 2 σ(F0/2)| / max |σ(F0)|``
+    of the floor stress at width ``w`` on the grid ``x_scene`` (from the load)."""
+    from .cg import floor_stress_from_forces
+
+    out = []
+    for full, half in pairs:
+        width = float(full["width"])
+        xs = (float(full["x_load"]) + x_scene) % width
+        s_full = floor_stress_from_forces(full["x_floor"], full["dfz"], width, xs, w)
+        s_half = floor_stress_from_forces(half["x_floor"], half["dfz"], width, xs, w)
+        out.append(float(np.abs(s_full - 2 * s_half).max() / np.abs(s_full).max()))
+    return np.asarray(out)
+
+
+def _record(e: analysis.Estimate) -> dict:
+    return e.to_dict()
+
+
 def reproduce(out: str | os.PathLike, quick: bool = False, executor=None, max_workers: int | None = None,
-              cache_dir: str | os.PathLike | None = None, progress: bool | None = True, **overrides) -> dict:
-    """Runs the job and writes the figures, ``profiles.parquet`` and ``summary.json``
-    into ``out``; returns the summary. ``overrides`` change `EnsembleSpec` fields
-    (``response="linear"``: every load is the linear response of its sample at rest,
-    `granrs.linear`, instead of a relaxed DEM load)."""
+              cache_dir: str | os.PathLike | None = None, progress: bool | None = True, n_boot: int = 1000,
+              boot_seed: int = 0, **overrides) -> dict:
+    """Runs the job and writes the figures, ``profiles.parquet``, ``convergence.parquet``
+    (+ ``convergence.png``) and ``summary.json`` into ``out``; returns the summary.
+    ``overrides`` change `EnsembleSpec` fields (``n_samples``, ``n_loads``, ``F0``,
+    ``seed0``; ``response="linear"``: every load is the linear response of its sample at
+    rest, `granrs.linear`, instead of a relaxed DEM load). ``n_boot`` replicates of the
+    hierarchical bootstrap (``boot_seed``: its seed) give every error."""
     import polars as pl
 
-    from . import figures, protocol
+    from . import figures
+    from ._util import progress_bar
+    from .analysis.findings import FindingsSpec, findings, findings_vs_samples
 
     t_start = time.perf_counter()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    spec = EnsembleSpec(**{**(QUICK if quick else PAPER), **overrides})
+    spec = EnsembleSpec(**_with_size(QUICK if quick else PAPER, overrides))
+    if spec.n_samples < MIN_SAMPLES:
+        raise ValueError(f"n_samples = {spec.n_samples}: the errors resample whole samples, so at least "
+                         f"{MIN_SAMPLES} are needed")
     cache = Path(cache_dir) if cache_dir is not None else out / "cache"
     log = {}
 
@@ -65,11 +115,11 @@ def reproduce(out: str | os.PathLike, quick: bool = False, executor=None, max_wo
     widths = np.array([s.width for s in samples])
     x_d, w_d = _grids(widths.min() / d / 2 - 0.5)
     table = response_table(run, x_d, w_d, d=d)
-    table.write_parquet(out / "profiles.parquet")
+    _write_parquet(table, out / "profiles.parquet")
     uni = response_table(run, x_d, w_d, kind="uniform", d=d)
     angles = {k: ("vertical" if a == 90.0 else "oblique") for k, a in enumerate(spec.uniform_angles)}
     uni = uni.with_columns(pl.col("load").replace_strict(angles, return_dtype=pl.Utf8).alias("kind"))
-    uni.write_parquet(out / "uniform_profiles.parquet")
+    _write_parquet(uni, out / "uniform_profiles.parquet")
     log["coarse_graining_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -89,52 +139,55 @@ def reproduce(out: str | os.PathLike, quick: bool = False, executor=None, max_wo
         d2 += b * (w_l / spec.F0) * d * d
     d1 /= len(point)
     d2 /= len(point)
-    iw1 = int(analysis.nearest_index(ens.w, 1.0))
     mean = ens.mean()
-    gfit = analysis.fit_gaussian(ens.x, mean[iw1])
-    conv = analysis.convolution_check(ens.x, ens.w[(ens.w >= 1) & (ens.w <= 8)],
-                                      mean[(ens.w >= 1) & (ens.w <= 8)])
-    # The paper fits Δσ/σ ∝ w^p over its whole range of w; the sub-ranges show where
-    # the curve bends (recorded too).
-    w_lo_fit, w_hi_fit = (0.1, 10.0)
-    expo = analysis.fluctuation_exponent(ens, x=0.0, w_min=w_lo_fit, w_max=w_hi_fit, bootstrap=200, seed=0)
-    expo_ranges = []
-    for lo, hi in ((0.1, 1.0), (1.0, 10.0)):
-        f = analysis.fluctuation_exponent(ens, x=0.0, w_min=lo, w_max=hi, bootstrap=200, seed=0)
-        expo_ranges.append({"w_min_d": lo, "w_max_d": hi, "exponent": float(f.exponent),
-                            "stderr": float(f.bootstrap_stderr)})
-    x_plateau = [x for x in (0, 5, 10, 15, 20, 25, 30, 40) if x <= ens.x.max()]
-    plateaus = analysis.plateau_table(ens, eps=0.05, x_values=x_plateau)
-    pl_records = [
-        {"x_d": float(r["x"]), "delta_w_d": float(r["delta_w"]), "w0_d": float(r["w0"]),
-         "w_lo_d": float(r["w_lo"]), "w_hi_d": float(r["w_hi"])}
-        for r in plateaus.iter_rows(named=True)
-    ]
+    in_conv = (ens.w >= 1) & (ens.w <= 8)
+    conv = analysis.convolution_check(ens.x, ens.w[in_conv], mean[in_conv])
+    fspec = FindingsSpec.for_ensemble(ens)
+    bar = progress_bar(progress, n_boot, "errors", "replicate")
+    est = findings(ens, fspec, n_boot=n_boot, seed=boot_seed, progress=None if bar is None else bar.update)
+    if bar is not None:
+        bar.close()
+    # For comparison, labelled as such: the errors if the N_e loads were independent.
+    iid_names = ["W_d", "exponent_0.1_10", "delta_w_d@0"]
+    iid = analysis.hierarchical_bootstrap(np.arange(ens.n_e), fspec.statistic(ens, only=iid_names),
+                                          n_boot=max(2, n_boot // 2), seed=boot_seed)
+    gfit = analysis.fit_gaussian(ens.x, mean[int(analysis.nearest_index(ens.w, fspec.w_fit))])
+    plateaus = analysis.plateau_table(ens, eps=fspec.eps, x_values=list(fspec.x_plateau))
+    pl_records = []
+    for xv, r in zip(fspec.x_plateau, plateaus.iter_rows(named=True)):
+        e = est[f"delta_w_d@{xv:g}"]
+        pl_records.append({"x_d": float(r["x"]), "delta_w_d": float(r["delta_w"]), "delta_w_d_stderr": e.stderr,
+                           "delta_w_d_ci95": list(e.ci95), "w0_d": float(r["w0"]), "w_lo_d": float(r["w_lo"]),
+                           "w_hi_d": float(r["w_hi"])})
     log["analysis_s"] = time.perf_counter() - t0
 
-    # linearity: the response to F0/2, doubled, against the response to F0 (sample 0, load 0)
+    # linearity: the response to F0/2, doubled, against the response to F0, on the
+    # first load of every sample; resampled by samples like everything else
     t0 = time.perf_counter()
-    x0 = float(load_positions(samples[0].width, spec.n_loads)[0])
-    if spec.response == "linear":
-        from .linear import LinearSolver
-
-        half = LinearSolver(samples[0], **spec.load_kw).point_load(x0, F0=spec.F0 / 2)
+    full = {(r["sample"], r["load"]): r for r in point}
+    half = run.responses("half")
+    pairs = [(full[(h["sample"], h["load"])], h) for h in half]
+    lin = _linearity(pairs, x_scene, 2.0 * d)
+    lin_groups = np.array([h["sample"] for h in half])
+    if len(np.unique(lin_groups)) >= 2:
+        lin_est = analysis.hierarchical_bootstrap(lin_groups, lambda i: lin[i].mean(), n_boot=n_boot,
+                                                  seed=boot_seed)["value"]
     else:
-        half = protocol.point_load(samples[0], x0, F0=spec.F0 / 2, **{"progress": False, **spec.load_kw})
-    full = point[0]
-    from .cg import floor_stress_from_forces
-
-    xs = (x0 + x_scene) % samples[0].width
-    s_full = floor_stress_from_forces(full["x_floor"], full["dfz"], samples[0].width, xs, 2.0 * d)
-    s_half = floor_stress_from_forces(half.x_floor, half.dfz, samples[0].width, xs, 2.0 * d)
-    linearity = float(np.abs(s_full - 2 * s_half).max() / np.abs(s_full).max())
+        lin_est = analysis.Estimate(float(lin.mean()) if lin.size else float("nan"), float("nan"),
+                                    (float("nan"), float("nan")), 0)
     log["linearity_check_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
     figures.all_figures(table, out, uniform=uni if uni.height else None, derivatives=(d1, d2))
+    conv_only = ["W_d", "exponent_0.1_10", "exponent_0.1_1", "exponent_1_10", "delta_w_d@0",
+                 *(f"tail_mean_{t:g}" for t in fspec.tail_from), "tail_min", "tail_min_x_d"]
+    conv_table = findings_vs_samples(ens, fspec, n_boot=max(2, n_boot // 4), seed=boot_seed, only=conv_only)
+    _write_parquet(conv_table, out / "convergence.parquet")
+    figures.convergence_figure(conv_table, path=out / "convergence.png")
     log["figures_s"] = time.perf_counter() - t0
 
     t = run.timings
+    expo = est["exponent_0.1_10"]
     summary = {
         "n_bulk": spec.n_bulk,
         "n_floor": spec.n_floor,
@@ -143,24 +196,58 @@ def reproduce(out: str | os.PathLike, quick: bool = False, executor=None, max_wo
         "n_samples": spec.n_samples,
         "n_loads_per_sample": spec.n_loads,
         "n_e": len(point),
+        "F0": spec.F0,
+        "seed": spec.seed0,
         "response_integral_rel_error": float(abs(integrals.mean() - spec.F0) / spec.F0),
-        "gaussian_fit_W_d": float(gfit.W),
-        "gaussian_fit_W_d_stderr": float(gfit.W_err),
-        "gaussian_fit_w_d": float(ens.w[iw1]),
-        "convolution_W0_d": float(conv.W0),
+        "gaussian_fit_W_d": est["W_d"].value,
+        "gaussian_fit_W_d_stderr": est["W_d"].stderr,
+        "gaussian_fit_W_d_ci95": list(est["W_d"].ci95),
+        "gaussian_fit_W_d_fit_only_stderr": float(gfit.W_err),
+        "gaussian_fit_w_d": float(ens.w[int(analysis.nearest_index(ens.w, fspec.w_fit))]),
+        "convolution_W0_d": est["W0_d"].value,
+        "convolution_W0_d_stderr": est["W0_d"].stderr,
         "convolution_max_rel_dev": float(conv.max_abs_rel_dev),
-        "fluctuation_exponent": float(expo.exponent),
-        "fluctuation_exponent_stderr": float(expo.bootstrap_stderr),
-        "fluctuation_fit_w_range_d": [w_lo_fit, w_hi_fit],
-        "fluctuation_exponent_by_range": expo_ranges,
+        "fluctuation_exponent": expo.value,
+        "fluctuation_exponent_stderr": expo.stderr,
+        "fluctuation_exponent_ci95": list(expo.ci95),
+        "fluctuation_fit_w_range_d": [0.1, 10.0],
+        "fluctuation_exponent_by_range": [
+            {"w_min_d": lo, "w_max_d": hi, "exponent": est[f"exponent_{lo:g}_{hi:g}"].value,
+             "stderr": est[f"exponent_{lo:g}_{hi:g}"].stderr, "ci95": list(est[f"exponent_{lo:g}_{hi:g}"].ci95)}
+            for lo, hi in fspec.exponent_ranges
+        ],
         "plateau": pl_records,
-        "linearity_rel_error": linearity,
+        "tail": {
+            "w_d": fspec.w_tail,
+            "mean_beyond": [{"x_d": tf, **_record(est[f"tail_mean_{tf:g}"])} for tf in fspec.tail_from],
+            "min": _record(est["tail_min"]),
+            "min_x_d": _record(est["tail_min_x_d"]),
+        },
+        "linearity_rel_error": lin_est.value,
+        "linearity_rel_error_stderr": lin_est.stderr,
+        "linearity_rel_error_ci95": list(lin_est.ci95),
+        "linearity_loads": int(lin.size),
+        "estimates": {**{k: _record(e) for k, e in est.items()}, "linearity": _record(lin_est)},
+        "load_level_errors": {
+            "note": ("standard errors of a bootstrap over the N_e loads as if they were independent: too small, "
+                     "since the loads of a sample share its packing; for comparison only"),
+            **{k: e.stderr for k, e in iid.items()},
+        },
+        "errors": {
+            "stderr": ("hierarchical: the standard deviation over bootstrap replicates that draw whole samples "
+                       "with replacement (each with all its loads), times sqrt(S/(S-1))"),
+            "ci95": "the expanded percentile interval of the same replicates (Hesterberg 2015)",
+            "components": ("between_samples_sd and within_sample_sd: per-load standard deviations, so that "
+                           "stderr ~ sqrt(between^2/S + within^2/N_e)"),
+            "n_boot": n_boot,
+            "seed": boot_seed,
+        },
         "point_load_steps_median": float(np.median(t["point_steps"])) if t["point_steps"] else None,
         "time_log_s": {
             **log,
             "prepare_per_sample_median_s": float(np.median(t["prepare_s"])) if t["prepare_s"] else None,
             "point_load_median_s": float(np.median(t["point_s"])) if t["point_s"] else None,
-            "loads_total_s": float(np.sum(t["point_s"]) + np.sum(t["uniform_s"])),
+            "loads_total_s": float(np.sum(t["point_s"]) + np.sum(t["uniform_s"]) + np.sum(t.get("half_s", []))),
             "workers": max_workers or os.cpu_count(),
         },
         "quick": bool(quick),
@@ -168,5 +255,6 @@ def reproduce(out: str | os.PathLike, quick: bool = False, executor=None, max_wo
         "sliding": spec.load_kw.get("sliding", "consistent") if spec.response == "linear" else None,
     }
     summary["wall_time_s"] = time.perf_counter() - t_start
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    with atomic_write(out / "summary.json") as fh:
+        fh.write(json.dumps(summary, indent=2).encode())
     return summary
