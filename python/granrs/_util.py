@@ -16,7 +16,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any
 
-__all__ = ["check_positive", "check_count", "progress_bar", "atomic_write"]
+__all__ = ["check_positive", "check_count", "progress_bar", "atomic_write", "read_npz"]
 
 
 def check_positive(name: str, value: float) -> float:
@@ -67,3 +67,68 @@ def atomic_write(path: str | os.PathLike) -> Iterator[IO[bytes]]:
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+def read_npz(path: str | os.PathLike, what: str) -> dict:
+    """Every array of the ``.npz`` archive ``path`` (one written by ``numpy.savez``),
+    read without trusting it: ``ValueError`` naming the file, unless it is a zip
+    archive of ``.npy`` members, each named once, of a plain (not object) dtype, whose
+    header's shape and dtype account for exactly the bytes it holds (so that a
+    damaged or forged count is refused before anything is allocated for it), whose
+    checksum holds. ``what`` names the kind of file in the messages ("granrs save
+    file"). A missing file is ``FileNotFoundError``."""
+    import zipfile
+    import zlib
+
+    import numpy as np
+
+    path = Path(path)
+    try:
+        size = path.stat().st_size
+        if path.is_dir():
+            raise IsADirectoryError(21, "is a folder")
+        if size == 0:
+            raise ValueError(f"{path}: not a readable {what}: empty file (0 bytes)")
+        if not zipfile.is_zipfile(path):
+            raise ValueError(f"{path}: not a readable {what}: not a .npz (zip) archive (truncated?)")
+        out = {}
+        with zipfile.ZipFile(path) as z:
+            for info in z.infolist():
+                name = info.filename
+                if not name.endswith(".npy"):
+                    raise ValueError(f"{path}: member {name!r} is not a .npy array; not a {what}")
+                key = name[:-4]
+                if key in out:
+                    raise ValueError(f"{path}: member {name!r} appears twice; not a {what}")
+                with z.open(info) as fh:
+                    version = np.lib.format.read_magic(fh)
+                    if version == (1, 0):
+                        shape, fortran, dtype = np.lib.format.read_array_header_1_0(fh)
+                    elif version == (2, 0):
+                        shape, fortran, dtype = np.lib.format.read_array_header_2_0(fh)
+                    else:
+                        raise ValueError(f".npy format version {version}; expected 1.0 or 2.0")
+                    if dtype.hasobject:
+                        raise ValueError(f"{key}: an array of Python objects ({dtype}); granrs never writes one")
+                    count = math.prod(shape)
+                    want = count * dtype.itemsize
+                    have = info.file_size - fh.tell()
+                    if want != have:
+                        raise ValueError(f"{key}: its header says {dtype} of shape {shape} ({want:,} bytes) "
+                                         f"but it holds {have:,} bytes")
+                    raw = fh.read(want)
+                    if len(raw) != want or fh.read(1):
+                        raise ValueError(f"{key}: {len(raw):,} bytes of data for {want:,}")
+                arr = np.frombuffer(raw, dtype=dtype, count=count) if count and dtype.itemsize else \
+                    np.zeros(count, dtype=dtype)
+                out[key] = arr.reshape(shape, order="F" if fortran else "C").copy()
+        return out
+    except FileNotFoundError:
+        raise
+    except ValueError as e:
+        if str(e).startswith(f"{path}: "):
+            raise
+        raise ValueError(f"{path}: not a readable {what} ({e})") from None
+    except (zipfile.BadZipFile, zlib.error, OSError, EOFError, KeyError, NotImplementedError, RuntimeError,
+            TypeError, OverflowError, SyntaxError) as e:
+        raise ValueError(f"{path}: not a readable {what} ({type(e).__name__}: {e})") from None

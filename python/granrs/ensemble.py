@@ -83,7 +83,6 @@ import threading
 import time
 import uuid
 import warnings
-import zipfile
 from collections.abc import Mapping
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass, field
@@ -309,24 +308,36 @@ _RESPONSE_KEYS = ("x_floor", "dfz", "x_load", "width", "d")
 
 def read_response(path: str | os.PathLike) -> dict:
     """The arrays of one cached response, checked: a ``ValueError`` naming the file
-    says what is wrong with a truncated, corrupt or incomplete one."""
+    says what is wrong with a truncated, corrupt or incomplete one (the floor's
+    ``x_floor`` and ``dfz`` 1-D float arrays of one length, finite, ``x_floor`` in
+    ``[0, width]``; ``x_load``, ``width`` and ``d`` single finite numbers, ``width``
+    and ``d`` > 0)."""
+    from ._util import read_npz
+
     path = Path(path)
-    try:
-        with np.load(path, allow_pickle=False) as f:
-            data = {k: f[k] for k in f.files}  # reads every member: zip CRCs checked
-    except FileNotFoundError:
-        raise
-    except (zipfile.BadZipFile, OSError, ValueError, EOFError, KeyError) as e:
-        raise ValueError(f"{path}: not a readable response file ({type(e).__name__}: {e})") from None
+    data = read_npz(path, "response file")   # ValueError naming the file, or FileNotFoundError
     missing = [k for k in _RESPONSE_KEYS if k not in data]
     if missing:
         raise ValueError(f"{path}: incomplete response file, missing {', '.join(missing)}")
+    for k in _RESPONSE_KEYS:
+        if data[k].dtype.kind not in "fiu":
+            raise ValueError(f"{path}: {k} is an array of {data[k].dtype}, expected numbers")
     x, dfz = data["x_floor"], data["dfz"]
     if x.ndim != 1 or x.shape != dfz.shape:
         raise ValueError(f"{path}: x_floor {x.shape} and dfz {dfz.shape} must be 1-D arrays of one length")
+    for k in ("x_load", "width", "d"):
+        if data[k].size != 1:
+            raise ValueError(f"{path}: {k} has shape {data[k].shape}, expected a single number")
     for k in _RESPONSE_KEYS:
         if not np.all(np.isfinite(data[k])):
             raise ValueError(f"{path}: {k} has non-finite values")
+    for k in ("width", "d"):
+        if not float(data[k].reshape(())) > 0:
+            raise ValueError(f"{path}: {k} = {float(data[k].reshape(()))!r}, must be > 0")
+    width = float(data["width"].reshape(()))
+    if x.size and not (x.min() >= 0 and x.max() <= width):
+        raise ValueError(f"{path}: x_floor spans [{x.min()!r}, {x.max()!r}], outside the periodic box "
+                         f"[0, width = {width!r}]")
     return data
 
 

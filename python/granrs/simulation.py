@@ -36,7 +36,7 @@ import numpy as np
 
 from . import _granrs
 from ._scene import Scene, disk_arrays
-from ._util import atomic_write, progress_bar
+from ._util import atomic_write, progress_bar, read_npz
 
 __all__ = ["Simulation", "SAVE_FORMAT_VERSION"]
 
@@ -528,28 +528,33 @@ class Simulation:
         load on a fixed disk, ...) raises ``ValueError`` naming the file and the field;
         nothing is half-loaded."""
         path = Path(path)
+        data = read_npz(path, "granrs save file")   # ValueError naming the file, or FileNotFoundError
         try:
-            with np.load(path, allow_pickle=False) as f:
-                data = {k: f[k] for k in f.files}
-        except FileNotFoundError:
-            raise
-        except (zipfile.BadZipFile, OSError, ValueError, EOFError, KeyError) as e:
-            raise ValueError(f"{path}: not a readable granrs save file ({type(e).__name__}: {e})") from None
-        try:
+            if "meta" not in data:
+                raise KeyError("meta")
             meta = json.loads(bytes(data.pop("meta")).decode())
-            if meta.get("format") != "granrs.Simulation":
-                raise ValueError("not a granrs.Simulation file")
+            if not isinstance(meta, dict) or meta.get("format") != "granrs.Simulation":
+                raise ValueError("meta: not a granrs.Simulation file")
             version = meta.get("version")
-            if version not in _READS:
+            if version not in _READS or isinstance(version, bool):
                 raise ValueError(f"save format version {version!r}; this granrs reads versions "
                                  f"{', '.join(map(str, _READS))}")
-            state = _state_v1(meta, data) if version == 1 else {**meta["engine"], **data}
+            metadata = meta.get("metadata", {})
+            if not isinstance(metadata, dict):
+                raise ValueError(f"metadata: a {type(metadata).__name__}, expected a JSON object")
+            if version == 1:
+                state = _state_v1(meta, data)
+            else:
+                if not isinstance(meta.get("engine"), dict):
+                    raise ValueError("engine: missing or not a JSON object")
+                state = {**meta["engine"], **data}
+            _check_state(state)
             engine = _granrs.Engine.from_state(state)
-        except (KeyError, TypeError, json.JSONDecodeError, UnicodeDecodeError) as e:
+        except (KeyError, TypeError, AttributeError, json.JSONDecodeError, UnicodeDecodeError, RecursionError) as e:
             raise ValueError(f"{path}: incomplete or corrupt granrs save file ({type(e).__name__}: {e})") from None
-        except ValueError as e:
+        except (ValueError, OverflowError) as e:
             raise ValueError(f"{path}: {e}") from None
-        return cls._around(engine, meta.get("metadata", {}))
+        return cls._around(engine, metadata)
 
     def __repr__(self) -> str:
         return (f"Simulation(n_disks={self.n_disks}, width={self.width:g}, dt={self.dt:.3g}, "
@@ -565,3 +570,58 @@ def _state_v1(meta: dict, data: dict) -> dict:
     state.update(format="granrs.Engine", version=2, params=meta["scene"], options=meta["options"],
                  time=meta["time"], step=meta["step"], forces_stale=meta["forces_stale"])
     return state
+
+
+#: The arrays of an engine state and the kind of number each holds ("f": floats, "i":
+#: integers, "b": booleans), with the number of columns of the 2-D ones.
+_STATE_ARRAYS = {
+    "positions": ("f", 2), "velocities": ("f", 2), "force": ("f", 2), "load_force": ("f", 2),
+    "omega": ("f", 1), "torque": ("f", 1), "radius": ("f", 1), "mass": ("f", 1), "history_xi": ("f", 1),
+    "load_t0": ("f", 1), "load_ramp": ("f", 1), "fixed": ("b", 1), "history_i": ("i", 1), "history_j": ("i", 1),
+    "load_disk": ("i", 1), "order": ("i", 1),
+}
+
+
+def _check_state(state: dict) -> None:
+    """What `Engine.from_state` does not check of a save file's state: each array's kind
+    of number and shape, forces, torques and time finite, and no contact pair twice
+    (``ValueError`` naming the field). The arrays are cast to the engine's types here
+    (float64, int64, bool), exactly: a value that does not fit is refused."""
+    for name, (kind, ndim) in _STATE_ARRAYS.items():
+        if name not in state or (name == "order" and state[name] is None):
+            continue
+        a = state[name]
+        if not isinstance(a, np.ndarray):
+            raise ValueError(f"{name}: a {type(a).__name__}, expected an array")
+        ok = {"f": a.dtype.kind == "f", "i": a.dtype.kind in "iu", "b": a.dtype.kind == "b"}[kind]
+        # An empty array (no loads, no history) may come back as float64 from any writer.
+        if not ok and not (a.size == 0 and a.dtype.kind in "fiub"):
+            raise ValueError(f"{name}: an array of {a.dtype}, expected "
+                             f"{ {'f': 'floats', 'i': 'integers', 'b': 'booleans'}[kind]}")
+        if ndim == 2 and not (a.ndim == 2 and a.shape[1] == 2) and not (a.size == 0):
+            raise ValueError(f"{name}: shape {a.shape}, expected (n, 2)")
+        if ndim == 1 and a.ndim != 1:
+            raise ValueError(f"{name}: shape {a.shape}, expected a 1-D array")
+        target = {"f": np.float64, "i": np.int64, "b": np.bool_}[kind]
+        if kind == "i" and a.dtype.kind == "u" and a.size and int(a.max()) > np.iinfo(np.int64).max:
+            raise ValueError(f"{name}: a value {int(a.max())} too large for a disk id")
+        b = np.ascontiguousarray(a.astype(target)).reshape((-1, 2) if ndim == 2 else (-1,))
+        state[name] = b
+    for name in ("force", "torque"):
+        if name in state and not np.all(np.isfinite(state[name])):
+            k = int(np.argmin(np.isfinite(state[name]).reshape(len(state[name]), -1).all(axis=1)))
+            raise ValueError(f"{name}[{k}] = {state[name][k]}: must be finite")
+    t = state.get("time", 0.0)
+    if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t):
+        raise ValueError(f"time = {t!r}: must be a finite number")
+    step = state.get("step", 0)
+    if isinstance(step, bool) or not isinstance(step, int) or step < 0:
+        raise ValueError(f"step = {step!r}: must be an integer >= 0")
+    if "history_i" in state and "history_j" in state and len(state["history_i"]) == len(state["history_j"]):
+        pairs = np.stack([state["history_i"], state["history_j"]], axis=1)
+        if len(pairs):
+            uniq, first, counts = np.unique(pairs, axis=0, return_index=True, return_counts=True)
+            if np.any(counts > 1):
+                k = int(first[np.argmax(counts > 1)])
+                raise ValueError(f"history_i[{k}], history_j[{k}] = ({pairs[k, 0]}, {pairs[k, 1]}): the pair "
+                                 f"appears {int(counts.max())} times (each contact once)")
