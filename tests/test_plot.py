@@ -232,7 +232,9 @@ def test_show_and_the_command_line(sample, tmp_path):
     assert img.ndim == 3 and img.shape[0] > 100 and img.shape[1] > 100
     # the picture is not blank: it has dark (chains) and coloured (map) pixels
     assert img[..., :3].min() < 0.2 and np.ptp(img[..., :3], axis=2).max() > 0.3
-    assert main(["show", str(tmp_path / "missing.npz"), "--out", str(out)]) == 2
+    with pytest.raises(SystemExit) as e:
+        main(["show", str(tmp_path / "missing.npz"), "--out", str(out)])
+    assert e.value.code == 2
 
 
 def test_show_of_a_response_from_the_command_line(sample, response, tmp_path):
@@ -256,4 +258,6 @@ def test_show_of_a_response_from_the_command_line(sample, response, tmp_path):
     # a reference that is not the same sample is a one-line error, exit status 2
     other = granrs.prepare_sample(seed=3, n_bulk=100, n_floor=10, progress=False)
     other.save(tmp_path / "other.npz")
-    assert main(["show", str(b), "--reference", str(tmp_path / "other.npz"), "--out", str(out)]) == 2
+    with pytest.raises(SystemExit) as e:
+        main(["show", str(b), "--reference", str(tmp_path / "other.npz"), "--out", str(out)])
+    assert e.value.code == 2

@@ -3,7 +3,9 @@
 [--quick] [--out DIR]``, ``python -m granrs show SAMPLE.npz --out FILE.png`` and ``python -m granrs study
 protocol [--quick] [--samples N] [--loads K] [--seed S] [--out DIR]``.
 
-A bad argument is one line of error on stderr and exit status 2. Ctrl-C stops a
+A bad argument is one line on stderr (``python -m granrs COMMAND: error: ...``, naming
+the value and what is accepted), nothing on stdout and exit status 2; every argument
+is checked before any computation starts. Ctrl-C stops a
 command with one line on stderr and exit status 130; ``reproduce`` and ``study``
 keep every finished sample and load in their cache (and leave no partial file
 there), so the same command run again resumes where it stopped."""
@@ -18,6 +20,43 @@ from pathlib import Path
 
 #: The exit status of a command stopped by Ctrl-C (128 + SIGINT, the shells' convention).
 INTERRUPTED = 130
+
+
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line on stderr (no usage block) and exit
+    status 2; its subcommands' parsers are of this class too."""
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def _max_workers() -> int:
+    """The most worker processes or threads a command starts: 4 per core (at least 8)."""
+    import os
+
+    return max(8, 4 * (os.cpu_count() or 1))
+
+
+def _worker_count(text: str) -> int:
+    """argparse type: a number of processes or threads, 1 to `_max_workers`."""
+    value = _positive_int(text)
+    top = _max_workers()
+    if value > top:
+        raise argparse.ArgumentTypeError(f"{value}: must be an integer from 1 to {top} (4 per core on this "
+                                         f"machine, at least 8)")
+    return value
+
+
+def _bench_size(text: str) -> int:
+    """argparse type: a pile size of ``bench engine``, whole copies of its base pile."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 3600:
+        raise argparse.ArgumentTypeError(f"{value}: must be an integer >= 3600 (the piles are copies of the "
+                                         f"3,600-disk base pile)")
+    return value
 
 
 def _positive_int(text: str) -> int:
@@ -66,6 +105,8 @@ def _check_writable_dir(parser: argparse.ArgumentParser, option: str, path: str)
     folder this process can write into."""
     import tempfile
 
+    if not str(path):
+        parser.error(f"argument {option}: '': an empty path; give a folder")
     p = Path(path)
     if p.exists() and not p.is_dir():
         parser.error(f"{option} {path}: is a file, not a folder")
@@ -74,6 +115,46 @@ def _check_writable_dir(parser: argparse.ArgumentParser, option: str, path: str)
         tempfile.TemporaryFile(dir=p).close()
     except OSError as e:
         parser.error(f"{option} {path}: cannot write there ({e.strerror or e})")
+
+
+def _check_output_file(parser: argparse.ArgumentParser, option: str, path: str) -> None:
+    """``parser.error`` unless ``path`` names a file this process can write (a figure:
+    its suffix one matplotlib writes) in a folder that exists."""
+    import os
+    import tempfile
+
+    if not str(path):
+        parser.error(f"argument {option}: '': an empty path; give a file name")
+    p = Path(path)
+    if p.is_dir():
+        parser.error(f"{option} {path}: is a folder; give a file name (e.g. {Path(path) / 'sample.png'})")
+    parent = p.parent
+    if not parent.exists():
+        parser.error(f"{option} {path}: the folder {parent} does not exist")
+    if not parent.is_dir():
+        parser.error(f"{option} {path}: {parent} is a file, not a folder")
+    suffix = p.suffix.lower().lstrip(".")
+    if suffix:
+        from matplotlib.figure import Figure
+
+        kinds = sorted(Figure().canvas.get_supported_filetypes())
+        if suffix not in kinds:
+            parser.error(f"{option} {path}: cannot write a .{suffix} figure; the suffix must be one of "
+                         f"{', '.join('.' + k for k in kinds)}")
+    try:
+        tempfile.TemporaryFile(dir=parent).close()
+        if p.exists() and not os.access(p, os.W_OK):
+            raise PermissionError(13, "the file is read-only")
+    except OSError as e:
+        parser.error(f"{option} {path}: cannot write there ({e.strerror or e})")
+
+
+def _check_choices(parser: argparse.ArgumentParser, option: str, values, accepted) -> None:
+    """``parser.error`` naming the first of ``values`` that is not in ``accepted``."""
+    for v in values or ():
+        if v not in accepted:
+            parser.error(f"argument {option}: invalid choice: {v!r} (choose from "
+                         f"{', '.join(map(repr, accepted))})")
 
 
 def _reproduce(args: argparse.Namespace) -> int:
@@ -119,6 +200,12 @@ def _study(args: argparse.Namespace) -> int:
         overrides["n_samples"] = args.samples
     if args.loads is not None:
         overrides["n_loads"] = args.loads
+    from .study import PROTOCOLS
+
+    _check_choices(args.parser, "--protocols", args.protocols, list(PROTOCOLS))
+    _check_writable_dir(args.parser, "--out", args.out)
+    if args.cache is not None:
+        _check_writable_dir(args.parser, "--cache", args.cache)
     table = study_protocols(args.out, quick=args.quick, protocols=args.protocols, scale=args.scale,
                             cache_dir=args.cache, max_workers=args.workers,
                             seed0=0 if args.seed is None else args.seed, **overrides)
@@ -129,7 +216,25 @@ def _study(args: argparse.Namespace) -> int:
     return 0
 
 
+#: The options of each benchmark (``bench WHAT``), with their defaults; any other is refused.
+_BENCH_OPTIONS = {
+    "engine": dict(sizes=[3600, 25600, 102400], steps=None, threads=None, force_parallel=False, repeats=5,
+                   large=False, lammps=False),
+    "accuracy": dict(quick=False, out="out_accuracy", seed=0, knobs=None),
+    "calibration": dict(quick=False, out="out_calibration", seed=0, ensembles=8, cache=None, workers=None),
+}
+
+
 def _bench(args: argparse.Namespace) -> int:
+    mine = _BENCH_OPTIONS[args.what]
+    for name in sorted({k for d in _BENCH_OPTIONS.values() for k in d} - set(mine)):
+        if getattr(args, name) not in (None, False):
+            users = [w for w, d in _BENCH_OPTIONS.items() if name in d]
+            args.parser.error(f"argument --{name.replace('_', '-')}: an option of bench {' and '.join(users)}, "
+                              f"not of bench {args.what}")
+    for name, default in mine.items():
+        if getattr(args, name) is None:
+            setattr(args, name, default)
     if args.what == "engine":
         from .bench.engine import bench_engine
 
@@ -137,45 +242,58 @@ def _bench(args: argparse.Namespace) -> int:
                      large=args.large, lammps=args.lammps, repeats=args.repeats)
         return 0
     if args.what == "accuracy":
+        from .bench.accuracy import SWEEPS
+
+        _check_choices(args.parser, "--knobs", args.knobs, list(SWEEPS))
+        _check_writable_dir(args.parser, "--out", args.out)
         from .bench.accuracy import bench_accuracy
 
-        bench_accuracy(args.out or "out_accuracy", "quick" if args.quick else "full", seed=args.seed, knobs=args.knobs)
+        bench_accuracy(args.out, "quick" if args.quick else "full", seed=args.seed, knobs=args.knobs)
         return 0
-    if args.what == "calibration":
-        out = args.out or "out_calibration"
-        _check_writable_dir(args.parser, "--out", out)
-        if args.cache is not None:
-            _check_writable_dir(args.parser, "--cache", args.cache)
-        from .bench.calibration import bench_calibration
+    assert args.what == "calibration"
+    _check_writable_dir(args.parser, "--out", args.out)
+    if args.cache is not None:
+        _check_writable_dir(args.parser, "--cache", args.cache)
+    from .bench.calibration import bench_calibration
 
-        bench_calibration(out, quick=args.quick, n_ensembles=args.ensembles, seed=args.seed, cache_dir=args.cache,
-                          max_workers=args.workers)
-        return 0
-    raise SystemExit(f"unknown benchmark {args.what!r}; expected 'engine', 'accuracy' or 'calibration'")
+    bench_calibration(args.out, quick=args.quick, n_ensembles=args.ensembles, seed=args.seed, cache_dir=args.cache,
+                      max_workers=args.workers)
+    return 0
+
+
+def _load_saved(parser: argparse.ArgumentParser, option: str, path: str):
+    """The `Simulation` saved in ``path``, or ``parser.error`` saying why not."""
+    from .simulation import Simulation
+
+    p = Path(path)
+    if not p.exists():
+        parser.error(f"argument {option}: {path}: no such file (expected a .npz file written by Simulation.save)")
+    if p.is_dir():
+        parser.error(f"argument {option}: {path}: is a folder (expected a .npz file written by Simulation.save)")
+    try:
+        return Simulation.load(p)
+    except (OSError, ValueError) as e:
+        msg = " ".join(str(e).split())   # one line
+        parser.error(f"argument {option}: {msg}")
 
 
 def _show(args: argparse.Namespace) -> int:
     from .plot import show
-    from .simulation import Simulation
 
-    try:
-        sim = Simulation.load(args.sample)
-        ref = None if args.reference is None else Simulation.load(args.reference)
-    except (FileNotFoundError, ValueError) as e:
-        print(f"python -m granrs show: {e}", file=sys.stderr)
-        return 2
+    _check_output_file(args.parser, "--out", args.out)
+    sim = _load_saved(args.parser, "sample", args.sample)
+    ref = None if args.reference is None else _load_saved(args.parser, "--reference", args.reference)
     w = None if args.w is None else args.w * sim.mean_diameter
     try:
         show(sim, args.out, w=w, component=None if args.field == "none" else args.field, reference=ref)
     except ValueError as e:
-        print(f"python -m granrs show: {e}", file=sys.stderr)
-        return 2
+        args.parser.error(" ".join(str(e).split()))
     print(f"wrote {Path(args.out).resolve()}")
     return 0
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m granrs", description=__doc__)
+    p = _Parser(prog="python -m granrs", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
     what = ("run the paper's job: the ensemble of loaded samples, the coarse-grained floor responses, the "
             "analysis, the four figures and summary.json")
@@ -195,7 +313,7 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--seed", type=_nonnegative_int, default=None, metavar="S",
                    help="seed of the first sample, an integer >= 0 (default: 0): sample i is seed S+i")
     r.add_argument("--out", default="out", help="output directory (default: out)")
-    r.add_argument("--workers", type=_positive_int, default=None, help="worker processes (default: all cores)")
+    r.add_argument("--workers", type=_worker_count, default=None, help="worker processes (default: all cores)")
     r.add_argument("--cache", default=None, help="cache of samples and responses (default: OUT/cache)")
     r.add_argument("--response", choices=["dem", "linear"], default="dem",
                    help="dem: relaxed load ramps (default); linear: the linear response of each sample at rest")
@@ -207,7 +325,7 @@ def main(argv: list[str] | None = None) -> int:
     st.add_argument("--scale", choices=["quick", "mid", "paper"], default=None,
                     help="scene (default: mid, 1,200 bulk disks on 80; quick with --quick)")
     st.add_argument("--protocols", nargs="+", default=None, help="a subset of gentle, pile, paper, mu0")
-    st.add_argument("--workers", type=_positive_int, default=None, help="worker processes (default: all cores)")
+    st.add_argument("--workers", type=_worker_count, default=None, help="worker processes (default: all cores)")
     st.add_argument("--cache", default=None, help="cache of samples and responses (default: OUT/cache)")
     st.add_argument("--samples", type=_positive_int, default=None, metavar="N",
                     help="samples per protocol and load: the seeds S, ..., S+N-1 (default: the scene's, 2 quick, "
@@ -221,41 +339,45 @@ def main(argv: list[str] | None = None) -> int:
     st.set_defaults(func=_study, parser=st)
     b = sub.add_parser("bench", help="benchmarks")
     b.add_argument("what", choices=["engine", "accuracy", "calibration"])
-    b.add_argument("--sizes", type=int, nargs="+", default=[3600, 25600, 102400], help="engine: pile sizes")
-    b.add_argument("--steps", type=int, default=None, help="engine: steps per timing (default: scaled to size)")
-    b.add_argument("--threads", type=int, nargs="+", default=None, help="engine: thread counts (default: 1 and all)")
-    b.add_argument("--quick", action="store_true",
+    b.add_argument("--sizes", type=_bench_size, nargs="+", default=None,
+                   help="engine: pile sizes, integers >= 3600 (default: 3600 25600 102400)")
+    b.add_argument("--steps", type=_positive_int, default=None,
+                   help="engine: steps per timing, an integer >= 1 (default: scaled to size)")
+    b.add_argument("--threads", type=_worker_count, nargs="+", default=None,
+                   help="engine: thread counts, integers >= 1 (default: 1 and all)")
+    b.add_argument("--quick", action="store_true", default=None,
                    help="accuracy: 900 bulk disks on 40 (default: the paper's 3,600 on 160); calibration: ensembles "
                         "of 4 x 3 loads of 150 disks on 16 (default: reproduce --quick's 6 x 4 of 900 on 40)")
     b.add_argument("--out", default=None,
                    help="accuracy, calibration: output directory (default: out_accuracy, out_calibration)")
-    b.add_argument("--seed", type=_nonnegative_int, default=0,
+    b.add_argument("--seed", type=_nonnegative_int, default=None,
                    help="accuracy: sample seed; calibration: seed of the first ensemble's first sample (default: 0)")
-    b.add_argument("--ensembles", type=_calibration_count, default=8, metavar="K",
+    b.add_argument("--ensembles", type=_calibration_count, default=None, metavar="K",
                    help="calibration: independent ensembles, an integer >= 3 (default: 8)")
     b.add_argument("--cache", default=None, help="calibration: cache of samples and responses (default: OUT/cache)")
-    b.add_argument("--workers", type=_positive_int, default=None,
+    b.add_argument("--workers", type=_worker_count, default=None,
                    help="calibration: worker processes (default: all cores)")
     b.add_argument("--knobs", nargs="+", default=None,
                    help="accuracy: a subset of dt, tolerance, dissipation, skin, cutoff_floor, cutoff_field")
-    b.add_argument("--force-parallel", action="store_true",
+    b.add_argument("--force-parallel", action="store_true", default=None,
                    help="engine: run the parallel loops at every size (default: small scenes stay on one thread)")
-    b.add_argument("--repeats", type=_positive_int, default=5,
+    b.add_argument("--repeats", type=_positive_int, default=None,
                    help="engine: timings per configuration, interleaved (default: 5; the median is printed)")
-    b.add_argument("--large", action="store_true", help="engine: add a pile of 10^6 disks (about 1 GiB)")
-    b.add_argument("--lammps", action="store_true",
+    b.add_argument("--large", action="store_true", default=None, help="engine: add a pile of 10^6 disks (about 1 GiB)")
+    b.add_argument("--lammps", action="store_true", default=None,
                    help="engine: time LAMMPS' gran/hooke/history on the smallest pile in the same run")
     b.set_defaults(func=_bench, parser=b)
     what = "draw a saved simulation: force chains, a coarse-grained stress map, the floor stress"
     s = sub.add_parser("show", help=what, description=what[0].upper() + what[1:] + ".")
     s.add_argument("sample", help="a .npz file written by Simulation.save (e.g. a cached sample)")
     s.add_argument("--out", required=True, help="the PNG to write")
-    s.add_argument("--w", type=float, default=None, help="coarse-graining width in <d> (default: 1)")
+    s.add_argument("--w", type=_positive_float, default=None,
+                   help="coarse-graining width in <d>, a finite number > 0 (default: 1)")
     s.add_argument("--field", default="zz", choices=["zz", "xx", "xz", "pressure", "shear", "none"],
                    help="stress field drawn under the force chains (default: zz; none: force chains only)")
     s.add_argument("--reference", default=None,
                    help="the unloaded sample of a loaded state (a .npz): draw the response, loaded minus unloaded")
-    s.set_defaults(func=_show)
+    s.set_defaults(func=_show, parser=s)
     args = p.parse_args(argv)
     try:
         return args.func(args)
