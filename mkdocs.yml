@@ -3,9 +3,18 @@ site_description: Fast, accurate DEM and coarse graining for 2D packings of poly
 repo_name: granrs
 docs_dir: docs
 strict: true
+# The hooks are code for the build, not pages: keep them out of the built site.
+exclude_docs: |
+  /hooks/
+# Equations become MathML at build time (why: docs/hooks/mathml.py), so the site
+# fetches nothing at view time and its math renders offline.
+hooks:
+  - docs/hooks/mathml.py
 
 theme:
   name: material
+  # No Google Fonts: the site must work offline (the system's fonts are used instead).
+  font: false
   features:
     - navigation.sections
     - navigation.top
@@ -23,15 +32,16 @@ markdown_extensions:
   - tables
   - toc:
       permalink: true
+  # arithmatex finds the math ($...$, $$...$$, \(...\), \[...\]) and wraps it;
+  # docs/hooks/mathml.py turns the TeX into MathML (no MathJax, no CDN).
   - pymdownx.arithmatex:
       generic: true
   - pymdownx.highlight
   - pymdownx.superfences
   - pymdownx.details
 
-extra_javascript:
-  - javascripts/mathjax.js
-  - https://cdn.jsdelivr.net/npm/mathjax@3/es5/tex-mml-chtml.js
+extra_css:
+  - stylesheets/mathml.css
 
 plugins:
   - search
@@ -79,7 +89,6 @@ nav:
       - Samples and loads: reference/protocol.md
       - Linear response: reference/linear.md
       - Ensembles: reference/ensemble.md
-      - Linear response: reference/linear.md
       - Analysis: reference/analysis.md
       - Figures and pictures: reference/figures.md
       - LAMMPS interop: reference/lammps.md
