@@ -70,6 +70,7 @@ nav:
       - Samples and loads: guide/samples.md
       - Coarse graining: guide/coarse-graining.md
       - Analysis: guide/analysis.md
+      - Error bars: guide/errors.md
       - Ensembles and the command line: guide/ensembles.md
       - Running on a cluster: guide/cluster.md
       - LAMMPS and OVITO: guide/interop.md
