@@ -315,6 +315,9 @@ def convergence_figure(table, path=None):
         if q.startswith("tail"):
             ax.axhline(0.0, color="0.6", lw=0.6)
         ax.set_xscale("log")
+        if t.height:
+            ax.set_xticks(n, [str(int(k)) for k in n])
+            ax.minorticks_off()
         ax.set_xlabel(r"$N_e$ (loads; whole samples)")
         ax.set_ylabel(label, fontsize=8)
         ax.legend(fontsize=7, frameon=False)
