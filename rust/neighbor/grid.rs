@@ -14,13 +14,16 @@ pub fn candidate_pairs(bx: &PeriodicBox, pos: &[DVec2], radius: &[f64], fixed: &
     }
     let rmax = radius.iter().cloned().fold(0.0, f64::max);
     let cell = (2.0 * rmax + skin).max(f64::MIN_POSITIVE);
-    let nx = ((bx.width / cell).floor() as usize).max(1);
+    // At most 4 n + 1 columns too (a box 1e20 wide): wider cells find the same pairs,
+    // and the pairs come out sorted whatever the cells.
+    let nx = ((bx.width / cell).floor() as usize).clamp(1, 4 * n + 1);
     let cw = bx.width / nx as f64;
     let zmin = pos.iter().map(|p| p.y).fold(f64::INFINITY, f64::min);
     let zmax = pos.iter().map(|p| p.y).fold(f64::NEG_INFINITY, f64::max);
     // Cap the number of rows so that a very tall, sparse scene does not allocate
     // an enormous grid; taller cells stay correct, only slower.
-    let nz_ideal = ((zmax - zmin) / cell).floor() as usize + 1;
+    // (saturating: a height of 1e308 cells is usize::MAX rows, not 0 after the + 1)
+    let nz_ideal = (((zmax - zmin) / cell).floor() as usize).saturating_add(1);
     let nz = nz_ideal.min(4 * n + 1);
     let ch = if nz == nz_ideal { cell } else { (zmax - zmin) / (nz - 1).max(1) as f64 * 1.000001 };
 
