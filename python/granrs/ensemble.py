@@ -328,6 +328,7 @@ def read_response(path: str | os.PathLike) -> dict:
     for k in ("x_load", "width", "d"):
         if data[k].size != 1:
             raise ValueError(f"{path}: {k} has shape {data[k].shape}, expected a single number")
+        data[k] = data[k].reshape(())   # as written (np.savez of a float)
     for k in _RESPONSE_KEYS:
         if not np.all(np.isfinite(data[k])):
             raise ValueError(f"{path}: {k} has non-finite values")

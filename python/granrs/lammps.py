@@ -185,6 +185,8 @@ def _parse_data(path: Path):
         text = path.read_text()
     except UnicodeDecodeError as e:
         raise ValueError(f"{path}: not a text LAMMPS data file ({e})") from None
+    except IsADirectoryError:
+        raise ValueError(f"{path}: is a folder, not a LAMMPS data file") from None
     lines = text.splitlines()
     if not lines:
         raise ValueError(f"{path}: empty file, not a LAMMPS data file")
@@ -214,6 +216,8 @@ def _parse_data(path: Path):
                     raise ValueError(f"{path}: triclinic box ({raw!r}); granrs needs an orthogonal box")
             elif raw.endswith(" atoms"):
                 header["atoms"] = int(parts[0])
+                if header["atoms"] < 0:
+                    raise ValueError("negative count")
             elif raw.endswith("atom types"):
                 header["types"] = int(parts[0])
         except (ValueError, IndexError) as e:
@@ -243,15 +247,38 @@ def _parse_data(path: Path):
     return title, header, sections
 
 
-def _table(path, name, rows, ncols_min):
-    try:
-        arr = [list(map(float, r.split())) for r in rows]
-    except ValueError:
-        raise ValueError(f"{path}: non-numeric value in the {name} section") from None
-    if any(len(r) < ncols_min for r in arr):
-        raise ValueError(f"{path}: {name} section needs at least {ncols_min} columns per line")
+def _table(path, name, rows, ncols_min, columns):
+    """The section's numbers, one row per line; ``ValueError`` naming the file, the
+    section, the line and the column unless every line has at least ``ncols_min``
+    numbers, all finite (``columns`` names them)."""
+    arr = []
+    for r in rows:
+        try:
+            arr.append([float(v) for v in r.split()])
+        except ValueError:
+            raise ValueError(f"{path}: {name} line {r!r}: a value that is not a number") from None
+        if len(arr[-1]) < ncols_min:
+            raise ValueError(f"{path}: {name} line {r!r}: {len(arr[-1])} values, the section needs at least "
+                             f"{ncols_min} per line ({' '.join(columns[:ncols_min])})")
+        bad = [c for c, v in enumerate(arr[-1]) if not math.isfinite(v)]
+        if bad:
+            col = columns[bad[0]] if bad[0] < len(columns) else f"column {bad[0] + 1}"
+            raise ValueError(f"{path}: {name} line {r!r}: {col} = {arr[-1][bad[0]]}, must be finite")
     width = min(len(r) for r in arr) if arr else ncols_min
     return np.array([r[:width] for r in arr], dtype=np.float64).reshape(-1, width)
+
+
+def _integers(path, name: str, column: str, values: np.ndarray, least: int) -> np.ndarray:
+    """``values`` as int64, or ``ValueError`` unless each is an integer >= ``least``."""
+    bad = ~((values == np.round(values)) & (values >= least) & (values < 2.0**62))
+    if np.any(bad):
+        raise ValueError(f"{path}: {name} section: {column} = {values[np.argmax(bad)]!r}, must be an integer "
+                         f">= {least}")
+    return values.astype(np.int64)
+
+
+_ATOM_COLUMNS = ("atom-ID", "atom-type", "diameter", "density", "x", "y", "z", "ix", "iy", "iz")
+_VELOCITY_COLUMNS = ("atom-ID", "vx", "vy", "vz", "omegax", "omegay", "omegaz")
 
 
 def _read(path, fixed_types, scene_kw):
@@ -263,47 +290,61 @@ def _read(path, fixed_types, scene_kw):
     n = int(header["atoms"])
     if "Atoms" not in sections:
         raise ValueError(f"{path}: no Atoms section")
-    atoms = _table(path, "Atoms", sections["Atoms"], 7)
+    atoms = _table(path, "Atoms", sections["Atoms"], 7, _ATOM_COLUMNS)
     if len(atoms) != n:
         raise ValueError(f"{path}: header says {n} atoms, the Atoms section has {len(atoms)} (truncated?)")
     order = np.argsort(atoms[:, 0], kind="stable")
     atoms = atoms[order]
-    ids = atoms[:, 0].astype(np.int64)
+    ids = _integers(path, "Atoms", "atom-ID", atoms[:, 0], 1)
     if len(np.unique(ids)) != n:
-        raise ValueError(f"{path}: duplicate atom ids in the Atoms section")
-    types = atoms[:, 1].astype(np.int64)
+        dup = ids[np.flatnonzero(np.diff(ids) == 0)[0]]
+        raise ValueError(f"{path}: Atoms section: atom-ID {dup} appears twice (each atom once)")
+    types = _integers(path, "Atoms", "atom-type", atoms[:, 1], 1)
     diam, rho3 = atoms[:, 2], atoms[:, 3]
     if np.any(diam <= 0):
         raise ValueError(f"{path}: atom {ids[np.argmax(diam <= 0)]} has diameter <= 0 (a point particle)")
+    if np.any(rho3 <= 0):
+        raise ValueError(f"{path}: atom {ids[np.argmax(rho3 <= 0)]} has density {rho3[np.argmax(rho3 <= 0)]!r}, "
+                         f"must be > 0")
     rad = 0.5 * diam
     mass = rho3 * (4.0 / 3.0 * math.pi * rad**3)
     xlo, xhi = header["x"]
+    if not (math.isfinite(xlo) and math.isfinite(xhi) and xhi > xlo):
+        raise ValueError(f"{path}: xlo xhi = {xlo!r} {xhi!r}: must be finite with xlo < xhi (the periodic width)")
     x = atoms[:, 4] - xlo
     if atoms.shape[1] >= 10:
-        x = x + atoms[:, 7] * (xhi - xlo)      # image flags
+        image = _integers(path, "Atoms", "ix", atoms[:, 7], -(2**40))
+        for c, name in ((8, "iy"), (9, "iz")):   # not used (y is bounded, z flat), but integers all the same
+            _integers(path, "Atoms", name, atoms[:, c], -(2**40))
+        x = x + image * (xhi - xlo)      # image flags
     y = atoms[:, 5]
     meta = {}
     brace = title.find("{")
     if title.startswith("LAMMPS data file written by granrs") and brace >= 0:
         try:
             meta = json.loads(title[brace:])
-        except json.JSONDecodeError:
+        except (json.JSONDecodeError, RecursionError):
             raise ValueError(f"{path}: unreadable granrs parameters in the title line") from None
+        if not isinstance(meta, dict):
+            raise ValueError(f"{path}: the granrs parameters in the title line are not a JSON object")
     params = {**meta, **scene_kw, "width": xhi - xlo}
     fixed = np.isin(types, np.asarray(list(fixed_types), dtype=np.int64))
-    scene = Scene(**{k: params[k] for k in _SCENE_KEYS if k in params})
-    scene.add_disks(x % (xhi - xlo), y, rad, mass=mass, fixed=fixed)
     vel = omega = None
     if "Velocities" in sections:
-        v = _table(path, "Velocities", sections["Velocities"], 7)
+        v = _table(path, "Velocities", sections["Velocities"], 7, _VELOCITY_COLUMNS)
         if len(v) != n:
             raise ValueError(f"{path}: {len(v)} velocity lines for {n} atoms")
         v = v[np.argsort(v[:, 0], kind="stable")]
-        if not np.array_equal(v[:, 0].astype(np.int64), ids):
+        if not np.array_equal(v[:, 0], ids.astype(np.float64)):
             raise ValueError(f"{path}: Velocities atom ids do not match the Atoms ids")
         vel, omega = v[:, 1:3].copy(), v[:, 6].copy()
         vel[fixed] = 0.0
         omega[fixed] = 0.0
+    try:
+        scene = Scene(**{k: params[k] for k in _SCENE_KEYS if k in params})
+        scene.add_disks(np.mod(x, xhi - xlo), y, rad, mass=mass, fixed=fixed)
+    except (TypeError, ValueError, OverflowError) as e:
+        raise ValueError(f"{path}: {' '.join(str(e).split())}") from None
     return scene, vel, omega
 
 
@@ -323,10 +364,13 @@ def read_data_simulation(path: str | os.PathLike, *, fixed_types=(2,), dt: float
     angular velocities (if it has a ``Velocities`` section). Contact history is not part
     of a LAMMPS data file: it starts at zero (use `Simulation.save` to continue exactly)."""
     scene, vel, omega = _read(path, fixed_types, scene_kw)
-    sim = Simulation(scene, dt=dt)
-    if vel is not None:
-        sim.set_velocities(vel)
-        sim.set_omega(omega)
+    try:
+        sim = Simulation(scene, dt=dt)
+        if vel is not None:
+            sim.set_velocities(vel)
+            sim.set_omega(omega)
+    except ValueError as e:
+        raise ValueError(f"{path}: {' '.join(str(e).split())}") from None
     return sim
 
 
@@ -361,9 +405,17 @@ def write_dump(sim: Simulation, path: str | os.PathLike, *, append: bool = False
 def read_dump(path: str | os.PathLike) -> list[dict]:
     """Reads a LAMMPS text dump into a list of frames, each a dict with ``timestep``,
     ``box`` ((3, 2) array) and one NumPy array per column (by its dump name), rows in
-    atom-id order. A truncated frame raises ``ValueError``."""
+    atom-id order. A truncated or malformed frame raises ``ValueError`` naming the
+    file and the line: every value must be a finite number, ``id`` and ``type``
+    integers >= 1 (each ``id`` once in a frame), ``radius`` and ``mass`` > 0, the
+    timestep an integer >= 0 and each box ``lo <= hi``, and the column names distinct."""
     path = Path(path)
-    lines = path.read_text().splitlines()
+    try:
+        lines = path.read_text().splitlines()
+    except UnicodeDecodeError as e:
+        raise ValueError(f"{path}: not a text LAMMPS dump ({e})") from None
+    except IsADirectoryError:
+        raise ValueError(f"{path}: is a folder, not a LAMMPS dump") from None
     frames, k = [], 0
     while k < len(lines):
         if not lines[k].strip():
@@ -373,23 +425,54 @@ def read_dump(path: str | os.PathLike) -> list[dict]:
             if lines[k] != "ITEM: TIMESTEP":
                 raise ValueError(f"expected 'ITEM: TIMESTEP', got {lines[k]!r}")
             step = int(lines[k + 1])
+            if step < 0:
+                raise ValueError(f"timestep {step}: must be an integer >= 0")
             if lines[k + 2] != "ITEM: NUMBER OF ATOMS":
                 raise ValueError("expected 'ITEM: NUMBER OF ATOMS'")
             n = int(lines[k + 3])
+            if n < 0:
+                raise ValueError(f"number of atoms {n}: must be an integer >= 0")
             if not lines[k + 4].startswith("ITEM: BOX BOUNDS"):
                 raise ValueError("expected 'ITEM: BOX BOUNDS'")
-            box = np.array([list(map(float, lines[k + 5 + a].split()[:2])) for a in range(3)])
+            box = np.array([list(map(float, lines[k + 5 + a].split()[:2])) for a in range(3)], dtype=np.float64)
+            if box.shape != (3, 2) or not np.all(np.isfinite(box)) or np.any(box[:, 0] > box[:, 1]):
+                raise ValueError(f"box bounds {box.tolist()}: three lines 'lo hi', finite, lo <= hi")
             if not lines[k + 8].startswith("ITEM: ATOMS"):
                 raise ValueError("expected 'ITEM: ATOMS'")
             cols = lines[k + 8].split()[2:]
+            if len(set(cols)) != len(cols) or not cols:
+                raise ValueError(f"columns {cols}: expected distinct names")
             rows = lines[k + 9:k + 9 + n]
             if len(rows) < n:
                 raise ValueError(f"frame at timestep {step} has {len(rows)} of {n} atom lines (truncated)")
-            data = np.array([list(map(float, r.split())) for r in rows], dtype=np.float64).reshape(n, -1)
-            if data.shape[1] != len(cols):
-                raise ValueError(f"frame at timestep {step}: {data.shape[1]} values per line for {len(cols)} columns")
-        except (IndexError, ValueError) as e:
-            raise ValueError(f"{path}: bad LAMMPS dump near line {k + 1}: {e}") from None
+            values = [r.split() for r in rows]
+            for r, v in zip(rows, values):
+                if len(v) != len(cols):
+                    raise ValueError(f"frame at timestep {step}: line {r!r} has {len(v)} values for {len(cols)} "
+                                     f"columns")
+            data = np.array(values, dtype=np.float64).reshape(n, len(cols))
+            bad = ~np.isfinite(data)
+            if np.any(bad):
+                i, c = np.argwhere(bad)[0]
+                raise ValueError(f"frame at timestep {step}: {cols[c]} = {data[i, c]} on line {rows[i]!r}, "
+                                 f"must be finite")
+            for c, name in enumerate(cols):
+                col = data[:, c]
+                if name in ("id", "type"):
+                    wrong = ~((col == np.round(col)) & (col >= 1) & (col < 2.0**62))
+                    if np.any(wrong):
+                        raise ValueError(f"frame at timestep {step}: {name} = {col[np.argmax(wrong)]!r}, must be "
+                                         f"an integer >= 1")
+                if name in ("radius", "mass", "diameter") and np.any(col <= 0):
+                    raise ValueError(f"frame at timestep {step}: {name} = {col[np.argmax(col <= 0)]!r}, must be > 0")
+            if "id" in cols:
+                ids = np.sort(data[:, cols.index("id")])
+                if np.any(np.diff(ids) == 0):
+                    raise ValueError(f"frame at timestep {step}: atom id {int(ids[np.argmax(np.diff(ids) == 0)])} "
+                                     f"appears twice (each atom once)")
+        except (IndexError, ValueError, OverflowError) as e:
+            msg = " ".join(str(e).split())
+            raise ValueError(f"{path}: bad LAMMPS dump near line {k + 1}: {msg}") from None
         if "id" in cols:
             data = data[np.argsort(data[:, cols.index("id")], kind="stable")]
         frame = {"timestep": step, "box": box}

@@ -611,6 +611,13 @@ def _check_state(state: dict) -> None:
         if name in state and not np.all(np.isfinite(state[name])):
             k = int(np.argmin(np.isfinite(state[name]).reshape(len(state[name]), -1).all(axis=1)))
             raise ValueError(f"{name}[{k}] = {state[name][k]}: must be finite")
+    for group, keys in (("params", ("width", "gravity", "kn", "kt", "mu", "damping_ratio", "density", "mu_fixed")),
+                        ("options", ("dt", "skin", "max_overlap", "threads", "parallel_min_pairs",
+                                     "parallel_min_disks"))):
+        d = state.get(group)
+        for k in keys if isinstance(d, dict) else ():
+            if isinstance(d.get(k), bool):
+                raise ValueError(f"{group}.{k} = {d[k]!r}: a number, not true or false")
     t = state.get("time", 0.0)
     if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t):
         raise ValueError(f"time = {t!r}: must be a finite number")
