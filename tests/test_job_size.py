@@ -27,14 +27,14 @@ SMALL = dict(n_bulk=60, n_floor=8, uniform_samples=0)
 
 def fails(capsys, command, *args) -> str:
     """Runs the command line in process: exit status 2, nothing on stdout, one error
-    line (after argparse's usage line), no traceback; returns that line."""
+    line and nothing else on stderr (no usage block, no traceback); returns that line."""
     with pytest.raises(SystemExit) as e:
         main([command, *args])
     assert e.value.code == 2
     out, err = capsys.readouterr()
     assert out == "" and "Traceback" not in err, err
     lines = err.strip().splitlines()
-    assert lines[0].startswith("usage: ") and len([x for x in lines if ": error: " in x]) == 1, err
+    assert len(lines) == 1, err
     last = lines[-1]
     assert last.startswith(f"python -m granrs {command}: error: "), err
     return last

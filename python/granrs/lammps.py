@@ -307,7 +307,8 @@ def _read(path, fixed_types, scene_kw):
         raise ValueError(f"{path}: atom {ids[np.argmax(rho3 <= 0)]} has density {rho3[np.argmax(rho3 <= 0)]!r}, "
                          f"must be > 0")
     rad = 0.5 * diam
-    mass = rho3 * (4.0 / 3.0 * math.pi * rad**3)
+    with np.errstate(over="ignore"):      # an overflow to inf is refused by the scene, naming the disk
+        mass = rho3 * (4.0 / 3.0 * math.pi * rad**3)
     xlo, xhi = header["x"]
     if not (math.isfinite(xlo) and math.isfinite(xhi) and xhi > xlo):
         raise ValueError(f"{path}: xlo xhi = {xlo!r} {xhi!r}: must be finite with xlo < xhi (the periodic width)")
