@@ -831,3 +831,21 @@ def test_a_box_1e20_wide_is_read_not_a_panic(tmp_path):
     assert back.width == 1e20 and np.array_equal(back.positions, sim.positions)
     back.run(5)
     assert np.all(np.isfinite(back.positions))
+
+
+def test_the_capped_grid_finds_the_pairs_the_bvh_finds():
+    # 30 disks in a box 400 cells wide: the grid's columns are capped at 4 n + 1 = 121,
+    # three cells to a column; the run is the BVH finder's, bit for bit.
+    rng = np.random.default_rng(7)
+    scene = granrs.Scene(width=440.0, gravity=1.0, mu=0.5)
+    x = rng.uniform(0, 440.0, 10)
+    scene.add_disks(np.concatenate([x, x + 0.3, x - 0.4]) % 440.0, np.repeat([0.0, 0.9, 1.8], 10), 0.5,
+                    fixed=np.repeat([True, False, False], 10))
+    runs = []
+    for finder in ("grid", "bvh"):
+        sim = granrs.Simulation(scene, finder=finder)
+        sim.run(400)
+        runs.append(sim)
+    assert len(runs[0].contacts()) > 0
+    assert np.array_equal(runs[0].positions, runs[1].positions)
+    assert np.array_equal(runs[0].net_forces(), runs[1].net_forces())
