@@ -313,7 +313,7 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--seed", type=_nonnegative_int, default=None, metavar="S",
                    help="seed of the first sample, an integer >= 0 (default: 0): sample i is seed S+i")
     r.add_argument("--out", default="out", help="output directory (default: out)")
-    r.add_argument("--workers", type=_worker_count, default=None, help="worker processes (default: all cores)")
+    r.add_argument("--workers", type=_worker_count, default=None, help="worker processes, 1 to 4 per core (default: all cores)")
     r.add_argument("--cache", default=None, help="cache of samples and responses (default: OUT/cache)")
     r.add_argument("--response", choices=["dem", "linear"], default="dem",
                    help="dem: relaxed load ramps (default); linear: the linear response of each sample at rest")
@@ -325,7 +325,7 @@ def main(argv: list[str] | None = None) -> int:
     st.add_argument("--scale", choices=["quick", "mid", "paper"], default=None,
                     help="scene (default: mid, 1,200 bulk disks on 80; quick with --quick)")
     st.add_argument("--protocols", nargs="+", default=None, help="a subset of gentle, pile, paper, mu0")
-    st.add_argument("--workers", type=_worker_count, default=None, help="worker processes (default: all cores)")
+    st.add_argument("--workers", type=_worker_count, default=None, help="worker processes, 1 to 4 per core (default: all cores)")
     st.add_argument("--cache", default=None, help="cache of samples and responses (default: OUT/cache)")
     st.add_argument("--samples", type=_positive_int, default=None, metavar="N",
                     help="samples per protocol and load: the seeds S, ..., S+N-1 (default: the scene's, 2 quick, "
@@ -344,7 +344,7 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument("--steps", type=_positive_int, default=None,
                    help="engine: steps per timing, an integer >= 1 (default: scaled to size)")
     b.add_argument("--threads", type=_worker_count, nargs="+", default=None,
-                   help="engine: thread counts, integers >= 1 (default: 1 and all)")
+                   help="engine: thread counts, integers from 1 to 4 per core (default: 1 and all)")
     b.add_argument("--quick", action="store_true", default=None,
                    help="accuracy: 900 bulk disks on 40 (default: the paper's 3,600 on 160); calibration: ensembles "
                         "of 4 x 3 loads of 150 disks on 16 (default: reproduce --quick's 6 x 4 of 900 on 40)")
@@ -356,7 +356,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="calibration: independent ensembles, an integer >= 3 (default: 8)")
     b.add_argument("--cache", default=None, help="calibration: cache of samples and responses (default: OUT/cache)")
     b.add_argument("--workers", type=_worker_count, default=None,
-                   help="calibration: worker processes (default: all cores)")
+                   help="calibration: worker processes, 1 to 4 per core (default: all cores)")
     b.add_argument("--knobs", nargs="+", default=None,
                    help="accuracy: a subset of dt, tolerance, dissipation, skin, cutoff_floor, cutoff_field")
     b.add_argument("--force-parallel", action="store_true", default=None,
