@@ -101,13 +101,19 @@ def read_npz(path: str | os.PathLike, what: str) -> dict:
                 if key in out:
                     raise ValueError(f"{path}: member {name!r} appears twice; not a {what}")
                 with z.open(info) as fh:
-                    version = np.lib.format.read_magic(fh)
-                    if version == (1, 0):
-                        shape, fortran, dtype = np.lib.format.read_array_header_1_0(fh)
-                    elif version == (2, 0):
-                        shape, fortran, dtype = np.lib.format.read_array_header_2_0(fh)
-                    else:
-                        raise ValueError(f".npy format version {version}; expected 1.0 or 2.0")
+                    try:
+                        version = np.lib.format.read_magic(fh)
+                        if version == (1, 0):
+                            shape, fortran, dtype = np.lib.format.read_array_header_1_0(fh)
+                        elif version == (2, 0):
+                            shape, fortran, dtype = np.lib.format.read_array_header_2_0(fh)
+                        else:
+                            raise ValueError(f"format version {version}; expected 1.0 or 2.0")
+                    except (zipfile.BadZipFile, zlib.error, EOFError, OSError):
+                        raise
+                    except Exception as e:   # numpy's header parser raises several kinds  # noqa: BLE001
+                        msg = " ".join(str(e).split())[:200]
+                        raise ValueError(f"{key}: unreadable .npy header ({type(e).__name__}: {msg})") from None
                     if dtype.hasobject:
                         raise ValueError(f"{key}: an array of Python objects ({dtype}); granrs never writes one")
                     count = math.prod(shape)
