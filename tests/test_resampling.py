@@ -165,8 +165,8 @@ def test_a_bootstrap_needs_two_samples_and_a_known_scheme():
 def test_sub_ensembles_double_in_samples_up_to_the_whole():
     from granrs.analysis.findings import findings_vs_samples, sample_counts
 
-    assert sample_counts(10) == [2, 4, 8, 10] and sample_counts(8) == [2, 4, 8] and sample_counts(2) == [2]
-    assert sample_counts(100) == [2, 4, 8, 16, 32, 64, 100]
+    assert sample_counts(10) == [3, 6, 10] and sample_counts(6) == [3, 6] and sample_counts(2) == [2]
+    assert sample_counts(100) == [3, 6, 12, 24, 48, 100] and sample_counts(30) == [3, 6, 12, 24, 30]
     ens = _ensemble(3, 2, 0.3, seed=8)
     with pytest.raises(ValueError, match=r"counts \[4\]"):
         findings_vs_samples(ens, counts=[2, 4])

@@ -7,7 +7,7 @@
 3. the analysis (plateaus, fits, fluctuations) and the paper's four figures;
 4. every finding with its hierarchical error (`granrs.analysis.findings`: whole
    samples resampled, since the loads of one sample share its packing), and the
-   same findings for sub-ensembles of 2, 4, 8, ... samples (``convergence.parquet``,
+   same findings for sub-ensembles of 3, 6, 12, ... samples (``convergence.parquet``,
    ``convergence.png``);
 5. ``summary.json`` with the measured quantities and a log of where time went.
 

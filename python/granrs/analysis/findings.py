@@ -164,13 +164,17 @@ def findings(ens, spec: FindingsSpec | None = None, n_boot: int = 2000, seed: in
 
 
 def sample_counts(n_samples: int) -> list[int]:
-    """The geometric series 2, 4, 8, ... below ``n_samples``, then ``n_samples``
-    (the sub-ensembles of the convergence table; a hierarchical error needs two)."""
-    out, s = [], 2
-    while s < n_samples:
+    """The sub-ensembles of the convergence table: 3, 6, 12, ... samples (doubling, up
+    to ``n_samples / 1.2``), then ``n_samples`` itself. They start at 3 because an error
+    from 2 samples rests on one degree of freedom (its interval is little more than
+    the range of 3 distinct replicates); a run of 2 samples gives ``[2]``."""
+    if n_samples < 2:
+        return []
+    out, s = [], 3
+    while s < n_samples / 1.2:
         out.append(s)
         s *= 2
-    return out + ([n_samples] if n_samples >= 2 else [])
+    return out + [n_samples]
 
 
 def findings_vs_samples(ens, spec: FindingsSpec | None = None, counts=None, n_boot: int = 400, seed: int = 0,
