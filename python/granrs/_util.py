@@ -7,6 +7,7 @@ it changes every caller alike.
 
 from __future__ import annotations
 
+import errno
 import math
 import os
 import sys
@@ -16,7 +17,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any
 
-__all__ = ["check_positive", "check_count", "progress_bar", "atomic_write", "read_npz"]
+__all__ = ["check_positive", "check_count", "progress_bar", "atomic_write", "write_error", "read_npz"]
 
 
 def check_positive(name: str, value: float) -> float:
@@ -64,9 +65,29 @@ def atomic_write(path: str | os.PathLike) -> Iterator[IO[bytes]]:
         with open(tmp, "wb") as fh:
             yield fh
         os.replace(tmp, path)
+    except OSError as e:
+        tmp.unlink(missing_ok=True)
+        if e.filename not in (None, str(tmp)):
+            raise   # about another file the block read: its own message names it
+        raise write_error(path, e) from e
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+#: What a failed write says, for the errors that mean "no room" (the rest: the system's words).
+_WRITE_REASONS = {errno.ENOSPC: "the disk is full (no space left on device)", errno.EDQUOT: "the disk quota is exceeded",
+                  errno.EFBIG: "the file is too large for the file system"}
+
+
+def write_error(path: str | os.PathLike, e: OSError) -> OSError:
+    """The error of a failed write of ``path``: an `OSError` of the same errno (so the
+    same subclass) whose message names the file and says why in words, e.g.
+    ``[Errno 28] writing failed, the disk is full (no space left on device); nothing
+    was written to it (an earlier file there is untouched): 'cache/point_0000.npz'``."""
+    reason = _WRITE_REASONS.get(e.errno) or e.strerror or str(e)
+    return OSError(e.errno, f"writing failed, {reason}; nothing was written to it "
+                            "(an earlier file there is untouched)", str(path))
 
 
 def read_npz(path: str | os.PathLike, what: str) -> dict:

@@ -90,7 +90,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._util import atomic_write, progress_bar
+from ._util import atomic_write, progress_bar, write_error
 from .protocol import PAPER
 
 __all__ = ["EnsembleSpec", "run_ensemble", "response_table", "load_positions", "read_response", "stop_process_pool",
@@ -391,8 +391,11 @@ def _take_claim(entry: Path, sharing: Sharing) -> Path | None:
     """Creates ``<entry>.claim`` atomically; its path, or ``None`` if it exists."""
     claim = _claim_path(entry)
     tmp = _unique(claim, "new")
-    tmp.write_text(json.dumps({"run": sharing.run_id, "host": _HOST, "pid": os.getpid(), "time": time.time()}))
     try:
+        try:
+            tmp.write_text(json.dumps({"run": sharing.run_id, "host": _HOST, "pid": os.getpid(), "time": time.time()}))
+        except OSError as e:   # a full disk: the error names the claim, nothing is left of it
+            raise write_error(claim, e) from e
         try:
             os.link(tmp, claim)
         except FileExistsError:
@@ -404,8 +407,12 @@ def _take_claim(entry: Path, sharing: Sharing) -> Path | None:
                     fd = os.open(claim, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
                 except FileExistsError:
                     return None
-                with os.fdopen(fd, "w") as fh:
-                    fh.write(tmp.read_text())
+                try:
+                    with os.fdopen(fd, "w") as fh:
+                        fh.write(tmp.read_text())
+                except OSError as e:   # no half-written claim stays behind
+                    claim.unlink(missing_ok=True)
+                    raise write_error(claim, e) from e
                 return claim
         # NFS: link may report an error although it succeeded; the link count decides.
         return claim if os.stat(tmp).st_nlink == 2 else None
@@ -954,6 +961,10 @@ def run_ensemble(
                 _sweep([cache, _sample_path(cache, 0).parent], pids | {os.getpid()})
         raise
     finally:
+        # A task that failed (a full disk, a bad value) ends the run: what has not
+        # started yet is not started (on the caller's executor too).
+        for f in tasks:
+            f.cancel()
         if bar is not None:
             bar.close()
         if own:
