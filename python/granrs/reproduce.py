@@ -234,8 +234,9 @@ def reproduce(out: str | os.PathLike, quick: bool = False, executor=None, max_wo
             **{k: e.stderr for k, e in iid.items()},
         },
         "errors": {
-            "stderr": ("hierarchical: the standard deviation over bootstrap replicates that draw whole samples "
-                       "with replacement (each with all its loads), times sqrt(S/(S-1))"),
+            "stderr": ("hierarchical: the spread (half the central 68.3%) of bootstrap replicates that draw whole "
+                       "samples with replacement, each with all its loads (the plateau widths: each with its loads "
+                       "drawn again), times sqrt(S/(S-1))"),
             "ci95": "the expanded percentile interval of the same replicates (Hesterberg 2015)",
             "components": ("between_samples_sd and within_sample_sd: per-load standard deviations, so that "
                            "stderr ~ sqrt(between^2/S + within^2/N_e)"),

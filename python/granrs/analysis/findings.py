@@ -17,7 +17,9 @@ response (and, for the exponents, its spread) and resampled by samples
   ``tail_min`` and ``tail_min_x_d``: its minimum and where (``|x|``).
 
 Each is a function of the realizations in the ensemble: resampling recomputes it
-on each replicate (the fit refitted, the plateau found again). Lengths in ``<d>``,
+on each replicate (the fit refitted, the plateau found again). Whole samples are
+resampled; for the plateau widths the loads of each drawn sample are drawn again
+too (`TWO_STAGE_PREFIXES`: measured better calibrated for them). Lengths in ``<d>``,
 stresses in ``F0/l``.
 
 Examples
@@ -42,7 +44,8 @@ from .fits import convolution_check, fit_gaussian, fit_power_law, nearest_index
 from .plateau import plateau_width
 from .resampling import Estimate, bootstrap_components, hierarchical_bootstrap
 
-__all__ = ["FindingsSpec", "EXPONENT_RANGES", "TAIL_FROM", "PLATEAU_X", "findings", "findings_vs_samples", "sample_counts"]
+__all__ = ["FindingsSpec", "EXPONENT_RANGES", "TAIL_FROM", "PLATEAU_X", "TWO_STAGE_PREFIXES", "findings",
+           "findings_vs_samples", "resampling_scheme", "sample_counts"]
 
 #: ``(w_min, w_max)`` of the fluctuation exponents, in ``<d>``.
 EXPONENT_RANGES = ((0.1, 10.0), (0.1, 1.0), (1.0, 10.0))
@@ -141,17 +144,41 @@ def _try(fn) -> float:
         return float("nan")
 
 
-def findings(ens, spec: FindingsSpec | None = None, n_boot: int = 2000, seed: int = 0, loads: str = "keep",
+#: The findings whose errors draw the loads again within each drawn sample (the
+#: two-stage bootstrap, ``loads="resample"``) instead of keeping them: the plateau
+#: widths. A plateau width is a discontinuous function of the mean profile (it jumps
+#: when σ(w)/σ(w₀) crosses 1 ± ε at another width); with few samples the whole-sample
+#: replicates under-state its spread (measured on 8 independent quick ensembles of
+#: 6 samples: the estimates scattered 1.76× the mean stated error), and the extra
+#: draw of loads brings it to 1.07 (``docs/accuracy.md``). Every other finding keeps
+#: the whole samples, which the synthetic ensembles show calibrated.
+TWO_STAGE_PREFIXES = ("delta_w_d@",)
+
+
+def resampling_scheme(name: str) -> str:
+    """``"resample"`` for the findings of `TWO_STAGE_PREFIXES`, else ``"keep"``."""
+    return "resample" if name.startswith(TWO_STAGE_PREFIXES) else "keep"
+
+
+def findings(ens, spec: FindingsSpec | None = None, n_boot: int = 1000, seed: int = 0,
              components: tuple = ("W_d", "tail_mean_40", "tail_mean_60", "tail_min"), n_boot_components: int = 500,
-             progress=None) -> dict[str, Estimate]:
+             progress=None, loads: str | None = None) -> dict[str, Estimate]:
     """Every finding of ``ens`` (an `granrs.analysis.Ensemble` with its ``sample``
     labels) as an `Estimate`: value, hierarchical standard error, 95 % interval; the
     ``components`` also carry their variance components (between samples, between
-    loads of a sample; `granrs.analysis.resampling.bootstrap_components`). The same
-    ``seed`` gives the same errors."""
+    loads of a sample; `granrs.analysis.resampling.bootstrap_components`). Each
+    finding is resampled by its `resampling_scheme` (``loads``: one scheme for all
+    instead). The same ``seed`` gives the same errors."""
     spec = FindingsSpec.for_ensemble(ens) if spec is None else spec
-    stat = spec.statistic(ens)
-    est = hierarchical_bootstrap(ens.sample, stat, n_boot=n_boot, seed=seed, loads=loads, progress=progress)
+    names = spec.names()
+    groups: dict[str, list[str]] = {}
+    for n in names:
+        groups.setdefault(loads or resampling_scheme(n), []).append(n)
+    est: dict[str, Estimate] = {}
+    for scheme, only in groups.items():
+        est.update(hierarchical_bootstrap(ens.sample, spec.statistic(ens, only=only), n_boot=n_boot, seed=seed,
+                                          loads=scheme, progress=progress))
+    est = {n: est[n] for n in names if n in est}
     want = [c for c in components if c in est]
     if want and ens.n_e > len(np.unique(ens.sample)):
         comp = bootstrap_components(ens.sample, spec.statistic(ens, only=want), n_boot=n_boot_components,
@@ -195,8 +222,14 @@ def findings_vs_samples(ens, spec: FindingsSpec | None = None, counts=None, n_bo
     rows = []
     for c in counts:
         sub = ens.subset(np.flatnonzero(np.isin(ens.sample, labels[:c])))
-        est = hierarchical_bootstrap(sub.sample, spec.statistic(sub, only=only), n_boot=n_boot, seed=seed,
-                                     progress=progress)
+        names = spec.names() if only is None else list(only)
+        est = {}
+        for scheme in ("keep", "resample"):
+            mine = [n for n in names if resampling_scheme(n) == scheme]
+            if mine:
+                est.update(hierarchical_bootstrap(sub.sample, spec.statistic(sub, only=mine), n_boot=n_boot,
+                                                  seed=seed, loads=scheme, progress=progress))
+        est = {n: est[n] for n in names if n in est}
         for name, e in est.items():
             rows.append({"n_samples": c, "n_e": sub.n_e, "quantity": name, "value": e.value, "stderr": e.stderr,
                          "ci95_lo": e.ci95[0], "ci95_hi": e.ci95[1]})

@@ -22,9 +22,10 @@ drawn twice enters twice); then, for each drawn sample, its loads:
   comparison; the calibration (``python -m granrs bench calibration``,
   ``docs/accuracy.md``) measures both.
 
-**The stated errors.** ``stderr`` is the standard deviation of the replicates
-times ``√(S/(S − 1))``, which makes it unbiased for a mean (the ``ddof = 1`` of
-the samples). The 95 % interval is Hesterberg's *expanded percentile interval*
+**The stated errors.** ``stderr`` is the spread of the replicates — half the width
+of their central 68.3 %, which is the standard deviation for a normal spread but
+ignores the rare replicate whose fit runs away — times ``√(S/(S − 1))``, which
+makes it unbiased for a mean (the ``ddof = 1`` of the samples). The 95 % interval is Hesterberg's *expanded percentile interval*
 (Hesterberg 2015, "What teachers should know about the bootstrap"): the
 percentiles of the replicates at ``Φ(∓√(S/(S−1)) t_{S−1, 0.975})`` instead of
 2.5 % and 97.5 %, which corrects the percentile interval's narrowness with few
@@ -76,6 +77,8 @@ __all__ = [
 ]
 
 LOADS = ("keep", "resample")
+#: Φ(−1): the lower end of the central 68.27 % of a normal distribution.
+_ONE_SIGMA_LO = 0.15865525393145707
 
 
 @dataclass(frozen=True)
@@ -262,7 +265,11 @@ def hierarchical_bootstrap(
         if r.size < 2 or not math.isfinite(v):
             out[k] = Estimate(v, float("nan"), (float("nan"), float("nan")), int(r.size))
             continue
-        se = float(np.std(r, ddof=1) * math.sqrt(S / (S - 1)))
+        # half the central 68.3 % of the replicates: the standard deviation for a normal
+        # spread, but blind to the rare replicate whose fit runs away (a Gaussian whose
+        # width diverges on a flat resampled profile)
+        q16, q84 = np.quantile(r, [_ONE_SIGMA_LO, 1.0 - _ONE_SIGMA_LO])
+        se = float((q84 - q16) / 2 * math.sqrt(S / (S - 1)))
         q = np.quantile(r, [lo, hi])
         out[k] = Estimate(v, se, (float(q[0]), float(q[1])), int(r.size))
     return out
