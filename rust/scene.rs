@@ -169,6 +169,15 @@ impl Scene {
             if !x[k].is_finite() || !z[k].is_finite() {
                 return Err(invalid!("disk {id}: position ({}, {}) must be finite", x[k], z[k]));
             }
+            // Beyond 2^52 widths the wrap into [0, width) overflows or loses every digit.
+            if !(x[k].abs() / self.width < 4.5e15) {
+                return Err(invalid!(
+                    "disk {id}: x = {}: more than 2^52 periodic widths ({}) from the origin; \
+                     it cannot be wrapped into the box",
+                    x[k],
+                    self.width
+                ));
+            }
             if !radius[k].is_finite() || radius[k] <= 0.0 {
                 return Err(invalid!("disk {id}: radius = {}: must be a finite number > 0", radius[k]));
             }

@@ -11,6 +11,33 @@
 
 use glam::DVec2;
 
+use crate::error::Result;
+use crate::invalid;
+
+/// The most periodic widths a query's reach may span. Each field point sums over
+/// every periodic image within its reach, about `2 reach / width` of them; beyond
+/// this many (a kernel 400 box widths wide at the largest Gaussian cutoff, or a box
+/// far narrower than the kernel) the sum would take hours or never end, so it is
+/// refused instead.
+pub const MAX_REACH_WIDTHS: f64 = 1e4;
+
+/// Checks that `width` is a finite number > 0 and that a query of radius `reach`
+/// (`what` says what it is made of, for the message) spans at most
+/// [`MAX_REACH_WIDTHS`] periodic widths.
+pub fn check_reach(width: f64, reach: f64, what: &str) -> Result<()> {
+    if !(width.is_finite() && width > 0.0) {
+        return Err(invalid!("width = {width}: must be a finite number > 0"));
+    }
+    // (as a ratio: `MAX_REACH_WIDTHS · width` overflows to inf for a box 1e305 wide)
+    if !(reach.is_finite() && reach / width <= MAX_REACH_WIDTHS) {
+        return Err(invalid!(
+            "{what} = {reach} spans more than {MAX_REACH_WIDTHS:e} periodic widths ({width}): each field point \
+             would sum over every periodic image within it; use a narrower kernel or a wider box"
+        ));
+    }
+    Ok(())
+}
+
 pub struct Cells {
     width: f64,
     ncx: usize,
@@ -43,7 +70,8 @@ impl Cells {
         let max_cells = 4 * n + 64;
         loop {
             let ncx = ((width / s).floor() as usize).max(1);
-            let ncz = (((zmax - zmin) / s).floor() as usize + 1).max(1);
+            // (saturating: a height of 1e308 cells is usize::MAX rows, not 0 after the + 1)
+            let ncz = (((zmax - zmin) / s).floor() as usize).saturating_add(1);
             if ncx.saturating_mul(ncz) <= max_cells {
                 break;
             }
@@ -51,7 +79,7 @@ impl Cells {
         }
         let ncx = ((width / s).floor() as usize).max(1);
         let sx = width / ncx as f64;
-        let ncz = (((zmax - zmin) / s).floor() as usize + 1).max(1);
+        let ncz = (((zmax - zmin) / s).floor() as usize).saturating_add(1);
         let mut cells = Self { width, ncx, ncz, sx, sz: s, z0: zmin, start: vec![0; ncx * ncz + 1] };
         let ids: Vec<usize> = centres.iter().map(|c| cells.cell_of(*c)).collect();
         for &c in &ids {

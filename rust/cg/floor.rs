@@ -14,6 +14,7 @@
 
 use rayon::prelude::*;
 
+use super::cells::check_reach;
 use super::kernel::{FloorFunction, FloorKernel, WithFloorKernel};
 use crate::error::Result;
 use crate::invalid;
@@ -57,6 +58,9 @@ pub fn floor_stress(
     }
     if let Some(k) = x.iter().position(|v| !v.is_finite()) {
         return Err(invalid!("x[{k}] = {}: must be finite", x[k]));
+    }
+    for k in kernels {
+        check_reach(width, k.support(), "the kernel's support")?;
     }
     let bx = PeriodicBox::new(width);
     let mut order: Vec<(f64, f64)> = x_floor.iter().zip(fz).map(|(&xi, &f)| (bx.wrap_x(xi), f)).collect();

@@ -39,7 +39,7 @@
 use glam::DVec2;
 use rayon::prelude::*;
 
-use super::cells::Cells;
+use super::cells::{Cells, check_reach};
 use super::kernel::{CgFunction, Kernel, WithKernel};
 use super::line::along_across;
 use crate::error::Result;
@@ -234,6 +234,7 @@ pub fn stress_at_with(
         });
     }
     let reach = kernel.support() + half_max;
+    check_reach(width, reach, "the kernel's support plus half the longest bond")?;
     let (cells, perm) = if cull { Cells::build(width, &mids, reach) } else { Cells::everything(width, mids.len()) };
     let bonds: Vec<Bond> = perm.iter().map(|&k| bonds[k]).collect();
     Ok(kernel.dispatch(StressJob { bonds: &bonds, cells: &cells, reach, points }))
@@ -324,6 +325,7 @@ pub fn density_at(
         return Err(invalid!("values[{}]: must be finite", k / ncomp));
     }
     let reach = kernel.support();
+    check_reach(width, reach, "the kernel's support")?;
     let (cells, perm) = Cells::build(width, &centres, reach);
     let centres: Vec<DVec2> = perm.iter().map(|&k| centres[k]).collect();
     let vals: Vec<f64> = perm.iter().flat_map(|&k| values[k * ncomp..(k + 1) * ncomp].iter().copied()).collect();
