@@ -47,38 +47,28 @@ def _worker_count(text: str) -> int:
     return value
 
 
-def _bench_size(text: str) -> int:
-    """argparse type: a pile size of ``bench engine``, whole copies of its base pile."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 3600:
-        raise argparse.ArgumentTypeError(f"{value}: must be an integer >= 3600 (the piles are copies of the "
-                                         f"3,600-disk base pile)")
-    return value
+def _int_at_least(minimum: int, why: str = ""):
+    """An argparse type: an integer >= ``minimum`` (``why``, if given, says why in the
+    error, after the bound)."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"{value}: must be an integer >= {minimum}" + (f" ({why})" if why else ""))
+        return value
+
+    return parse
 
 
-def _positive_int(text: str) -> int:
-    """argparse type: an integer >= 1 (a bad value is a one-line error, exit status 2)."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{value}: must be an integer >= 1")
-    return value
-
-
-def _nonnegative_int(text: str) -> int:
-    """argparse type: an integer >= 0."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"{value}: must be an integer >= 0")
-    return value
+#: argparse types: an integer >= 1, >= 0; a pile size of ``bench engine`` (whole copies
+#: of its base pile); the calibration's ensembles.
+_positive_int = _int_at_least(1)
+_nonnegative_int = _int_at_least(0)
+_bench_size = _int_at_least(3600, "the piles are copies of the 3,600-disk base pile")
+_calibration_count = _int_at_least(3)
 
 
 def _positive_float(text: str) -> float:
@@ -89,14 +79,6 @@ def _positive_float(text: str) -> float:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
     if not (math.isfinite(value) and value > 0):
         raise argparse.ArgumentTypeError(f"{text}: must be a finite number > 0")
-    return value
-
-
-def _calibration_count(text: str) -> int:
-    """argparse type: an integer >= 3 (the calibration's ensembles)."""
-    value = _positive_int(text)
-    if value < 3:
-        raise argparse.ArgumentTypeError(f"{value}: must be an integer >= 3")
     return value
 
 
