@@ -319,16 +319,18 @@ def test_ctrl_c_stops_cleanly_and_the_rerun_resumes(tmp_path, to):
     driver = tmp_path / "driver.py"
     driver.write_text(DRIVER)
     out = tmp_path / "out"
-    cmd = [sys.executable, str(driver), "reproduce", "--quick", "--samples", "2", "--loads", "2",
+    cmd = [sys.executable, str(driver), "reproduce", "--quick", "--samples", "3", "--loads", "4",
            "--workers", "2", "--out", str(out)]
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                          start_new_session=True)   # its own process group, as a terminal's job
     try:
+        # The signal goes in mid-run: once the first point load is cached (well after
+        # the pool and its workers have started), with about 20 tasks still to go.
         deadline = time.monotonic() + 90
-        while not list(out.glob("cache/*/*.npz")) and time.monotonic() < deadline and p.poll() is None:
+        while not list(out.glob("cache/*/point_*.npz")) and time.monotonic() < deadline and p.poll() is None:
             time.sleep(0.01)
         assert p.poll() is None, p.communicate()
-        assert list(out.glob("cache/*/*.npz")), "nothing cached in 90 s"
+        assert list(out.glob("cache/*/point_*.npz")), "no point load cached in 90 s"
         t0 = time.monotonic()
         if to == "group":
             os.killpg(p.pid, signal.SIGINT)      # the terminal's Ctrl-C: the main process and its workers
@@ -353,8 +355,8 @@ def test_ctrl_c_stops_cleanly_and_the_rerun_resumes(tmp_path, to):
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["n_samples"] == 2 and summary["n_loads_per_sample"] == 2
+    assert summary["n_samples"] == 3 and summary["n_loads_per_sample"] == 4
     now = mtimes(out)
     assert {k: now[k] for k in finished} == finished, "entries finished before the interrupt were recomputed"
-    assert len(now) == 2 + 2 * 2 + 2 + 2 * 2        # samples, point, half and uniform loads
+    assert len(now) == 3 + 3 * 4 + 3 + 2 * 2        # samples, point, half and uniform loads (2 samples)
     assert partial_files(out) == []
