@@ -283,7 +283,13 @@ def test_a_worker_that_does_not_stop_is_terminated_and_its_files_removed(tmp_pat
 
 #: ``python -m granrs reproduce`` on a tiny scene (its quick scene made tiny).
 DRIVER = textwrap.dedent("""
+    import signal
     import sys
+
+    # A terminal's foreground job: SIGINT raises KeyboardInterrupt. (A job started in
+    # the background of a non-interactive shell inherits SIGINT ignored, and Python
+    # then keeps it ignored: the test must not depend on how pytest was started.)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
     if __name__ == "__main__":   # the workers are spawned: they import this file
         import granrs.reproduce as job
