@@ -70,7 +70,13 @@ struct Disk {
 
 fn disks(max: usize, bad: u32) -> impl Strategy<Value = Vec<Disk>> {
     prop::collection::vec(
-        (wild(-5.0..25.0, bad), wild(-2.0..12.0, bad), wild(0.2..1.0, bad), wild(0.1..3.0, bad), prop::bool::weighted(0.3))
+        (
+            wild(-5.0..25.0, bad),
+            wild(-2.0..12.0, bad),
+            wild(0.2..1.0, bad),
+            wild(0.1..3.0, bad),
+            prop::bool::weighted(0.3),
+        )
             .prop_map(|(x, z, r, m, fixed)| Disk { x, z, r, m, fixed }),
         0..max,
     )
@@ -142,7 +148,12 @@ impl Opts {
             finder: if self.bvh { Finder::Bvh } else { Finder::Grid },
             threads: self.threads,
             max_overlap: self.max_overlap,
-            skips: Skips { friction: self.skips[0], gravity: self.skips[1], fixed: self.skips[2], rebuild: self.skips[3] },
+            skips: Skips {
+                friction: self.skips[0],
+                gravity: self.skips[1],
+                fixed: self.skips[2],
+                rebuild: self.skips[3],
+            },
             sort: self.sort,
             scalar_kernel: self.scalar,
             ..Options::default()
@@ -248,7 +259,8 @@ fn scene_case() -> impl Strategy<Value = SceneCase> {
             (wild(4.0..40.0, bad), wild(-2.0..2.0, bad), wild(0.1..10.0, bad), params(bad), disks(14, bad)),
             (any::<bool>(), options(bad), actions(bad), any::<u64>()),
             prop::collection::vec(
-                (wild(-1e-3..1e-3, bad), wild(-1e-3..1e-3, bad), wild(-1e-3..1e-3, bad)).prop_map(|(a, b, c)| [a, b, c]),
+                (wild(-1e-3..1e-3, bad), wild(-1e-3..1e-3, bad), wild(-1e-3..1e-3, bad))
+                    .prop_map(|(a, b, c)| [a, b, c]),
                 0..20,
             ),
         )
@@ -390,9 +402,28 @@ fn cg_case() -> impl Strategy<Value = CgCase> {
                 0u8..4,
             ),
         )
-            .prop_map(|((width, pos, radius, fixed, pairs, points), (gaussian, w, cutoff, centre, values, ncomp, derivative))| {
-                CgCase { width, pos, radius, fixed, pairs, points, gaussian, w, cutoff, centre, values, ncomp, derivative }
-            })
+            .prop_map(
+                |(
+                    (width, pos, radius, fixed, pairs, points),
+                    (gaussian, w, cutoff, centre, values, ncomp, derivative),
+                )| {
+                    CgCase {
+                        width,
+                        pos,
+                        radius,
+                        fixed,
+                        pairs,
+                        points,
+                        gaussian,
+                        w,
+                        cutoff,
+                        centre,
+                        values,
+                        ncomp,
+                        derivative,
+                    }
+                },
+            )
     })
 }
 
@@ -414,7 +445,8 @@ fn coarse_graining_runs_or_is_refused() {
         let n = pos.len();
         let (i, j): (Vec<usize>, Vec<usize>) = c.pairs.iter().map(|&(i, j, _)| (i, j)).unzip();
         let force: Vec<DVec2> = c.pairs.iter().map(|p| p.2).collect();
-        let contacts = Contacts { width, positions: pos, radius: &c.radius, fixed: &c.fixed, i: &i, j: &j, force: &force };
+        let contacts =
+            Contacts { width, positions: pos, radius: &c.radius, fixed: &c.fixed, i: &i, j: &j, force: &force };
         let boundary = if c.centre { Boundary::Centre } else { Boundary::ContactPoint };
         if let Some(segments) = refused(cg::contact_segments(&contacts, boundary)) {
             let _ = cg::virial(&segments);
@@ -425,7 +457,11 @@ fn coarse_graining_runs_or_is_refused() {
         let raw: Vec<cg::Segment> = c
             .pairs
             .iter()
-            .map(|&(a, b, f)| cg::Segment { a: pos.get(a).copied().unwrap_or(f), b: pos.get(b).copied().unwrap_or(-f), force: f })
+            .map(|&(a, b, f)| cg::Segment {
+                a: pos.get(a).copied().unwrap_or(f),
+                b: pos.get(b).copied().unwrap_or(-f),
+                force: f,
+            })
             .collect();
         if refused(cg::stress_at(&raw, width, points, &kernel)).is_some() {
             reached.ran.fetch_add(1, Relaxed);

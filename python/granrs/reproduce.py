@@ -75,10 +75,6 @@ def _linearity(pairs: list[tuple[dict, dict]], x_scene: np.ndarray, w: float) ->
     return np.asarray(out)
 
 
-def _record(e: analysis.Estimate) -> dict:
-    return e.to_dict()
-
-
 def reproduce(out: str | os.PathLike, quick: bool = False, executor=None, max_workers: int | None = None,
               cache_dir: str | os.PathLike | None = None, progress: bool | None = True, n_boot: int = 1000,
               boot_seed: int = 0, **overrides) -> dict:
@@ -219,15 +215,15 @@ def reproduce(out: str | os.PathLike, quick: bool = False, executor=None, max_wo
         "plateau": pl_records,
         "tail": {
             "w_d": fspec.w_tail,
-            "mean_beyond": [{"x_d": tf, **_record(est[f"tail_mean_{tf:g}"])} for tf in fspec.tail_from],
-            "min": _record(est["tail_min"]),
-            "min_x_d": _record(est["tail_min_x_d"]),
+            "mean_beyond": [{"x_d": tf, **est[f"tail_mean_{tf:g}"].to_dict()} for tf in fspec.tail_from],
+            "min": est["tail_min"].to_dict(),
+            "min_x_d": est["tail_min_x_d"].to_dict(),
         },
         "linearity_rel_error": lin_est.value,
         "linearity_rel_error_stderr": lin_est.stderr,
         "linearity_rel_error_ci95": list(lin_est.ci95),
         "linearity_loads": int(lin.size),
-        "estimates": {**{k: _record(e) for k, e in est.items()}, "linearity": _record(lin_est)},
+        "estimates": {**{k: e.to_dict() for k, e in est.items()}, "linearity": lin_est.to_dict()},
         "load_level_errors": {
             "note": ("standard errors of a bootstrap over the N_e loads as if they were independent: too small, "
                      "since the loads of a sample share its packing; for comparison only"),
