@@ -134,6 +134,29 @@ def check_summary(out, spec, summary):
     assert s["linearity_loads"] == len(samples)
     assert s["linearity_rel_error"] == pytest.approx(np.mean(lins), rel=1e-12)
 
+    # The cost ledger: sums over the cache entries. Every free disk is integrated on
+    # every step of a relaxation or a load (the engine skips none here), so its
+    # disk-steps are its steps times the free disks; the deposition integrates at most
+    # every bulk disk on each step, and at least the first batch.
+    c = s["cost"]
+    reps = [x.metadata["sample"] for x in samples]
+    n_free = [int((~x.fixed).sum()) for x in samples]
+    assert c["deposition"]["steps"] == sum(r["deposition_steps"] for r in reps)
+    assert 0 < c["deposition"]["disk_steps"] <= sum(r["deposition_steps"] * n for r, n in zip(reps, n_free))
+    assert c["final_relaxation"]["steps"] == sum(r["relax_steps"] for r in reps)
+    assert c["final_relaxation"]["disk_steps"] == sum(r["relax_steps"] * n for r, n in zip(reps, n_free))
+    for kind in ("point", "half", "uniform"):
+        rs = run.responses(kind)
+        led = c["loads"][kind]
+        assert led["n"] == led["recorded"] == len(rs) > 0
+        assert led["steps"] == sum(int(r["steps"]) for r in rs)
+        assert led["disk_steps"] == sum(int(r["steps"]) * n_free[r["sample"]] for r in rs)
+        assert led["cpu_s"] == pytest.approx(sum(float(r["cpu_s"]) for r in rs), rel=1e-12)
+    parts = [c["deposition"], c["final_relaxation"], *c["loads"].values()]
+    for key in ("steps", "disk_steps", "cpu_s"):
+        assert c["total"][key] == pytest.approx(sum(p[key] for p in parts), rel=1e-12)
+    assert c["total"]["cpu_s"] > 0
+
     log = s["time_log_s"]
     parts = ("ensemble_s", "coarse_graining_s", "analysis_s", "linearity_check_s", "figures_s")
     assert s["wall_time_s"] >= sum(log[k] for k in parts)

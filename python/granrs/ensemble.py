@@ -748,7 +748,8 @@ def load_task(spec: EnsembleSpec, seed: int, kind: str, index: int, cache: str,
                 r = protocol.uniform_load(sample, F0=spec.F0, angle=spec.uniform_angles[index], **kw)
         _atomic_savez(path, x_floor=r.x_floor, dfz=r.dfz, x_load=x_load, width=sample.width,
                       d=float(sample.metadata.get("sample", {}).get("mean_diameter", sample.mean_diameter)),
-                      steps=r.steps, wall_s=r.wall_s, converged=bool(r.relax.get("converged", False)),
+                      steps=r.steps, disk_steps=r.disk_steps, wall_s=r.wall_s, cpu_s=r.cpu_s,
+                      converged=bool(r.relax.get("converged", False)),
                       applied=r.applied,
                       **(protocol.contact_changes(sample, r.sim) if r.sim is not None else {}))
         return {"wall_s": time.perf_counter() - t0, "steps": r.steps}

@@ -75,6 +75,41 @@ def _linearity(pairs: list[tuple[dict, dict]], x_scene: np.ndarray, w: float) ->
     return np.asarray(out)
 
 
+_COST = ("steps", "disk_steps", "cpu_s")
+
+
+def _ledger_entry(items: list[dict]) -> dict:
+    """Sums of steps, disk-steps and CPU seconds over ``items``; a field that an entry
+    lacks (made by an older version) is left out of its sum, and ``recorded`` counts
+    the entries that hold all three."""
+    out: dict = {"n": len(items)}
+    for key in _COST:
+        vals = [float(np.asarray(it[key]).reshape(())) for it in items if it.get(key) is not None]
+        out[key] = (float(sum(vals)) if key == "cpu_s" else int(sum(vals))) if vals else None
+    out["recorded"] = sum(all(it.get(k) is not None for k in _COST) for it in items)
+    return out
+
+
+def cost_ledger(reports: list[dict], responses: dict[str, list[dict]]) -> dict:
+    """What the ensemble cost, from its cache entries (a run that found them cached
+    reports the cost of making them): the samples' deposition and final relaxation,
+    and each kind of load, each in steps, disk-steps (free disks integrated, summed
+    over the steps) and CPU seconds of the process that made it (one thread per task).
+    A linear response's factorisation is not in its loads' CPU. ``total`` is None for
+    a field that some part did not record."""
+    ledger = {
+        "deposition": _ledger_entry([{"steps": r.get("deposition_steps"), "disk_steps": r.get("deposition_disk_steps"),
+                                      "cpu_s": r.get("timings", {}).get("deposition_cpu_s")} for r in reports]),
+        "final_relaxation": _ledger_entry([{"steps": r.get("relax_steps"), "disk_steps": r.get("relax_disk_steps"),
+                                            "cpu_s": r.get("timings", {}).get("relaxation_cpu_s")} for r in reports]),
+        "loads": {kind: _ledger_entry(rs) for kind, rs in responses.items()},
+    }
+    parts = [ledger["deposition"], ledger["final_relaxation"], *ledger["loads"].values()]
+    ledger["total"] = {key: (None if any(p[key] is None for p in parts if p["n"])
+                             else sum(p[key] or 0 for p in parts)) for key in _COST}
+    return ledger
+
+
 def reproduce(out: str | os.PathLike, quick: bool = False, executor=None, max_workers: int | None = None,
               cache_dir: str | os.PathLike | None = None, progress: bool | None = True, n_boot: int = 1000,
               boot_seed: int = 0, **overrides) -> dict:
@@ -239,6 +274,7 @@ def reproduce(out: str | os.PathLike, quick: bool = False, executor=None, max_wo
             "n_boot": n_boot,
             "seed": boot_seed,
         },
+        "cost": cost_ledger(reports, {"point": point, "half": half, "uniform": run.responses("uniform")}),
         "point_load_steps_median": float(np.median(t["point_steps"])) if t["point_steps"] else None,
         "time_log_s": {
             **log,

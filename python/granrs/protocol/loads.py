@@ -14,7 +14,7 @@ import numpy as np
 from .._util import check_count
 from ..simulation import Simulation
 from .paper import PAPER
-from .report import bulk_diameter, floor_fz, pile_height
+from .report import bulk_diameter, floor_fz, pile_height, relax_disk_steps
 
 __all__ = ["LOAD_FIRE_DT_MAX", "LOAD_RAMP", "LoadResponse", "top_disk", "top_layer", "default_ramp_time", "apply_load",
            "point_load", "uniform_load", "remove_load"]
@@ -103,6 +103,11 @@ class LoadResponse:
     @property
     def steps(self) -> int:
         return int(self.relax["steps"])
+
+    @property
+    def disk_steps(self) -> int:
+        """The disk-steps the load's relaxation integrated (0 without a simulated state)."""
+        return 0 if self.sim is None else relax_disk_steps(self.sim, self.relax)
 
 
 def default_ramp_time(sim: Simulation) -> float:

@@ -16,7 +16,7 @@ from ..simulation import Simulation
 from .deposit import check_deposition, deposit
 from .floor import make_floor
 from .paper import PAPER, paper_density, radii_range
-from .report import sample_report
+from .report import relax_disk_steps, sample_report
 
 __all__ = ["prepare_sample"]
 
@@ -152,6 +152,8 @@ def prepare_sample(
         "seed": int(seed) if isinstance(seed, (int, np.integer)) else repr(seed),
         "layers": dep["layers"],
         "deposition_steps": dep["steps"],
+        "deposition_disk_steps": dep["disk_steps"],
+        "relax_disk_steps": relax_disk_steps(sim, info),
         "deposition_time": dep["time"],
         "relax_method": relax_method,
         "deposit_dt": deposit_dt_factor * t_c / 50,
