@@ -29,6 +29,7 @@ COMPUTATIONS = [
     ("granrs.bench.engine", "bench_engine"),
     ("granrs.bench.accuracy", "bench_accuracy"),
     ("granrs.bench.calibration", "bench_calibration"),
+    ("granrs.bench.front", "bench_front"),
     ("granrs.plot", "show"),
 ]
 
@@ -63,6 +64,7 @@ BASE = {
     "bench engine": ["bench", "engine"],
     "bench accuracy": ["bench", "accuracy", "--quick", "--out", "{TMP}/out"],
     "bench calibration": ["bench", "calibration", "--quick", "--out", "{TMP}/out"],
+    "bench front": ["bench", "front", "--knob", "ramp", "--values", "1,2", "--scene", "tiny", "--out", "{TMP}/out"],
     "show": ["show", SAMPLE, "--out", "{TMP}/fig.png"],
 }
 
@@ -71,12 +73,12 @@ BASE = {
 CASES = [
     # --- a bad --out ---------------------------------------------------------------------
     *[(cmd, "out", ["--out", "{FILE}"], ["{FILE}", "is a file, not a folder"])
-      for cmd in ("reproduce", "study", "bench accuracy", "bench calibration")],
+      for cmd in ("reproduce", "study", "bench accuracy", "bench calibration", "bench front")],
     *[(cmd, "out", ["--out", "{FILE}/sub"], ["{FILE}/sub", "cannot write there"])
-      for cmd in ("reproduce", "study", "bench accuracy", "bench calibration")],
+      for cmd in ("reproduce", "study", "bench accuracy", "bench calibration", "bench front")],
     *[(cmd, "out", ["--out", ""], ["''", "an empty path; give a folder"])
-      for cmd in ("reproduce", "study", "bench accuracy", "bench calibration")],
-    ("bench engine", "out", ["--out", "{TMP}/out"], ["--out", "an option of bench accuracy and calibration"]),
+      for cmd in ("reproduce", "study", "bench accuracy", "bench calibration", "bench front")],
+    ("bench engine", "out", ["--out", "{TMP}/out"], ["--out", "an option of bench accuracy, calibration and front"]),
     ("show", "out", ["--out", "{DIR}"], ["{DIR}", "is a folder; give a file name"]),
     ("show", "out", ["--out", "{TMP}/no/such/fig.png"], ["{TMP}/no/such/fig.png", "does not exist"]),
     ("show", "out", ["--out", "{FILE}/fig.png"], ["{FILE}/fig.png", "is a file, not a folder"]),
@@ -103,7 +105,7 @@ CASES = [
     ("bench engine", "number", ["--threads", "0"], ["--threads: 0", "must be an integer >= 1"]),
     ("bench engine", "number", ["--threads", "1", "100000"], ["--threads: 100000", "must be an integer from 1 to"]),
     ("bench engine", "number", ["--repeats", "0"], ["--repeats: 0", "must be an integer >= 1"]),
-    ("bench engine", "number", ["--seed", "3"], ["--seed", "an option of bench accuracy and calibration"]),
+    ("bench engine", "number", ["--seed", "3"], ["--seed", "an option of bench accuracy, calibration and front"]),
     ("bench accuracy", "number", ["--seed", "-1"], ["--seed: -1", "must be an integer >= 0"]),
     ("bench accuracy", "number", ["--ensembles", "5"], ["--ensembles", "an option of bench calibration"]),
     ("bench calibration", "number", ["--ensembles", "2"], ["--ensembles: 2", "must be an integer >= 3"]),
@@ -122,13 +124,19 @@ CASES = [
     ("show", "input", ["--reference", "{EMPTY}"], ["--reference: {EMPTY}", "empty file"]),
     ("show", "input", ["--field", "zx"], ["'zx'", "choose from"]),
     *[(cmd, "input", ["--cache", "{FILE}"], ["--cache {FILE}", "is a file, not a folder"])
-      for cmd in ("reproduce", "study", "bench calibration")],
+      for cmd in ("reproduce", "study", "bench calibration", "bench front")],
     ("reproduce", "input", ["--response", "exact"], ["'exact'", "choose from 'dem', 'linear'"]),
     ("study", "input", ["--protocols", "paper", "rain"], ["'rain'", "choose from 'gentle', 'pile', 'paper', 'mu0'"]),
     ("study", "input", ["--scale", "huge"], ["'huge'", "choose from 'quick', 'mid', 'paper'"]),
     ("bench engine", "input", ["--knobs", "dt"], ["--knobs", "an option of bench accuracy"]),
     ("bench accuracy", "input", ["--knobs", "dt", "gravity"], ["'gravity'", "choose from 'dt'"]),
     ("bench calibration", "input", ["--cache", ""], ["''", "an empty path"]),
+    ("bench front", "number", ["--samples", "1"], ["--samples: 1", "must be an integer >= 2"]),
+    ("bench front", "number", ["--values", "1,-2"], ["'-2'", "ramp time in sqrt(<d>/g), >= 0"]),
+    ("bench front", "number", ["--values", "1,fast"], ["'fast'", "expected a number or 'default'"]),
+    ("bench front", "number", ["--reference", "3"], ["--reference: '3'", "must be one of --values"]),
+    ("bench front", "input", ["--knob", "speed"], ["'speed'", "choose from 'ramp', 'fire_dt_max', 'tol'"]),
+    ("bench front", "input", ["--scene", "huge"], ["'huge'", "choose from 'paper', 'quick', 'tiny'"]),
 ]
 
 

@@ -1,6 +1,7 @@
 """Command line: ``python -m granrs reproduce [--quick] [--samples N] [--loads K] [--f0 F] [--seed S]
 [--response dem|linear] [--out DIR]``, ``python -m granrs bench engine``, ``python -m granrs bench accuracy
-[--quick] [--out DIR]``, ``python -m granrs show SAMPLE.npz --out FILE.png`` and ``python -m granrs study
+[--quick] [--out DIR]``, ``python -m granrs bench calibration [--quick] [--ensembles K]``, ``python -m
+granrs bench front --knob ramp|fire_dt_max|tol --values V1,V2,... [--reference V] [--scene S]``, ``python -m granrs show SAMPLE.npz --out FILE.png`` and ``python -m granrs study
 protocol [--quick] [--samples N] [--loads K] [--seed S] [--out DIR]``.
 
 A bad argument is one line on stderr (``python -m granrs COMMAND: error: ...``, naming
@@ -69,6 +70,7 @@ _positive_int = _int_at_least(1)
 _nonnegative_int = _int_at_least(0)
 _bench_size = _int_at_least(3600, "the piles are copies of the 3,600-disk base pile")
 _calibration_count = _int_at_least(3)
+_front_samples = _int_at_least(2, "the errors resample whole samples")
 
 
 def _positive_float(text: str) -> float:
@@ -204,7 +206,13 @@ _BENCH_OPTIONS = {
                    large=False, lammps=False),
     "accuracy": dict(quick=False, out="out_accuracy", seed=0, knobs=None),
     "calibration": dict(quick=False, out="out_calibration", seed=0, ensembles=8, cache=None, workers=None),
+    "front": dict(knob=None, values=None, reference=None, scene="paper", samples=None, loads=None, out="out_front",
+                  seed=0, cache=None, workers=None),
 }
+
+
+def _english_list(words: list[str]) -> str:
+    return words[0] if len(words) == 1 else f"{', '.join(words[:-1])} and {words[-1]}"
 
 
 def _bench(args: argparse.Namespace) -> int:
@@ -212,7 +220,7 @@ def _bench(args: argparse.Namespace) -> int:
     for name in sorted({k for d in _BENCH_OPTIONS.values() for k in d} - set(mine)):
         if getattr(args, name) not in (None, False):
             users = [w for w, d in _BENCH_OPTIONS.items() if name in d]
-            args.parser.error(f"argument --{name.replace('_', '-')}: an option of bench {' and '.join(users)}, "
+            args.parser.error(f"argument --{name.replace('_', '-')}: an option of bench {_english_list(users)}, "
                               f"not of bench {args.what}")
     for name, default in mine.items():
         if getattr(args, name) is None:
@@ -231,6 +239,29 @@ def _bench(args: argparse.Namespace) -> int:
         from .bench.accuracy import bench_accuracy
 
         bench_accuracy(args.out, "quick" if args.quick else "full", seed=args.seed, knobs=args.knobs)
+        return 0
+    if args.what == "front":
+        from .bench.front import KNOBS, SCENES, bench_front, parse_value, parse_values
+
+        if args.knob is None or args.values is None:
+            args.parser.error(f"bench front needs --knob (one of {', '.join(KNOBS)}) and --values (a comma list)")
+        _check_choices(args.parser, "--knob", [args.knob], list(KNOBS))
+        _check_choices(args.parser, "--scene", [args.scene], list(SCENES))
+        try:
+            values = parse_values(args.knob, args.values)
+        except ValueError as e:
+            args.parser.error(f"argument --values: {e}")
+        try:
+            reference = None if args.reference is None else parse_value(args.knob, args.reference)
+        except ValueError as e:
+            args.parser.error(f"argument --reference: {e}")
+        if reference is not None and reference not in values:
+            args.parser.error(f"argument --reference: {args.reference!r}: must be one of --values ({args.values})")
+        _check_writable_dir(args.parser, "--out", args.out)
+        if args.cache is not None:
+            _check_writable_dir(args.parser, "--cache", args.cache)
+        bench_front(args.knob, values, reference, out=args.out, scene=args.scene, n_samples=args.samples,
+                    n_loads=args.loads, seed=args.seed, cache_dir=args.cache, max_workers=args.workers)
         return 0
     assert args.what == "calibration"
     _check_writable_dir(args.parser, "--out", args.out)
@@ -320,7 +351,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="seed of the first sample, an integer >= 0 (default: 0): sample i is seed S+i")
     st.set_defaults(func=_study, parser=st)
     b = sub.add_parser("bench", help="benchmarks")
-    b.add_argument("what", choices=["engine", "accuracy", "calibration"])
+    b.add_argument("what", choices=["engine", "accuracy", "calibration", "front"])
     b.add_argument("--sizes", type=_bench_size, nargs="+", default=None,
                    help="engine: pile sizes, integers >= 3600 (default: 3600 25600 102400)")
     b.add_argument("--steps", type=_positive_int, default=None,
@@ -331,14 +362,26 @@ def main(argv: list[str] | None = None) -> int:
                    help="accuracy: 900 bulk disks on 40 (default: the paper's 3,600 on 160); calibration: ensembles "
                         "of 4 x 3 loads of 150 disks on 16 (default: reproduce --quick's 6 x 4 of 900 on 40)")
     b.add_argument("--out", default=None,
-                   help="accuracy, calibration: output directory (default: out_accuracy, out_calibration)")
+                   help="accuracy, calibration, front: output directory (default: out_accuracy, out_calibration, "
+                        "out_front)")
     b.add_argument("--seed", type=_nonnegative_int, default=None,
-                   help="accuracy: sample seed; calibration: seed of the first ensemble's first sample (default: 0)")
+                   help="accuracy: sample seed; calibration: seed of the first ensemble's first sample; front: of the "
+                        "first sample (default: 0)")
     b.add_argument("--ensembles", type=_calibration_count, default=None, metavar="K",
                    help="calibration: independent ensembles, an integer >= 3 (default: 8)")
-    b.add_argument("--cache", default=None, help="calibration: cache of samples and responses (default: OUT/cache)")
+    b.add_argument("--cache", default=None, help="calibration, front: cache of samples and responses (default: OUT/cache)")
     b.add_argument("--workers", type=_worker_count, default=None,
-                   help="calibration: worker processes, 1 to 4 per core (default: all cores)")
+                   help="calibration, front: worker processes, 1 to 4 per core (default: all cores)")
+    b.add_argument("--knob", default=None, help="front: the setting judged (ramp, fire_dt_max, tol)")
+    b.add_argument("--values", default=None, metavar="V1,V2,...",
+                   help="front: its values, comma-separated ('default': the protocol's own)")
+    b.add_argument("--reference", default=None,
+                   help="front: the reference value, one of --values (default: the most expensive)")
+    b.add_argument("--scene", default=None, help="front: paper (default), quick or tiny")
+    b.add_argument("--samples", type=_front_samples, default=None, metavar="S",
+                   help="front: samples, an integer >= 2 (default: the scene's; paper: 10)")
+    b.add_argument("--loads", type=_positive_int, default=None, metavar="L",
+                   help="front: point loads per sample (default: the scene's; paper: 11)")
     b.add_argument("--knobs", nargs="+", default=None,
                    help="accuracy: a subset of dt, tolerance, dissipation, skin, cutoff_floor, cutoff_field")
     b.add_argument("--force-parallel", action="store_true", default=None,
