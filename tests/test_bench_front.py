@@ -27,6 +27,16 @@ def test_values_are_checked():
         parse_value("fire_dt_max", "0")   # a zero step: only the ramp may be 0 (a step load)
     with pytest.raises(ValueError, match="knob = 'speed'"):
         parse_values("speed", "1,2")
+    # several knobs at once: each known, each once, each value checked by its knob
+    from granrs.bench.front import KNOBS
+
+    assert parse_values("loads", "default,ramp=0+fire_dt_max=2") == ["default", "ramp=0+fire_dt_max=2"]
+    assert KNOBS["loads"][1]("ramp=0+fire_dt_max=2", 1.5, 1.0) == {"ramp_time": 0.0, "fire_dt_max": 2.0}
+    for bad in ("ramp=1+ramp=2", "speed=1", "ramp", "loads=1"):
+        with pytest.raises(ValueError, match="expected settings of the other knobs"):
+            parse_values("loads", f"default,{bad}")
+    with pytest.raises(ValueError, match="fire_dt_max value '0'"):
+        parse_values("loads", "default,fire_dt_max=0")
 
 
 def gaussian_width(x, s):

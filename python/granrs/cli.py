@@ -372,7 +372,7 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument("--cache", default=None, help="calibration, front: cache of samples and responses (default: OUT/cache)")
     b.add_argument("--workers", type=_worker_count, default=None,
                    help="calibration, front: worker processes, 1 to 4 per core (default: all cores)")
-    b.add_argument("--knob", default=None, help="front: the setting judged (ramp, fire_dt_max, tol)")
+    b.add_argument("--knob", default=None, help="front: the setting judged (ramp, fire_dt_max, tol, or loads: several, as ramp=2+fire_dt_max=2)")
     b.add_argument("--values", default=None, metavar="V1,V2,...",
                    help="front: its values, comma-separated ('default': the protocol's own)")
     b.add_argument("--reference", default=None,

@@ -24,7 +24,8 @@ against the most expensive one.
 Knobs (`KNOBS`): ``ramp`` (the load ramp in ``sqrt(<d>/g)``, with ``<d> = r_min +
 r_max`` the nominal mean diameter; 0 is a step load; ``default`` the protocol's own
 ramp), ``fire_dt_max`` (FIRE's largest step, in ``dt``), ``tol`` (the static force
-tolerance in ``<m> g``, the velocity tolerance a tenth of it). Everything is cached
+tolerance in ``<m> g``, the velocity tolerance a tenth of it), and ``loads``: several
+at once, such as ``ramp=2+fire_dt_max=2``. Everything is cached
 (``--cache``): the samples are shared by every setting, and a rerun computes only what
 is missing. Writes ``front.json`` (the table and the verdicts), ``front.parquet``
 (one row per setting and finding) and ``front.png`` (cost against the largest move).
@@ -69,11 +70,22 @@ def _tol(value, d: float, g: float) -> dict:
     return {} if value == "default" else {"tol_force": float(value), "tol_velocity": float(value) / 10}
 
 
+def _combined(value, d: float, g: float) -> dict:
+    if value == "default":
+        return {}
+    kw = {}
+    for part in value.split("+"):
+        knob, v = part.split("=")
+        kw.update(KNOBS[knob][1](parse_value(knob, v), d, g))
+    return kw
+
+
 #: knob -> (what its values are, the loads' keywords of a value).
 KNOBS = {
     "ramp": ("ramp time in sqrt(<d>/g), >= 0 (0: a step load)", _ramp),
     "fire_dt_max": ("FIRE's largest step in dt, > 0", _fire_dt_max),
     "tol": ("static force tolerance in <m> g, > 0 (velocity: a tenth of it)", _tol),
+    "loads": ("settings of the other knobs joined by '+', such as ramp=2+fire_dt_max=2", _combined),
 }
 
 
@@ -83,6 +95,17 @@ def parse_value(knob: str, v):
         raise ValueError(f"knob = {knob!r}: expected one of {', '.join(map(repr, KNOBS))}")
     if v == "default":
         return v
+    if knob == "loads":
+        parts = [p.strip() for p in str(v).split("+")]
+        seen = set()
+        for part in parts:
+            name, eq, val = part.partition("=")
+            if not eq or name not in KNOBS or name == "loads" or name in seen:
+                raise ValueError(f"loads value {v!r}: expected {KNOBS['loads'][0]} (knobs: "
+                                 f"{', '.join(k for k in KNOBS if k != 'loads')}, each once)")
+            seen.add(name)
+            parse_value(name, val)
+        return "+".join(parts)
     try:
         x = float(v)
     except (TypeError, ValueError):
@@ -115,6 +138,8 @@ def load_distances(ens, ref, iw: int) -> np.ndarray:
 
 
 def _label(knob: str, value) -> str:
+    if knob == "loads" and value != "default":
+        return str(value)   # already "knob=value+..."
     return f"{knob}={value:g}" if isinstance(value, float) else f"{knob}={value}"
 
 
