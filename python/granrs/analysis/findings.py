@@ -102,16 +102,23 @@ class FindingsSpec:
         ax = np.abs(x)
         at0 = v[:, :, ix0]
         ranges = [(lo, hi, f"exponent_{lo:g}_{hi:g}") for lo, hi in self.exponent_ranges]
+        # Only the widths (rows) and positions (columns) the findings read are averaged,
+        # not the whole (w, x) grid: a tenth of the work per replicate, with the same
+        # bits (the mean of each grid point is its own sum over the realizations).
+        rows = sorted({iw_fit, iw_tail, *iw_conv.tolist()})
+        at = {r: k for k, r in enumerate(rows)}
+        v_rows = np.ascontiguousarray(v[:, rows, :])
+        v_cols = np.ascontiguousarray(v[:, :, ix_pl]) if ix_pl is not None else None
 
         def f(idx) -> dict:
             idx = np.asarray(idx)
-            # a reduction over the rows in their order (no BLAS): the same bits on every CPU
-            mean = v[idx].mean(axis=0)
+            # a reduction over the realizations in their order (no BLAS): the same bits on every CPU
+            mean = v_rows[idx].mean(axis=0)
             out = {}
             if "W_d" in want:
-                out["W_d"] = _try(lambda: fit_gaussian(x, mean[iw_fit]).W)
+                out["W_d"] = _try(lambda: fit_gaussian(x, mean[at[iw_fit]]).W)
             if "W0_d" in want:
-                out["W0_d"] = _try(lambda: convolution_check(x, w[iw_conv], mean[iw_conv]).W0)
+                out["W0_d"] = _try(lambda: convolution_check(x, w[iw_conv], mean[[at[i] for i in iw_conv]]).W0)
             if want.intersection(r[2] for r in ranges):
                 s0 = at0[idx]
                 with np.errstate(divide="ignore", invalid="ignore"):
@@ -119,10 +126,10 @@ class FindingsSpec:
                 for lo, hi, name in ranges:
                     out[name] = _try(lambda: fit_power_law(w, rel, lo, hi).exponent)
             if ix_pl is not None and any(k.startswith("delta_w_d@") for k in want):
-                p = plateau_width(w, mean[:, ix_pl], eps=self.eps)
+                p = plateau_width(w, v_cols[idx].mean(axis=0), eps=self.eps)
                 for xv, dw in zip(self.x_plateau, np.atleast_1d(p.delta_w)):
                     out[f"delta_w_d@{xv:g}"] = float(dw)
-            tail = mean[iw_tail]
+            tail = mean[at[iw_tail]]
             for t in self.tail_from:
                 out[f"tail_mean_{t:g}"] = float(tail[ax >= t].mean())
             k = int(np.argmin(tail))
