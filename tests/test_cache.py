@@ -181,8 +181,15 @@ def test_two_concurrent_runs_share_the_work_and_agree(reference, tmp_path):
     assert not list(tmp_path.rglob("*.claim")), "claims left behind"
 
 
-def test_stale_claims_expire_and_fresh_ones_are_waited_for(reference, tmp_path):
+def test_stale_claims_expire_and_fresh_ones_are_waited_for(reference, tmp_path, monkeypatch):
+    # Two claims of a run on another machine: one an hour old (stale: taken over at
+    # once), one its owner refreshes, then abandons. The file system's clock is the
+    # test's: it moves only after the run has polled the fresh claim, 0.4 stale_after_s
+    # per poll with a refresh while the owner lives (2.4 stale_after_s in all), then
+    # 0.3 per poll without one. Driven by the polls, not by wall-clock margins: a
+    # loaded machine changes how long it takes, not what the run sees.
     spec = EnsembleSpec(**SMALL)
+    stale = 300.0
     run_dir = tmp_path / f"{spec.key()}@{spec.sample_key()}"
     samples = tmp_path / f"samples-{spec.sample_key()}"
     samples.mkdir(parents=True)
@@ -191,41 +198,66 @@ def test_stale_claims_expire_and_fresh_ones_are_waited_for(reference, tmp_path):
     old = samples / "sample_0001.npz.claim"
     fresh.write_text(foreign)
     old.write_text(foreign)
-    hour_ago = time.time() - 3600
-    os.utime(old, (hour_ago, hour_ago))
-    # The fresh claim's owner refreshes it for 2 s, then dies: it may be taken over only
-    # once it has gone 1.5 s without a refresh. Judged by when the sample was written,
-    # not by how often the run polled (under load the other tasks can fill the wait).
-    stop = threading.Event()
-    refreshed = {}
+    clock = {"t": 1.0e9}
+    os.utime(fresh, (clock["t"], clock["t"]))
+    os.utime(old, (clock["t"] - 3600, clock["t"] - 3600))
+    cond = threading.Condition()
+    seen = {"polls": 0, "fresh_stale_at": None, "old_stale": None}
+    claim_stale = ensemble._claim_stale
 
-    def heartbeat():
-        refreshed["start"] = time.time()
-        end = refreshed["start"] + 2.0
-        while time.time() < end and not stop.is_set():
-            try:
-                if json.loads(fresh.read_text()) != json.loads(foreign):
-                    break  # taken over: stop touching another run's claim
-                os.utime(fresh)
-                refreshed["last"] = time.time()
-            except (OSError, ValueError):
-                break
-            time.sleep(0.1)
+    def watched(claim, sharing):
+        with cond:
+            r = claim_stale(claim, sharing)
+            if claim == fresh:
+                seen["polls"] += 1
+                if r and seen["fresh_stale_at"] is None:
+                    seen["fresh_stale_at"] = clock["t"]
+            elif claim == old and seen["old_stale"] is None:
+                seen["old_stale"] = r
+            cond.notify_all()
+        return r
 
-    hb = threading.Thread(target=heartbeat)
-    hb.start()
+    monkeypatch.setattr(ensemble, "_fs_now", lambda folder: clock["t"])
+    monkeypatch.setattr(ensemble, "_claim_stale", watched)
+    out = {}
+
+    def go():
+        try:
+            out["run"] = run_ensemble(spec, tmp_path, executor=cf.ThreadPoolExecutor(1), progress=False,
+                                      stale_after_s=stale, poll_s=0.01)
+        except BaseException as e:  # noqa: BLE001 - reported below
+            out["error"] = e
+
+    def next_poll(step: float, refresh: bool) -> None:
+        """Waits for the run's next poll of the fresh claim, then moves the clock."""
+        with cond:
+            n = seen["polls"]
+            assert cond.wait_for(lambda: seen["polls"] > n or "error" in out, 120), "the run stopped polling"
+            clock["t"] += step
+            if refresh:
+                os.utime(fresh, (clock["t"], clock["t"]))
+
+    t = threading.Thread(target=go)
+    t.start()
     try:
-        run = run_ensemble(spec, tmp_path, executor=cf.ThreadPoolExecutor(1), progress=False,
-                           stale_after_s=1.5, poll_s=0.1)
+        for _ in range(6):
+            next_poll(0.4 * stale, refresh=True)
+        last_refresh = clock["t"]
+        with cond:
+            assert seen["fresh_stale_at"] is None, "a refreshed claim was taken over"
+        while True:
+            with cond:
+                if seen["fresh_stale_at"] is not None or "error" in out:
+                    break
+            next_poll(0.3 * stale, refresh=False)
     finally:
-        stop.set()
-        hb.join()
-    written = (samples / "sample_0000.npz").stat().st_mtime
-    # the claim was not taken over while it was being refreshed ...
-    assert refreshed["last"] >= refreshed["start"] + 1.8, refreshed
-    # ... nor before it had gone 1.5 s without a refresh
-    # 0.25 s of slack for the file system's timestamp granularity and the heartbeat's sleep
-    assert written >= refreshed["last"] + 1.5 - 0.25, (written - refreshed["last"])
+        t.join(300)
+    assert "error" not in out, out.get("error")
+    # The old claim was stale at once; the fresh one after 4 polls without a refresh
+    # (1.2 stale_after_s), not after 3 (0.9).
+    assert seen["old_stale"] is True
+    assert seen["fresh_stale_at"] - last_refresh == pytest.approx(1.2 * stale, rel=1e-9)
+    run = out["run"]
     assert computed(run) == 6 and bits(run) == reference[2]
     assert run.cache == run_dir and not list(tmp_path.rglob("*.claim"))
 
