@@ -1,5 +1,6 @@
-"""Save files: this version's and version 1's continue bit-identically; every id a
-file holds is checked against its scene, with an error naming the file and the field."""
+"""Save files: this version's and those of versions 1 and 2 continue bit-identically;
+every id a file holds is checked against its scene, with an error naming the file and
+the field."""
 
 import json
 from pathlib import Path
@@ -25,6 +26,57 @@ def test_a_version_1_file_continues_as_the_engine_that_wrote_it():
     for key in ("positions", "velocities", "omega"):
         assert np.array_equal(getattr(sim, key), ref[key]), key
     assert np.array_equal(sim.net_forces(), ref["net_forces"])
+
+
+def test_a_version_2_file_continues_in_its_order_as_the_engine_that_wrote_it(tmp_path):
+    # save_v2.npz was written by the engine of save format 2, which kept the disks in
+    # the order given (tests/data/make_save_v2.py: a settling pile with friction, a
+    # damping ratio of 0.3, mu_fixed on the floor, two loads mid-ramp, 51 contacts with
+    # loaded springs, 9 of them sliding); the reference is where that engine took it
+    # in the next 3,000 steps. A file of version 2 has no internal order: the engine
+    # continues in the given one and never resorts (three of its resort checks, every
+    # 1,000 steps, fall in the run). Bits, not tolerances.
+    sim = granrs.Simulation.load(DATA / "save_v2.npz")
+    assert sim.metadata == {"note": "written by save format version 2"}
+    assert sim.options["sort"] is False
+    assert sim.params["mu_fixed"] == 0.8 and sim.params["damping_ratio"] == 0.3
+    c = sim.contacts()
+    assert len(sim.external_forces().nonzero()[0]) > 0 and (c["xi"] != 0).sum() == 51
+    with np.load(DATA / "save_v2.npz") as f:
+        meta = json.loads(bytes(f["meta"]).decode())
+        assert meta["version"] == 2 and "order" not in f.files
+    ref = np.load(DATA / "save_v2_after_3000_steps.npz")
+    again = granrs.Simulation.load(DATA / "save_v2.npz")
+    again.save(tmp_path / "v3.npz")        # the same run through this version's file
+    again = granrs.Simulation.load(tmp_path / "v3.npz")
+    for s in (sim, again):
+        s.run(3000)
+        for key in ("positions", "velocities", "omega"):
+            assert np.array_equal(getattr(s, key), ref[key]), key
+        assert np.array_equal(s.net_forces(), ref["net_forces"])
+        assert np.array_equal(s.net_torques(), ref["net_torques"])
+
+
+def test_a_version_2_run_in_this_engine_s_own_order_is_another_run():
+    # What the test above rules out: the same state summed in the engine's spatial
+    # order (a file of this version with an order) goes elsewhere in the last bits.
+    state = granrs.Simulation.load(DATA / "save_v2.npz")._engine.to_state()
+    state["options"] = {**state["options"], "sort": True}
+    state["version"] = 3
+    sorted_sim = granrs.Simulation._around(granrs._granrs.Engine.from_state(state), {})
+    assert sorted_sim.options["sort"] is True
+    sorted_sim.run(3000)
+    ref = np.load(DATA / "save_v2_after_3000_steps.npz")
+    assert not np.array_equal(sorted_sim.positions, ref["positions"])
+    np.testing.assert_allclose(sorted_sim.positions, ref["positions"], rtol=0, atol=1e-9)
+
+
+def test_another_version_is_refused_naming_the_versions_read(tmp_path):
+    for version in (0, 4, "2", None):
+        bad = _damaged(tmp_path, lambda a, m: m.update(version=version))
+        with pytest.raises(ValueError) as e:
+            granrs.Simulation.load(bad)
+        assert str(e.value) == f"{bad}: save format version {version!r}; this granrs reads versions 1, 2, 3"
 
 
 def test_a_file_of_this_version_continues_bit_identically(tmp_path):
