@@ -151,3 +151,92 @@ def test_study_table(tmp_path):
     mu0 = t.filter(t["protocol"] == "mu0")["packing_fraction"][0]
     gentle = t.filter(t["protocol"] == "gentle")["packing_fraction"][0]
     assert mu0 > gentle
+    check_findings(t, tmp_path / "cache", n_bulk=80, n_floor=10)
+
+
+def _gaussian(x, a, w):
+    return a * np.exp(-((x / w) ** 2))
+
+
+def check_findings(table, cache, **overrides):
+    """``W_d``, both exponents, ``tail_min`` and ``tail_min_x_d`` of every row recomputed
+    from the cached responses alone: the floor stress summed directly over the floor
+    forces and their periodic images, the mean and spread over the realizations, a
+    Gaussian fit to full precision and a straight line in log-log."""
+    import concurrent.futures as cf
+
+    from scipy.optimize import curve_fit
+
+    from granrs.ensemble import run_ensemble
+    from granrs.study import LOADS, PROTOCOLS, REFERENCE, SCALES, _grids
+
+    sc = {**SCALES["quick"], **overrides}
+    d = 1.5   # <d> of the default radii
+    checked = fitted = 0
+    for row in table.iter_rows(named=True):
+        F = row["F0"]
+        base = dict(n_bulk=sc["n_bulk"], n_floor=sc["n_floor"], n_loads=sc["n_loads"], uniform_samples=0,
+                    linearity_loads=0, seed0=0, prepare_kw=PROTOCOLS[row["protocol"]][1])
+        if F == 0.0:
+            spec = EnsembleSpec(n_samples=sc["n_samples"], F0=1.0, response="linear", **base)
+        else:
+            spec = EnsembleSpec(n_samples=sc["n_reference"] if F == REFERENCE else sc["n_samples"], F0=F, **base)
+            assert F == REFERENCE or F in LOADS
+        with cf.ThreadPoolExecutor(1) as ex:
+            run = run_ensemble(spec, cache, executor=ex, progress=False)
+        assert run.timings["point_s"] == [] and run.timings["prepare_s"] == [], "everything should be cached"
+        # The grid the study uses: whole <d> from the load over the narrowest sample.
+        widths = [run.sample(s).width / d for s in range(spec.n_samples)]
+        x_d, w_d = _grids(min(widths))
+        assert x_d[0] == -x_d[-1] and np.all(np.diff(x_d) == 1.0)
+        values = []
+        images = np.arange(-12, 13)   # |m| l > 12 * 13 <d>: far beyond 4.5 w for w <= 10 <d>
+        for r in run.responses("point"):
+            rd, width = float(r["d"]), float(r["width"])
+            x = float(r["x_load"]) + x_d * rd
+            xf, fz = np.asarray(r["x_floor"]), np.asarray(r["dfz"])
+            dx = x[:, None, None] - xf[None, :, None] - images[None, None, :] * width
+            sig = np.array([-(fz[None, :, None] * np.exp(-((dx / (w * rd)) ** 2))).sum(axis=(1, 2))
+                            / (np.sqrt(np.pi) * w * rd) for w in w_d])
+            values.append(sig * width / spec.F0)          # in F0 / l
+        v = np.array(values)
+        assert len(v) == row["n_e"] == spec.n_samples * spec.n_loads
+        mean = v.mean(axis=0)
+        # The engine's Gaussian stops at 4.5 w (it loses exp(-4.5^2) = 1.6e-9 of its
+        # mass), the sum here runs over every image: the profiles agree to ~1e-8 of
+        # F0/l, far inside every tolerance below.
+        iw1 = int(np.argmin(np.abs(w_d - 1.0)))
+        (_, W), _ = curve_fit(_gaussian, x_d, mean[iw1], p0=[mean[iw1].max(), 5.0], ftol=1e-15, xtol=1e-15,
+                              gtol=1e-15, maxfev=20000)
+        if row["W_d_err"] < row["W_d"]:
+            # The study's fit stops at curve_fit's default tolerances (ftol 1.5e-8 on the
+            # squared residuals: ~1e-4 of W; measured up to 1.5e-6 here), far inside its
+            # own error bar.
+            assert row["W_d"] == pytest.approx(abs(W), rel=2e-4), row
+            assert abs(row["W_d"] - abs(W)) < 0.1 * row["W_d_err"], row
+            fitted += 1
+        else:
+            # A profile flat across the whole (tiny) width: no Gaussian width to find,
+            # A exp(-x²/W²) is a constant for any W far beyond it, and both fits run off
+            # along that valley (measured: W = 2e4 <d> ± 9e10 on one row of 8 here).
+            assert row["W_d"] > 100 * min(widths) and abs(W) > 100 * min(widths), (row, W)
+        ix = int(np.argmin(np.abs(x_d)))
+        rel = v[:, :, ix].std(axis=0, ddof=1) / np.abs(mean[:, ix])
+        for lo, hi in ((0.1, 1.0), (1.0, 10.0)):
+            keep = (w_d >= lo - 1e-9) & (w_d <= hi + 1e-9) & np.isfinite(rel) & (rel > 0)
+            got = row[f"exponent_{lo:g}_{hi:g}"]
+            if keep.sum() < 3:
+                assert np.isnan(got), row
+                continue
+            p = np.polyfit(np.log(w_d[keep]), np.log(rel[keep]), 1)[0]
+            # A least-squares line either way, through profiles that differ by ~1e-8
+            # relative where the mean at x = 0 is small (w ~ 10 <d>): measured up to 1.1e-8
+            # of the exponent.
+            assert got == pytest.approx(p, rel=1e-6, abs=1e-9), (row, lo, hi)
+        iw4 = int(np.argmin(np.abs(w_d - 4.0)))
+        m4 = v[:, iw4, :].mean(axis=0)
+        # measured: up to 3e-10 of F0/l
+        assert row["tail_min"] == pytest.approx(m4.min(), rel=1e-6, abs=1e-7), row
+        assert row["tail_min_x_d"] == abs(x_d[int(np.argmin(m4))]), row
+        checked += 1
+    assert checked == table.height and fitted >= table.height // 2, (checked, fitted)
