@@ -83,16 +83,28 @@ def preload_mpi() -> str | None:
     return None
 
 
-def gran_hooke_history_input(sim: Simulation, data: str | os.PathLike, *, skin: float | None = None) -> str:
+def gran_hooke_history_input(sim: Simulation, data: str | os.PathLike, *, skin: float | None = None,
+                             gamman: float = 0.0) -> str:
     """The LAMMPS commands that run `sim` from the data file `data` (written by
     `write_data`) with ``pair_style gran/hooke/history``: 2D, LJ units, periodic in
     x, the scene's k_n, k_t and mu, the floor (type 2) frozen, the free disks (type 1)
     integrated by ``nve/sphere disc``, gravity if the scene has it, the same step,
-    the neighbour skin `skin` (default 0.1 <d>) checked every step. Without
-    dashpots: LAMMPS' damping is per unit mass, not granrs' damping ratio (for
-    forces of undamped scenes, and timings, which it does not change)."""
+    the neighbour skin `skin` (default 0.1 <d>) checked every step.
+
+    The normal dashpot is LAMMPS' ``gamman`` (default 0: none), a damping per unit
+    of effective mass: its force ``m_eff gamman v_n`` is granrs'
+    ``2 ζ sqrt(k_n m_eff) v_n`` for ``gamman = 2 ζ sqrt(k_n / m_eff)``, one value
+    for the pairs of one ``m_eff`` only (all of them in a scene of equal masses
+    without fixed disks; a fixed disk's contacts have ``m_eff`` the free disk's
+    mass in both programs). No tangential dashpot, as in granrs. The dashpots of
+    the two programs also see different velocities during a run: LAMMPS the
+    half-step one, granrs the predicted end-of-step one (`granrs.Simulation`), so
+    only forces of a state as given (``run 0``) match closely with damping."""
     p = sim.params
     skin = 0.1 * sim.mean_diameter if skin is None else float(skin)
+    gamman = float(gamman)
+    if not (math.isfinite(gamman) and gamman >= 0):
+        raise ValueError(f"gamman = {gamman!r}: must be a finite damping rate >= 0 (per unit time)")
     gravity = f"fix grav free gravity {p['gravity']!r} vector 0 -1 0" if p["gravity"] != 0 else ""
     return f"""
         dimension 2
@@ -105,7 +117,7 @@ def gran_hooke_history_input(sim: Simulation, data: str | os.PathLike, *, skin: 
         read_data {data}
         group free type 1
         group floor type 2
-        pair_style gran/hooke/history {p["kn"]!r} {p["kt"]!r} 0.0 0.0 {p["mu"]!r} 0
+        pair_style gran/hooke/history {p["kn"]!r} {p["kt"]!r} {gamman!r} 0.0 {p["mu"]!r} 0
         pair_coeff * *
         neighbor {skin!r} bin
         neigh_modify delay 0 every 1 check yes
