@@ -2,7 +2,7 @@
 //! disks) and against central finite differences of the engine's own force kernel
 //! (relaxed piles, frictionless and frictional with sticking springs), plus the
 //! consistent sliding test against one-sided differences at a contact on the
-//! Coulomb bound.
+//! Coulomb bound and on a whole pile with contacts on it.
 
 use glam::DVec2;
 use granrs::contact::{self, Law, Pair, PairForce, Particles, Sink};
@@ -408,4 +408,108 @@ fn relaxed_pile_has_contacts_on_the_bound_and_no_rattlers() {
     assert!(st.floppy(&modes).rattlers.is_empty());
     let n_free = sim.fixed().iter().filter(|f| !**f).count();
     assert_eq!(st.dofs(&Floppy::default()).of.len(), 3 * n_free);
+}
+
+#[test]
+fn pile_on_the_bound_matches_one_sided_differences_along_the_slip() {
+    // The relaxed frictional pile (μ = 0.5) holds 2 springs at the Coulomb bound and
+    // 20 more within 10% of it: with μ = 0.45 these are on the bound too, held there
+    // by the engine's clamp (`settled`). For a random displacement `dq` of the disks,
+    // `slip_drive` says which of them slide (> 0) and which stick; K assembled with
+    // those modes must match one-sided second-order differences of the engine's
+    // kernel with its real clamp, taken along `dq` (h > 0: a contact that slides
+    // keeps sliding, one that sticks leaves the bound). With every contact on the
+    // bound sticking instead, or every one sliding, K must miss them.
+    let sim = relaxed_pile(0.5);
+    let mut s = StaticState::of(&sim);
+    s.params.mu = 0.45;
+    let st = Stiffness::new(&s).unwrap();
+    let (n, nc) = (s.pos.len(), st.contacts().len());
+    let xi = settled(&s, &st);
+    let mu: Vec<f64> = st.contacts().iter().map(|c| c.mu).collect();
+    // On the bound to 1e-9: a contact 1e-9 inside it that is driven outwards sticks
+    // for the first ~1e-9 μ F_n / (k_t |dq|) ~ 1e-13 of the step h = 1e-7 only.
+    let on: Vec<bool> = (0..nc).map(|k| st.at_limit(k, 1e-9)).collect();
+    let h = 1e-7;
+    // Disks left in place: those of contacts that could open within 2h (as above), then
+    // those of contacts the differences would see change status within 2h (a contact
+    // inside the bound reaching it, one on the bound driven by less than 1e-3 k_t per
+    // unit displacement, where the O(h²) terms could decide), until none is left.
+    let mut still = vec![false; n];
+    for c in st.contacts() {
+        if c.fnorm / KN < 200.0 * h {
+            still[c.i as usize] = true;
+            still[c.j as usize] = true;
+        }
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let random: Vec<[f64; 3]> = (0..n)
+        .map(|_| [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)])
+        .collect();
+    let stick = vec![Mode::Stick; nc];
+    let (dq, drive) = loop {
+        let dq: Vec<[f64; 3]> = (0..n).map(|d| if s.fixed[d] || still[d] { [0.0; 3] } else { random[d] }).collect();
+        let drive = st.slip_drive(&dq).unwrap();
+        let inc = st.increments(&stick, &dq).unwrap();
+        let mut changed = false;
+        for (k, c) in st.contacts().iter().enumerate() {
+            let (a, b) = (c.i as usize, c.j as usize);
+            if (s.fixed[a] || still[a]) && (s.fixed[b] || still[b]) {
+                continue; // neither disk moves
+            }
+            let (_, dfn, dft) = inc[k];
+            let reaches = !on[k] && (c.ft + 2.0 * h * dft).abs() >= c.mu * (c.fnorm + 2.0 * h * dfn) * (1.0 - 1e-9);
+            if reaches || on[k] && drive[k].abs() < 1e-3 * KT {
+                still[a] = true;
+                still[b] = true;
+                changed = true;
+            }
+        }
+        if !changed {
+            break (dq, drive);
+        }
+    };
+    let moving = |k: usize| {
+        let c = st.contacts()[k];
+        dq[c.i as usize] != [0.0; 3] || dq[c.j as usize] != [0.0; 3]
+    };
+    let sliding: Vec<bool> = (0..nc).map(|k| on[k] && drive[k] > 0.0).collect();
+    let n_slide = (0..nc).filter(|&k| sliding[k] && moving(k)).count();
+    let n_stick_on = (0..nc).filter(|&k| on[k] && !sliding[k] && moving(k)).count();
+    let n_moved = (0..n).filter(|&d| dq[d] != [0.0; 3]).count();
+    eprintln!(
+        "pile: {nc} contacts, {} on the bound: {n_slide} sliding and {n_stick_on} sticking under dq; {n_moved} disks moved",
+        on.iter().filter(|&&o| o).count()
+    );
+    assert!(n_slide >= 5 && n_stick_on >= 5 && n_moved > 100, "too few contacts on the bound to test");
+
+    let q0 = engine_q(&s, &st, &xi, &mu, &dq, 0.0);
+    let q1 = engine_q(&s, &st, &xi, &mu, &dq, h);
+    let q2 = engine_q(&s, &st, &xi, &mu, &dq, 2.0 * h);
+    let mismatch = |modes: &[Mode]| {
+        let (dofs, k) = full(&st, modes);
+        let x: Vec<f64> = dofs.of.iter().map(|&(d, c)| dq[d][c]).collect();
+        let kx = k.mul(&x);
+        let (mut err, mut norm) = (0.0f64, 0.0f64);
+        for (r, &(d, c)) in dofs.of.iter().enumerate() {
+            let fd = -(-3.0 * q0[d][c] + 4.0 * q1[d][c] - q2[d][c]) / (2.0 * h);
+            err = err.max((fd - kx[r]).abs());
+            norm = norm.max(kx[r].abs());
+        }
+        err / norm
+    };
+    let consistent = mismatch(&st.modes(&sliding).unwrap());
+    let all_stick = mismatch(&st.modes(&vec![false; nc]).unwrap());
+    let all_slide = mismatch(&st.modes(&on).unwrap());
+    eprintln!(
+        "pile on the bound: max |K dq − differences| / max |K dq| = {consistent:.1e} (slip_drive's modes), \
+               {all_stick:.1e} (all sticking), {all_slide:.1e} (all on the bound sliding)"
+    );
+    // Round-off: forces ~1e2 known to ~1e−14 over h = 1e−7 give ~1e−5 against
+    // |K dq| ~ k_n = 1.5e4, i.e. ~1e−9, and the truncation error is O(h²/d²): measured
+    // 2.7e−8 (25 contacts on the bound, 11 sliding and 13 sticking under dq, one not
+    // moved). A wrong status costs about k_t |dq| at that contact's disks: measured
+    // 0.21 (all sticking) and 0.40 (all sliding) of the norm.
+    assert!(consistent <= 1e-6, "slip_drive's modes: relative mismatch {consistent:e}");
+    assert!(all_stick > 1e-3 && all_slide > 1e-3, "a wrong status must show: {all_stick:e}, {all_slide:e}");
 }
