@@ -274,3 +274,50 @@ def test_a_claim_of_a_dead_process_on_this_host_is_taken_over_at_once(tmp_path, 
     assert ensemble._pid_dead(dead)
     assert ensemble._shared_entry(entry, check, compute, Sharing("poller", 300.0), {})["cached"] is False
     assert not claim.exists()
+
+
+def test_an_owner_whose_claim_was_taken_over_leaves_the_new_claim_alone(tmp_path, clock, monkeypatch):
+    # An owner stopped longer than stale_after_s (a suspended machine) has had its
+    # claim broken and taken by another run. Resumed, it neither refreshes that claim
+    # nor removes it when its task ends: the claim is the other run's.
+    stale = 0.25
+    owner, poller = Sharing("owner", stale), Sharing("poller", stale)
+    entry = tmp_path / "e.npz"
+    claim = tmp_path / "e.npz.claim"
+    started, finish = threading.Event(), threading.Event()
+    looked = threading.Condition()
+    verdicts = []
+    ours = ensemble._ours
+
+    def watched(c, sharing):
+        r = ours(c, sharing)
+        with looked:
+            verdicts.append((sharing.run_id, r))
+            looked.notify_all()
+        return r
+
+    monkeypatch.setattr(ensemble, "_ours", watched)
+
+    def compute():
+        started.set()
+        assert finish.wait(WAIT_S)
+        entry.write_text("done")
+        return {"wall_s": 0.0}
+
+    out = {}
+    t = threading.Thread(target=lambda: out.update(r=ensemble._shared_entry(entry, check, compute, owner, {})))
+    t.start()
+    try:
+        assert started.wait(WAIT_S)
+        ensemble._break_claim(claim)
+        assert ensemble._take_claim(entry, poller) == claim
+        stamp(claim, clock.t - 1000.0)
+        # the owner's heartbeat looks once more, finds the claim another's and stops
+        with looked:
+            assert looked.wait_for(lambda: ("owner", False) in verdicts, WAIT_S)
+        assert claim.stat().st_mtime == pytest.approx(clock.t - 1000.0, abs=1e-3)
+    finally:
+        finish.set()
+        t.join(WAIT_S)
+    assert out["r"]["cached"] is False
+    assert holder(claim) == "poller" and claim.stat().st_mtime == pytest.approx(clock.t - 1000.0, abs=1e-3)

@@ -52,8 +52,10 @@ The cache is safe to trust and to share:
   creating ``<entry>.claim`` atomically (a hard link of a unique file, the classic
   NFS-safe recipe, or an exclusive create where links are not supported). Others
   skip a claimed task and come back to it. The claimant refreshes the claim's
-  modification time while it works; a claim older than ``stale_after_s`` (by the
-  file system's clock), or left by a dead process on this host, is stale and broken,
+  modification time while it works and removes it when done, unless another run
+  has taken it over meanwhile (then the claim is that run's: it is neither
+  refreshed nor removed). A claim older than ``stale_after_s`` (by the file
+  system's clock), or left by a dead process on this host, is stale and broken,
   so a killed worker's task is taken over. Results are bit-identical whoever computes
   them and are written atomically, so the rare race of two runs breaking one stale
   claim at once costs a duplicate computation, never a wrong entry. A worker of the
@@ -467,13 +469,33 @@ def _break_claim(claim: Path) -> None:
     aside.unlink(missing_ok=True)
 
 
+def _ours(claim: Path, sharing: Sharing) -> bool:
+    """Whether ``claim`` is still this run's: not broken as stale and taken by another
+    run (a run stopped longer than ``stale_after_s``, a suspended machine)."""
+    try:
+        return json.loads(claim.read_text()).get("run") == sharing.run_id
+    except FileNotFoundError:
+        return False
+    except (OSError, ValueError, AttributeError):
+        return True   # unreadable: leave the decision to the time stamp
+
+
+def _release_claim(claim: Path, sharing: Sharing) -> None:
+    """Removes this run's claim; one another run has taken over is theirs, and stays."""
+    if _ours(claim, sharing):
+        claim.unlink(missing_ok=True)
+
+
 @contextlib.contextmanager
 def _heartbeat(claim: Path, sharing: Sharing):
-    """Refreshes the claim's time while the task runs (the engine releases the GIL)."""
+    """Refreshes the claim's time while the task runs (the engine releases the GIL),
+    as long as the claim is this run's."""
     stop = threading.Event()
 
     def beat():
         while not stop.wait(sharing.heartbeat_s):
+            if not _ours(claim, sharing):
+                return
             try:
                 os.utime(claim)
             except OSError:
@@ -517,7 +539,7 @@ def _shared_entry(path: Path, check, compute, sharing: Sharing | None, note: dic
             out = compute()
     finally:
         if claim is not None:
-            claim.unlink(missing_ok=True)
+            _release_claim(claim, sharing)
     return {**note, **out, "cached": False, "corrupt": corrupt}
 
 
