@@ -6,7 +6,10 @@
 //!
 //! The cases are drawn from a fixed seed (the same quick set on every run, like the
 //! Python fuzz tests' seeded set); `PROPTEST_CASES=5000 cargo test --release --test
-//! boundary` runs a longer search, and `BOUNDARY_SEED=n` another seed.
+//! boundary` runs a longer search, and `BOUNDARY_SEED=n` another seed. CI also runs
+//! it without `--release` (`cargo test --test boundary`), in the test profile, whose
+//! overflow checks and debug assertions turn an integer overflow or a misaligned or
+//! out-of-bounds access in unsafe code into a panic here.
 
 use glam::DVec2;
 use granrs::cg::{self, Boundary, Contacts, KernelKind};

@@ -559,7 +559,7 @@ unsafe fn kick_drift_avx(bx: &PeriodicBox, c: &StepConsts, r: &mut RunArrays) ->
 pub(super) unsafe fn spread2(p: *const f64) -> std::arch::x86_64::__m256d {
     use std::arch::x86_64::*;
     // SAFETY: the caller guarantees AVX and two readable f64 at p.
-    unsafe { _mm256_permute_pd(_mm256_broadcast_pd(&*(p as *const __m128d)), 0b1100) }
+    unsafe { _mm256_permute_pd(_mm256_broadcast_pd(&_mm_loadu_pd(p)), 0b1100) }
 }
 
 /// Fraction of the two-body stability limit ([`stability`]) a step should stay
