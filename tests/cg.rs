@@ -457,3 +457,29 @@ fn bad_input_is_refused() {
     assert!(stress_at(&[], 10.0, &[DVec2::new(f64::NAN, 0.0)], &k).is_err());
     assert!(cg::with_threads(Some(0), || ()).is_err());
 }
+
+#[test]
+fn the_least_widths_are_binned_in_finite_time() {
+    // A box and a kernel 5e−324 wide (the least positive double): the cell list's cell
+    // size, the larger of half the kernel's reach and 1e−12 of the box, underflowed to
+    // 0, and the binning, which grows a cell size too small for its cell budget by
+    // 1.5 at a time, never ended. Each call is now carried out or refused.
+    let tiny = 5e-324;
+    let pos = [DVec2::new(0.0, 0.0), DVec2::new(0.0, 10.0), DVec2::new(0.0, -3.0)];
+    let vel = [DVec2::new(1.0, 0.0); 3];
+    let points = [DVec2::ZERO, DVec2::new(0.0, 10.0)];
+    for name in ["gaussian", "heaviside"] {
+        for (width, w) in [(tiny, tiny), (tiny, 1.0), (1.0, tiny), (1e-300, 1e-310)] {
+            let Ok(kernel) = Kernel::new(name, w, None) else { continue };
+            let start = std::time::Instant::now();
+            let density = cg::density_at(width, &pos, &[1.0; 3], 1, &points, &kernel);
+            let kinetic = cg::kinetic_stress_at(width, &pos, &vel, &[1.0; 3], &points, &kernel);
+            assert!(start.elapsed().as_secs_f64() < 5.0, "{name}, width {width:e}, w {w:e}: too slow");
+            for r in [density.map(|_| ()), kinetic.map(|_| ())] {
+                if let Err(e) = r {
+                    assert!(e.to_string().contains("periodic widths"), "{e}");
+                }
+            }
+        }
+    }
+}

@@ -66,7 +66,9 @@ impl Cells {
         }
         // Half the reach: a query then scans about (2·2+1)² = 25 cells of area
         // (reach/2)², 2.0× the disk it needs, instead of 9 cells of reach², 2.9×.
-        let mut s = (0.5 * reach).max(1e-12 * width);
+        // At least the least normal double: for a box and a kernel a few subnormals
+        // wide both terms underflow to 0, which the loop below would never grow.
+        let mut s = (0.5 * reach).max(1e-12 * width).max(f64::MIN_POSITIVE);
         let max_cells = 4 * n + 64;
         loop {
             let ncx = ((width / s).floor() as usize).max(1);
