@@ -133,6 +133,10 @@ pub struct Contact {
     /// `|−k_t ξ| / (μ F_n)` (the stored spring against the bound; `inf` when μ = 0
     /// with a loaded spring, 0 without friction).
     pub ratio: f64,
+    /// The history after the law's Coulomb clamp (as the engine would store it) and
+    /// whether the clamp acted (the given spring was beyond the bound).
+    pub xi: f64,
+    pub sliding: bool,
 }
 
 /// How a contact's tangential spring responds.
@@ -248,7 +252,19 @@ impl Stiffness {
             } else {
                 0.0
             };
-            contacts.push(Contact { i, j, n: out.n, t: out.t, dist: g.dist, fnorm: out.fnorm, ft: out.ft, mu, ratio });
+            contacts.push(Contact {
+                i,
+                j,
+                n: out.n,
+                t: out.t,
+                dist: g.dist,
+                fnorm: out.fnorm,
+                ft: out.ft,
+                mu,
+                ratio,
+                xi: out.xi,
+                sliding: out.sliding,
+            });
         }
         let mut adj_start = vec![0usize; n + 1];
         for c in &contacts {
@@ -283,6 +299,25 @@ impl Stiffness {
     /// Coordinates per free disk: 3 with friction, 2 without.
     pub fn dofs_per_disk(&self) -> usize {
         if self.frictional { 3 } else { 2 }
+    }
+
+    /// The generalised contact forces `Q = (F_x, F_z, τ/R)` on each disk (rows of
+    /// fixed disks included), summed contact by contact in contact order: the force
+    /// by j on i, `f = F_n n + F_t t`, on i and `−f` on j, and `τ/R = −F_t` on both.
+    /// Gravity and loads are not included.
+    pub fn contact_forces(&self) -> Vec<[f64; 3]> {
+        let mut q = vec![[0.0; 3]; self.n_disks];
+        for c in &self.contacts {
+            let f = c.n * c.fnorm + c.t * c.ft;
+            let (a, b) = (c.i as usize, c.j as usize);
+            q[a][0] += f.x;
+            q[a][1] += f.y;
+            q[a][2] -= c.ft;
+            q[b][0] -= f.x;
+            q[b][1] -= f.y;
+            q[b][2] -= c.ft;
+        }
+        q
     }
 
     /// Whether contact `k` is at the Coulomb bound within `limit_tol` (relative):
@@ -425,7 +460,7 @@ impl Stiffness {
     /// The 6 × 6 (or 4 × 4 without friction) block of contact `k` over
     /// `(x_i, z_i, s_i, x_j, z_j, s_j)`: rows are `−∂Q/∂q` for the generalised forces of
     /// i then j.
-    fn local(&self, k: usize, mode: Mode) -> [[f64; 6]; 6] {
+    pub fn local(&self, k: usize, mode: Mode) -> [[f64; 6]; 6] {
         let (a, b, c, e) = self.blocks(k, mode);
         let mut m = [[0.0; 6]; 6];
         for r in 0..2 {

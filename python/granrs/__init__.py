@@ -41,6 +41,7 @@ from .protocol import (
     uniform_load,
 )
 from .linear import LinearSolver, linear_response
+from .quasistatic import QuasiStaticResponse, quasistatic_load, quasistatic_response, quasistatic_uniform_load
 from .simulation import Simulation
 
 __all__ = [
@@ -54,6 +55,8 @@ __all__ = [
     "remove_load", "sample_report", "top_disk", "top_layer", "uniform_load",
     # the linear response of a static sample (granrs.linear)
     "LinearSolver", "linear_response",
+    # the quasi-static response to a finite load (granrs.quasistatic)
+    "QuasiStaticResponse", "quasistatic_load", "quasistatic_response", "quasistatic_uniform_load",
 ]
 
 # Heavy subpackages (scipy, matplotlib) load on first use: `import granrs` stays fast.

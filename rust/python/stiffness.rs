@@ -59,6 +59,40 @@ impl StiffnessCore {
         Ok(Self { st })
     }
 
+    /// The contacts of the engine's scene with other positions ((N, 2), the user's
+    /// numbering) and other histories (pairs `i < j` and their `ξ`; other pairs start
+    /// at 0), at rest: the engine's state is not changed.
+    #[staticmethod]
+    fn at(
+        py: Python<'_>,
+        engine: PyRef<'_, Engine>,
+        positions: PyReadonlyArray2<'_, f64>,
+        history_i: PyReadonlyArray1<'_, i64>,
+        history_j: PyReadonlyArray1<'_, i64>,
+        history_xi: PyReadonlyArray1<'_, f64>,
+    ) -> PyResult<Self> {
+        let mut state = StaticState::of(engine.sim());
+        let n = state.pos.len();
+        let p = positions.as_array();
+        if p.ncols() != 2 || p.nrows() != n {
+            return Err(PyValueError::new_err(format!("positions: expected shape ({n}, 2), got {:?}", p.shape())));
+        }
+        state.pos = p.rows().into_iter().map(|r| DVec2::new(r[0], r[1])).collect();
+        let (hi, hj) = (index_list(&history_i, n, "history_i")?, index_list(&history_j, n, "history_j")?);
+        let hx = slice(&history_xi, "history_xi")?;
+        if hj.len() != hi.len() || hx.len() != hi.len() {
+            return Err(PyValueError::new_err(format!(
+                "history_i, history_j, history_xi: {}, {} and {} values (one per pair)",
+                hi.len(),
+                hj.len(),
+                hx.len()
+            )));
+        }
+        state.history = hi.iter().zip(&hj).zip(hx).map(|((&i, &j), &x)| (i as u32, j as u32, x)).collect();
+        let st = py.detach(|| Stiffness::new(&state)).map_err(to_py)?;
+        Ok(Self { st })
+    }
+
     #[getter]
     fn frictional(&self) -> bool {
         self.st.frictional()
@@ -84,7 +118,30 @@ impl StiffnessCore {
         d.set_item("ft", col(&|c| c.ft).into_pyarray(py))?;
         d.set_item("mu", col(&|c| c.mu).into_pyarray(py))?;
         d.set_item("ratio", col(&|c| c.ratio).into_pyarray(py))?;
+        d.set_item("xi", col(&|c| c.xi).into_pyarray(py))?;
+        d.set_item("sliding", c.iter().map(|c| c.sliding).collect::<Vec<_>>().into_pyarray(py))?;
         Ok(d)
+    }
+
+    /// The generalised contact forces `(F_x, F_z, τ/R)` on each disk, (N, 3), summed
+    /// in contact order (gravity and loads not included).
+    fn contact_forces<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        let q = self.st.contact_forces();
+        let flat: Vec<f64> = q.iter().flatten().copied().collect();
+        Array2::from_shape_vec((q.len(), 3), flat).expect("shape").into_pyarray(py)
+    }
+
+    /// The 6 × 6 block of each contact over `(x_i, z_i, s_i, x_j, z_j, s_j)` (rows
+    /// `−∂Q/∂q`), (M, 6, 6), for the statuses `sliding` (as `assemble` uses them).
+    fn blocks<'py>(
+        &self,
+        py: Python<'py>,
+        sliding: PyReadonlyArray1<'_, bool>,
+    ) -> PyResult<Bound<'py, numpy::PyArray3<f64>>> {
+        let modes = self.modes(&sliding)?;
+        let m = modes.len();
+        let flat: Vec<f64> = (0..m).flat_map(|k| self.st.local(k, modes[k]).into_iter().flatten()).collect();
+        Ok(numpy::ndarray::Array3::from_shape_vec((m, 6, 6), flat).expect("shape").into_pyarray(py))
     }
 
     /// `(rattlers, free_rotations)`: the zero modes of the contact network when the

@@ -1,0 +1,778 @@
+"""The quasi-static response to a finite load: the limit of an infinitely slow ramp,
+followed as a path of linear solves from one contact event to the next.
+
+The load grows as ``lam * F`` with ``lam`` from 0 to 1. Between two events the
+statuses of the contacts (sticking, sliding in the direction of its force, open) do
+not change and the response is linear: the rate ``v = dq/dlam`` solves ``K v = F``
+with the tangent stiffness ``K`` of `granrs.linear` for those statuses. From a static
+state at ``lam`` the path takes the smallest step ``dlam`` at which, to first order,
+
+- a sticking contact reaches the Coulomb bound (``stick->slide``),
+- a contact's normal force reaches zero (``open``),
+- a gap between two disks closes (``close``),
+
+applies it, and corrects the state back to equilibrium with the engine's own force
+law (a Newton iteration, below). At the new state the statuses of the contacts on the
+bound are made consistent with the next rate (``slide->stick`` where a sliding
+contact's spring would now move back inside the bound; ``stick->slide`` where a
+contact on the bound is driven past it): the complementarity of the contacts on the
+bound, solved by re-solving with the statuses the solution asks for, as
+``LinearSolver(sliding="consistent")`` does. Each change is an entry of the event
+log (``lam``, ``kind``, contact ``i, j``). When the iteration meets a set of statuses
+it has seen, or a trial of the other status for the contacts that changed finds a
+second consistent set, the event is flagged ``non_unique``.
+
+The state
+---------
+The path keeps what the engine keeps: positions and, per contact, the tangential
+history ``xi``. A step from a static state A with displacement ``dq = (dx, dz, ds)``
+advances each spring as the engine's step does over a slow motion, ``xi <- xi_A +
+t . (dr_i - dr_j) - (ds_i + ds_j)`` (the tangent ``t`` at the step's midpoint, the
+continuous integral to second order; a contact that forms in the step starts at
+``xi = 0``), and the engine's contact law (``pair_law`` through
+`granrs._granrs.StiffnessCore.at`) computes the forces from it, clamping a spring
+beyond the bound onto it as a DEM step would. Rotations enter only through ``xi``.
+
+The Newton correction solves ``Q(q) + lam F + W = 0`` (contact forces, load,
+weight) for ``dq`` with this law, using the tangent of the current statuses: each
+event state is static to ``tol_force`` (default 1e-9 <m>g, far below the DEM's
+1e-4). ``correct=False`` takes the linear predictor alone (the drift of the
+uncorrected path is then ``relax["residual_end"]``).
+
+Cost
+----
+A factorisation of a paper sample costs about 50 ms; an event changes one contact,
+so the path factorises ``K`` once and updates it by Woodbury's formula: a contact
+whose status or existence differs from the factorised one adds its block's
+difference, of rank 1 for a status change and up to 3 for a contact that opens or
+forms, at one LU solve per rank. The factorisation is renewed (at the current
+geometry and statuses) when the update's rank passes ``max_rank`` or a solve is
+inaccurate.
+
+Instabilities
+-------------
+Where the tangent stiffness stops being invertible with the zero modes the network
+shows removed (`granrs.linear.SingularStiffness`), where the Newton correction does
+not converge, or where a removed coordinate (a rattler, a freely turning disk) keeps
+an unbalanced force above the engine's tolerance, the quasi-static path has reached
+a mechanism. It hands over to the DEM: FIRE from the last static state at the target
+load (`hand-over` in the log), then resumes from the state FIRE reaches.
+
+Example
+-------
+>>> import granrs
+>>> sample = granrs.prepare_sample(seed=1, n_bulk=200, n_floor=16, progress=False)
+>>> r = granrs.quasistatic_response(sample, x=0.5 * sample.width, F0=1.0, progress=False)
+>>> bool(abs(-r.dfz.sum() - 1.0) < 1e-6)
+True
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import _granrs
+from ._util import progress_bar
+from .linear import PIVOT_TOL, SingularStiffness
+from .protocol import LoadResponse, floor_fz, top_disk, top_layer
+from .protocol.loads import LOAD_FIRE_DT_MAX
+from .simulation import Simulation
+
+__all__ = ["EVENT_KINDS", "QuasiStaticResponse", "quasistatic_load", "quasistatic_response",
+           "quasistatic_uniform_load"]
+
+#: The kinds of entries of the event log.
+EVENT_KINDS = ("stick->slide", "slide->stick", "open", "close", "hand-over")
+
+#: A step goes this fraction past the predicted event, so that the contact is on the
+#: far side of it (beyond the bound, separated, touching) when the law is evaluated.
+OVERSHOOT = 1e-6
+
+
+#: A Newton iteration that reduces the residual by less than this factor refactorises
+#: the tangent at the current state (once per correction).
+NEWTON_RATE = 0.05
+
+
+class _Unstable(RuntimeError):
+    """The quasi-static path cannot go on from this state (a mechanism)."""
+
+
+@dataclass
+class QuasiStaticResponse(LoadResponse):
+    """The quasi-static response: `LoadResponse` with ``sim`` the static state at
+    ``lam = 1`` (a `Simulation` with the load applied, at rest), and the ``events``
+    log: a list of dicts ``lam, kind, i, j`` (``kind`` in `EVENT_KINDS`; ``i, j`` are
+    -1 for a hand-over) with ``non_unique`` where the statuses at that event are not
+    the only consistent ones. ``relax`` holds the counts (``steps`` the path's
+    steps, ``events``, ``solves``, ``factorisations``, ``force_evaluations``,
+    ``hand_overs``), the residual at the end and the timings."""
+
+    events: list = field(default_factory=list)
+
+
+def _wrap(pos: np.ndarray, width: float) -> np.ndarray:
+    out = pos.copy()
+    out[:, 0] = np.mod(out[:, 0], width)
+    return out
+
+
+class _Tangent:
+    """The tangent stiffness of one set of statuses: an LU factorisation of a base
+    ``K0`` (``core0`` with ``mask0``) and the Woodbury update ``K = K0 + U V^T`` for
+    the contacts whose status or existence differs from the base."""
+
+    def __init__(self, core, mask: np.ndarray, n_disks: int, frictional: bool, fixed: np.ndarray):
+        import scipy.sparse as sp
+        from scipy.sparse.linalg import splu
+
+        self.n_disks = n_disks
+        self.fixed = fixed
+        self.per_disk = 3 if frictional else 2
+        rattlers, free_rot = core.floppy(mask)
+        indptr, indices, data, dof_disk, dof_comp = core.assemble(mask, rattlers, free_rot)
+        n = len(dof_disk)
+        removed = f"{len(rattlers)} rattlers and {len(free_rot)} free rotations removed"
+        if n == 0:
+            raise SingularStiffness(f"no coordinate is held by the contacts ({removed})")
+        self.K0 = sp.csr_array((data, indices, indptr), shape=(n, n))
+        try:
+            self.lu = splu(self.K0.tocsc(), permc_spec="COLAMD")
+        except RuntimeError as e:
+            raise SingularStiffness(f"the stiffness ({n} coordinates, {removed}) is singular: {e}") from None
+        u = np.abs(self.lu.U.diagonal())
+        if not np.all(np.isfinite(u)) or np.any(u <= PIVOT_TOL * u.max()):
+            raise SingularStiffness(f"the stiffness ({n} coordinates, {removed}) has vanishing pivots")
+        self.rattlers, self.free_rotations = rattlers, free_rot
+        self.n = n
+        self.index = np.full((n_disks, 3), -1, dtype=np.int64)
+        self.index[dof_disk, dof_comp] = np.arange(n)
+        self.dof_disk, self.dof_comp = dof_disk, dof_comp
+        c = core.contacts()
+        self.key0 = c["i"] * n_disks + c["j"]
+        self.order0 = np.argsort(self.key0)
+        self.sorted0 = self.key0[self.order0]
+        self.blocks0 = core.blocks(mask)
+        self.mask0 = mask.copy()
+        #: Per changed contact (by pair key): (mode, gidx, Wu (n_loc x r), Z (n_loc x r), Y (n x r)).
+        self.mods: dict[int, tuple] = {}
+        self._capacitance = None
+        self.solves = 0
+
+    # --- the update -------------------------------------------------------------------
+    @property
+    def rank(self) -> int:
+        return sum(m[2].shape[1] for m in self.mods.values())
+
+    def update(self, core, mask: np.ndarray) -> int:
+        """Makes the tangent that of the contacts of ``core`` with statuses ``mask``
+        (contacts unchanged from the base keep the base's block; a changed one takes
+        its block at ``core``'s geometry). Returns the number of LU solves spent."""
+        c = core.contacts()
+        key = c["i"] * self.n_disks + c["j"]
+        # Modes: 0 stick, 1 slide (as the blocks take them), -1 absent (opened).
+        at = np.searchsorted(self.sorted0, key)
+        found = at < len(self.sorted0)
+        found[found] = self.sorted0[at[found]] == key[found]
+        b = np.where(found, self.order0[np.minimum(at, len(self.order0) - 1)], -1)
+        changed = ~found | (self.mask0[np.maximum(b, 0)] != mask)
+        want: dict[int, tuple[int, int]] = {int(key[m]): (int(mask[m]), int(m)) for m in np.flatnonzero(changed)}
+        for k in self.key0[~np.isin(self.key0, key)]:
+            want[int(k)] = (-1, -1)
+        pos0 = {int(self.key0[bb]): int(bb) for bb in b[changed] if bb >= 0}
+        pos0.update({k: int(np.flatnonzero(self.key0 == k)[0]) for k, (mode, _) in want.items() if mode < 0})
+        spent = 0
+        for k in list(self.mods):
+            if k not in want or self.mods[k][0] != want[k][0]:
+                del self.mods[k]
+                self._capacitance = None
+        new_blocks = core.blocks(mask) if any(k not in self.mods for k in want) else None
+        fresh = []
+        for k, (mode, m) in want.items():
+            if k in self.mods:
+                continue
+            i, j = divmod(k, self.n_disks)
+            b = pos0.get(k)
+            D = np.zeros((6, 6))
+            if mode >= 0:
+                D += new_blocks[m]
+            if b is not None:
+                D -= self.blocks0[b]
+            gidx = np.concatenate([self.index[i], self.index[j]])
+            keep = gidx >= 0
+            lost = ~keep & np.repeat(~self.fixed[[i, j]], 3) & (np.arange(6) % 3 < self.per_disk)
+            scale = max(float(np.abs(D).max()), 1e-300)
+            if lost.any() and (np.abs(D[lost]).max() > 1e-12 * scale or np.abs(D[:, lost]).max() > 1e-12 * scale):
+                # A coordinate the base removed (a rattler, a free rotation) takes part now.
+                raise SingularStiffness(f"contact ({i}, {j}) acts on a coordinate the factorisation removed")
+            gidx, D = gidx[keep], D[np.ix_(keep, keep)]
+            r = 0
+            if len(gidx):
+                Us, s, Vt = np.linalg.svd(D)
+                r = int(np.sum(s > 1e-12 * max(s[0], 1.0)))
+            if r == 0:
+                self.mods[k] = (mode, gidx[:0], np.zeros((0, 0)), np.zeros((0, 0)), np.zeros((self.n, 0)))
+                continue
+            fresh.append((k, mode, gidx, Us[:, :r] * s[:r], Vt[:r].T))
+        if fresh:
+            U = np.zeros((self.n, sum(f[3].shape[1] for f in fresh)))
+            col = 0
+            for k, mode, gidx, Wu, Z in fresh:
+                U[gidx, col:col + Wu.shape[1]] = Wu
+                col += Wu.shape[1]
+            Y = self.lu.solve(U)
+            spent += U.shape[1]
+            col = 0
+            for k, mode, gidx, Wu, Z in fresh:
+                r = Wu.shape[1]
+                self.mods[k] = (mode, gidx, Wu, Z, Y[:, col:col + r])
+                col += r
+            self._capacitance = None
+        return spent
+
+    def _cap(self):
+        if self._capacitance is None:
+            import scipy.linalg as sla
+
+            mods = [m for m in self.mods.values() if m[2].shape[1]]
+            if not mods:
+                self._capacitance = (None, None, None)
+            else:
+                Yall = np.concatenate([m[4] for m in mods], axis=1)
+                rows = [m[3].T @ Yall[m[1]] for m in mods]
+                C = np.eye(Yall.shape[1]) + np.concatenate(rows, axis=0)
+                cond = np.linalg.cond(C)
+                if not np.isfinite(cond) or cond > 1e12:
+                    raise SingularStiffness(f"the updated stiffness is singular (capacitance condition {cond:.3g})")
+                self._capacitance = (Yall, sla.lu_factor(C), mods)
+        return self._capacitance
+
+    def matvec(self, x: np.ndarray) -> np.ndarray:
+        y = self.K0 @ x
+        for mode, gidx, Wu, Z, Y in self.mods.values():
+            y[gidx] += Wu @ (Z.T @ x[gidx])
+        return y
+
+    def _solve_raw(self, b: np.ndarray) -> np.ndarray:
+        import scipy.linalg as sla
+
+        y = self.lu.solve(b)
+        self.solves += 1
+        Yall, C, mods = self._cap()
+        if Yall is None:
+            return y
+        z = np.concatenate([m[3].T @ y[m[1]] for m in mods])
+        return y - Yall @ sla.lu_solve(C, z)
+
+    def solve(self, Q: np.ndarray) -> np.ndarray:
+        """``dq`` (N, 3) of ``K dq = Q`` (Q per disk, (N, 3)); zero on removed coordinates."""
+        b = Q[self.dof_disk, self.dof_comp]
+        x = self._solve_raw(b)
+        r = b - self.matvec(x)
+        x = x + self._solve_raw(r)
+        res = float(np.linalg.norm(b - self.matvec(x)) / max(np.linalg.norm(b), np.finfo(float).tiny))
+        if not (np.all(np.isfinite(x)) and res < 1e-8):
+            raise SingularStiffness(f"the updated stiffness left a relative residual {res:.3g}")
+        dq = np.zeros((self.n_disks, 3))
+        dq[self.dof_disk, self.dof_comp] = x
+        return dq
+
+    def removed(self) -> np.ndarray:
+        """(N, 3) mask of the coordinates of free disks that take no part."""
+        out = np.ones((self.n_disks, 3), dtype=bool)
+        out[self.dof_disk, self.dof_comp] = False
+        return out
+
+
+class _Path:
+    """The quasi-static path of one load on one sample (see the module doc)."""
+
+    def __init__(self, sample: Simulation, ids, fx, fz, *, tol_force: float, max_rank: int, correct: bool,
+                 max_newton: int, skin: float | None, dem_tol_force: float | None, max_events: int,
+                 progress: bool | None):
+        self.sample = sample
+        self.engine = sample._engine
+        self.n = sample.n_disks
+        self.fixed = np.asarray(sample.fixed, dtype=bool)
+        self.free = ~self.fixed
+        self.radius = np.asarray(sample.radius, dtype=float)
+        self.width = float(sample.width)
+        p = sample.params
+        self.kt = float(p["kt"])
+        g = float(sample.gravity)
+        mass = np.asarray(sample.mass, dtype=float)
+        self.unit_force = float(mass[self.free].mean()) * (abs(g) if g else 1.0)
+        self.weight = np.zeros((self.n, 3))
+        self.weight[self.free, 1] = -mass[self.free] * g
+        self.ids = np.atleast_1d(np.asarray(ids, dtype=np.int64))
+        if np.any((self.ids < 0) | (self.ids >= self.n)):
+            raise ValueError(f"ids: {self.ids[(self.ids < 0) | (self.ids >= self.n)][:10].tolist()} are not disks "
+                             f"(0..{self.n - 1})")
+        if np.any(self.fixed[self.ids]):
+            raise ValueError(f"ids: disks {self.ids[self.fixed[self.ids]][:10].tolist()} are fixed; a load goes on "
+                             f"free disks")
+        self.fx = np.broadcast_to(np.asarray(fx, dtype=float), self.ids.shape).copy()
+        self.fz = np.broadcast_to(np.asarray(fz, dtype=float), self.ids.shape).copy()
+        if not (np.all(np.isfinite(self.fx)) and np.all(np.isfinite(self.fz))):
+            raise ValueError("fx and fz must be finite")
+        self.load = np.zeros((self.n, 3))
+        np.add.at(self.load[:, 0], self.ids, self.fx)
+        np.add.at(self.load[:, 1], self.ids, self.fz)
+        tol_force = float(tol_force)
+        if not (math.isfinite(tol_force) and tol_force > 0):
+            raise ValueError(f"tol_force = {tol_force!r}: must be a finite number > 0")
+        self.tol = tol_force * self.unit_force
+        if int(max_rank) != max_rank or max_rank < 1:
+            raise ValueError(f"max_rank = {max_rank!r}: must be a positive integer")
+        self.max_rank = int(max_rank)
+        self.correct = bool(correct)
+        self.max_newton = int(max_newton)
+        prep = sample.metadata.get("sample", {})
+        self.dem_tol = float(prep.get("tol_force", 1e-4) if dem_tol_force is None else dem_tol_force)
+        self.engine_tol = float(prep.get("tol_force", 1e-4)) * self.unit_force
+        d = float(sample.mean_diameter)
+        self.skin = 0.05 * d if skin is None else float(skin)
+        self.max_events = int(max_events)
+        self.max_hand_overs = 20
+        self.progress = progress
+        self.frictional = bool(_granrs.StiffnessCore(self.engine).frictional)
+        self.events: list[dict] = []
+        self.counts = {"steps": 0, "solves": 0, "factorisations": 0, "force_evaluations": 0, "hand_overs": 0,
+                       "newton_iterations": 0, "consistency_iterations": 0, "non_unique": 0}
+
+    # --- the engine's law -------------------------------------------------------------
+    def _core(self, pos: np.ndarray, hist: tuple[np.ndarray, np.ndarray, np.ndarray]):
+        self.counts["force_evaluations"] += 1
+        return _granrs.StiffnessCore.at(self.engine, _wrap(pos, self.width), *hist)
+
+    def _residual(self, core, lam: float) -> np.ndarray:
+        """Net generalised force (N, 3) on the free disks (0 on fixed ones)."""
+        Q = core.contact_forces() + self.weight + lam * self.load
+        Q[self.fixed] = 0.0
+        if not self.frictional:
+            Q[:, 2] = 0.0
+        return Q
+
+    @staticmethod
+    def _history(core) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        c = core.contacts()
+        return c["i"], c["j"], c["xi"]
+
+    def _trial(self, A: dict, dq: np.ndarray, ref: dict | None = None):
+        """The law at A's positions moved by ``dq`` (N, 3), each spring of A advanced
+        over the move (module doc). A contact that is not A's starts at xi = 0 where
+        it is first seen (``ref``: pair key -> the move ``(u, w)`` at which it was) and
+        advances from there, so that its spring is a smooth function of ``dq``."""
+        c = A["contacts"]
+        i, j, xi0 = c["i"], c["j"], c["xi"]
+        r0 = np.stack([c["nx"], c["nz"]], axis=1) * c["dist"][:, None]
+        u_ref = np.zeros((len(i), 2))
+        w_ref = np.zeros(len(i))
+        if ref:
+            keys = np.fromiter(ref, dtype=np.int64, count=len(ref))
+            ni, nj = keys // self.n, keys % self.n
+            vals = np.array([ref[int(k)] for k in keys])
+            i, j = np.concatenate([i, ni]), np.concatenate([j, nj])
+            xi0 = np.concatenate([xi0, np.zeros(len(keys))])
+            d_new = self._delta(A["pos"], ni, nj)
+            r0 = np.concatenate([r0, d_new], axis=0)
+            u_ref = np.concatenate([u_ref, vals[:, :2]], axis=0)
+            w_ref = np.concatenate([w_ref, vals[:, 2]])
+        u = dq[i, :2] - dq[j, :2]
+        w = dq[i, 2] + dq[j, 2]
+        mid = r0 + 0.5 * (u + u_ref)
+        mid /= np.linalg.norm(mid, axis=1)[:, None]
+        t = np.stack([-mid[:, 1], mid[:, 0]], axis=1)
+        xi = xi0 + np.einsum("ij,ij->i", t, u - u_ref) - (w - w_ref)
+        core = self._core(A["pos"] + dq[:, :2], (i, j, xi))
+        if ref is not None:
+            # Contacts first seen here start from this move.
+            ck = core.contacts()
+            key = ck["i"] * self.n + ck["j"]
+            new = key[~np.isin(key, A["key"])]
+            for k in new:
+                k = int(k)
+                if k not in ref:
+                    a, b = divmod(k, self.n)
+                    ref[k] = (dq[a, 0] - dq[b, 0], dq[a, 1] - dq[b, 1], dq[a, 2] + dq[b, 2])
+        return core
+
+    def _state(self, core, pos: np.ndarray, lam: float) -> dict:
+        c = core.contacts()
+        return {"core": core, "contacts": c, "pos": pos, "lam": lam, "key": c["i"] * self.n + c["j"],
+                "Q": self._residual(core, lam)}
+
+    def _max_residual(self, Q: np.ndarray, removed: np.ndarray | None = None) -> tuple[float, float]:
+        """Largest residual on the coordinates that take part, and on removed ones."""
+        a = np.abs(Q[self.free])
+        if removed is None:
+            return float(a.max(initial=0.0)), 0.0
+        rm = removed[self.free]
+        return float(np.where(rm, 0.0, a).max(initial=0.0)), float(np.where(rm, a, 0.0).max(initial=0.0))
+
+    # --- the tangent ------------------------------------------------------------------
+    def _factorise(self, S: dict, mask: np.ndarray) -> None:
+        self.counts["factorisations"] += 1
+        if getattr(self, "tangent", None) is not None:
+            self.counts["solves"] += self.tangent.solves
+        self.tangent = _Tangent(S["core"], mask, self.n, self.frictional, self.fixed)
+
+    def _tangent_for(self, S: dict, mask: np.ndarray) -> _Tangent:
+        """The tangent for the contacts of ``S`` with statuses ``mask``: updated, or
+        factorised afresh when the update grows past ``max_rank`` or fails."""
+        try:
+            self.counts["solves"] += self.tangent.update(S["core"], mask)
+            if self.tangent.rank > self.max_rank:
+                raise SingularStiffness("rank")
+            self.tangent._cap()
+        except SingularStiffness:
+            self._factorise(S, mask)
+        return self.tangent
+
+    def _solve(self, S: dict, mask: np.ndarray, Q: np.ndarray) -> np.ndarray:
+        T = self._tangent_for(S, mask)
+        try:
+            return T.solve(Q)
+        except SingularStiffness:
+            self._factorise(S, mask)
+            return self.tangent.solve(Q)
+
+    # --- one state: Newton ------------------------------------------------------------
+    def _newton(self, A: dict, dq: np.ndarray, lam: float, mask_of) -> dict:
+        """Corrects A moved by ``dq`` to equilibrium at ``lam``; ``mask_of(core)``
+        gives the statuses for the tangent at an iterate."""
+        ref: dict = {}
+        core = self._trial(A, dq, ref)
+        S = self._state(core, A["pos"] + dq[:, :2], lam)
+        if not self.correct:
+            return S
+        best, prev, fresh = math.inf, math.inf, False
+        for it in range(self.max_newton + 1):
+            T = self._tangent_for(S, mask_of(S))
+            r, r_removed = self._max_residual(S["Q"], T.removed())
+            if r <= self.tol:
+                if r_removed > self.engine_tol:
+                    raise _Unstable(f"a removed coordinate keeps a force of {r_removed:.3g}")
+                return S
+            if it == self.max_newton or (fresh and it >= 3 and r > 0.5 * best):
+                raise _Unstable(f"the Newton correction stalls at a residual of {r:.3g} <m>g after {it} iterations")
+            if r > NEWTON_RATE * prev and not fresh:
+                # The factorised geometry is too far from this state for some mode (a
+                # disk held by few contacts): a tangent of the current state.
+                self._factorise(S, mask_of(S))
+                fresh = True
+            best, prev = min(best, r), r
+            self.counts["newton_iterations"] += 1
+            dq = dq + self._solve(S, mask_of(S), S["Q"])
+            S = self._state(self._trial(A, dq, ref), A["pos"] + dq[:, :2], lam)
+        return S
+
+    # --- statuses ---------------------------------------------------------------------
+    def _on_bound(self, S: dict) -> np.ndarray:
+        c = S["contacts"]
+        if not self.frictional:
+            return np.zeros(len(c["i"]), dtype=bool)
+        return c["sliding"] | ((c["mu"] > 0) & (c["ratio"] >= 1.0 - 1e-9))
+
+    def _consistent(self, S: dict, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
+        """The statuses on the bound consistent with the rate at S, starting from
+        ``mask``; returns (mask, rate, non_unique)."""
+        on = self._on_bound(S)
+        seen = {mask.tobytes()}
+        one_at_a_time = False
+        non_unique = False
+        for _ in range(200):
+            self.counts["consistency_iterations"] += 1
+            v = self._solve(S, mask, self.load)
+            if not on.any():
+                return mask, v, non_unique
+            drive = S["core"].slip_drive(v)
+            wrong = (on & (drive > 0)) != mask
+            if not wrong.any():
+                return mask, v, non_unique
+            new = mask ^ wrong
+            if new.tobytes() in seen and not one_at_a_time:
+                one_at_a_time, non_unique = True, True
+            if one_at_a_time:
+                worst = np.flatnonzero(wrong)[np.argmax(np.abs(drive[wrong]))]
+                new = mask.copy()
+                new[worst] = ~new[worst]
+            if new.tobytes() in seen:
+                raise _Unstable("the sliding statuses cycle: no consistent set was found")
+            seen.add(new.tobytes())
+            mask = new
+        raise _Unstable("the sliding statuses did not settle in 200 solves")
+
+    # --- events -----------------------------------------------------------------------
+    def _near(self, S: dict) -> None:
+        """Pairs within ``skin`` of touching and not in contact at S (gap closures)."""
+        from scipy.spatial import cKDTree
+
+        pos = _wrap(S["pos"], self.width)
+        z0 = pos[:, 1].min()
+        pts = np.stack([pos[:, 0], pos[:, 1] - z0], axis=1)
+        span = float(pts[:, 1].max()) + 4 * self.radius.max() + self.skin + 1.0
+        tree = cKDTree(pts, boxsize=[self.width, 2 * span])
+        pairs = tree.query_pairs(2 * self.radius.max() + self.skin, output_type="ndarray")
+        if len(pairs) == 0:
+            self.near = np.zeros((0, 2), dtype=np.int64)
+            return
+        i, j = pairs.min(axis=1), pairs.max(axis=1)
+        ok = self.free[i] | self.free[j]
+        i, j = i[ok], j[ok]
+        d = self._delta(S["pos"], i, j)
+        gap = np.linalg.norm(d, axis=1) - self.radius[i] - self.radius[j]
+        keep = (gap < self.skin) & ~np.isin(i * self.n + j, S["key"])
+        self.near = np.stack([i[keep], j[keep]], axis=1)
+        self.near_pos = S["pos"].copy()
+
+    def _delta(self, pos: np.ndarray, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+        d = pos[i] - pos[j]
+        d[:, 0] -= self.width * np.round(d[:, 0] / self.width)
+        return d
+
+    def _next_event(self, S: dict, mask: np.ndarray, v: np.ndarray) -> tuple[float, list]:
+        """Smallest step in lam to the next event at the rate ``v``, and what it is."""
+        c = S["contacts"]
+        fn, ft, mu = c["fn"], c["ft"], c["mu"]
+        _, dfn, dft = S["core"].increments(mask, v)
+        cand = []
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s_open = np.where(dfn < 0, -fn / np.where(dfn < 0, dfn, 1.0), np.inf)
+            cand.append(("open", s_open))
+            if self.frictional:
+                up, down = dft - mu * dfn, dft + mu * dfn
+                s_up = np.where(up > 0, (mu * fn - ft) / np.where(up > 0, up, 1.0), np.inf)
+                s_down = np.where(down < 0, (-mu * fn - ft) / np.where(down < 0, down, 1.0), np.inf)
+                cand.append(("stick->slide", np.where(~mask & (mu > 0), np.maximum(np.minimum(s_up, s_down), 0.0),
+                                                     np.inf)))
+        best, what = math.inf, []
+        for kind, s in cand:
+            if len(s):
+                k = int(np.argmin(s))
+                if s[k] < best:
+                    best, what = float(s[k]), [(kind, int(c["i"][k]), int(c["j"][k]))]
+        if len(self.near):
+            i, j = self.near[:, 0], self.near[:, 1]
+            d = self._delta(S["pos"], i, j)
+            dist = np.linalg.norm(d, axis=1)
+            gap = dist - self.radius[i] - self.radius[j]
+            rate = np.einsum("ij,ij->i", d / dist[:, None], v[i, :2] - v[j, :2])
+            with np.errstate(divide="ignore", invalid="ignore"):
+                s_close = np.where((rate < 0) & (gap > 0), -gap / np.where(rate < 0, rate, -1.0), np.inf)
+            k = int(np.argmin(s_close))
+            if s_close[k] < best:
+                best, what = float(s_close[k]), [("close", int(i[k]), int(j[k]))]
+        return best, what
+
+    def _log(self, lam: float, kind: str, i: int, j: int, **extra) -> None:
+        self.events.append({"lam": float(lam), "kind": kind, "i": int(i), "j": int(j), **extra})
+
+    def _changes(self, A: dict, maskA: np.ndarray, B: dict) -> None:
+        """Log what changed from the segment A (statuses ``maskA``) to the state B."""
+        kA, kB = A["key"], B["key"]
+        lam = B["lam"]
+        for k in np.setdiff1d(kA, kB):
+            self._log(lam, "open", *divmod(int(k), self.n))
+        for k in np.setdiff1d(kB, kA):
+            self._log(lam, "close", *divmod(int(k), self.n))
+        common, ia, ib = np.intersect1d(kA, kB, return_indices=True)
+        sB = B["contacts"]["sliding"][ib]
+        sA = maskA[ia]
+        for k in common[~sA & sB]:
+            self._log(lam, "stick->slide", *divmod(int(k), self.n))
+        for k in common[sA & ~sB]:
+            self._log(lam, "slide->stick", *divmod(int(k), self.n))
+
+    # --- the DEM ----------------------------------------------------------------------
+    def simulation(self, S: dict, lam: float) -> Simulation:
+        """A `Simulation` in the state S at rest with the load ``lam F`` applied."""
+        st = self.engine.to_state()
+        st["positions"] = np.ascontiguousarray(_wrap(S["pos"], self.width))
+        st["velocities"] = np.zeros((self.n, 2))
+        st["omega"] = np.zeros(self.n)
+        st["force"] = np.zeros((self.n, 2))
+        st["torque"] = np.zeros(self.n)
+        c = S["contacts"]
+        st["history_i"], st["history_j"] = c["i"].astype(np.int64), c["j"].astype(np.int64)
+        st["history_xi"] = c["xi"].astype(np.float64)
+        ids = self.ids
+        F = np.zeros((len(ids), 2))
+        F[:, 0], F[:, 1] = lam * self.fx, lam * self.fz
+        uniq, inv = np.unique(ids, return_inverse=True)
+        Fu = np.zeros((len(uniq), 2))
+        np.add.at(Fu, inv, F)
+        st["load_disk"] = uniq.astype(np.int64)
+        st["load_force"] = Fu
+        st["load_t0"] = np.full(len(uniq), float(st["time"]))
+        st["load_ramp"] = np.zeros(len(uniq))
+        st["forces_stale"] = True
+        return Simulation._around(_granrs.Engine.from_state(st), self.sample.metadata)
+
+    def _hand_over(self, A: dict, lam: float, why: str) -> dict:
+        sim = self.simulation(A, lam)
+        info = sim.relax(tol_force=min(self.dem_tol, 1e-7), tol_velocity=min(self.dem_tol, 1e-7) / 10,
+                         max_steps=2_000_000, method="fire", fire_dt_max=LOAD_FIRE_DT_MAX, progress=False)
+        st = sim._engine.to_state()
+        pos = A["pos"].copy()
+        # Keep positions continuous (no jump of a width across the seam).
+        new = np.asarray(st["positions"], dtype=float)
+        dx = new[:, 0] - pos[:, 0]
+        pos[:, 0] += dx - self.width * np.round(dx / self.width)
+        pos[:, 1] = new[:, 1]
+        hist = (np.asarray(st["history_i"]), np.asarray(st["history_j"]), np.asarray(st["history_xi"]))
+        S = self._state(self._core(pos, hist), pos, lam)
+        self.counts["hand_overs"] += 1
+        self.dem_steps = getattr(self, "dem_steps", 0) + int(info["steps"])
+        self._log(lam, "hand-over", -1, -1, reason=why, dem_steps=int(info["steps"]),
+                  converged=bool(info["converged"]))
+        return S
+
+    # --- the path ---------------------------------------------------------------------
+    def run(self) -> tuple[dict, dict, dict]:
+        S = self._state(self._core(self.sample.positions.astype(float), self._history(
+            _granrs.StiffnessCore(self.engine))), self.sample.positions.astype(float), 0.0)
+        S0_raw = S
+        mask = S["contacts"]["sliding"].copy()
+        self._factorise(S, mask)
+        # The unloaded state, corrected to the path's tolerance (its start).
+        if self.correct:
+            S = self._newton(S, np.zeros((self.n, 3)), 0.0, lambda X: X["contacts"]["sliding"])
+        start = S
+        bar = progress_bar(self.progress, 1000, "quasi-static path", "‰")
+        residual_drift = []
+        try:
+            lam = 0.0
+            while True:
+                mask = S["contacts"]["sliding"].copy()
+                self._near(S)
+                try:
+                    mask, v, non_unique = self._consistent(S, mask)
+                except (_Unstable, SingularStiffness) as e:
+                    if self.counts["hand_overs"] >= self.max_hand_overs:
+                        raise RuntimeError(f"the quasi-static path is unstable at lam = {lam:.6g} after "
+                                           f"{self.max_hand_overs} hand-overs to the DEM: {e}") from None
+                    S = self._hand_over(S, lam, str(e))
+                    self._factorise(S, S["contacts"]["sliding"].copy())
+                    continue
+                before = len(self.events)
+                on_now = S["contacts"]["sliding"]
+                changed = np.flatnonzero(mask != on_now)
+                for m in changed:
+                    kind = "stick->slide" if mask[m] else "slide->stick"
+                    self._log(lam, kind, int(S["contacts"]["i"][m]), int(S["contacts"]["j"][m]))
+                if non_unique:
+                    self.counts["non_unique"] += 1
+                    for e in self.events[before:]:
+                        e["non_unique"] = True
+                if lam >= 1.0:
+                    break
+                s, what = self._next_event(S, mask, v)
+                step = min(s * (1.0 + OVERSHOOT), 1.0 - lam)
+                target = 1.0 if step >= 1.0 - lam else lam + step
+                if target - lam <= 0.0:
+                    target = min(1.0, lam + 1e-12)
+                seg_mask = mask
+
+                def mask_of(X, A=S, seg=seg_mask):
+                    # Statuses for the tangent at an iterate: the segment's, with the
+                    # contacts the law clamps at the iterate sliding.
+                    return X["contacts"]["sliding"].copy()
+
+                try:
+                    B = self._newton(S, (target - lam) * v, target, mask_of)
+                except (_Unstable, SingularStiffness) as e:
+                    if self.counts["hand_overs"] >= self.max_hand_overs:
+                        raise RuntimeError(f"the quasi-static path is unstable at lam = {target:.6g} after "
+                                           f"{self.max_hand_overs} hand-overs to the DEM: {e}") from None
+                    B = self._hand_over(S, target, str(e))
+                    self._factorise(B, B["contacts"]["sliding"].copy())
+                else:
+                    self._changes(S, seg_mask, B)
+                if not self.correct:
+                    residual_drift.append(self._max_residual(B["Q"])[0])
+                self.counts["steps"] += 1
+                S, lam = B, target
+                if bar is not None:
+                    bar.n = int(1000 * lam)
+                    bar.refresh()
+                if len(self.events) > self.max_events:
+                    raise RuntimeError(f"more than max_events = {self.max_events} events before lam = 1 "
+                                       f"(at lam = {lam:.6g}); raise max_events")
+        finally:
+            if bar is not None:
+                bar.close()
+        self.counts["solves"] += self.tangent.solves
+        self.residual_drift = residual_drift
+        return S0_raw, start, S
+
+
+def quasistatic_load(sample: Simulation, ids, fx, fz, *, tol_force: float = 1e-9, max_rank: int = 64,
+                     correct: bool = True, max_newton: int = 12, skin: float | None = None,
+                     dem_tol_force: float | None = None, max_events: int = 100_000,
+                     progress: bool | None = None, meta: dict | None = None) -> QuasiStaticResponse:
+    """The quasi-static response of the static ``sample`` to forces ``(fx, fz)`` on
+    disks ``ids`` (scalars or one per id), grown from 0 along the path of the module
+    doc; the sample is not changed.
+
+    ``tol_force`` (<m>g): the residual to which each event state is corrected;
+    ``max_rank``: the Woodbury update's largest rank before a new factorisation;
+    ``correct=False``: no Newton correction (the linear predictor's drift);
+    ``skin``: pairs closer than this (default 0.05 <d>) are watched for gap
+    closures; ``dem_tol_force``: the FIRE tolerance of a hand-over to the DEM (default
+    the sample's, at most 1e-7)."""
+    w0, c0 = _time.perf_counter(), _time.process_time()
+    path = _Path(sample, ids, fx, fz, tol_force=tol_force, max_rank=max_rank, correct=correct,
+                 max_newton=max_newton, skin=skin, dem_tol_force=dem_tol_force, max_events=max_events,
+                 progress=progress)
+    raw, start, end = path.run()
+    sim = path.simulation(end, 1.0)
+    x_floor, fz_sample = floor_fz(sample)
+    floor = np.flatnonzero(path.fixed)
+    fz0 = start["core"].contact_forces()[floor, 1]
+    fz1 = end["core"].contact_forces()[floor, 1]
+    wall, cpu = _time.perf_counter() - w0, _time.process_time() - c0
+    r_end = path._max_residual(end["Q"])[0] / path.unit_force
+    kinds = {k: sum(e["kind"] == k for e in path.events) for k in EVENT_KINDS}
+    relax = {"steps": path.counts["steps"], "converged": True, "events": len(path.events), "event_kinds": kinds,
+             **path.counts, "residual_end": r_end, "residual_start_sample": path._max_residual(raw["Q"])[0]
+             / path.unit_force, "dem_steps": getattr(path, "dem_steps", 0), "correct": path.correct,
+             "fz_sample": fz_sample, "tol_force": float(tol_force), "wall_s": wall}
+    if not path.correct:
+        relax["residual_drift"] = [x / path.unit_force for x in path.residual_drift]
+    return QuasiStaticResponse(
+        sim=sim, ids=path.ids, force=np.stack([path.fx, path.fz], axis=1), x_floor=x_floor, fz_unloaded=fz0,
+        fz_loaded=fz1, relax=relax, ramp_time=0.0, wall_s=wall, cpu_s=cpu,
+        meta={"response": "quasistatic", **(meta or {})}, events=path.events)
+
+
+def quasistatic_response(sample: Simulation, x: float, F0: float = 7.0, **kw) -> QuasiStaticResponse:
+    """The quasi-static response to a vertical compressive force ``F0`` on the top disk
+    at ``x`` (mirrors `granrs.point_load`; ``kw`` go to `quasistatic_load`)."""
+    F0 = _check_force(F0)
+    disk = top_disk(sample, x)
+    return quasistatic_load(sample, [disk], 0.0, -F0, meta={"kind": "point", "x": float(x), "F0": F0, "disk": disk},
+                            **kw)
+
+
+def quasistatic_uniform_load(sample: Simulation, F0: float = 7.0, angle: float = 90.0, z_min: float | None = None,
+                             **kw) -> QuasiStaticResponse:
+    """``F0 / n_t`` on each of the ``n_t`` disks of `granrs.top_layer`, pushing down at
+    ``angle`` degrees to the horizontal (as `granrs.uniform_load`), quasi-statically."""
+    F0 = _check_force(F0)
+    ids = top_layer(sample, z_min)
+    f = F0 / len(ids)
+    a = math.radians(float(angle))
+    return quasistatic_load(sample, ids, f * math.cos(a), -f * math.sin(a),
+                            meta={"kind": "uniform", "F0": F0, "angle": float(angle), "n_t": int(len(ids))}, **kw)
+
+
+def _check_force(F0: float) -> float:
+    F0 = float(F0)
+    if not math.isfinite(F0):
+        raise ValueError(f"F0 = {F0!r}: must be a finite force")
+    return F0
