@@ -35,7 +35,7 @@ beyond the bound onto it as a DEM step would. Rotations enter only through ``xi`
 
 The Newton correction solves ``Q(q) + lam F + W = 0`` (contact forces, load,
 weight) for ``dq`` with this law, using the tangent of the current statuses: each
-event state is static to ``tol_force`` (default 1e-9 <m>g, far below the DEM's
+event state is static to ``tol_force`` (default 1e-8 <m>g, far below the DEM's
 1e-4). ``correct=False`` takes the linear predictor alone (the drift of the
 uncorrected path is then ``relax["residual_end"]``).
 
@@ -93,6 +93,15 @@ EVENT_KINDS = ("stick->slide", "slide->stick", "open", "close", "hand-over")
 OVERSHOOT = 1e-6
 
 
+#: A spring within this relative distance of the Coulomb bound counts as on it.
+BOUND_TOL = 1e-9
+
+#: An event predicted again, within this step in lam, right after a step aimed at it.
+STUCK_STEP = 1e-6
+
+#: Where no consistent rate exists, the DEM takes the load this much further (in lam).
+HANDOVER_STEP = 1e-3
+
 #: A Newton iteration that reduces the residual by less than this factor refactorises
 #: the tangent at the current state (once per correction).
 NEWTON_RATE = 0.05
@@ -113,6 +122,14 @@ class QuasiStaticResponse(LoadResponse):
     ``hand_overs``), the residual at the end and the timings."""
 
     events: list = field(default_factory=list)
+
+
+def _member(a: np.ndarray, sorted_b: np.ndarray) -> np.ndarray:
+    """``a in b`` elementwise, for ``b`` sorted."""
+    if len(sorted_b) == 0:
+        return np.zeros(len(a), dtype=bool)
+    at = np.minimum(np.searchsorted(sorted_b, a), len(sorted_b) - 1)
+    return sorted_b[at] == a
 
 
 def _wrap(pos: np.ndarray, width: float) -> np.ndarray:
@@ -156,7 +173,7 @@ class _Tangent:
         self.key0 = c["i"] * n_disks + c["j"]
         self.order0 = np.argsort(self.key0)
         self.sorted0 = self.key0[self.order0]
-        self.blocks0 = core.blocks(mask)
+        self.blocks0 = core.blocks(mask, np.arange(len(self.key0), dtype=np.int64))
         self.mask0 = mask.copy()
         #: Per changed contact (by pair key): (mode, gidx, Wu (n_loc x r), Z (n_loc x r), Y (n x r)).
         self.mods: dict[int, tuple] = {}
@@ -181,7 +198,7 @@ class _Tangent:
         b = np.where(found, self.order0[np.minimum(at, len(self.order0) - 1)], -1)
         changed = ~found | (self.mask0[np.maximum(b, 0)] != mask)
         want: dict[int, tuple[int, int]] = {int(key[m]): (int(mask[m]), int(m)) for m in np.flatnonzero(changed)}
-        for k in self.key0[~np.isin(self.key0, key)]:
+        for k in self.key0[~_member(self.key0, np.sort(key))]:
             want[int(k)] = (-1, -1)
         pos0 = {int(self.key0[bb]): int(bb) for bb in b[changed] if bb >= 0}
         pos0.update({k: int(np.flatnonzero(self.key0 == k)[0]) for k, (mode, _) in want.items() if mode < 0})
@@ -190,7 +207,8 @@ class _Tangent:
             if k not in want or self.mods[k][0] != want[k][0]:
                 del self.mods[k]
                 self._capacitance = None
-        new_blocks = core.blocks(mask) if any(k not in self.mods for k in want) else None
+        need = [m for k, (mode, m) in want.items() if k not in self.mods and mode >= 0]
+        new_blocks = dict(zip(need, core.blocks(mask, np.asarray(need, dtype=np.int64)))) if need else {}
         fresh = []
         for k, (mode, m) in want.items():
             if k in self.mods:
@@ -271,10 +289,14 @@ class _Tangent:
     def solve(self, Q: np.ndarray) -> np.ndarray:
         """``dq`` (N, 3) of ``K dq = Q`` (Q per disk, (N, 3)); zero on removed coordinates."""
         b = Q[self.dof_disk, self.dof_comp]
+        nb = max(float(np.linalg.norm(b)), np.finfo(float).tiny)
         x = self._solve_raw(b)
         r = b - self.matvec(x)
-        x = x + self._solve_raw(r)
-        res = float(np.linalg.norm(b - self.matvec(x)) / max(np.linalg.norm(b), np.finfo(float).tiny))
+        res = float(np.linalg.norm(r)) / nb
+        if res > 1e-12:
+            # One step of iterative refinement.
+            x = x + self._solve_raw(r)
+            res = float(np.linalg.norm(b - self.matvec(x))) / nb
         if not (np.all(np.isfinite(x)) and res < 1e-8):
             raise SingularStiffness(f"the updated stiffness left a relative residual {res:.3g}")
         dq = np.zeros((self.n_disks, 3))
@@ -291,7 +313,9 @@ class _Tangent:
 class _Path:
     """The quasi-static path of one load on one sample (see the module doc)."""
 
-    def __init__(self, sample: Simulation, ids, fx, fz, *, tol_force: float, max_rank: int, correct: bool,
+    def __init__(self, sample: Simulation, ids, fx, fz, *, tol_force: float, tol_event: float, min_step: float,
+                 max_step: float,
+                 max_rank: int, correct: bool,
                  max_newton: int, skin: float | None, dem_tol_force: float | None, max_events: int,
                  progress: bool | None):
         self.sample = sample
@@ -325,7 +349,23 @@ class _Path:
         tol_force = float(tol_force)
         if not (math.isfinite(tol_force) and tol_force > 0):
             raise ValueError(f"tol_force = {tol_force!r}: must be a finite number > 0")
-        self.tol = tol_force * self.unit_force
+        # The forces' round-off: k_n times the spacing of doubles at the scene's size,
+        # for a few contacts per disk; a tolerance below it cannot be reached.
+        size = float(np.abs(np.asarray(sample.positions)).max()) + float(self.radius.max())
+        self.roundoff = 8.0 * float(p["kn"]) * np.finfo(float).eps * size
+        self.tol = max(tol_force * self.unit_force, self.roundoff)
+        tol_event = float(tol_event)
+        if not (math.isfinite(tol_event) and tol_event > 0):
+            raise ValueError(f"tol_event = {tol_event!r}: must be a finite number > 0")
+        self.tol_event = max(tol_event * self.unit_force, self.tol)
+        min_step = float(min_step)
+        if not (math.isfinite(min_step) and 0 <= min_step <= 1):
+            raise ValueError(f"min_step = {min_step!r}: must be in [0, 1]")
+        self.min_step = min_step
+        max_step = float(max_step)
+        if not (math.isfinite(max_step) and min_step <= max_step and max_step > 0):
+            raise ValueError(f"max_step = {max_step!r}: must be in (0, 1] and at least min_step = {min_step!r}")
+        self.max_step = max_step
         if int(max_rank) != max_rank or max_rank < 1:
             raise ValueError(f"max_rank = {max_rank!r}: must be a positive integer")
         self.max_rank = int(max_rank)
@@ -336,6 +376,8 @@ class _Path:
         self.engine_tol = float(prep.get("tol_force", 1e-4)) * self.unit_force
         d = float(sample.mean_diameter)
         self.skin = 0.05 * d if skin is None else float(skin)
+        #: A Newton step that moves a disk further than this is a mechanism's.
+        self.max_move = 0.05 * float(self.radius[self.free].min())
         self.max_events = int(max_events)
         self.max_hand_overs = 20
         self.progress = progress
@@ -393,7 +435,7 @@ class _Path:
             # Contacts first seen here start from this move.
             ck = core.contacts()
             key = ck["i"] * self.n + ck["j"]
-            new = key[~np.isin(key, A["key"])]
+            new = key[~_member(key, np.sort(A["key"]))]
             for k in new:
                 k = int(k)
                 if k not in ref:
@@ -442,7 +484,7 @@ class _Path:
             return self.tangent.solve(Q)
 
     # --- one state: Newton ------------------------------------------------------------
-    def _newton(self, A: dict, dq: np.ndarray, lam: float, mask_of) -> dict:
+    def _newton(self, A: dict, dq: np.ndarray, lam: float, mask_of, tol: float | None = None) -> dict:
         """Corrects A moved by ``dq`` to equilibrium at ``lam``; ``mask_of(core)``
         gives the statuses for the tangent at an iterate."""
         ref: dict = {}
@@ -454,7 +496,7 @@ class _Path:
         for it in range(self.max_newton + 1):
             T = self._tangent_for(S, mask_of(S))
             r, r_removed = self._max_residual(S["Q"], T.removed())
-            if r <= self.tol:
+            if r <= (self.tol if tol is None else tol):
                 if r_removed > self.engine_tol:
                     raise _Unstable(f"a removed coordinate keeps a force of {r_removed:.3g}")
                 return S
@@ -467,7 +509,11 @@ class _Path:
                 fresh = True
             best, prev = min(best, r), r
             self.counts["newton_iterations"] += 1
-            dq = dq + self._solve(S, mask_of(S), S["Q"])
+            ddq = self._solve(S, mask_of(S), S["Q"])
+            big = float(np.abs(ddq[:, :2]).max())
+            if big > self.max_move:
+                raise _Unstable(f"the Newton correction moves a disk by {big:.3g} (a mechanism)")
+            dq = dq + ddq
             S = self._state(self._trial(A, dq, ref), A["pos"] + dq[:, :2], lam)
         return S
 
@@ -476,7 +522,7 @@ class _Path:
         c = S["contacts"]
         if not self.frictional:
             return np.zeros(len(c["i"]), dtype=bool)
-        return c["sliding"] | ((c["mu"] > 0) & (c["ratio"] >= 1.0 - 1e-9))
+        return c["sliding"] | ((c["mu"] > 0) & (c["ratio"] >= 1.0 - BOUND_TOL))
 
     def _consistent(self, S: dict, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
         """The statuses on the bound consistent with the rate at S, starting from
@@ -502,10 +548,48 @@ class _Path:
                 new = mask.copy()
                 new[worst] = ~new[worst]
             if new.tobytes() in seen:
-                raise _Unstable("the sliding statuses cycle: no consistent set was found")
+                # No consistent set on this road: the complementarity problem itself.
+                mask = self._lcp(S, mask, on)
+                v = self._solve(S, mask, self.load)
+                drive = S["core"].slip_drive(v)
+                if ((on & (drive > 0)) != mask).any():
+                    raise _Unstable("the sliding statuses have no consistent set (Lemke's solution is not)")
+                return mask, v, True
             seen.add(new.tobytes())
             mask = new
         raise _Unstable("the sliding statuses did not settle in 200 solves")
+
+    def _lcp(self, S: dict, mask: np.ndarray, on: np.ndarray) -> np.ndarray:
+        """The statuses of the contacts on the bound from the linear complementarity
+        problem of their slips (Lemke's algorithm): each contact on the bound sticks
+        with a slip ``gamma >= 0`` that relaxes its spring; its drive past the bound
+        ``phi = a + M gamma <= 0``, and ``gamma phi = 0``."""
+        c = S["contacts"]
+        B = np.flatnonzero(on)
+        base = mask & ~on
+        v0 = self._solve(S, base, self.load)
+        _, _, dft0 = S["core"].increments(base, v0)
+        a = S["core"].slip_drive(v0)[B]
+        M = np.zeros((len(B), len(B)))
+        for col, k in enumerate(B):
+            sig = np.sign(c["ft"][k]) or np.sign(dft0[k]) or 1.0
+            dF = -self.kt * sig                      # a unit slip lowers sigma F_t by k_t
+            t = np.array([-c["nz"][k], c["nx"][k]])
+            g = np.zeros((self.n, 3))
+            i, j = int(c["i"][k]), int(c["j"][k])
+            g[i, :2] += t * dF
+            g[j, :2] -= t * dF
+            g[i, 2] -= dF
+            g[j, 2] -= dF
+            g[self.fixed] = 0.0
+            M[:, col] = S["core"].slip_drive(self._solve(S, base, g))[B]
+            M[col, col] -= self.kt
+        gamma = _lemke(-M, -a)
+        if gamma is None:
+            raise _Unstable("the complementarity problem of the contacts on the bound has no solution (Lemke: a ray)")
+        out = base.copy()
+        out[B] = gamma > 1e-12 * max(float(gamma.max(initial=0.0)), 1e-300)
+        return out
 
     # --- events -----------------------------------------------------------------------
     def _near(self, S: dict) -> None:
@@ -518,6 +602,7 @@ class _Path:
         span = float(pts[:, 1].max()) + 4 * self.radius.max() + self.skin + 1.0
         tree = cKDTree(pts, boxsize=[self.width, 2 * span])
         pairs = tree.query_pairs(2 * self.radius.max() + self.skin, output_type="ndarray")
+        self.near_pos = S["pos"].copy()
         if len(pairs) == 0:
             self.near = np.zeros((0, 2), dtype=np.int64)
             return
@@ -526,9 +611,8 @@ class _Path:
         i, j = i[ok], j[ok]
         d = self._delta(S["pos"], i, j)
         gap = np.linalg.norm(d, axis=1) - self.radius[i] - self.radius[j]
-        keep = (gap < self.skin) & ~np.isin(i * self.n + j, S["key"])
+        keep = (gap < self.skin) & ~_member(i * self.n + j, np.sort(S["key"]))
         self.near = np.stack([i[keep], j[keep]], axis=1)
-        self.near_pos = S["pos"].copy()
 
     def _delta(self, pos: np.ndarray, i: np.ndarray, j: np.ndarray) -> np.ndarray:
         d = pos[i] - pos[j]
@@ -536,7 +620,8 @@ class _Path:
         return d
 
     def _next_event(self, S: dict, mask: np.ndarray, v: np.ndarray) -> tuple[float, list]:
-        """Smallest step in lam to the next event at the rate ``v``, and what it is."""
+        """Smallest step in lam to the next event at the rate ``v``, and what it is;
+        events of the contacts in ``self.stuck`` are left to the law (not stepped to)."""
         c = S["contacts"]
         fn, ft, mu = c["fn"], c["ft"], c["mu"]
         _, dfn, dft = S["core"].increments(mask, v)
@@ -551,6 +636,10 @@ class _Path:
                 cand.append(("stick->slide", np.where(~mask & (mu > 0), np.maximum(np.minimum(s_up, s_down), 0.0),
                                                      np.inf)))
         best, what = math.inf, []
+        if self.stuck:
+            key = c["i"] * self.n + c["j"]
+            skip = _member(key, np.sort(np.fromiter(self.stuck, dtype=np.int64)))
+            cand = [(kind, np.where(skip, np.inf, s)) for kind, s in cand]
         for kind, s in cand:
             if len(s):
                 k = int(np.argmin(s))
@@ -564,29 +653,49 @@ class _Path:
             rate = np.einsum("ij,ij->i", d / dist[:, None], v[i, :2] - v[j, :2])
             with np.errstate(divide="ignore", invalid="ignore"):
                 s_close = np.where((rate < 0) & (gap > 0), -gap / np.where(rate < 0, rate, -1.0), np.inf)
+            if self.stuck:
+                s_close = np.where(_member(i * self.n + j, np.sort(np.fromiter(self.stuck, dtype=np.int64))),
+                                   np.inf, s_close)
             k = int(np.argmin(s_close))
             if s_close[k] < best:
                 best, what = float(s_close[k]), [("close", int(i[k]), int(j[k]))]
         return best, what
 
     def _log(self, lam: float, kind: str, i: int, j: int, **extra) -> None:
+        undo = {"stick->slide": "slide->stick", "slide->stick": "stick->slide"}.get(kind)
+        for e in reversed(self.events):
+            if e["lam"] != lam:
+                break
+            if (e["i"], e["j"]) == (i, j) and e["kind"] == undo:
+                # A spring the correction left a hair inside the bound, sliding again
+                # at the same load: no change.
+                self.events.remove(e)
+                return
         self.events.append({"lam": float(lam), "kind": kind, "i": int(i), "j": int(j), **extra})
 
-    def _changes(self, A: dict, maskA: np.ndarray, B: dict) -> None:
-        """Log what changed from the segment A (statuses ``maskA``) to the state B."""
+    def _changes(self, A: dict, maskA: np.ndarray, B: dict) -> np.ndarray:
+        """Logs what changed from the segment A (statuses ``maskA``) to the state B and
+        returns B's statuses: the contacts the law clamped, and those that slid in the
+        segment and end on the bound (to ``BOUND_TOL``)."""
         kA, kB = A["key"], B["key"]
         lam = B["lam"]
-        for k in np.setdiff1d(kA, kB):
+        sA_, sB_ = np.sort(kA), np.sort(kB)
+        self.opened = kA[~_member(kA, sB_)]
+        for k in self.opened:
             self._log(lam, "open", *divmod(int(k), self.n))
-        for k in np.setdiff1d(kB, kA):
+        for k in kB[~_member(kB, sA_)]:
             self._log(lam, "close", *divmod(int(k), self.n))
         common, ia, ib = np.intersect1d(kA, kB, return_indices=True)
-        sB = B["contacts"]["sliding"][ib]
+        cB = B["contacts"]
+        status = cB["sliding"].copy()
         sA = maskA[ia]
+        status[ib] |= sA & (cB["ratio"][ib] >= 1.0 - BOUND_TOL)
+        sB = status[ib]
         for k in common[~sA & sB]:
             self._log(lam, "stick->slide", *divmod(int(k), self.n))
         for k in common[sA & ~sB]:
             self._log(lam, "slide->stick", *divmod(int(k), self.n))
+        return status
 
     # --- the DEM ----------------------------------------------------------------------
     def simulation(self, S: dict, lam: float) -> Simulation:
@@ -615,7 +724,7 @@ class _Path:
 
     def _hand_over(self, A: dict, lam: float, why: str) -> dict:
         sim = self.simulation(A, lam)
-        info = sim.relax(tol_force=min(self.dem_tol, 1e-7), tol_velocity=min(self.dem_tol, 1e-7) / 10,
+        info = sim.relax(tol_force=self.dem_tol, tol_velocity=self.dem_tol / 10,
                          max_steps=2_000_000, method="fire", fire_dt_max=LOAD_FIRE_DT_MAX, progress=False)
         st = sim._engine.to_state()
         pos = A["pos"].copy()
@@ -632,6 +741,29 @@ class _Path:
                   converged=bool(info["converged"]))
         return S
 
+    @staticmethod
+    def _clamped(X: dict) -> np.ndarray:
+        """Statuses for the tangent at a Newton iterate: the contacts the law clamps."""
+        return X["contacts"]["sliding"].copy()
+
+    def _dem(self, A: dict, lam: float, why: str) -> dict:
+        if self.counts["hand_overs"] >= self.max_hand_overs:
+            raise RuntimeError(f"the quasi-static path is unstable at lam = {A['lam']:.6g} after "
+                               f"{self.max_hand_overs} hand-overs to the DEM: {why}") from None
+        B = self._hand_over(A, lam, why)
+        B["status"] = B["contacts"]["sliding"].copy()
+        self._factorise(B, B["status"])
+        if self.correct:
+            # The DEM's state is static to its tolerance: on to the path's.
+            try:
+                B = self._newton(B, np.zeros((self.n, 3)), lam, self._clamped,
+                                 self.tol if lam >= 1.0 else self.tol_event)
+                B["status"] = B["contacts"]["sliding"].copy()
+            except (_Unstable, SingularStiffness) as e:
+                self.events[-1]["correction"] = f"not corrected: {e}"
+                self._factorise(B, B["status"])
+        return B
+
     # --- the path ---------------------------------------------------------------------
     def run(self) -> tuple[dict, dict, dict]:
         S = self._state(self._core(self.sample.positions.astype(float), self._history(
@@ -643,56 +775,51 @@ class _Path:
         if self.correct:
             S = self._newton(S, np.zeros((self.n, 3)), 0.0, lambda X: X["contacts"]["sliding"])
         start = S
+        S["status"] = S["contacts"]["sliding"].copy()
         bar = progress_bar(self.progress, 1000, "quasi-static path", "‰")
         residual_drift = []
         try:
             lam = 0.0
-            while True:
-                mask = S["contacts"]["sliding"].copy()
-                self._near(S)
+            self.near_pos = None
+            self.stuck: set[int] = set()
+            last: list = []
+            while lam < 1.0:
+                moved = math.inf if self.near_pos is None else float(np.abs(S["pos"] - self.near_pos).max())
+                if moved > 0.25 * self.skin or len(getattr(self, "opened", ())):
+                    self._near(S)
+                    self.opened = ()
                 try:
-                    mask, v, non_unique = self._consistent(S, mask)
+                    mask, v, non_unique = self._consistent(S, S["status"].copy())
                 except (_Unstable, SingularStiffness) as e:
-                    if self.counts["hand_overs"] >= self.max_hand_overs:
-                        raise RuntimeError(f"the quasi-static path is unstable at lam = {lam:.6g} after "
-                                           f"{self.max_hand_overs} hand-overs to the DEM: {e}") from None
-                    S = self._hand_over(S, lam, str(e))
-                    self._factorise(S, S["contacts"]["sliding"].copy())
+                    # No rate from here: the DEM takes the load a little further.
+                    S = self._dem(S, min(1.0, lam + HANDOVER_STEP), str(e))
+                    lam = S["lam"]
                     continue
                 before = len(self.events)
-                on_now = S["contacts"]["sliding"]
-                changed = np.flatnonzero(mask != on_now)
-                for m in changed:
+                for m in np.flatnonzero(mask != S["status"]):
                     kind = "stick->slide" if mask[m] else "slide->stick"
                     self._log(lam, kind, int(S["contacts"]["i"][m]), int(S["contacts"]["j"][m]))
                 if non_unique:
                     self.counts["non_unique"] += 1
                     for e in self.events[before:]:
                         e["non_unique"] = True
-                if lam >= 1.0:
-                    break
                 s, what = self._next_event(S, mask, v)
-                step = min(s * (1.0 + OVERSHOOT), 1.0 - lam)
-                target = 1.0 if step >= 1.0 - lam else lam + step
-                if target - lam <= 0.0:
-                    target = min(1.0, lam + 1e-12)
-                seg_mask = mask
-
-                def mask_of(X, A=S, seg=seg_mask):
-                    # Statuses for the tangent at an iterate: the segment's, with the
-                    # contacts the law clamps at the iterate sliding.
-                    return X["contacts"]["sliding"].copy()
-
+                if what and what == last and s < STUCK_STEP:
+                    # The last step aimed at this event and the correction undid it (a
+                    # contact at zero force on the verge of opening or closing): the
+                    # law takes it in its stride from here on.
+                    self.stuck.add(what[0][1] * self.n + what[0][2])
+                    s, what = self._next_event(S, mask, v)
+                last = what
+                step = min(max(s * (1.0 + OVERSHOOT), self.min_step), self.max_step)
+                target = 1.0 if lam + step >= 1.0 - 1e-12 else lam + max(step, 1e-12)
                 try:
-                    B = self._newton(S, (target - lam) * v, target, mask_of)
+                    B = self._newton(S, (target - lam) * v, target, self._clamped,
+                                     self.tol if target >= 1.0 else self.tol_event)
                 except (_Unstable, SingularStiffness) as e:
-                    if self.counts["hand_overs"] >= self.max_hand_overs:
-                        raise RuntimeError(f"the quasi-static path is unstable at lam = {target:.6g} after "
-                                           f"{self.max_hand_overs} hand-overs to the DEM: {e}") from None
-                    B = self._hand_over(S, target, str(e))
-                    self._factorise(B, B["contacts"]["sliding"].copy())
+                    B = self._dem(S, target, str(e))
                 else:
-                    self._changes(S, seg_mask, B)
+                    B["status"] = self._changes(S, mask, B)
                 if not self.correct:
                     residual_drift.append(self._max_residual(B["Q"])[0])
                 self.counts["steps"] += 1
@@ -711,7 +838,51 @@ class _Path:
         return S0_raw, start, S
 
 
-def quasistatic_load(sample: Simulation, ids, fx, fz, *, tol_force: float = 1e-9, max_rank: int = 64,
+def _lemke(M: np.ndarray, q: np.ndarray, max_pivots: int = 10_000) -> np.ndarray | None:
+    """A solution ``z`` of the linear complementarity problem ``w = q + M z >= 0``,
+    ``z >= 0``, ``w . z = 0`` by Lemke's complementary pivoting (covering vector of
+    ones), or ``None`` where it ends on a ray."""
+    n = len(q)
+    if n == 0 or np.all(q >= 0):
+        return np.zeros(n)
+    T = np.hstack([np.eye(n), -M, -np.ones((n, 1)), q[:, None]])
+    basis = list(range(n))
+    z0 = 2 * n
+
+    def pivot(r: int, col: int) -> None:
+        T[r] /= T[r, col]
+        for i in range(n):
+            if i != r and T[i, col] != 0.0:
+                T[i] -= T[i, col] * T[r]
+
+    r = int(np.argmin(q))
+    pivot(r, z0)
+    leaving, basis[r] = basis[r], z0
+    for _ in range(max_pivots):
+        entering = leaving + n if leaving < n else leaving - n
+        col = T[:, entering]
+        pos = col > 1e-12 * max(1.0, float(np.abs(col).max()))
+        if not pos.any():
+            return None
+        ratios = np.where(pos, T[:, -1] / np.where(pos, col, 1.0), np.inf)
+        r = int(np.argmin(ratios))
+        tie = np.flatnonzero(ratios <= ratios[r] * (1 + 1e-12))
+        for t in tie:
+            if basis[t] == z0:
+                r = int(t)
+        pivot(r, entering)
+        leaving, basis[r] = basis[r], entering
+        if leaving == z0:
+            z = np.zeros(n)
+            for row, var in enumerate(basis):
+                if n <= var < 2 * n:
+                    z[var - n] = T[row, -1]
+            return z
+    return None
+
+
+def quasistatic_load(sample: Simulation, ids, fx, fz, *, tol_force: float = 1e-8, tol_event: float = 1e-6,
+                     min_step: float = 0.0, max_step: float = 1.0, max_rank: int = 64,
                      correct: bool = True, max_newton: int = 12, skin: float | None = None,
                      dem_tol_force: float | None = None, max_events: int = 100_000,
                      progress: bool | None = None, meta: dict | None = None) -> QuasiStaticResponse:
@@ -719,14 +890,22 @@ def quasistatic_load(sample: Simulation, ids, fx, fz, *, tol_force: float = 1e-9
     disks ``ids`` (scalars or one per id), grown from 0 along the path of the module
     doc; the sample is not changed.
 
-    ``tol_force`` (<m>g): the residual to which each event state is corrected;
+    ``tol_force`` (<m>g): the residual to which the start and the end (``lam`` = 0
+    and 1) are corrected (at least the forces' round-off, ``8 k_n eps L`` with ``L``
+    the scene's size); ``tol_event``: the same for the states between (default 1e-6,
+    a hundredth of the DEM's default); ``min_step``: the smallest step in ``lam``
+    (default 0: every event is a step; a larger one takes the events it spans in one
+    step, whose law clamps and releases the springs as a DEM step does);
+    ``max_step``: the largest (``min_step = max_step``: equal steps, no event
+    detection, the brute-force incremental path);
     ``max_rank``: the Woodbury update's largest rank before a new factorisation;
     ``correct=False``: no Newton correction (the linear predictor's drift);
     ``skin``: pairs closer than this (default 0.05 <d>) are watched for gap
     closures; ``dem_tol_force``: the FIRE tolerance of a hand-over to the DEM (default
-    the sample's, at most 1e-7)."""
+    the sample's; the Newton correction then takes the state on to ``tol_event``)."""
     w0, c0 = _time.perf_counter(), _time.process_time()
-    path = _Path(sample, ids, fx, fz, tol_force=tol_force, max_rank=max_rank, correct=correct,
+    path = _Path(sample, ids, fx, fz, tol_force=tol_force, tol_event=tol_event, min_step=min_step, max_step=max_step,
+                 max_rank=max_rank, correct=correct,
                  max_newton=max_newton, skin=skin, dem_tol_force=dem_tol_force, max_events=max_events,
                  progress=progress)
     raw, start, end = path.run()

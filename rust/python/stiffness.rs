@@ -131,17 +131,28 @@ impl StiffnessCore {
         Array2::from_shape_vec((q.len(), 3), flat).expect("shape").into_pyarray(py)
     }
 
-    /// The 6 × 6 block of each contact over `(x_i, z_i, s_i, x_j, z_j, s_j)` (rows
-    /// `−∂Q/∂q`), (M, 6, 6), for the statuses `sliding` (as `assemble` uses them).
+    /// The 6 × 6 blocks of the contacts `which` (indices into `contacts`) over
+    /// `(x_i, z_i, s_i, x_j, z_j, s_j)` (rows `−∂Q/∂q`), (len(which), 6, 6), for the
+    /// statuses `sliding` (as `assemble` uses them).
     fn blocks<'py>(
         &self,
         py: Python<'py>,
         sliding: PyReadonlyArray1<'_, bool>,
+        which: PyReadonlyArray1<'_, i64>,
     ) -> PyResult<Bound<'py, numpy::PyArray3<f64>>> {
         let modes = self.modes(&sliding)?;
         let m = modes.len();
-        let flat: Vec<f64> = (0..m).flat_map(|k| self.st.local(k, modes[k]).into_iter().flatten()).collect();
-        Ok(numpy::ndarray::Array3::from_shape_vec((m, 6, 6), flat).expect("shape").into_pyarray(py))
+        let which: Vec<usize> = slice(&which, "which")?
+            .iter()
+            .map(|&v| {
+                usize::try_from(v)
+                    .ok()
+                    .filter(|&v| v < m)
+                    .ok_or_else(|| PyValueError::new_err(format!("which: index {v} is not a contact (0..{m})")))
+            })
+            .collect::<PyResult<_>>()?;
+        let flat: Vec<f64> = which.iter().flat_map(|&k| self.st.local(k, modes[k]).into_iter().flatten()).collect();
+        Ok(numpy::ndarray::Array3::from_shape_vec((which.len(), 6, 6), flat).expect("shape").into_pyarray(py))
     }
 
     /// `(rattlers, free_rotations)`: the zero modes of the contact network when the

@@ -1,0 +1,187 @@
+"""The quasi-static path (`granrs.quasistatic`): its invariants, its end state as an
+engine state, its events against brute force, and its complementarity solver."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+import granrs
+from granrs.protocol import floor_fz
+from granrs.quasistatic import _lemke, quasistatic_load, quasistatic_response, quasistatic_uniform_load
+
+
+@pytest.fixture(scope="module")
+def pile():
+    return granrs.prepare_sample(seed=1, n_bulk=200, n_floor=16, progress=False, threads=1)
+
+
+@pytest.fixture(scope="module")
+def loaded(pile):
+    return quasistatic_response(pile, x=0.5 * pile.width, F0=7.0, progress=False)
+
+
+def _unit(sim) -> float:
+    return float(sim.mass[~sim.fixed].mean()) * abs(sim.gravity)
+
+
+def test_response_integral_and_static_end(pile, loaded):
+    r = loaded
+    n_free = int((~pile.fixed).sum())
+    tol = r.relax["tol_force"] * _unit(pile)
+    # Static equilibrium of the start and the end: the floor carries the weight and
+    # the load up to the residual forces, each at most tol on each free disk.
+    assert abs(-r.dfz.sum() - 7.0) <= 2 * n_free * tol
+    # The end state by the engine's own forces (net force and torque of every free disk).
+    sim = r.sim
+    free = ~sim.fixed
+    assert np.abs(sim.net_forces()[free]).max() <= tol
+    assert np.abs(sim.net_torques()[free] / sim.radius[free]).max() <= tol
+    assert r.relax["residual_end"] <= r.relax["tol_force"]
+    # The floor forces of the returned Simulation are the response's.
+    _, fz = floor_fz(sim)
+    assert np.abs(fz - r.fz_loaded).max() <= 1e-9
+    assert r.relax["events"] == len(r.events) > 0
+    kinds = {e["kind"] for e in r.events}
+    assert kinds <= set(granrs.quasistatic.EVENT_KINDS)
+    lams = [e["lam"] for e in r.events]
+    assert lams == sorted(lams) and 0.0 <= lams[0] and lams[-1] <= 1.0
+
+
+def test_end_state_continues(pile, loaded):
+    sim = loaded.sim.copy()
+    p0 = sim.positions.copy()
+    _, fz0 = floor_fz(sim)
+    info = sim.relax(tol_force=1e-6, tol_velocity=1e-7, progress=False)
+    assert info["converged"]
+    # Already static far below the tolerance: relax stops at its first checks and
+    # nothing moves beyond round-off.
+    assert info["steps"] <= 10 * 3
+    assert np.abs(sim.positions - p0).max() < 1e-9 * pile.mean_diameter
+    assert np.abs(floor_fz(sim)[1] - fz0).max() < 1e-6
+    # Removing the load: the floor carries the weight again (each free disk static
+    # to the tolerance) and the load is gone.
+    info = granrs.remove_load(sim, ramp_time=1.0, stages=10, tol_force=1e-6, tol_velocity=1e-7)
+    assert info["converged"]
+    assert np.all(sim.external_forces() == 0)
+    weight = float(sim.mass[~sim.fixed].sum()) * sim.gravity
+    assert abs(-floor_fz(sim)[1].sum() - weight) <= 2 * int((~sim.fixed).sum()) * 1e-6 * _unit(sim)
+
+
+def test_small_load_is_the_linear_response(pile):
+    # Below the first event the path is one linear step with a Newton correction: it
+    # is the linear response up to the nonlinearity of that step, O(F0^2).
+    F0 = 1e-3
+    r = quasistatic_response(pile, x=0.5 * pile.width, F0=F0, progress=False)
+    lin = granrs.linear_response(pile, x=0.5 * pile.width, F0=F0)
+    assert lin.relax["linear_range"] > 1.0          # no event up to F0
+    assert r.relax["events"] == 0
+    # The quasi-static start is the sample corrected to its static tolerance (1e-4),
+    # whose residual moves the floor forces by about that much.
+    err = np.linalg.norm(r.dfz - lin.dfz) / np.linalg.norm(lin.dfz)
+    assert err < 1e-2
+
+
+def test_events_against_fine_steps(pile):
+    # Brute force without event detection: 400 equal load steps, each corrected by
+    # the same engine law (springs clamped and released by the law as a DEM step
+    # does). Its error is first order in the step at each slip reversal, so the
+    # event path must agree with it to about the step (1/400) times the response.
+    F0 = 3.0
+    ev = quasistatic_response(pile, x=0.5 * pile.width, F0=F0, progress=False)
+    fine = quasistatic_response(pile, x=0.5 * pile.width, F0=F0, progress=False, min_step=1 / 400,
+                                max_step=1 / 400)
+    assert fine.relax["steps"] == 400 and ev.relax["steps"] < 100
+    err = np.linalg.norm(ev.dfz - fine.dfz) / np.linalg.norm(ev.dfz)
+    assert err < 5e-3
+    # The first stick->slide events happen at the same loads: the brute-force path
+    # first sees each contact sliding within one of its steps after the event.
+    first = {}
+    for e in fine.events:
+        first.setdefault((e["i"], e["j"], e["kind"]), e["lam"])
+    matched = 0
+    for e in ev.events[:5]:
+        if e["kind"] != "stick->slide":
+            continue
+        lam_fine = first.get((e["i"], e["j"], "stick->slide"))
+        assert lam_fine is not None
+        assert e["lam"] - 1e-9 <= lam_fine <= e["lam"] + 1 / 400 + 1e-9
+        matched += 1
+    assert matched >= 2
+
+
+def test_slow_dem_ramp_approaches_it(pile):
+    # The quasi-static response is the limit of slow ramps: measured on this pile at
+    # F0 = 7, T = 5, 20, 80 sqrt(<d>/g) are 1.0%, 0.23% and 0.08% from it (L2). A ramp
+    # four times slower must come at least twice closer.
+    F0 = 7.0
+    x = 0.5 * pile.width
+    qs = quasistatic_response(pile, x=x, F0=F0, progress=False)
+    dist = []
+    for T in (5.0, 20.0):
+        d = granrs.point_load(pile, x, F0=F0, ramp_time=T, tol_force=1e-7, tol_velocity=1e-8, progress=False)
+        dist.append(np.linalg.norm(d.dfz - qs.dfz) / np.linalg.norm(d.dfz))
+    assert dist[1] < 0.5 * dist[0]
+    assert dist[1] < 5e-3
+
+
+def test_uncorrected_path_drifts(pile, loaded):
+    raw = quasistatic_response(pile, x=0.5 * pile.width, F0=7.0, progress=False, correct=False)
+    # Without the Newton correction the states are the linear predictor's: their
+    # residual is that of the neglected nonlinearity, well above the tolerance.
+    assert raw.relax["residual_end"] > 100 * loaded.relax["tol_force"]
+    assert len(raw.relax["residual_drift"]) == raw.relax["steps"]
+
+
+def test_oblique_uniform_load(pile):
+    F0 = 2.0
+    r = quasistatic_uniform_load(pile, F0=F0, angle=45.0, progress=False)
+    n_free = int((~pile.fixed).sum())
+    tol = r.relax["tol_force"] * _unit(pile)
+    assert abs(-r.dfz.sum() - F0 * math.sin(math.radians(45))) <= 2 * n_free * tol
+    # The floor takes the horizontal part too (against the sample as prepared, whose
+    # free disks are static to 1e-4 <m>g each).
+    fx_floor = granrs.floor_forces(r.sim)[1][:, 0].sum() - granrs.floor_forces(pile)[1][:, 0].sum()
+    assert abs(fx_floor - F0 * math.cos(math.radians(45))) <= n_free * 1e-4 * _unit(pile)
+    assert r.meta["kind"] == "uniform" and r.meta["angle"] == 45.0
+    assert np.allclose(r.applied, [F0 * math.cos(math.radians(45)), -F0 * math.sin(math.radians(45))])
+
+
+def test_bad_input(pile):
+    with pytest.raises(ValueError, match="tol_force"):
+        quasistatic_response(pile, x=1.0, F0=1.0, tol_force=0.0)
+    with pytest.raises(ValueError, match="min_step"):
+        quasistatic_response(pile, x=1.0, F0=1.0, min_step=2.0)
+    with pytest.raises(ValueError, match="fixed"):
+        quasistatic_load(pile, [int(np.flatnonzero(pile.fixed)[0])], 0.0, -1.0)
+    with pytest.raises(ValueError, match="F0"):
+        quasistatic_response(pile, x=1.0, F0=float("nan"))
+
+
+def test_lemke_against_enumeration():
+    rng = np.random.default_rng(3)
+    for n in (1, 3, 6):
+        for _ in range(20):
+            A = rng.standard_normal((n, n))
+            B = rng.standard_normal((n, n))
+            # Positive definite symmetric part (not symmetric, as the stiffness): a P-matrix.
+            M = A @ A.T + np.eye(n) + (B - B.T)
+            q = rng.standard_normal(n)
+            z = _lemke(M, q)
+            assert z is not None
+            w = q + M @ z
+            assert np.all(z >= -1e-12) and np.all(w >= -1e-10) and abs(z @ w) < 1e-9
+            # A P-matrix LCP has one solution: the enumeration of the complementary bases finds the same.
+            for S in itertools.product((0, 1), repeat=n):
+                S = np.array(S, dtype=bool)
+                if not S.any():
+                    zz = np.zeros(n)
+                else:
+                    zz = np.zeros(n)
+                    zz[S] = np.linalg.solve(M[np.ix_(S, S)], -q[S])
+                ww = q + M @ zz
+                if np.all(zz >= -1e-12) and np.all(ww >= -1e-10):
+                    assert np.allclose(zz, z, atol=1e-8)
