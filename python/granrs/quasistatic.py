@@ -35,8 +35,8 @@ beyond the bound onto it as a DEM step would. Rotations enter only through ``xi`
 
 The Newton correction solves ``Q(q) + lam F + W = 0`` (contact forces, load,
 weight) for ``dq`` with this law, using the tangent of the current statuses: each
-event state is static to ``tol_force`` (default 1e-8 <m>g, far below the DEM's
-1e-4). ``correct=False`` takes the linear predictor alone (the drift of the
+state between events is static to ``tol_event`` (default 1e-5 <m>g, a tenth of
+the DEM's 1e-4), the start and the end to ``tol_force`` (default 1e-8 <m>g). ``correct=False`` takes the linear predictor alone (the drift of the
 uncorrected path is then ``relax["residual_end"]``).
 
 Cost
@@ -104,7 +104,7 @@ HANDOVER_STEP = 1e-3
 
 #: A Newton iteration that reduces the residual by less than this factor refactorises
 #: the tangent at the current state (once per correction).
-NEWTON_RATE = 0.05
+NEWTON_RATE = 0.3
 
 
 class _Unstable(RuntimeError):
@@ -881,7 +881,7 @@ def _lemke(M: np.ndarray, q: np.ndarray, max_pivots: int = 10_000) -> np.ndarray
     return None
 
 
-def quasistatic_load(sample: Simulation, ids, fx, fz, *, tol_force: float = 1e-8, tol_event: float = 1e-6,
+def quasistatic_load(sample: Simulation, ids, fx, fz, *, tol_force: float = 1e-8, tol_event: float = 1e-5,
                      min_step: float = 0.0, max_step: float = 1.0, max_rank: int = 64,
                      correct: bool = True, max_newton: int = 12, skin: float | None = None,
                      dem_tol_force: float | None = None, max_events: int = 100_000,
@@ -892,8 +892,8 @@ def quasistatic_load(sample: Simulation, ids, fx, fz, *, tol_force: float = 1e-8
 
     ``tol_force`` (<m>g): the residual to which the start and the end (``lam`` = 0
     and 1) are corrected (at least the forces' round-off, ``8 k_n eps L`` with ``L``
-    the scene's size); ``tol_event``: the same for the states between (default 1e-6,
-    a hundredth of the DEM's default); ``min_step``: the smallest step in ``lam``
+    the scene's size); ``tol_event``: the same for the states between (default 1e-5,
+    a tenth of the DEM's default); ``min_step``: the smallest step in ``lam``
     (default 0: every event is a step; a larger one takes the events it spans in one
     step, whose law clamps and releases the springs as a DEM step does);
     ``max_step``: the largest (``min_step = max_step``: equal steps, no event
