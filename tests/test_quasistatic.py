@@ -185,3 +185,28 @@ def test_lemke_against_enumeration():
                 ww = q + M @ zz
                 if np.all(zz >= -1e-12) and np.all(ww >= -1e-10):
                     assert np.allclose(zz, z, atol=1e-8)
+
+
+def test_ensemble_tasks(tmp_path):
+    from granrs import ensemble
+
+    kw = dict(n_samples=1, n_loads=2, n_bulk=120, n_floor=12, F0=1.0, uniform_samples=1, uniform_angles=(90.0,))
+    qs_spec = ensemble.EnsembleSpec(response="quasistatic", **kw)
+    keys = {ensemble.EnsembleSpec(response=r, **kw).key() for r in ensemble.RESPONSES}
+    assert len(keys) == len(ensemble.RESPONSES)      # each response has its own cache entries
+    assert ensemble.EnsembleSpec(response="quasistatic", load_kw={"tol_event": 1e-6}, **kw).key() != qs_spec.key()
+    assert qs_spec.sample_key() == ensemble.EnsembleSpec(**kw).sample_key()   # the samples are shared
+    cache = tmp_path / f"{qs_spec.key()}@{qs_spec.sample_key()}"
+    cache.mkdir()
+    ensemble.prepare_task(qs_spec, 0, str(cache))
+    for kind, index in (("point", 1), ("uniform", 0)):
+        ensemble.load_task(qs_spec, 0, kind, index, str(cache))
+        entry = np.load(ensemble._response_path(cache, kind, 0, index, qs_spec.n_loads))
+        sample = granrs.Simulation.load(ensemble._sample_path(cache, 0))
+        if kind == "point":
+            x = float(ensemble.load_positions(sample.width, 2)[1])
+            direct = quasistatic_response(sample, x, F0=1.0, progress=False)
+        else:
+            direct = quasistatic_uniform_load(sample, F0=1.0, angle=90.0, progress=False)
+        # The cached entry is the response itself (the path is deterministic).
+        assert np.array_equal(entry["dfz"], direct.dfz)

@@ -1,5 +1,5 @@
 """Command line: ``python -m granrs reproduce [--quick] [--samples N] [--loads K] [--f0 F] [--seed S]
-[--response dem|linear] [--out DIR]``, ``python -m granrs bench engine``, ``python -m granrs bench accuracy
+[--response dem|linear|quasistatic] [--out DIR]``, ``python -m granrs bench engine``, ``python -m granrs bench accuracy
 [--quick] [--out DIR]``, ``python -m granrs show SAMPLE.npz --out FILE.png`` and ``python -m granrs study
 protocol [--quick] [--samples N] [--loads K] [--seed S] [--out DIR]``.
 
@@ -297,8 +297,9 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--out", default="out", help="output directory (default: out)")
     r.add_argument("--workers", type=_worker_count, default=None, help="worker processes, 1 to 4 per core (default: all cores)")
     r.add_argument("--cache", default=None, help="cache of samples and responses (default: OUT/cache)")
-    r.add_argument("--response", choices=["dem", "linear"], default="dem",
-                   help="dem: relaxed load ramps (default); linear: the linear response of each sample at rest")
+    r.add_argument("--response", choices=["dem", "linear", "quasistatic"], default="dem",
+                   help="dem: relaxed load ramps (default); linear: the linear response of each sample at rest; "
+                        "quasistatic: the event-driven quasi-static path (the limit of a slow ramp)")
     r.set_defaults(func=_reproduce, parser=r)
     st = sub.add_parser("study", help="studies: what the deposition protocol does to the findings")
     st.add_argument("what", choices=["protocol"])

@@ -107,7 +107,7 @@ __all__ = ["EnsembleSpec", "run_ensemble", "response_table", "load_positions", "
 PROTOCOL_VERSION = 2
 
 #: The kinds of response an ensemble can use (`EnsembleSpec.response`).
-RESPONSES = ("dem", "linear")
+RESPONSES = ("dem", "linear", "quasistatic")
 
 
 @dataclass(frozen=True)
@@ -127,8 +127,9 @@ class EnsembleSpec:
     #: `granrs.LinearSolver` with ``response="linear"``)
     prepare_kw: dict = field(default_factory=dict)
     load_kw: dict = field(default_factory=dict)
-    #: how a load is answered: ``"dem"`` (a relaxed load ramp) or ``"linear"`` (the
-    #: linear response of the sample at rest, `granrs.linear`)
+    #: how a load is answered: ``"dem"`` (a relaxed load ramp), ``"linear"`` (the
+    #: linear response of the sample at rest, `granrs.linear`) or ``"quasistatic"``
+    #: (the event-driven quasi-static path, `granrs.quasistatic`)
     response: str = "dem"
     #: point-load positions (the first ones of each sample) also loaded with ``F0 / 2``
     #: (kind ``"half"``), for the linearity check
@@ -173,6 +174,14 @@ class EnsembleSpec:
 
             d["load_kw"] = _resolved(LinearSolver.__init__, ("self", "sample"), **self.load_kw)
             return _fingerprint({**d, **_protocol_state(_linear_functions())})
+        if self.response == "quasistatic":
+            from . import quasistatic
+
+            d["load_kw"] = _resolved(quasistatic.quasistatic_load, ("sample", "ids", "fx", "fz", "progress", "meta"),
+                                     **self.load_kw)
+            consts = {k: v for k, v in vars(quasistatic).items()
+                      if k.isupper() and isinstance(v, (bool, int, float, str, tuple))}
+            return _fingerprint({**d, "quasistatic": consts, **_protocol_state(_quasistatic_functions())})
         d.pop("response")  # DEM keys stay those of caches written before the field existed
         d["load_kw"] = _load_call(self.load_kw)
         return _fingerprint({**d, **_protocol_state(_load_functions())})
@@ -235,6 +244,14 @@ def _linear_functions() -> list:
     from .linear import LinearSolver
 
     return [LinearSolver.__init__, LinearSolver.point_load, LinearSolver.uniform_load, protocol.top_layer]
+
+
+def _quasistatic_functions() -> list:
+    """The functions whose defaults shape a quasi-static response."""
+    from . import protocol
+    from .quasistatic import quasistatic_load, quasistatic_response, quasistatic_uniform_load
+
+    return [quasistatic_load, quasistatic_response, quasistatic_uniform_load, protocol.top_layer]
 
 
 def _resolved(fn, skip: tuple = (), **kw) -> dict:
@@ -737,6 +754,17 @@ def load_task(spec: EnsembleSpec, seed: int, kind: str, index: int, cache: str,
             else:
                 x_load = 0.0
                 r = solver.uniform_load(F0=spec.F0, angle=spec.uniform_angles[index])
+        elif spec.response == "quasistatic":
+            from .quasistatic import quasistatic_response, quasistatic_uniform_load
+
+            sample = Simulation.load(_sample_path(cache, seed))
+            kw = {"progress": False, **spec.load_kw}
+            if kind != "uniform":
+                x_load = float(load_positions(sample.width, spec.n_loads)[index])
+                r = quasistatic_response(sample, x_load, F0=force, **kw)
+            else:
+                x_load = 0.0
+                r = quasistatic_uniform_load(sample, F0=spec.F0, angle=spec.uniform_angles[index], **kw)
         else:
             sample = Simulation.load(_sample_path(cache, seed))
             kw = {"progress": False, **spec.load_kw}

@@ -99,7 +99,8 @@ BOUND_TOL = 1e-9
 #: An event predicted again, within this step in lam, right after a step aimed at it.
 STUCK_STEP = 1e-6
 
-#: Where no consistent rate exists, the DEM takes the load this much further (in lam).
+#: Where no consistent rate exists, or the correction of a step fails, the DEM takes
+#: the load at least this much further (in lam; doubled for each hand-over in a row).
 HANDOVER_STEP = 1e-3
 
 #: A Newton iteration that reduces the residual by less than this factor refactorises
@@ -746,6 +747,12 @@ class _Path:
         """Statuses for the tangent at a Newton iterate: the contacts the law clamps."""
         return X["contacts"]["sliding"].copy()
 
+    def _push(self) -> float:
+        """How far in lam a hand-over takes the load: `HANDOVER_STEP`, doubled for
+        each hand-over since the last quasi-static step."""
+        self.pushes = getattr(self, "pushes", 0) + 1
+        return HANDOVER_STEP * 2.0 ** (self.pushes - 1)
+
     def _dem(self, A: dict, lam: float, why: str) -> dict:
         if self.counts["hand_overs"] >= self.max_hand_overs:
             raise RuntimeError(f"the quasi-static path is unstable at lam = {A['lam']:.6g} after "
@@ -792,7 +799,7 @@ class _Path:
                     mask, v, non_unique = self._consistent(S, S["status"].copy())
                 except (_Unstable, SingularStiffness) as e:
                     # No rate from here: the DEM takes the load a little further.
-                    S = self._dem(S, min(1.0, lam + HANDOVER_STEP), str(e))
+                    S = self._dem(S, min(1.0, lam + self._push()), str(e))
                     lam = S["lam"]
                     continue
                 before = len(self.events)
@@ -817,9 +824,13 @@ class _Path:
                     B = self._newton(S, (target - lam) * v, target, self._clamped,
                                      self.tol if target >= 1.0 else self.tol_event)
                 except (_Unstable, SingularStiffness) as e:
-                    B = self._dem(S, target, str(e))
+                    # Near a mechanism the rate is large and the steps short: the DEM
+                    # takes the load at least a push further.
+                    B = self._dem(S, max(target, min(1.0, lam + self._push())), str(e))
+                    target = B["lam"]
                 else:
                     B["status"] = self._changes(S, mask, B)
+                    self.pushes = 0
                 if not self.correct:
                     residual_drift.append(self._max_residual(B["Q"])[0])
                 self.counts["steps"] += 1
