@@ -76,6 +76,7 @@ nav:
       - LAMMPS and OVITO: guide/interop.md
       - Pictures: guide/plotting.md
       - Linear response: linear-response.md
+      - Quasi-static response: quasistatic.md
   - Results:
       - What the paper-scale run says: paper.md
       - Performance: performance.md
@@ -89,6 +90,7 @@ nav:
       - Coarse graining: reference/cg.md
       - Samples and loads: reference/protocol.md
       - Linear response: reference/linear.md
+      - Quasi-static response: reference/quasistatic.md
       - Ensembles: reference/ensemble.md
       - Analysis: reference/analysis.md
       - Figures and pictures: reference/figures.md

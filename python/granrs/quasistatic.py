@@ -56,7 +56,9 @@ shows removed (`granrs.linear.SingularStiffness`), where the Newton correction d
 not converge, or where a removed coordinate (a rattler, a freely turning disk) keeps
 an unbalanced force above the engine's tolerance, the quasi-static path has reached
 a mechanism. It hands over to the DEM: FIRE from the last static state at the target
-load (`hand-over` in the log), then resumes from the state FIRE reaches.
+load, at least `HANDOVER_STEP` further (doubled for each hand-over in a row), relaxed
+to the sample's tolerance and corrected by Newton (`hand-over` in the log, with the
+reason and the DEM's steps); the path resumes from there.
 
 Example
 -------
