@@ -53,4 +53,4 @@ mod python;
 
 pub use error::{Error, Result};
 pub use scene::{ContactParams, Scene};
-pub use simulation::{Options, Simulation, Skips};
+pub use simulation::{Options, Simulation, Skips, SleepCounters, SleepParams};

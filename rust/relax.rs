@@ -25,7 +25,7 @@
 
 use crate::error::Result;
 use crate::invalid;
-use crate::simulation::{PACKING_LIMIT_FRACTION, QuenchView, Simulation};
+use crate::simulation::{PACKING_LIMIT_FRACTION, QuenchView, Simulation, SleepCounters, SleepParams};
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Method {
@@ -137,6 +137,59 @@ pub struct RelaxOptions {
     pub fire: Option<FireParams>,
     /// Keep the residuals, step and FIRE state of every check ([`Relaxer::trace`]).
     pub trace: bool,
+    /// Put disks at rest to sleep during the relaxation (`None`: none sleeps).
+    pub sleep: Option<RelaxSleep>,
+}
+
+/// Sleeping during a relaxation (see [`crate::simulation::SleepParams`]), with
+/// thresholds tied to the tolerances and tightened in stages. Stage `s` has the
+/// force threshold `t_s` (in `<m> g`; `stages`, then `tol_force` last) and the speed
+/// threshold `t_s tol_velocity / tol_force`: a disk sleeps below `sleep_fraction` of
+/// both for `window` steps and wakes above `wake_fraction` of the force threshold.
+/// The relaxation moves to the next stage at the first check at which every free
+/// disk is below the stage's thresholds; the disks asleep whose force is above the
+/// new wake threshold wake then. A sleeping disk has no motion and (the last stage's
+/// `wake_fraction` below 1) a force below the tolerance: the static criterion,
+/// checked on every disk, holds for it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RelaxSleep {
+    /// Force thresholds of the stages before the tolerance's, decreasing; those not
+    /// above `tol_force` are left out.
+    pub stages: Vec<f64>,
+    pub sleep_fraction: f64,
+    pub wake_fraction: f64,
+    pub window: u32,
+}
+
+impl Default for RelaxSleep {
+    fn default() -> Self {
+        Self { stages: vec![], sleep_fraction: 0.5, wake_fraction: 0.9, window: 20 }
+    }
+}
+
+impl RelaxSleep {
+    fn validate(&self) -> Result<()> {
+        let ok = self.stages.iter().all(|t| t.is_finite() && *t > 0.0)
+            && self.stages.windows(2).all(|w| w[1] < w[0])
+            && self.sleep_fraction > 0.0
+            && self.sleep_fraction <= self.wake_fraction
+            && self.wake_fraction < 1.0
+            && self.window >= 1;
+        if !ok {
+            return Err(invalid!(
+                "sleep: {self:?}; need decreasing stage thresholds > 0, 0 < sleep_fraction <= wake_fraction < 1 \
+                 and a window of at least 1 step"
+            ));
+        }
+        Ok(())
+    }
+
+    /// The stages' force thresholds, the tolerance's last.
+    fn thresholds(&self, tol_force: f64) -> Vec<f64> {
+        let mut t: Vec<f64> = self.stages.iter().copied().filter(|&t| t > tol_force).collect();
+        t.push(tol_force);
+        t
+    }
 }
 
 impl Default for RelaxOptions {
@@ -150,6 +203,7 @@ impl Default for RelaxOptions {
             hold: 3,
             fire: None,
             trace: false,
+            sleep: None,
         }
     }
 }
@@ -185,6 +239,8 @@ pub struct RelaxReport {
     pub rebuilds: u64,
     /// FIRE's `P <= 0` events.
     pub restarts: u64,
+    /// Steps, awake disk-steps, evaluated pairs, sleeps and wakes of the relaxation.
+    pub counters: SleepCounters,
 }
 
 /// Residuals of the current state (forces from the last evaluation).
@@ -238,6 +294,12 @@ pub struct Relaxer {
     /// Each step's passes fused (the default); off: the separate passes, the
     /// reference of the tests (the same bits).
     fused: bool,
+    /// Sleeping: the stages' force thresholds, the stage now, and the simulation's
+    /// own thresholds (restored at the end); `None` until the first step.
+    stages: Vec<f64>,
+    stage: usize,
+    own_sleep: Option<Option<SleepParams>>,
+    counters0: SleepCounters,
 }
 
 impl Relaxer {
@@ -249,6 +311,9 @@ impl Relaxer {
         }
         if opts.check_every == 0 || opts.hold == 0 {
             return Err(invalid!("check_every and hold must be >= 1"));
+        }
+        if let Some(s) = &opts.sleep {
+            s.validate()?;
         }
         if let Method::LocalDamping(a) = opts.method {
             if !(0.0..1.0).contains(&a) {
@@ -272,6 +337,7 @@ impl Relaxer {
                  0 <= alpha_start < 1, 0 < f_alpha <= 1, 0 <= dt_min_factor <= 1"
             ));
         }
+        let stages = opts.sleep.as_ref().map(|s| s.thresholds(opts.tol_force)).unwrap_or_default();
         Ok(Self {
             alpha: f.alpha_start,
             fire: f,
@@ -288,6 +354,10 @@ impl Relaxer {
             rebuilds0: sim.rebuild_count(),
             power: None,
             fused: true,
+            stages,
+            stage: 0,
+            own_sleep: None,
+            counters0: sim.sleep_counters(),
         })
     }
 
@@ -324,6 +394,7 @@ impl Relaxer {
             Ok(d) => Ok(d),
             Err(e) => {
                 sim.set_dt_unchecked(self.dt0);
+                self.restore_sleep(sim);
                 self.done = true;
                 Err(e)
             }
@@ -336,6 +407,13 @@ impl Relaxer {
             _ => 0.0,
         };
         let loads_done_at = sim.loads_complete_at();
+        if self.own_sleep.is_none() {
+            self.own_sleep = Some(sim.sleep_params());
+            if self.opts.sleep.is_some() {
+                sim.set_sleep(Some(self.stage_params()))?;
+            }
+        }
+        let sleeping = sim.sleep_params().is_some();
         if sim.n_free() == 0 {
             // Nothing can move: static as it stands, without a step.
             self.converged = true;
@@ -344,7 +422,7 @@ impl Relaxer {
         }
         // Local damping and the dashpots leave each step's second half-kick to the
         // next step's pass (as `Simulation::run`), done before a check and at the end.
-        let deferred = matches!(self.opts.method, Method::LocalDamping(_) | Method::Viscous) && self.fused;
+        let deferred = matches!(self.opts.method, Method::LocalDamping(_) | Method::Viscous) && self.fused && !sleeping;
         let mut pending = false;
         let kick = |sim: &mut Simulation, pending: &mut bool| {
             if std::mem::take(pending) {
@@ -390,6 +468,10 @@ impl Relaxer {
                     self.steps += 1;
                 }
             }
+            if sleeping && sim.settle() {
+                // Disks stopped: the power of the state is to be found again.
+                self.power = None;
+            }
             if self.steps % self.opts.check_every == 0 {
                 kick(sim, &mut pending);
                 self.last = residuals(sim)?;
@@ -410,6 +492,14 @@ impl Relaxer {
                     && r.max_omega < self.opts.tol_velocity
                     && sim.time() >= loads_done_at;
                 self.passed = if ok { self.passed + 1 } else { 0 };
+                if self.stage + 1 < self.stages.len() {
+                    let t = self.stages[self.stage];
+                    let tv = t * self.opts.tol_velocity / self.opts.tol_force;
+                    if r.max_force < t && r.max_torque < t && r.max_velocity < tv && r.max_omega < tv {
+                        self.stage += 1;
+                        sim.set_sleep(Some(self.stage_params()))?;
+                    }
+                }
                 if self.passed >= self.opts.hold {
                     self.converged = true;
                     self.finish(sim);
@@ -421,8 +511,36 @@ impl Relaxer {
         Ok(false)
     }
 
+    /// The sleeping thresholds of the stage now.
+    fn stage_params(&self) -> SleepParams {
+        let s = self.opts.sleep.as_ref().expect("sleeping");
+        let t = self.stages[self.stage];
+        let tv = t * self.opts.tol_velocity / self.opts.tol_force;
+        SleepParams {
+            force: s.sleep_fraction * t,
+            velocity: s.sleep_fraction * tv,
+            window: s.window,
+            wake: s.wake_fraction * t,
+        }
+    }
+
+    /// Gives the simulation its own sleeping thresholds back.
+    fn restore_sleep(&mut self, sim: &mut Simulation) {
+        if let Some(own) = self.own_sleep.take() {
+            if self.opts.sleep.is_some() {
+                sim.set_sleep(own).expect("the simulation's own thresholds were valid");
+            }
+        }
+    }
+
+    /// The stage of the sleeping thresholds (0 for the first; the last is the tolerance's).
+    pub fn sleep_stage(&self) -> usize {
+        self.stage
+    }
+
     fn finish(&mut self, sim: &mut Simulation) {
         sim.set_dt_unchecked(self.dt0);
+        self.restore_sleep(sim);
         if let Ok(r) = residuals(sim) {
             self.last = r;
         }
@@ -442,6 +560,16 @@ impl Relaxer {
             method: self.opts.method,
             rebuilds: sim.rebuild_count() - self.rebuilds0,
             restarts: self.restarts,
+            counters: {
+                let (a, b) = (sim.sleep_counters(), self.counters0);
+                SleepCounters {
+                    steps: a.steps - b.steps,
+                    awake_disk_steps: a.awake_disk_steps - b.awake_disk_steps,
+                    pair_evals: a.pair_evals - b.pair_evals,
+                    sleeps: a.sleeps - b.sleeps,
+                    wakes: a.wakes - b.wakes,
+                }
+            },
         }
     }
 
@@ -477,6 +605,9 @@ impl Relaxer {
         let q = sim.quench_view();
         for &(s, e) in q.free_runs {
             for k in s..e {
+                if q.asleep.is_some_and(|a| a[k]) {
+                    continue;
+                }
                 if fp.stop_uphill && Self::uphill(&q, k) {
                     q.vel[k] = glam::DVec2::ZERO;
                     q.omega[k] = 0.0;

@@ -32,6 +32,9 @@ impl Simulation {
 
     pub(super) fn ensure_forces(&mut self) -> Result<()> {
         if self.forces_stale {
+            if self.sleep.on() {
+                return self.sleep_forces(0.0, false);
+            }
             self.compute_forces(0.0, false)?;
         }
         Ok(())
@@ -509,7 +512,7 @@ pub(super) fn incoming_cross<const FRICTION: bool>(
 }
 
 /// Stores each pair's force in a per-pair buffer (of the run handed to the kernel).
-struct Store<'a>(&'a mut [PairForce]);
+pub(super) struct Store<'a>(pub(super) &'a mut [PairForce]);
 
 impl Sink for Store<'_> {
     #[inline(always)]

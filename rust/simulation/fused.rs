@@ -105,7 +105,7 @@ impl Simulation {
 
     /// Whether [`Simulation::run`]'s steps take the fused pass.
     pub(super) fn fuses(&self) -> bool {
-        self.step_path() != Path::Apart
+        !self.sleep.on() && self.step_path() != Path::Apart
     }
 
     /// The pair forces of the step in progress (its history advanced, the dashpot on

@@ -34,6 +34,9 @@ impl Simulation {
     /// damping `F − α |F| sign(v)` per component (0: none). A non-finite velocity
     /// is caught by the next drift.
     pub(crate) fn kick(&mut self, h: f64, damp: f64) {
+        if self.sleep.on() {
+            return self.sleep_kick(h, damp);
+        }
         let parallel = self.parallel_disks();
         let frictional = self.frictional;
         let Self { vel, omega, force, torque, d, pool, skips, .. } = self;
@@ -182,13 +185,13 @@ fn kick_slice(
 /// Cundall's local damping of a disk's net force, `F − α |F| sign(v)` per
 /// component: the one copy the half-kicks use.
 #[inline(always)]
-fn local_damping(f: DVec2, v: DVec2, damp: f64) -> DVec2 {
+pub(super) fn local_damping(f: DVec2, v: DVec2, damp: f64) -> DVec2 {
     DVec2::new(f.x - damp * f.x.abs() * sign(v.x), f.y - damp * f.y.abs() * sign(v.y))
 }
 
 /// [`local_damping`] of a torque against the spin.
 #[inline(always)]
-fn local_damping_torque(t: f64, w: f64, damp: f64) -> f64 {
+pub(super) fn local_damping_torque(t: f64, w: f64, damp: f64) -> f64 {
     t - damp * t.abs() * sign(w)
 }
 

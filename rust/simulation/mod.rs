@@ -40,6 +40,7 @@ mod guards;
 mod integrate;
 mod order;
 mod quench;
+mod sleep;
 mod state;
 #[cfg(test)]
 mod tests;
@@ -63,6 +64,8 @@ pub(crate) use guards::EnergyMark;
 use integrate::check_dt;
 pub use integrate::{PACKING_LIMIT_FRACTION, contact_time, stability};
 pub use order::SORT_INTERVAL;
+use sleep::Sleep;
+pub use sleep::{SleepCounters, SleepParams};
 use state::Derived;
 pub(crate) use state::QuenchView;
 pub use state::{Load, StateArrays};
@@ -99,6 +102,10 @@ pub struct Options {
     pub scalar_kernel: bool,
     /// The work the scene lets the engine skip (all on by default).
     pub skips: Skips,
+    /// Put disks at rest to sleep (see [`sleep`]); `None` (the default): none sleeps.
+    /// Unlike the skips, sleeping changes the results: the motion of a disk whose
+    /// residuals stay below the thresholds is set to zero.
+    pub sleep: Option<SleepParams>,
     /// Keep the disks in the engine's spatial order (the default; see [`order`]).
     /// Off, the given order is the internal one: the same physics, summed in the
     /// order of the user's numbering, slower for a scene not numbered in space.
@@ -122,11 +129,14 @@ pub struct Skips {
     /// The neighbour list is rebuilt only once a disk has moved half the skin, so a
     /// packing at rest never rebuilds (off: every step).
     pub rebuild: bool,
+    /// Sleeping disks (where sleep thresholds are set, see [`Options::sleep`]): off,
+    /// no disk sleeps whatever the thresholds, and the engine steps as without them.
+    pub sleep: bool,
 }
 
 impl Skips {
     /// The names of the skips, as options and messages spell them.
-    pub const NAMES: [&'static str; 4] = ["friction", "gravity", "fixed", "rebuild"];
+    pub const NAMES: [&'static str; 5] = ["friction", "gravity", "fixed", "rebuild", "sleep"];
 
     /// Every skip on except those named in `disable` (the general path runs instead);
     /// an unknown name is an error that lists the known ones.
@@ -138,6 +148,7 @@ impl Skips {
                 "gravity" => skips.gravity = false,
                 "fixed" => skips.fixed = false,
                 "rebuild" => skips.rebuild = false,
+                "sleep" => skips.sleep = false,
                 other => {
                     let names: Vec<String> = Self::NAMES.iter().map(|n| format!("'{n}'")).collect();
                     return Err(invalid!(
@@ -151,9 +162,9 @@ impl Skips {
     }
 
     /// Every skip on: what a scene gets by default.
-    pub const ALL: Self = Self { friction: true, gravity: true, fixed: true, rebuild: true };
+    pub const ALL: Self = Self { friction: true, gravity: true, fixed: true, rebuild: true, sleep: true };
     /// The general path everywhere.
-    pub const NONE: Self = Self { friction: false, gravity: false, fixed: false, rebuild: false };
+    pub const NONE: Self = Self { friction: false, gravity: false, fixed: false, rebuild: false, sleep: false };
 }
 
 impl Default for Skips {
@@ -177,6 +188,7 @@ impl Default for Options {
             parallel_min_disks: 16_384,
             scalar_kernel: false,
             skips: Skips::ALL,
+            sleep: None,
             sort: true,
         }
     }
@@ -247,6 +259,8 @@ pub struct Simulation {
     skips: Skips,
     /// Everything that follows from the masses, radii and fixed flags.
     d: Derived,
+    /// Sleeping disks and the forces kept for their pairs (see [`sleep`]).
+    sleep: Sleep,
     /// The buffers of the last chunk's rollback copy, kept for the next chunk.
     spare: Spare,
 }
@@ -285,6 +299,9 @@ impl Simulation {
             return Err(invalid!("skin = {skin}: must be a finite length >= 0"));
         }
         let pool = pool::build(opts.threads)?;
+        if let Some(p) = &opts.sleep {
+            p.validate()?;
+        }
         let mut sim = Self {
             bx,
             gravity: scene.gravity,
@@ -328,6 +345,7 @@ impl Simulation {
             auto_dt: opts.dt.is_none(),
             skips: opts.skips,
             d,
+            sleep: Sleep::new(n, opts.sleep.filter(|_| opts.skips.sleep)),
             spare: Spare(None),
         };
         if sim.sort {
@@ -438,7 +456,7 @@ impl Simulation {
             + b(&k.cross)
             + b(&k.cross_in)
             + b(&k.cross_in_start);
-        disks + pairs + b(&self.loads) + std::mem::size_of::<Self>()
+        disks + pairs + self.sleep.bytes() + b(&self.loads) + std::mem::size_of::<Self>()
     }
     pub fn pair_count(&self) -> usize {
         self.pairs.len()
@@ -498,6 +516,7 @@ impl Simulation {
             parallel_min_disks: self.parallel_min_disks,
             scalar_kernel: self.law.force_scalar,
             skips: self.skips,
+            sleep: self.sleep.params,
             sort: self.sort,
         }
     }
@@ -573,12 +592,18 @@ impl Simulation {
         let kn = self.params.kn;
         let (mu, mu_fixed) = (self.params.mu, self.params.mu_of_fixed());
         let mut pairs = Vec::with_capacity(cand.len());
+        let sleeping = self.sleep.on();
+        let mut new = vec![];
         let mut k = 0;
         for &(i, j) in &cand {
             while k < old.len() && (old[k].i, old[k].j) < (i, j) {
                 k += 1;
             }
-            let xi = if k < old.len() && old[k].i == i && old[k].j == j { old[k].xi } else { 0.0 };
+            let found = k < old.len() && old[k].i == i && old[k].j == j;
+            if sleeping {
+                new.push(!found);
+            }
+            let xi = if found { old[k].xi } else { 0.0 };
             let inv = self.d.inv_mass[i as usize] + self.d.inv_mass[j as usize];
             let mu = if self.fixed[i as usize] || self.fixed[j as usize] { mu_fixed } else { mu };
             pairs.push(Pair { i, j, gamma: zeta2 * (kn / inv).sqrt(), xi, mu });
@@ -593,6 +618,9 @@ impl Simulation {
         self.pairs = pairs;
         self.ref_pos.copy_from_slice(&self.pos);
         self.rebuilds += 1;
+        if sleeping {
+            self.sleep_after_rebuild(&new);
+        }
     }
 
     /// One velocity-Verlet step with optional local damping.
@@ -606,16 +634,26 @@ impl Simulation {
     /// next step's pass does it with `pending` (see [`StepConsts::pending`]), or
     /// [`Self::kick`] after the last step.
     fn step_to_forces(&mut self, damp: f64, pending: bool) -> Result<()> {
+        if self.sleep.on() {
+            // The second half-kick is never left pending while sleeping.
+            assert!(!pending, "a sleeping step with a pending half-kick");
+            self.ensure_forces()?;
+            self.sleep_lists();
+            let drift = self.sleep_kick_drift(damp);
+            self.after_drift(drift, false)?;
+            return self.sleep_forces(self.dt, true);
+        }
         self.ensure_forces()?;
         let drift = self.kick_drift(damp, pending);
-        self.after_drift(drift)?;
+        self.after_drift(drift, true)?;
         self.pair_forces(self.dt, true)
     }
 
     /// What a step does between its drift and its pair forces, given the drift's
     /// largest squared displacement and speed: the checks, the order's check, the
-    /// neighbour list, the clock and the body forces.
-    fn after_drift(&mut self, (max2, maxv2): (f64, f64)) -> Result<()> {
+    /// neighbour list, the clock and (with `body`) the body forces.
+    fn after_drift(&mut self, (max2, maxv2): (f64, f64), body: bool) -> Result<()> {
+        self.count_step();
         if !max2.is_finite() {
             self.step += 1;
             return Err(self.nonfinite_error());
@@ -632,7 +670,9 @@ impl Simulation {
         }
         self.time += self.dt;
         self.step += 1;
-        self.body_forces(true);
+        if body {
+            self.body_forces(true);
+        }
         Ok(())
     }
 
@@ -643,16 +683,24 @@ impl Simulation {
         if steps == 0 {
             return self.check_energy(mark);
         }
+        if self.sleep.on() {
+            for _ in 0..steps {
+                self.step_to_forces(0.0, false)?;
+                self.kick(0.5 * self.dt, 0.0);
+                self.settle();
+            }
+            return self.check_energy(mark);
+        }
         if fused {
             self.ensure_forces()?;
             let drift = self.kick_drift(0.0, false);
-            self.after_drift(drift)?;
+            self.after_drift(drift, true)?;
             for _ in 1..steps {
                 let (excess, drift) = self.forces_and_next_drift();
                 if excess > 0.0 {
                     return Err(self.overlap_error(false));
                 }
-                self.after_drift(drift)?;
+                self.after_drift(drift, true)?;
             }
             self.pair_forces(self.dt, true)?;
         } else {
@@ -772,6 +820,7 @@ impl Simulation {
             auto_dt,
             skips,
             d,
+            sleep,
             spare: _,
         } = src;
         (self.bx, self.gravity, self.density, self.law, self.frictional) = (*bx, *gravity, *density, *law, *frictional);
@@ -812,5 +861,6 @@ impl Simulation {
         self.threads = *threads;
         (self.forces_stale, self.auto_dt, self.skips) = (*forces_stale, *auto_dt, *skips);
         self.d.copy_from(d);
+        self.sleep.copy_from(sleep);
     }
 }

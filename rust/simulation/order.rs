@@ -155,6 +155,7 @@ impl Simulation {
         self.mass = permuted(&self.mass, perm);
         self.fixed = permuted(&self.fixed, perm);
         self.ref_pos = permuted(&self.ref_pos, perm);
+        self.sleep.permute(perm);
         self.ids = permuted(&self.ids, perm);
         for (k, &u) in self.ids.iter().enumerate() {
             self.slot[u as usize] = k as u32;

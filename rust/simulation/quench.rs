@@ -44,6 +44,14 @@ impl Simulation {
     fn power_sums(&self) -> Power {
         let mut pw = Power::default();
         let (force, torque, vel, omega, radius) = (&self.force, &self.torque, &self.vel, &self.omega, &self.radius);
+        if self.sleep.on() {
+            // The awake disks, in index order: a sleeping disk adds nothing.
+            for &k in self.awake_disks() {
+                let k = k as usize;
+                pw.add(force[k], vel[k], torque[k], omega[k], radius[k], self.frictional);
+            }
+            return pw;
+        }
         for &(s, e) in &self.d.free_runs {
             for k in s..e {
                 pw.add(force[k], vel[k], torque[k], omega[k], radius[k], self.frictional);
@@ -57,7 +65,7 @@ impl Simulation {
     /// the kick walks other disks than the free ones (the fixed-disk skip off) or
     /// runs in parallel, the two passes run apart instead (the same bits).
     fn kick_power(&mut self, h: f64) -> Power {
-        if !self.skips.fixed || self.parallel_disks() {
+        if !self.skips.fixed || self.parallel_disks() || self.sleep.on() {
             self.kick(h, 0.0);
             return self.power_sums();
         }

@@ -24,6 +24,8 @@ pub(crate) struct QuenchView<'a> {
     pub radius: &'a [f64],
     pub free_runs: &'a [(usize, usize)],
     pub frictional: bool,
+    /// Which disks sleep (`None`: none; a sleeping disk is not mixed).
+    pub asleep: Option<&'a [bool]>,
 }
 
 /// An external force on one disk, raised linearly from 0 over `ramp` from `t0`.
@@ -184,6 +186,7 @@ impl Simulation {
         }
         self.vel = self.in_internal_order(v);
         self.forces_stale = true;
+        self.wake_all();
         Ok(())
     }
 
@@ -198,6 +201,7 @@ impl Simulation {
         }
         self.omega = self.in_internal_order(w);
         self.forces_stale = true;
+        self.wake_all();
         Ok(())
     }
 
@@ -229,6 +233,7 @@ impl Simulation {
         for (k, &d) in disks.iter().enumerate() {
             let fk = f[if f.len() == 1 { 0 } else { k }];
             let d = self.internal(d);
+            self.wake_disk(d);
             self.loads.retain(|l| l.disk as usize != d);
             if fk != DVec2::ZERO {
                 self.loads.push(Load { disk: d as u32, force: fk, t0: self.time, ramp: ramp_time });
@@ -293,6 +298,7 @@ impl Simulation {
         self.mass = mass_all;
         self.fixed = fixed_all;
         self.d = d;
+        self.sleep.extend(self.len());
         if self.sort {
             self.sort_geometrically();
         }
@@ -324,6 +330,18 @@ impl Simulation {
     /// (unlike [`Simulation::set_velocities`], which makes them stale).
     pub(crate) fn mix_velocities(&mut self, keep: f64, mix: f64) {
         let frictional = self.frictional;
+        if self.sleep.on() {
+            // The awake disks only: a sleeping one stays at rest.
+            for a in 0..self.sleep_awake_len() {
+                let k = self.awake_disks()[a] as usize;
+                self.vel[k] = self.vel[k] * keep + self.force[k] * mix;
+                if frictional {
+                    let r2 = self.radius[k] * self.radius[k];
+                    self.omega[k] = self.omega[k] * keep + self.torque[k] / r2 * mix;
+                }
+            }
+            return;
+        }
         for &(s, e) in &self.d.free_runs {
             for k in s..e {
                 self.vel[k] = self.vel[k] * keep + self.force[k] * mix;
@@ -356,6 +374,7 @@ impl Simulation {
     /// last evaluation, as in [`Simulation::mix_velocities`].
     pub(crate) fn quench_view(&mut self) -> QuenchView<'_> {
         QuenchView {
+            asleep: self.sleep.flags(),
             vel: &mut self.vel,
             omega: &mut self.omega,
             force: &self.force,
@@ -542,6 +561,7 @@ impl Simulation {
         self.sort_loads();
         self.time = s.time;
         self.step = s.step;
+        self.wake_all();
         self.rebuild();
         let mut hist: Vec<(u32, u32, f64)> = s
             .history
