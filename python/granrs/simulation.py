@@ -72,6 +72,26 @@ def _skip_names(disable: Iterable[str] | bool) -> list[str]:
     return [str(name) for name in disable]
 
 
+#: The sleeping thresholds of ``sleep=True``: those a relaxation to the default
+#: tolerances (1e-4 <m>g, 1e-5 sqrt(g<d>)) uses in its last stage.
+SLEEP_DEFAULTS: dict = {"force": 5e-5, "velocity": 5e-6, "window": 20, "wake": 9e-5}
+
+#: A relaxation's sleeping with ``relax(sleep=True)``: thresholds tied to the
+#: tolerances, tightened in stages (see `Simulation.relax`).
+RELAX_SLEEP_DEFAULTS: dict = {"stages": [], "sleep_fraction": 0.5, "wake_fraction": 0.9, "window": 20}
+
+
+def _sleep_option(sleep, defaults: dict, name: str = "sleep") -> dict | None:
+    """``None``/``False`` -> None, ``True`` -> the defaults, a dict -> the defaults updated."""
+    if sleep is None or sleep is False:
+        return None
+    if sleep is True:
+        return dict(defaults)
+    if isinstance(sleep, dict):
+        return {**defaults, **sleep}
+    raise TypeError(f"{name} = {sleep!r}: expected True, False, None or a dict of thresholds")
+
+
 def _threshold(name: str, value: int | None) -> int | None:
     """A serial threshold: ``None`` (the engine's default) or a count >= 0."""
     if value is None:
@@ -121,6 +141,17 @@ class Simulation:
         results, bit for bit. ``False`` keeps the given order as the engine's (the
         summation order then follows the numbering; slower for a scene not numbered
         in space).
+    sleep : put disks at rest to sleep (default ``None``: none sleeps). ``True`` or a
+        dict of thresholds (``force``, ``velocity`` in the units of `relax`'s
+        tolerances, ``window`` in steps, ``wake``; missing keys from
+        `SLEEP_DEFAULTS`): a free disk whose ``|F|``, ``|τ|/R`` stay below ``force``
+        and ``|v|``, ``|ω| R`` below ``velocity`` for ``window`` consecutive steps is
+        stopped and no longer integrated; pairs of disks at rest keep their force;
+        a sleeping disk wakes when its force exceeds ``wake``, when an awake disk
+        comes within the skin, or when it is changed from outside. This is an
+        approximation (the motion of disks below the thresholds is set to zero); a
+        sleeping run is serial, and bit-identical for any thread count and
+        numbering. ``disable_skips=["sleep"]`` turns it off.
 
     Examples
     --------
@@ -148,6 +179,7 @@ class Simulation:
         parallel_min_pairs: int | None = None,
         parallel_min_disks: int | None = None,
         sort: bool = True,
+        sleep: bool | dict | None = None,
     ) -> None:
         if not isinstance(scene, Scene):
             raise TypeError(f"scene must be a granrs.Scene, got {type(scene).__name__}")
@@ -158,6 +190,7 @@ class Simulation:
             "parallel_min_pairs": _threshold("parallel_min_pairs", parallel_min_pairs),
             "parallel_min_disks": _threshold("parallel_min_disks", parallel_min_disks),
             "sort": bool(sort),
+            "sleep": _sleep_option(sleep, SLEEP_DEFAULTS),
         }
         self._engine = _granrs.Engine(scene, options)
         self._warn_packing_limit()
@@ -286,6 +319,30 @@ class Simulation:
         return self._engine.sort_count
 
     @property
+    def sleep(self) -> dict | None:
+        """The sleeping thresholds in use (see ``sleep`` of `Simulation`), or None."""
+        return self._engine.sleep
+
+    def set_sleep(self, sleep: bool | dict | None) -> None:
+        """Sets the sleeping thresholds (as ``sleep`` of `Simulation`); ``None`` or
+        ``False`` wakes every disk and stops sleeping."""
+        self._engine.set_sleep(_sleep_option(sleep, SLEEP_DEFAULTS))
+
+    @property
+    def asleep(self) -> np.ndarray:
+        """(N,) whether each disk is asleep now."""
+        return self._engine.asleep
+
+    @property
+    def run_stats(self) -> dict:
+        """What the engine integrated and evaluated since it was made: ``steps``,
+        ``awake_disk_steps`` (free disks integrated, summed over the steps),
+        ``pair_evals`` and ``pairs_per_step`` (pairs evaluated), ``sleeps`` and
+        ``wakes`` (disks that went to sleep and woke), and ``asleep`` (disks asleep
+        now). Without sleeping every free disk is awake and every pair evaluated."""
+        return dict(self._engine.sleep_counters)
+
+    @property
     def memory_bytes(self) -> int:
         """Bytes the engine holds for this simulation's state (per-disk and per-pair
         arrays at their allocated size, neighbour list included). After its first
@@ -374,6 +431,7 @@ class Simulation:
         fire_dt_max: float = 2.0,
         fire: dict | None = None,
         trace: bool = False,
+        sleep: bool | dict = False,
         progress: bool | None = None,
     ) -> dict:
         """Runs to the numerically static state.
@@ -393,9 +451,20 @@ class Simulation:
         ``dt_min_factor``, ``half_step_back``, ``initial_delay``, ``stop_uphill``, ``per_disk_mixing``; steps in units of
         ``dt``); ``dt_max_factor`` defaults to ``fire_dt_max``.
 
+        ``sleep``: put disks at rest to sleep during the relaxation (``True`` or a dict
+        over `RELAX_SLEEP_DEFAULTS`): stage ``s`` has the force threshold ``t_s``
+        (``stages``, decreasing, then ``tol_force`` last) and the speed threshold
+        ``t_s tol_velocity / tol_force``; a disk sleeps below ``sleep_fraction`` of both
+        for ``window`` steps and wakes above ``wake_fraction`` of the force threshold;
+        the next stage starts at the first check at which every free disk is below the
+        stage's thresholds. The criterion is checked on every disk, asleep or not;
+        the simulation's own thresholds (``sleep`` of `Simulation`) are restored at
+        the end. An approximation, see `Simulation`.
+
         Returns a dict: steps, converged, max_force, max_torque, max_velocity,
         max_omega (in the tolerance units), method, rebuilds, restarts (FIRE's
-        ``P <= 0`` events), wall_s; with ``trace``, also ``trace``: a dict of arrays,
+        ``P <= 0`` events), awake_disk_steps, pair_evals, pairs_per_step, sleeps,
+        wakes (see `run_stats`), wall_s; with ``trace``, also ``trace``: a dict of arrays,
         one entry per check (step, time, dt_factor, alpha, restarts and the four
         residuals).
         """
@@ -410,7 +479,7 @@ class Simulation:
                 tol_force=float(tol_force), tol_velocity=float(tol_velocity), max_steps=int(max_steps),
                 method=method, alpha=float(alpha), check_every=int(check_every), hold=int(hold),
                 fire_dt_max=float(fire_dt_max), fire=None if fire is None else dict(fire), trace=bool(trace),
-                progress=cb,
+                sleep=_sleep_option(sleep, RELAX_SLEEP_DEFAULTS), progress=cb,
             ))
         finally:
             if bar is not None:

@@ -14,7 +14,7 @@ use pyo3::types::PyDict;
 use super::{to_py, vec2_in, vec2_out};
 use crate::neighbor::Finder;
 use crate::scene::{ContactParams, Scene};
-use crate::simulation::{Load, Options, Simulation, Skips, StateArrays};
+use crate::simulation::{Load, Options, Simulation, Skips, SleepParams, StateArrays};
 
 /// The name and version of the state `Engine.to_state` writes and `from_state` reads
 /// (version 3 adds the engine's internal order; `from_state` reads 2 as well, whose
@@ -24,7 +24,7 @@ pub(crate) const STATE_VERSION: u32 = 3;
 const STATE_VERSIONS_READ: [u32; 2] = [2, 3];
 
 /// The options a dict may name (`Options` fields, as Python spells them).
-const OPTION_KEYS: [&str; 10] = [
+const OPTION_KEYS: [&str; 11] = [
     "dt",
     "force_dt",
     "skin",
@@ -35,6 +35,7 @@ const OPTION_KEYS: [&str; 10] = [
     "parallel_min_pairs",
     "parallel_min_disks",
     "sort",
+    "sleep",
 ];
 
 fn bad(name: &str, e: impl Into<PyErr>, py: Python<'_>) -> PyErr {
@@ -134,12 +135,46 @@ pub(crate) fn options_from(d: Option<&Bound<'_, PyDict>>) -> PyResult<Options> {
     o.parallel_min_pairs = get(d, "parallel_min_pairs")?.unwrap_or(o.parallel_min_pairs);
     o.parallel_min_disks = get(d, "parallel_min_disks")?.unwrap_or(o.parallel_min_disks);
     o.sort = get(d, "sort")?.unwrap_or(o.sort);
+    if let Some(s) = get::<Bound<'_, PyDict>>(d, "sleep")? {
+        o.sleep = Some(sleep_params_from(&s)?);
+    }
     Ok(o)
+}
+
+/// Sleeping thresholds from a dict with the keys `force`, `velocity`, `window` and
+/// `wake` (the missing ones: those of [`SleepParams::for_tolerances`] at 1e-4 / 1e-5).
+pub(crate) fn sleep_params_from(d: &Bound<'_, PyDict>) -> PyResult<SleepParams> {
+    const KEYS: [&str; 4] = ["force", "velocity", "window", "wake"];
+    for key in d.keys() {
+        let key: String = key.extract()?;
+        if !KEYS.contains(&key.as_str()) {
+            return Err(PyValueError::new_err(format!("sleep: unknown key {key:?}; expected some of {KEYS:?}")));
+        }
+    }
+    let def = SleepParams::for_tolerances(1e-4, 1e-5);
+    let p = SleepParams {
+        force: get(d, "force")?.unwrap_or(def.force),
+        velocity: get(d, "velocity")?.unwrap_or(def.velocity),
+        window: get(d, "window")?.unwrap_or(def.window),
+        wake: get(d, "wake")?.unwrap_or(def.wake),
+    };
+    p.validate().map_err(to_py)?;
+    Ok(p)
+}
+
+/// Sleeping thresholds as a dict ([`sleep_params_from`] reads it back).
+pub(crate) fn sleep_params_to<'py>(py: Python<'py>, p: &SleepParams) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("force", p.force)?;
+    d.set_item("velocity", p.velocity)?;
+    d.set_item("window", p.window)?;
+    d.set_item("wake", p.wake)?;
+    Ok(d)
 }
 
 /// The names of the skips that `s` turns off.
 fn disabled(s: Skips) -> Vec<&'static str> {
-    let on = [s.friction, s.gravity, s.fixed, s.rebuild];
+    let on = [s.friction, s.gravity, s.fixed, s.rebuild, s.sleep];
     Skips::NAMES.iter().zip(on).filter(|(_, on)| !on).map(|(n, _)| *n).collect()
 }
 
@@ -157,6 +192,10 @@ pub(crate) fn options_to<'py>(py: Python<'py>, sim: &Simulation) -> PyResult<Bou
     d.set_item("parallel_min_pairs", o.parallel_min_pairs)?;
     d.set_item("parallel_min_disks", o.parallel_min_disks)?;
     d.set_item("sort", o.sort)?;
+    // Only where set: a state without it reads in a build before sleeping.
+    if let Some(p) = &o.sleep {
+        d.set_item("sleep", sleep_params_to(py, p)?)?;
+    }
     Ok(d)
 }
 

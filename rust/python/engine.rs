@@ -10,7 +10,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use super::{config, slice, to_py, vec2_in, vec2_out};
-use crate::relax::{FireParams, Method, RelaxOptions, Relaxer};
+use crate::relax::{FireParams, Method, RelaxOptions, RelaxSleep, Relaxer};
 use crate::scene::{ContactParams, Scene};
 use crate::simulation::Simulation;
 use crate::space::PeriodicBox;
@@ -156,6 +156,37 @@ fn fire_params(method: Method, fire_dt_max: f64, fire: Option<&Bound<'_, PyDict>
         }
     }
     Ok(p)
+}
+
+/// A relaxation's sleeping from a dict with the keys `stages`, `sleep_fraction`,
+/// `wake_fraction` and `window` (the missing ones: [`RelaxSleep::default`]).
+fn relax_sleep(d: &Bound<'_, PyDict>) -> PyResult<RelaxSleep> {
+    let mut s = RelaxSleep::default();
+    for (k, v) in d.iter() {
+        let key: String = k.extract()?;
+        match key.as_str() {
+            "stages" => s.stages = v.extract()?,
+            "sleep_fraction" => s.sleep_fraction = v.extract()?,
+            "wake_fraction" => s.wake_fraction = v.extract()?,
+            "window" => s.window = v.extract()?,
+            _ => {
+                return Err(PyValueError::new_err(format!(
+                    "sleep: unknown key {key:?}; expected stages, sleep_fraction, wake_fraction or window"
+                )));
+            }
+        }
+    }
+    Ok(s)
+}
+
+/// Counters of sleeping (see [`crate::simulation::SleepCounters`]) into `d`.
+fn put_counters(d: &Bound<'_, PyDict>, c: &crate::simulation::SleepCounters) -> PyResult<()> {
+    d.set_item("awake_disk_steps", c.awake_disk_steps)?;
+    d.set_item("pair_evals", c.pair_evals)?;
+    d.set_item("pairs_per_step", if c.steps > 0 { c.pair_evals as f64 / c.steps as f64 } else { 0.0 })?;
+    d.set_item("sleeps", c.sleeps)?;
+    d.set_item("wakes", c.wakes)?;
+    Ok(())
 }
 
 /// The fewest steps of a chunk after the first, as long as they take at most
@@ -318,7 +349,8 @@ impl Engine {
 
     /// Relaxes to the static state; returns the report as a dict.
     #[pyo3(signature = (tol_force=1e-4, tol_velocity=1e-5, max_steps=10_000_000, method="fire", alpha=0.3,
-                        check_every=10, hold=3, fire_dt_max=2.0, fire=None, trace=false, progress=None))]
+                        check_every=10, hold=3, fire_dt_max=2.0, fire=None, trace=false, sleep=None,
+                        progress=None))]
     #[allow(clippy::too_many_arguments)]
     fn relax<'py>(
         &mut self,
@@ -333,9 +365,11 @@ impl Engine {
         fire_dt_max: f64,
         fire: Option<Bound<'py, PyDict>>,
         trace: bool,
+        sleep: Option<Bound<'py, PyDict>>,
         progress: Option<Py<PyAny>>,
     ) -> PyResult<Bound<'py, PyDict>> {
         let method = parse_method(method, alpha)?;
+        let sleep = sleep.as_ref().map(relax_sleep).transpose()?;
         let opts = RelaxOptions {
             tol_force,
             tol_velocity,
@@ -345,6 +379,7 @@ impl Engine {
             hold,
             fire: Some(fire_params(method, fire_dt_max, fire.as_ref())?),
             trace,
+            sleep,
         };
         let mut relaxer = Relaxer::new(&self.sim, opts).map_err(to_py)?;
         let t_start = Instant::now();
@@ -381,6 +416,7 @@ impl Engine {
         d.set_item("method", rep.method.name())?;
         d.set_item("rebuilds", rep.rebuilds)?;
         d.set_item("restarts", rep.restarts)?;
+        put_counters(&d, &rep.counters)?;
         d.set_item("wall_s", t_start.elapsed().as_secs_f64())?;
         if trace {
             let rows = relaxer.trace();
@@ -493,6 +529,33 @@ impl Engine {
     #[getter]
     fn frictional(&self) -> bool {
         self.sim.frictional()
+    }
+
+    /// Steps, awake disk-steps, evaluated pairs (and per step), sleeps and wakes
+    /// since the engine was made, and the disks asleep now.
+    #[getter]
+    fn sleep_counters<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let c = self.sim.sleep_counters();
+        let d = PyDict::new(py);
+        d.set_item("steps", c.steps)?;
+        put_counters(&d, &c)?;
+        d.set_item("asleep", self.sim.asleep_count())?;
+        Ok(d)
+    }
+    /// Whether each disk is asleep now.
+    #[getter]
+    fn asleep<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<bool>> {
+        self.sim.asleep().into_pyarray(py)
+    }
+    /// The sleeping thresholds in use (a dict), or None.
+    #[getter]
+    fn sleep<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
+        self.sim.sleep_params().map(|p| config::sleep_params_to(py, &p)).transpose()
+    }
+    /// Sets the sleeping thresholds (a dict, see `Simulation`), or None for none.
+    fn set_sleep(&mut self, params: Option<Bound<'_, PyDict>>) -> PyResult<()> {
+        let p = params.as_ref().map(config::sleep_params_from).transpose()?;
+        self.sim.set_sleep(p).map_err(to_py)
     }
 
     fn set_velocities(&mut self, v: PyReadonlyArray2<'_, f64>) -> PyResult<()> {

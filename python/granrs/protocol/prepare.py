@@ -12,7 +12,7 @@ import numpy as np
 from .. import _granrs
 from .._scene import Scene
 from .._util import check_count, check_positive, progress_bar
-from ..simulation import Simulation
+from ..simulation import RELAX_SLEEP_DEFAULTS, SLEEP_DEFAULTS, Simulation, _sleep_option
 from .deposit import check_deposition, deposit
 from .floor import make_floor
 from .paper import PAPER, paper_density, radii_range
@@ -50,6 +50,7 @@ def prepare_sample(
     relax_method: str = "fire",
     max_relax_steps: int = 2_000_000,
     threads: int | None = None,
+    sleep: bool | dict = False,
     progress: bool | None = True,
 ) -> Simulation:
     """The relaxed, unloaded sample of the paper's protocol, as a `granrs.Simulation`.
@@ -85,6 +86,12 @@ def prepare_sample(
     tol_force, tol_velocity, relax_method, max_relax_steps : the final relaxation
         (`granrs.Simulation.relax`); loads on this sample reuse them by default.
     threads : engine threads (``None``: ``RAYON_NUM_THREADS`` / all cores).
+    sleep : put disks at rest to sleep (an approximation; see `granrs.Simulation`):
+        ``True`` sleeps in the deposition (`granrs.simulation.SLEEP_DEFAULTS`) and in
+        the final relaxation (`granrs.simulation.RELAX_SLEEP_DEFAULTS`); a dict with
+        ``"deposit"`` (thresholds of `Simulation`'s ``sleep``, or None) and ``"relax"``
+        (``relax``'s ``sleep``, or None) chooses each. The sample returned does not
+        sleep. Default ``False``: the bits of a preparation without sleeping.
     progress : show tqdm bars.
 
     Notes
@@ -112,6 +119,18 @@ def prepare_sample(
     check_deposition(release, feed, drop_gap, rain_rate, clear_fraction)
     if mu_dep is not None and not (np.isfinite(mu_dep) and mu_dep >= 0):
         raise ValueError(f"mu_dep = {mu_dep!r}: must be a finite friction coefficient >= 0")
+    if sleep is True:
+        sleep_dep, sleep_relax = dict(SLEEP_DEFAULTS), dict(RELAX_SLEEP_DEFAULTS)
+    elif isinstance(sleep, dict):
+        unknown = set(sleep) - {"deposit", "relax"}
+        if unknown:
+            raise ValueError(f"sleep: unknown keys {sorted(unknown)}; expected 'deposit' and 'relax'")
+        sleep_dep = _sleep_option(sleep.get("deposit"), SLEEP_DEFAULTS, "sleep['deposit']")
+        sleep_relax = _sleep_option(sleep.get("relax"), RELAX_SLEEP_DEFAULTS, "sleep['relax']")
+    elif sleep is False or sleep is None:
+        sleep_dep = sleep_relax = None
+    else:
+        raise TypeError(f"sleep = {sleep!r}: expected True, False or a dict with 'deposit' and 'relax'")
     rng = np.random.default_rng(seed)
     floor = make_floor(n_floor, r_min=r_min, r_max=r_max, radius_range=floor_radius_range,
                        floor_gap=floor_gap, rng=rng)
@@ -121,7 +140,7 @@ def prepare_sample(
                   damping_ratio=damping_ratio, density=density, mu_fixed=dep_mu_fixed)
     scene.add_disks(floor.x, np.zeros(n_floor), floor.radius, fixed=True)
     # The skin follows the bulk grains, not the floor (the scene has no free disk yet).
-    sim = Simulation(scene, dt=None, skin=0.1 * (r_min + r_max), threads=threads)
+    sim = Simulation(scene, dt=None, skin=0.1 * (r_min + r_max), threads=threads, sleep=sleep_dep)
     # The deposition step: a multiple of t_c / 50 for the lightest pair the radii allow
     # (so that it stays valid whatever grains come in).
     m_min = float(_granrs.disk_masses(density, np.array([r_min]))[0])
@@ -144,8 +163,11 @@ def prepare_sample(
     # (the engine's default), or the user's.
     sim.dt = sim.contact_time / 50 if dt is None else float(dt)
     w_dep, c_dep = _time.perf_counter(), _time.process_time()
+    dep_stats = sim.run_stats
+    sim.set_sleep(None)
     info = sim.relax(tol_force=tol_force, tol_velocity=tol_velocity, max_steps=max_relax_steps,
-                     method=relax_method, progress=bool(progress))
+                     method=relax_method, progress=bool(progress),
+                     **({} if sleep_relax is None else {"sleep": sleep_relax}))
     w_relax, c_relax = _time.perf_counter(), _time.process_time()
     rep = sample_report(sim, info)
     rep.update({
@@ -165,6 +187,10 @@ def prepare_sample(
         "impact_speed_max": dep["impact_speed_max"],
         "tol_force": tol_force,
         "tol_velocity": tol_velocity,
+        "sleep": {"deposit": sleep_dep, "relax": sleep_relax},
+        "deposition_awake_disk_steps": dep_stats["awake_disk_steps"],
+        "deposition_pair_evals": dep_stats["pair_evals"],
+        "relax_awake_disk_steps": info["awake_disk_steps"],
         "floor_gap_min_rel": float(floor.gaps.min() / r_min),
         "floor_gap_max_rel": float(floor.gaps.max() / r_min),
         "r_min": r_min,
