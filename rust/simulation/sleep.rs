@@ -106,11 +106,15 @@ pub(super) struct Sleep {
     /// Per disk (internal order): asleep, and consecutive quiet steps.
     pub(super) asleep: Vec<bool>,
     quiet: Vec<u32>,
-    /// The awake free disks, ascending; the pairs with an awake free disk,
-    /// ascending; whether each pair is in that list.
+    /// The awake free disks, ascending; the pairs with an awake free disk (in the
+    /// order the events made it: the order of evaluation changes no bit); whether
+    /// each pair is in that list, and where; the pairs gone quiet since the kept
+    /// forces were last brought up to date.
     awake: Vec<u32>,
     active: Vec<u32>,
     pair_active: Vec<bool>,
+    active_pos: Vec<u32>,
+    pending: Vec<u32>,
     /// The last force of every pair (kept for the quiet ones).
     pair_force: Vec<PairForce>,
     /// The lists follow the flags; the kept forces are those of the pairs at rest.
@@ -148,6 +152,8 @@ impl Sleep {
             awake,
             active,
             pair_active,
+            active_pos,
+            pending,
             pair_force,
             lists_ok,
             kept_ok,
@@ -164,6 +170,8 @@ impl Sleep {
         self.awake.clone_from(awake);
         self.active.clone_from(active);
         self.pair_active.clone_from(pair_active);
+        self.active_pos.clone_from(active_pos);
+        self.pending.clone_from(pending);
         self.pair_force.clone_from(pair_force);
         (self.lists_ok, self.kept_ok, self.stamp_now, self.counters) = (*lists_ok, *kept_ok, *stamp_now, *counters);
         self.stamp.clone_from(stamp);
@@ -200,6 +208,8 @@ impl Sleep {
             + b(&self.awake)
             + b(&self.active)
             + b(&self.pair_active)
+            + b(&self.active_pos)
+            + b(&self.pending)
             + b(&self.pair_force)
             + b(&self.buf_pairs)
             + b(&self.buf_out)
@@ -289,7 +299,46 @@ impl Simulation {
         if self.sleep.asleep[k] {
             self.sleep.asleep[k] = false;
             self.sleep.counters.wakes += 1;
-            self.sleep.lists_ok = false;
+            self.flipped(k);
+        }
+    }
+
+    /// Disk `k` fell asleep or woke: the awake disks and the pairs of `k` follow
+    /// (where the lists are valid; otherwise they are made afresh).
+    fn flipped(&mut self, k: usize) {
+        if !self.sleep.lists_ok {
+            return;
+        }
+        let Self { sleep: s, fixed, pairs, rows: r, .. } = self;
+        let k32 = k as u32;
+        match (s.asleep[k], s.awake.binary_search(&k32)) {
+            (true, Ok(at)) => {
+                s.awake.remove(at);
+            }
+            (false, Err(at)) => s.awake.insert(at, k32),
+            _ => {}
+        }
+        let incoming = r.in_pairs[r.in_start[k] as usize..r.in_start[k + 1] as usize].iter().copied();
+        for p in incoming.chain(r.row_start[k]..r.row_start[k + 1]) {
+            let p = p as usize;
+            let (i, j) = (pairs[p].i as usize, pairs[p].j as usize);
+            let a = (!fixed[i] && !s.asleep[i]) || (!fixed[j] && !s.asleep[j]);
+            if a == s.pair_active[p] {
+                continue;
+            }
+            s.pair_active[p] = a;
+            if a {
+                s.active_pos[p] = s.active.len() as u32;
+                s.active.push(p as u32);
+            } else {
+                let at = s.active_pos[p] as usize;
+                s.active.swap_remove(at);
+                if at < s.active.len() {
+                    s.active_pos[s.active[at] as usize] = at as u32;
+                }
+                s.active_pos[p] = u32::MAX;
+                s.pending.push(p as u32);
+            }
         }
     }
 
@@ -353,32 +402,16 @@ impl Simulation {
     /// forces of the disks whose kept pairs changed are gathered again, and a
     /// sleeping one among them above the wake threshold wakes (and so on).
     pub(super) fn sleep_lists(&mut self) {
-        while !self.sleep.lists_ok {
-            self.sleep.lists_ok = true;
-            let n = self.len();
-            let Self { sleep: s, fixed, pairs, .. } = self;
-            s.awake.clear();
-            s.awake.extend((0..n as u32).filter(|&k| !fixed[k as usize] && !s.asleep[k as usize]));
-            let np = pairs.len();
-            if s.pair_force.len() != np {
-                s.pair_force.resize(np, PairForce::default());
-                s.pair_active.resize(np, false);
-                s.kept_ok = false;
+        loop {
+            if !self.sleep.lists_ok {
+                self.full_lists();
             }
-            s.active.clear();
-            // The pairs that go quiet now (or every quiet one, with a new list).
-            let mut quieted: Vec<u32> = vec![];
-            for (p, pair) in pairs.iter().enumerate() {
-                let (i, j) = (pair.i as usize, pair.j as usize);
-                let a = (!fixed[i] && !s.asleep[i]) || (!fixed[j] && !s.asleep[j]);
-                if a {
-                    s.active.push(p as u32);
-                } else if s.pair_active[p] || !s.kept_ok {
-                    quieted.push(p as u32);
-                }
-                s.pair_active[p] = a;
-            }
-            s.kept_ok = true;
+            let s = &mut self.sleep;
+            let np = self.pairs.len();
+            let mut quieted = std::mem::take(&mut s.pending);
+            quieted.retain(|&p| (p as usize) < np && !s.pair_active[p as usize]);
+            quieted.sort_unstable();
+            quieted.dedup();
             if quieted.is_empty() {
                 break;
             }
@@ -406,6 +439,38 @@ impl Simulation {
                 }
             }
         }
+    }
+
+    /// The lists made afresh from the flags; the pairs now quiet that were not, or
+    /// every quiet one where the kept forces are not those of the list, are left
+    /// pending.
+    fn full_lists(&mut self) {
+        let n = self.len();
+        let Self { sleep: s, fixed, pairs, .. } = self;
+        s.lists_ok = true;
+        s.awake.clear();
+        s.awake.extend((0..n as u32).filter(|&k| !fixed[k as usize] && !s.asleep[k as usize]));
+        let np = pairs.len();
+        if s.pair_force.len() != np {
+            s.pair_force.resize(np, PairForce::default());
+            s.pair_active.resize(np, false);
+            s.kept_ok = false;
+        }
+        s.active_pos.clear();
+        s.active_pos.resize(np, u32::MAX);
+        s.active.clear();
+        for (p, pair) in pairs.iter().enumerate() {
+            let (i, j) = (pair.i as usize, pair.j as usize);
+            let a = (!fixed[i] && !s.asleep[i]) || (!fixed[j] && !s.asleep[j]);
+            if a {
+                s.active_pos[p] = s.active.len() as u32;
+                s.active.push(p as u32);
+            } else if s.pair_active[p] || !s.kept_ok {
+                s.pending.push(p as u32);
+            }
+            s.pair_active[p] = a;
+        }
+        s.kept_ok = true;
     }
 
     /// Evaluates `pairs` (copies of the engine's) into `out`; returns the largest
@@ -599,7 +664,7 @@ impl Simulation {
         let (f2, v2, _) = self.thresholds2();
         let window = self.sleep.params.expect("sleeping").window;
         let frictional = self.frictional;
-        let mut any = false;
+        let mut fell = vec![];
         for a in 0..self.sleep.awake.len() {
             let k = self.sleep.awake[a] as usize;
             let r = self.radius[k];
@@ -611,16 +676,19 @@ impl Simulation {
             let q = &mut self.sleep.quiet[k];
             *q = if quiet { *q + 1 } else { 0 };
             if *q >= window {
-                self.sleep.asleep[k] = true;
-                self.vel[k] = DVec2::ZERO;
-                self.vel_pred[k] = DVec2::ZERO;
-                self.omega[k] = 0.0;
-                self.sleep.counters.sleeps += 1;
-                any = true;
+                fell.push(k);
             }
         }
+        let any = !fell.is_empty();
+        for k in fell {
+            self.sleep.asleep[k] = true;
+            self.vel[k] = DVec2::ZERO;
+            self.vel_pred[k] = DVec2::ZERO;
+            self.omega[k] = 0.0;
+            self.sleep.counters.sleeps += 1;
+            self.flipped(k);
+        }
         if any {
-            self.sleep.lists_ok = false;
             self.sleep_lists();
         }
         any
