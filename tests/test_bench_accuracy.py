@@ -153,3 +153,13 @@ def test_a_load_cannot_settle_before_its_ramp_ends(doc):
         T = r["value"] * sc["load"]["ramp_unit"]
         assert r["status"] == "ok"
         assert r["steps"] >= T / (r["setting"]["fire_dt_max"] * dt) - 1, r
+
+
+def test_the_sleep_knob_counts_the_disks_it_integrates(doc):
+    recs = {r["label"]: r for r in _recs(doc, "sleep")}
+    plain = recs["no sleep"]
+    assert plain["default"] and plain["awake_disk_steps"] == plain["steps"] * 150
+    for label, r in recs.items():
+        if label != "no sleep" and r["status"] == "ok":
+            assert 0 < r["awake_disk_steps"] < r["steps"] * 150, r
+            assert math.isfinite(r["error_same_path"]) and r["error_same_path"] >= 0, r

@@ -42,6 +42,13 @@ Knobs (one varies, the others stay at the defaults, `DEFAULTS`):
   carry ``error_vs_reference`` (peak error against the default-ramp reference).
   Like the dissipation, the ramp changes the path to the static state: with
   friction the response keeps changing, slowly, as the ramp gets slower;
+- ``sleep``: disks at rest put to sleep during the load's relaxation
+  (`Simulation.relax`'s ``sleep``): ``None`` (no sleeping, the default) or the
+  force thresholds of the stages before the tolerance's (``()``: thresholds tied to
+  the tolerance alone). The records carry ``awake_disk_steps`` (the engine's count
+  of free disks integrated) and ``error_same_path``, against the run without
+  sleeping at the same tolerance (sleeping's own error, to weigh against the
+  ``tolerance`` knob's ``error_same_path``);
 - ``cutoff_floor`` and ``cutoff_field``: the Gaussian CG cutoff (units of ``w``),
   on fixed forces (the reference run's): the floor-stress response on the
   reproduce grid of ``x`` and ``w`` (0.1 to 20 ``<d>``), and the 2-D contact
@@ -113,12 +120,15 @@ class Setting:
     skin: float = 0.1
     cutoff: float = 4.5
     ramp: float = LOAD_RAMP
+    #: Sleeping in the load's relaxation: None (none) or the stages' force thresholds.
+    sleep: tuple | None = None
 
     def describe(self) -> dict:
         return {"dt": f"t_c/{self.dt_fraction:g}", "tol_force": self.tol_force,
                 "tol_velocity": self.tol_velocity, "method": self.method,
                 "fire_dt_max": self.fire_dt_max, "alpha": self.alpha, "skin_d": self.skin,
-                "cutoff_w": self.cutoff, "ramp_sqrt_d_g": self.ramp}
+                "cutoff_w": self.cutoff, "ramp_sqrt_d_g": self.ramp,
+                "sleep_stages": None if self.sleep is None else list(self.sleep)}
 
 
 #: The engine's and protocol's current defaults (FIRE's largest step that of the loads).
@@ -137,6 +147,7 @@ SWEEPS: dict[str, tuple] = {
                     ("fire2", 2.0, 0.3), ("local", 2.0, 0.3), ("local", 2.0, 0.7), ("viscous", 2.0, 0.3)),
     "skin": (0.05, 0.1, 0.2, 0.4),
     "ramp": (0.0, 0.5, 1.0, 2.0, 3.0, 5.0, 10.0, 20.0),
+    "sleep": (None, (), (1e-3,), (1e-2, 1e-3), (1e-1, 1e-2, 1e-3)),
     "cutoff_floor": (2.0, 2.5, 3.0, 3.5, 4.0, 4.5, 5.0, 6.0),
     "cutoff_field": (2.0, 2.5, 3.0, 3.5, 4.0, 4.5, 5.0, 6.0),
 }
@@ -147,6 +158,7 @@ QUICK_SWEEPS: dict[str, tuple] = {
                     ("local", 2.0, 0.3), ("viscous", 2.0, 0.3)),
     "skin": (0.05, 0.1, 0.2, 0.4),
     "ramp": (0.0, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0),
+    "sleep": (None, (), (1e-2, 1e-3), (1e-1, 1e-2, 1e-3)),
     "cutoff_floor": (2.0, 3.0, 3.5, 4.0, 4.5, 5.0, 6.0),
     "cutoff_field": (2.0, 3.0, 3.5, 4.0, 4.5, 5.0, 6.0),
 }
@@ -157,6 +169,7 @@ TINY_SWEEPS: dict[str, tuple] = {
     "dissipation": (("fire", 1.0, 0.3), ("fire", 2.0, 0.3), ("fire2", 2.0, 0.3), ("local", 2.0, 0.3)),
     "skin": (0.05, 0.1, 0.3),
     "ramp": (0.0, 1.0, 5.0),
+    "sleep": (None, (1e-2, 1e-3)),
     "cutoff_floor": (2.0, 4.5, 6.0),
     "cutoff_field": (2.0, 4.5, 6.0),
 }
@@ -204,6 +217,7 @@ class _Run:
     cpu_s: float = math.nan
     steps: int = 0
     rebuilds: int = 0
+    awake_disk_steps: int = 0
     dfz: np.ndarray | None = None
     fz: np.ndarray | None = None
     contacts: tuple | None = None
@@ -241,8 +255,10 @@ class _Bench:
         if self.max_time is not None:
             max_steps = min(max_steps, int(math.ceil(self.max_time / sim.dt)))
         try:
+            sleep = False if s.sleep is None else {"stages": list(s.sleep)}
             info = sim.relax(tol_force=s.tol_force, tol_velocity=s.tol_velocity, max_steps=max_steps,
-                             method=s.method, alpha=s.alpha, fire_dt_max=s.fire_dt_max, progress=False)
+                             method=s.method, alpha=s.alpha, fire_dt_max=s.fire_dt_max, sleep=sleep,
+                             progress=False)
         except _granrs.InstabilityError as e:
             return _Run("unstable", wall_s=time.perf_counter() - w0, cpu_s=time.process_time() - c0,
                         message=str(e).splitlines()[0])
@@ -251,7 +267,8 @@ class _Bench:
         dfz = (fz - self.fz0) / scale
         key, f = _contact_vector(sim)
         return _Run("ok" if info["converged"] else "not converged", wall_s=wall, cpu_s=cpu,
-                    steps=int(info["steps"]), rebuilds=sim.neighbor_rebuilds - r0, dfz=dfz, fz=self.fz0 + dfz,
+                    steps=int(info["steps"]), rebuilds=sim.neighbor_rebuilds - r0,
+                    awake_disk_steps=int(info["awake_disk_steps"]), dfz=dfz, fz=self.fz0 + dfz,
                     contacts=(key, f / scale), sim=sim if keep else None)
 
 
@@ -303,6 +320,8 @@ def _value_label(knob: str, value: Any) -> str:
         return f"{value:g}<d>"
     if knob == "ramp":
         return f"ramp {value:g}"
+    if knob == "sleep":
+        return "no sleep" if value is None else "sleep " + (",".join(f"{t:g}" for t in value) or "tol")
     return f"{value:g}w"
 
 
@@ -318,6 +337,8 @@ def _setting_for(knob: str, value: Any, base: Setting = DEFAULTS) -> Setting:
         return replace(base, skin=float(value))
     if knob == "ramp":
         return replace(base, ramp=float(value))
+    if knob == "sleep":
+        return replace(base, sleep=None if value is None else tuple(float(t) for t in value))
     if knob in ("cutoff_floor", "cutoff_field"):
         return replace(base, cutoff=float(value))
     raise ValueError(f"knob = {knob!r}: expected one of {sorted(SWEEPS)}")
@@ -437,7 +458,7 @@ def bench_accuracy(
             "knob": knob, "value": value if not isinstance(value, tuple) else list(value),
             "label": _value_label(knob, value), "default": _is_default(knob, value),
             "status": run.status, "message": run.message, "wall_s": run.wall_s, "cpu_s": run.cpu_s,
-            "steps": run.steps, "rebuilds": run.rebuilds,
+            "steps": run.steps, "rebuilds": run.rebuilds, "awake_disk_steps": run.awake_disk_steps,
             "ns_per_particle_step": (run.cpu_s / run.steps / unloaded.n_disks * 1e9) if run.steps else None,
             **errs, "baseline": baseline, "setting": setting.describe(),
             "dfz": None if run.dfz is None else [float(v) for v in run.dfz],
@@ -498,6 +519,16 @@ def bench_accuracy(
                 errs = _errors(run, ramp_reference(), unloaded.width, x_floor, x_cg, w_err)
                 errs["error_vs_reference"] = _errors(run, ref, unloaded.width, x_floor, x_cg, w_err)["error_peak"]
                 emit(record(knob, value, run, errs, f"reference, ramp {RAMP_REFERENCE.ramp:g}", s))
+            elif knob == "sleep":
+                # Against the reference, and against the run without sleeping at the
+                # same tolerance: sleeping's own error.
+                run = loaded(s)
+                errs = _errors(run, ref, unloaded.width, x_floor, x_cg, w_err)
+                plain = loaded(DEFAULTS)
+                same = _errors(run, plain, unloaded.width, x_floor, x_cg, w_err)
+                errs.update({"error_same_path": same["error"], "error_contacts_same_path": same["error_contacts"],
+                             "awake_fraction": run.awake_disk_steps / max(1, plain.awake_disk_steps)})
+                emit(record(knob, value, run, errs, "reference", s))
             elif knob == "cutoff_floor":
                 emit(_cutoff_floor_record(value, ref, x_floor, unloaded.width, d, record, s))
             elif knob == "cutoff_field":

@@ -7,6 +7,12 @@ instead. For each, on the relaxed 3,600-disk pile on one thread, this prints the
 cost of the general path and of the skip and the largest difference between their
 results (reference: the general path; the skips are exact, so it should read 0 for
 the engine and round-off for the coarse graining).
+
+Sleeping disks (``Simulation(..., sleep=...)``) are not exact: the motion of a disk
+whose residuals stay below the thresholds is set to zero. Its row times the pile
+at rest with every disk asleep (thresholds at the pile's own tolerance, 1e-4 <m>g
+and 1e-5 sqrt(g<d>), waking at twice that) against the plain run, and the
+difference is that of the approximation (what the plain run's disks still creep).
 """
 
 from __future__ import annotations
@@ -69,8 +75,36 @@ def bench_skips(base: Simulation, steps: int = 1000, repeats: int = 5) -> list[d
         rows.append(row)
         print(f"  {label:<30} {t_slow:>10.1f} {t_fast:>8.1f} {row['saved']:>6.0%} {diff:>19.1e}  {general_desc}",
               flush=True)
+    rows.append(_bench_sleep(base, steps, repeats))
     rows.append(_bench_cull(base, repeats))
     return rows
+
+
+#: The sleeping row's thresholds: the relaxed pile's own tolerance.
+SLEEP_AT_REST = {"force": 1e-4, "velocity": 1e-5, "window": 20, "wake": 2e-4}
+
+
+def _bench_sleep(base: Simulation, steps: int, repeats: int) -> dict:
+    n = len(base)
+    plain, slept = _variant(base, {}, ()), _variant(base, {}, ())
+    slept.set_sleep(SLEEP_AT_REST)
+    plain.run(100)
+    slept.run(100)
+    s0 = slept.run_stats
+    t_fast, t_slow = (t / steps / n * 1e9 for t in _interleaved([lambda: slept.run(steps),
+                                                                 lambda: plain.run(steps)], repeats))
+    s1 = slept.run_stats
+    awake = (s1["awake_disk_steps"] - s0["awake_disk_steps"]) / (s1["steps"] - s0["steps"])
+    diff = float(np.abs(_state(slept) - _state(plain)).max())
+    label = "sleeping disks (pile at rest)"
+    row = dict(skip=label, general_ns=t_slow, skip_ns=t_fast, saved=1 - t_fast / t_slow, difference=diff,
+               asleep=s1["asleep"], awake_per_step=awake, pairs_per_step=(s1["pair_evals"] - s0["pair_evals"])
+               / (s1["steps"] - s0["steps"]))
+    print(f"  {label:<30} {t_slow:>10.1f} {t_fast:>8.1f} {row['saved']:>6.0%} {diff:>19.1e}  every disk integrated, "
+          f"every pair evaluated ({s1['asleep']} of {int((~base.fixed).sum())} asleep, {awake:.1f} awake disks and "
+          f"{row['pairs_per_step']:.1f} pairs per step; an approximation: Δ is what the plain run still creeps)",
+          flush=True)
+    return row
 
 
 def _bench_cull(base: Simulation, repeats: int) -> dict:
