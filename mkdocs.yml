@@ -67,6 +67,7 @@ nav:
   - The model: model.md
   - User guide:
       - Scenes and simulations: guide/simulations.md
+      - Sleeping disks: guide/sleeping.md
       - Samples and loads: guide/samples.md
       - Coarse graining: guide/coarse-graining.md
       - Analysis: guide/analysis.md
