@@ -33,6 +33,8 @@ from granrs.protocol.report import floor_fz
 VARIANTS: dict[str, dict] = {
     "relax staged": {"relax": {"stages": [1e-1, 1e-2, 1e-3]}},
     "relax tol": {"relax": {"stages": []}},
+    "relax staged 1e-2": {"relax": {"stages": [1e-2, 1e-3]}},
+    "relax staged, wake on sliding": {"relax": {"stages": [1e-1, 1e-2, 1e-3], "wake_sliding": True}},
     "deposit 1e-3 + relax staged": {"deposit": {"force": 1e-3, "velocity": 1e-4, "wake": 2e-3, "window": 20},
                                     "relax": {"stages": [1e-1, 1e-2, 1e-3]}},
     "deposit 1e-2 + relax staged": {"deposit": {"force": 1e-2, "velocity": 1e-3, "wake": 2e-2, "window": 20},
@@ -64,7 +66,12 @@ def main() -> None:
     ap.add_argument("--variant", default="relax staged", choices=list(VARIANTS))
     ap.add_argument("--no-nu", action="store_true")
     ap.add_argument("--json", type=Path)
+    ap.add_argument("--plain-from", type=Path,
+                    help="the plain samples' rows of an earlier run (the same bits: not prepared again)")
     a = ap.parse_args()
+    earlier = {}
+    if a.plain_from:
+        earlier = {r["seed"]: r["plain"] for r in json.loads(a.plain_from.read_text())["rows"]}
     lo, _, hi = a.seeds.partition("-")
     seeds = list(range(int(lo), int(hi) + 1)) if hi else [int(s) for s in a.seeds.split(",")]
     print(f"machine: {machine()}")
@@ -72,7 +79,7 @@ def main() -> None:
     rows = []
     for seed in seeds:
         # Interleaved: the plain sample, then the sleeping one, seed by seed.
-        plain = measure(seed, a.n_bulk, a.n_floor, False, not a.no_nu)
+        plain = earlier[seed] if seed in earlier else measure(seed, a.n_bulk, a.n_floor, False, not a.no_nu)
         slept = measure(seed, a.n_bulk, a.n_floor, VARIANTS[a.variant], not a.no_nu)
         rows.append({"seed": seed, "plain": plain, "sleep": slept})
         print(f"seed {seed:>3}: " + "  ".join(f"{k} {plain[k]:.4g}/{slept[k]:.4g}" for k in STATS)

@@ -159,11 +159,13 @@ pub struct RelaxSleep {
     pub sleep_fraction: f64,
     pub wake_fraction: f64,
     pub window: u32,
+    /// See [`SleepParams::wake_sliding`].
+    pub wake_sliding: bool,
 }
 
 impl Default for RelaxSleep {
     fn default() -> Self {
-        Self { stages: vec![], sleep_fraction: 0.5, wake_fraction: 0.9, window: 20 }
+        Self { stages: vec![], sleep_fraction: 0.5, wake_fraction: 0.9, window: 20, wake_sliding: false }
     }
 }
 
@@ -521,6 +523,7 @@ impl Relaxer {
             velocity: s.sleep_fraction * tv,
             window: s.window,
             wake: s.wake_fraction * t,
+            wake_sliding: s.wake_sliding,
         }
     }
 

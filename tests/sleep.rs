@@ -34,7 +34,7 @@ fn bits(sim: &mut Simulation) -> Vec<u64> {
 }
 
 /// Thresholds that no disk ever meets (nothing is below 0): sleeping on, every disk awake.
-const NEVER: SleepParams = SleepParams { force: 0.0, velocity: 0.0, window: 1, wake: 0.0 };
+const NEVER: SleepParams = SleepParams { force: 0.0, velocity: 0.0, window: 1, wake: 0.0, wake_sliding: false };
 
 /// The usual thresholds of a relaxation to 1e-4 / 1e-5.
 fn usual() -> SleepParams {
@@ -189,14 +189,14 @@ fn sleeping_gives_the_same_bits_on_one_and_two_threads_and_in_any_numbering() {
 #[test]
 fn a_relaxation_with_sleeping_meets_the_static_criterion_on_every_disk() {
     let scene = pile_scene(30, 300, 8);
-    for stages in [vec![], vec![1e-2, 1e-3]] {
+    for (stages, wake_sliding) in [(vec![], false), (vec![1e-2, 1e-3], false), (vec![1e-1, 1e-2, 1e-3], true)] {
         let mut sim = sim_of(&scene, Options { threads: Some(1), ..Default::default() });
         sim.run(3000).unwrap();
         let reference = {
             let mut s = sim.clone();
             relax::relax(&mut s, RelaxOptions::default()).unwrap()
         };
-        let sleep = RelaxSleep { stages: stages.clone(), ..Default::default() };
+        let sleep = RelaxSleep { stages: stages.clone(), wake_sliding, ..Default::default() };
         let rep = relax::relax(&mut sim, RelaxOptions { sleep: Some(sleep), ..Default::default() }).unwrap();
         assert!(rep.converged, "{rep:?}");
         assert_eq!(sim.sleep_params(), None, "the relaxation gives the simulation its own thresholds back");

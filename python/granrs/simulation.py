@@ -74,11 +74,12 @@ def _skip_names(disable: Iterable[str] | bool) -> list[str]:
 
 #: The sleeping thresholds of ``sleep=True``: those a relaxation to the default
 #: tolerances (1e-4 <m>g, 1e-5 sqrt(g<d>)) uses in its last stage.
-SLEEP_DEFAULTS: dict = {"force": 5e-5, "velocity": 5e-6, "window": 20, "wake": 9e-5}
+SLEEP_DEFAULTS: dict = {"force": 5e-5, "velocity": 5e-6, "window": 20, "wake": 9e-5, "wake_sliding": False}
 
 #: A relaxation's sleeping with ``relax(sleep=True)``: thresholds tied to the
 #: tolerances, tightened in stages (see `Simulation.relax`).
-RELAX_SLEEP_DEFAULTS: dict = {"stages": [], "sleep_fraction": 0.5, "wake_fraction": 0.9, "window": 20}
+RELAX_SLEEP_DEFAULTS: dict = {"stages": [], "sleep_fraction": 0.5, "wake_fraction": 0.9, "window": 20,
+                              "wake_sliding": False}
 
 
 def _sleep_option(sleep, defaults: dict, name: str = "sleep") -> dict | None:
@@ -148,8 +149,9 @@ class Simulation:
         and ``|v|``, ``|ω| R`` below ``velocity`` for ``window`` consecutive steps is
         stopped and no longer integrated; pairs of disks at rest keep their force;
         a sleeping disk wakes when its force exceeds ``wake``, when an awake disk
-        comes within the skin, or when it is changed from outside. This is an
-        approximation (the motion of disks below the thresholds is set to zero); a
+        comes within the skin, or when it is changed from outside (and, with
+        ``wake_sliding``, when a contact of it with an awake disk comes to 95% of the
+        Coulomb bound). This is an approximation (the motion of disks below the thresholds is set to zero); a
         sleeping run is serial, and bit-identical for any thread count and
         numbering. ``disable_skips=["sleep"]`` turns it off.
 
@@ -455,7 +457,9 @@ class Simulation:
         over `RELAX_SLEEP_DEFAULTS`): stage ``s`` has the force threshold ``t_s``
         (``stages``, decreasing, then ``tol_force`` last) and the speed threshold
         ``t_s tol_velocity / tol_force``; a disk sleeps below ``sleep_fraction`` of both
-        for ``window`` steps and wakes above ``wake_fraction`` of the force threshold;
+        for ``window`` steps and wakes above ``wake_fraction`` of the force threshold
+        (and, with ``wake_sliding``, when a contact of it with an awake disk comes to
+        95% of the Coulomb bound);
         the next stage starts at the first check at which every free disk is below the
         stage's thresholds. The criterion is checked on every disk, asleep or not;
         the simulation's own thresholds (``sleep`` of `Simulation`) are restored at

@@ -144,7 +144,7 @@ pub(crate) fn options_from(d: Option<&Bound<'_, PyDict>>) -> PyResult<Options> {
 /// Sleeping thresholds from a dict with the keys `force`, `velocity`, `window` and
 /// `wake` (the missing ones: those of [`SleepParams::for_tolerances`] at 1e-4 / 1e-5).
 pub(crate) fn sleep_params_from(d: &Bound<'_, PyDict>) -> PyResult<SleepParams> {
-    const KEYS: [&str; 4] = ["force", "velocity", "window", "wake"];
+    const KEYS: [&str; 5] = ["force", "velocity", "window", "wake", "wake_sliding"];
     for key in d.keys() {
         let key: String = key.extract()?;
         if !KEYS.contains(&key.as_str()) {
@@ -157,6 +157,7 @@ pub(crate) fn sleep_params_from(d: &Bound<'_, PyDict>) -> PyResult<SleepParams> 
         velocity: get(d, "velocity")?.unwrap_or(def.velocity),
         window: get(d, "window")?.unwrap_or(def.window),
         wake: get(d, "wake")?.unwrap_or(def.wake),
+        wake_sliding: get(d, "wake_sliding")?.unwrap_or(def.wake_sliding),
     };
     p.validate().map_err(to_py)?;
     Ok(p)
@@ -169,6 +170,7 @@ pub(crate) fn sleep_params_to<'py>(py: Python<'py>, p: &SleepParams) -> PyResult
     d.set_item("velocity", p.velocity)?;
     d.set_item("window", p.window)?;
     d.set_item("wake", p.wake)?;
+    d.set_item("wake_sliding", p.wake_sliding)?;
     Ok(d)
 }
 

@@ -169,9 +169,10 @@ fn relax_sleep(d: &Bound<'_, PyDict>) -> PyResult<RelaxSleep> {
             "sleep_fraction" => s.sleep_fraction = v.extract()?,
             "wake_fraction" => s.wake_fraction = v.extract()?,
             "window" => s.window = v.extract()?,
+            "wake_sliding" => s.wake_sliding = v.extract()?,
             _ => {
                 return Err(PyValueError::new_err(format!(
-                    "sleep: unknown key {key:?}; expected stages, sleep_fraction, wake_fraction or window"
+                    "sleep: unknown key {key:?}; expected stages, sleep_fraction, wake_fraction, window or wake_sliding"
                 )));
             }
         }

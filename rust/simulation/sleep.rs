@@ -57,6 +57,10 @@ pub struct SleepParams {
     pub window: u32,
     /// A sleeping disk wakes when `|F|` or `|τ|/R` exceeds `wake` (at least `force`).
     pub wake: f64,
+    /// A sleeping disk also wakes when a contact of it with an awake disk comes to
+    /// 95% of the Coulomb bound (`|F_t| >= 0.95 mu |F_n|`): it would slide against a
+    /// neighbour that cannot give way.
+    pub wake_sliding: bool,
 }
 
 impl SleepParams {
@@ -64,7 +68,13 @@ impl SleepParams {
     /// half of each tolerance for 20 steps and wakes above 0.9 of the force
     /// tolerance, so that a sleeping disk passes the static criterion.
     pub fn for_tolerances(tol_force: f64, tol_velocity: f64) -> Self {
-        Self { force: 0.5 * tol_force, velocity: 0.5 * tol_velocity, window: 20, wake: 0.9 * tol_force }
+        Self {
+            force: 0.5 * tol_force,
+            velocity: 0.5 * tol_velocity,
+            window: 20,
+            wake: 0.9 * tol_force,
+            wake_sliding: false,
+        }
     }
 
     pub fn validate(&self) -> Result<()> {
@@ -382,17 +392,19 @@ impl Simulation {
     /// before).
     pub(super) fn sleep_after_rebuild(&mut self, new: &[bool]) {
         self.sleep.rebuilt();
-        let awake = |s: &Self, k: usize| !s.fixed[k] && !s.sleep.asleep[k];
-        for p in 0..self.pairs.len() {
-            if !new[p] {
-                continue;
+        // The flags as they were at the rebuild: a disk woken here wakes no other.
+        let awake = |k: usize| !self.fixed[k] && !self.sleep.asleep[k];
+        let mut woken = vec![];
+        for (pair, _) in self.pairs.iter().zip(new).filter(|(_, n)| **n) {
+            let (i, j) = (pair.i as usize, pair.j as usize);
+            if awake(i) && self.sleep.asleep[j] {
+                woken.push(j);
+            } else if awake(j) && self.sleep.asleep[i] {
+                woken.push(i);
             }
-            let (i, j) = (self.pairs[p].i as usize, self.pairs[p].j as usize);
-            if awake(self, i) && self.sleep.asleep[j] {
-                self.wake(j);
-            } else if awake(self, j) && self.sleep.asleep[i] {
-                self.wake(i);
-            }
+        }
+        for k in woken {
+            self.wake(k);
         }
     }
 
@@ -549,9 +561,20 @@ impl Simulation {
         bp.extend(self.sleep.active.iter().map(|&p| self.pairs[p as usize]));
         out.resize(bp.len(), PairForce::default());
         let excess = self.eval_pairs(&mut bp, &mut out, dt_hist, predicted);
+        let sliding = self.frictional && self.sleep.params.is_some_and(|p| p.wake_sliding);
+        let mut slid = vec![];
         for (c, &p) in self.sleep.active.iter().enumerate() {
             self.pairs[p as usize].xi = bp[c].xi;
             self.sleep.pair_force[p as usize] = out[c];
+            if sliding {
+                let (pf, pair) = (&out[c], &bp[c]);
+                let (ft2, f2) = (pf.ft * pf.ft, pf.f.length_squared());
+                let bound = 0.95 * pair.mu;
+                if f2 > 0.0 && ft2 >= bound * bound * (f2 - ft2) {
+                    slid.push(pair.i);
+                    slid.push(pair.j);
+                }
+            }
         }
         (self.sleep.buf_pairs, self.sleep.buf_out) = (bp, out);
         self.forces_stale = false;
@@ -591,6 +614,12 @@ impl Simulation {
         for &k in &gather {
             let k = k as usize;
             if self.sleep.asleep[k] && self.over_wake(k) {
+                self.wake(k);
+            }
+        }
+        for k in slid {
+            let k = k as usize;
+            if self.sleep.asleep[k] {
                 self.wake(k);
             }
         }

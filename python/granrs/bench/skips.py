@@ -10,8 +10,8 @@ the engine and round-off for the coarse graining).
 
 Sleeping disks (``Simulation(..., sleep=...)``) are not exact: the motion of a disk
 whose residuals stay below the thresholds is set to zero. Its row times the pile
-at rest with every disk asleep (thresholds at the pile's own tolerance, 1e-4 <m>g
-and 1e-5 sqrt(g<d>), waking at twice that) against the plain run, and the
+at rest with every disk asleep (thresholds at ten times the pile's own tolerance,
+1e-3 <m>g and 1e-4 sqrt(g<d>), waking at twice that) against the plain run, and the
 difference is that of the approximation (what the plain run's disks still creep).
 """
 
@@ -80,13 +80,16 @@ def bench_skips(base: Simulation, steps: int = 1000, repeats: int = 5) -> list[d
     return rows
 
 
-#: The sleeping row's thresholds: the relaxed pile's own tolerance.
-SLEEP_AT_REST = {"force": 1e-4, "velocity": 1e-5, "window": 20, "wake": 2e-4}
+#: The sleeping row's thresholds: ten times the relaxed pile's own tolerance (a pile
+#: relaxed to 1e-4 / 1e-5 is below them everywhere, and every disk sleeps).
+SLEEP_AT_REST = {"force": 1e-3, "velocity": 1e-4, "window": 20, "wake": 2e-3}
 
 
 def _bench_sleep(base: Simulation, steps: int, repeats: int) -> dict:
     n = len(base)
-    plain, slept = _variant(base, {}, ()), _variant(base, {}, ())
+    # Copies of the relaxed state itself (with its contact history: a scene rebuilt
+    # from the positions alone would not be at rest).
+    plain, slept = base.with_options(threads=1), base.with_options(threads=1)
     slept.set_sleep(SLEEP_AT_REST)
     plain.run(100)
     slept.run(100)
