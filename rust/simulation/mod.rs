@@ -15,7 +15,9 @@
 //!   disk too fast for the step) and the energy balance checked once per chunk;
 //! - [`order`]: the engine's internal (spatial) order of the disks, apart from the
 //!   user's numbering, and when it is sorted again;
-//! - [`quench`]: a quench's step, its second half-kick fused with FIRE's power sums.
+//! - [`quench`]: a quench's step, its second half-kick fused with FIRE's power sums;
+//! - [`sleep`]: disks at rest put to sleep and the forces kept for their pairs (an
+//!   approximation, off unless thresholds are set; its step runs serially).
 //!
 //! This module owns the struct, its options, the neighbour-list rebuild (the
 //! candidate pairs from [`crate::neighbor`] with their history carried over, its
