@@ -35,6 +35,10 @@ def test_values_are_checked():
     for bad in ("ramp=1+ramp=2", "speed=1", "ramp", "loads=1"):
         with pytest.raises(ValueError, match="expected settings of the other knobs"):
             parse_values("loads", f"default,{bad}")
+    assert KNOBS["loads"][1]("response=quasistatic+tol=1e-05", 1.5, 1.0) == {
+        "response": "quasistatic", "tol_force": 1e-5, "tol_velocity": 1e-5 / 10}
+    with pytest.raises(ValueError, match="response value 'exact'"):
+        parse_values("loads", "default,response=exact")
     with pytest.raises(ValueError, match="fire_dt_max value '0'"):
         parse_values("loads", "default,fire_dt_max=0")
 

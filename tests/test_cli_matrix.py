@@ -135,7 +135,7 @@ CASES = [
     ("bench front", "number", ["--values", "1,-2"], ["'-2'", "ramp time in sqrt(<d>/g), >= 0"]),
     ("bench front", "number", ["--values", "1,fast"], ["'fast'", "expected a number or 'default'"]),
     ("bench front", "number", ["--reference", "3"], ["--reference: '3'", "must be one of --values"]),
-    ("bench front", "input", ["--knob", "speed"], ["'speed'", "choose from 'ramp', 'fire_dt_max', 'tol', 'loads'"]),
+    ("bench front", "input", ["--knob", "speed"], ["'speed'", "choose from 'ramp', 'fire_dt_max', 'tol', 'response', 'loads'"]),
     ("bench front", "input", ["--scene", "huge"], ["'huge'", "choose from 'paper', 'quick', 'tiny'"]),
 ]
 

@@ -1,7 +1,7 @@
 """Command line: ``python -m granrs reproduce [--quick] [--samples N] [--loads K] [--f0 F] [--seed S]
 [--response dem|linear|quasistatic] [--out DIR]``, ``python -m granrs bench engine``, ``python -m granrs bench
 accuracy [--quick] [--out DIR]``, ``python -m granrs bench calibration [--quick] [--ensembles K]``, ``python -m
-granrs bench front --knob ramp|fire_dt_max|tol|loads --values V1,V2,... [--reference V] [--scene S]``, ``python -m
+granrs bench front --knob ramp|fire_dt_max|tol|response|loads --values V1,V2,... [--reference V] [--scene S]``, ``python -m
 granrs show SAMPLE.npz --out FILE.png`` and ``python -m granrs study
 protocol [--quick] [--samples N] [--loads K] [--seed S] [--out DIR]``.
 
@@ -374,7 +374,8 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument("--cache", default=None, help="calibration, front: cache of samples and responses (default: OUT/cache)")
     b.add_argument("--workers", type=_worker_count, default=None,
                    help="calibration, front: worker processes, 1 to 4 per core (default: all cores)")
-    b.add_argument("--knob", default=None, help="front: the setting judged (ramp, fire_dt_max, tol, or loads: several, as ramp=2+fire_dt_max=2)")
+    b.add_argument("--knob", default=None, help="front: the setting judged (ramp, fire_dt_max, tol, response, or loads: several, as "
+                        "ramp=2+fire_dt_max=2)")
     b.add_argument("--values", default=None, metavar="V1,V2,...",
                    help="front: its values, comma-separated ('default': the protocol's own)")
     b.add_argument("--reference", default=None,

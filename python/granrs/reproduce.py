@@ -98,9 +98,9 @@ def cost_ledger(reports: list[dict], responses: dict[str, list[dict]]) -> dict:
     A linear response's factorisation is not in its loads' CPU. ``total`` is None for
     a field that some part did not record."""
     ledger = {
-        "deposition": _ledger_entry([{"steps": r.get("deposition_steps"), "disk_steps": r.get("deposition_disk_steps"),
+        "deposition": _ledger_entry([{"steps": r.get("deposition_steps"), "disk_steps": r.get("deposition_awake_disk_steps"),
                                       "cpu_s": r.get("timings", {}).get("deposition_cpu_s")} for r in reports]),
-        "final_relaxation": _ledger_entry([{"steps": r.get("relax_steps"), "disk_steps": r.get("relax_disk_steps"),
+        "final_relaxation": _ledger_entry([{"steps": r.get("relax_steps"), "disk_steps": r.get("relax_awake_disk_steps"),
                                             "cpu_s": r.get("timings", {}).get("relaxation_cpu_s")} for r in reports]),
         "loads": {kind: _ledger_entry(rs) for kind, rs in responses.items()},
     }

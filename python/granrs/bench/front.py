@@ -24,8 +24,9 @@ against the most expensive one.
 Knobs (`KNOBS`): ``ramp`` (the load ramp in ``sqrt(<d>/g)``, with ``<d> = r_min +
 r_max`` the nominal mean diameter; 0 is a step load; ``default`` the protocol's own
 ramp), ``fire_dt_max`` (FIRE's largest step, in ``dt``), ``tol`` (the static force
-tolerance in ``<m> g``, the velocity tolerance a tenth of it), and ``loads``: several
-at once, such as ``ramp=2+fire_dt_max=2``. Everything is cached
+tolerance in ``<m> g``, the velocity tolerance a tenth of it), ``response`` (``dem``,
+``linear`` or ``quasistatic``: how a load is answered), and ``loads``: several at once,
+such as ``ramp=2+fire_dt_max=2`` or ``response=quasistatic``. Everything is cached
 (``--cache``): the samples are shared by every setting, and a rerun computes only what
 is missing. Writes ``front.json`` (the table and the verdicts), ``front.parquet``
 (one row per setting and finding) and ``front.png`` (cost against the largest move).
@@ -70,6 +71,10 @@ def _tol(value, d: float, g: float) -> dict:
     return {} if value == "default" else {"tol_force": float(value), "tol_velocity": float(value) / 10}
 
 
+def _response(value, d: float, g: float) -> dict:
+    return {} if value == "default" else {"response": value}
+
+
 def _combined(value, d: float, g: float) -> dict:
     if value == "default":
         return {}
@@ -80,11 +85,20 @@ def _combined(value, d: float, g: float) -> dict:
     return kw
 
 
+def _spec_kw(load_kw: dict) -> dict:
+    """`EnsembleSpec` keywords of a setting: ``response`` is the spec's, the rest the
+    loads' keywords."""
+    kw = dict(load_kw)
+    response = kw.pop("response", "dem")
+    return {"response": response, "load_kw": kw}
+
+
 #: knob -> (what its values are, the loads' keywords of a value).
 KNOBS = {
     "ramp": ("ramp time in sqrt(<d>/g), >= 0 (0: a step load)", _ramp),
     "fire_dt_max": ("FIRE's largest step in dt, > 0", _fire_dt_max),
     "tol": ("static force tolerance in <m> g, > 0 (velocity: a tenth of it)", _tol),
+    "response": ("how a load is answered: dem, linear or quasistatic", _response),
     "loads": ("settings of the other knobs joined by '+', such as ramp=2+fire_dt_max=2", _combined),
 }
 
@@ -94,6 +108,12 @@ def parse_value(knob: str, v):
     if knob not in KNOBS:
         raise ValueError(f"knob = {knob!r}: expected one of {', '.join(map(repr, KNOBS))}")
     if v == "default":
+        return v
+    if knob == "response":
+        from ..ensemble import RESPONSES
+
+        if v not in RESPONSES:
+            raise ValueError(f"response value {v!r}: expected one of {', '.join(RESPONSES)}")
         return v
     if knob == "loads":
         parts = [p.strip() for p in str(v).split("+")]
@@ -196,7 +216,7 @@ def bench_front(knob: str, values, reference=None, out: str | os.PathLike = "out
     try:
         for v in values:
             spec = EnsembleSpec(**size, seed0=seed, uniform_samples=0, linearity_loads=0,
-                                load_kw=KNOBS[knob][1](v, d, g))
+                                **_spec_kw(KNOBS[knob][1](v, d, g)))
             runs[v] = run_ensemble(spec, cache, executor=ex, progress=progress)
     finally:
         ex.shutdown(cancel_futures=True)

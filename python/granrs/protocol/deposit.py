@@ -123,8 +123,7 @@ def deposit(
     without a rain, ``clear_fraction`` without layers, a rain without a rate) raise
     ValueError (`check_deposition`).
 
-    Returns counters: layers (insertion batches), steps, disk_steps (free disks present
-    times steps: the disk-steps integrated), time, wall_s, and the grains'
+    Returns counters: layers (insertion batches), steps, time, wall_s, and the grains'
     measured impact speeds in ``sqrt(g <d>)`` (``impact_speed_mean``,
     ``impact_speed_max``): the largest speed seen at a check up to the first check at
     which the grain touches something (a lower bound of the speed at impact).
@@ -220,14 +219,6 @@ def deposit(
                 tc[open_] = cnt[ids[open_]] > 0
         return cnt
 
-    disk_steps = 0
-
-    def run(steps: int) -> None:
-        # The work of the deposition: every free disk present is integrated each step.
-        nonlocal disk_steps
-        disk_steps += int(steps) * int(np.count_nonzero(~sim.fixed))
-        sim.run(steps)
-
     def step_every() -> int:
         # The step is known once free disks are in (it follows the lightest pair).
         return check_every or max(1, int(round(0.05 * math.sqrt(d_mean / g) / sim.dt)))
@@ -244,7 +235,7 @@ def deposit(
             waited = 0
             landed = np.zeros(len(ids), dtype=bool)
             while True:
-                run(every)
+                sim.run(every)
                 waited += every
                 landed |= observe()[ids] > 0          # sticky: a bounce still counts
                 if feed == "single":
@@ -270,15 +261,15 @@ def deposit(
                 add(lx, lr, lz)
                 owed -= len(lx)
             every = step_every()
-            run(every)
+            sim.run(every)
             observe()
         waited = 0
         while waited < max_wait_steps and not all(tc.all() for tc in touched):
-            run(every)
+            sim.run(every)
             waited += every
             observe()
     speeds = np.concatenate(seen_speed) / math.sqrt(g * d_mean) if seen_speed else np.zeros(0)
-    return {"layers": layers, "steps": sim.step_count - s0, "disk_steps": disk_steps, "time": sim.time - t0,
+    return {"layers": layers, "steps": sim.step_count - s0, "time": sim.time - t0,
             "wall_s": _time.perf_counter() - w0, "drop_gap": drop_gap,
             "impact_speed_mean": float(speeds.mean()) if len(speeds) else float("nan"),
             "impact_speed_max": float(speeds.max()) if len(speeds) else float("nan")}

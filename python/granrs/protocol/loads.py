@@ -14,7 +14,7 @@ import numpy as np
 from .._util import check_count
 from ..simulation import Simulation
 from .paper import PAPER
-from .report import bulk_diameter, floor_fz, pile_height, relax_disk_steps
+from .report import bulk_diameter, floor_fz, pile_height
 
 __all__ = ["LOAD_FIRE_DT_MAX", "LOAD_RAMP", "LoadResponse", "top_disk", "top_layer", "default_ramp_time", "apply_load",
            "point_load", "uniform_load", "remove_load"]
@@ -106,8 +106,9 @@ class LoadResponse:
 
     @property
     def disk_steps(self) -> int:
-        """The disk-steps the load's relaxation integrated (0 without a simulated state)."""
-        return 0 if self.sim is None else relax_disk_steps(self.sim, self.relax)
+        """The free disks the load's relaxation integrated, summed over its steps (0
+        without a simulated state)."""
+        return int(self.relax.get("awake_disk_steps", 0))
 
 
 def default_ramp_time(sim: Simulation) -> float:

@@ -16,7 +16,7 @@ from ..simulation import RELAX_SLEEP_DEFAULTS, SLEEP_DEFAULTS, Simulation, _slee
 from .deposit import check_deposition, deposit
 from .floor import make_floor
 from .paper import PAPER, paper_density, radii_range
-from .report import relax_disk_steps, sample_report
+from .report import sample_report
 
 __all__ = ["prepare_sample"]
 
@@ -157,13 +157,13 @@ def prepare_sample(
     finally:
         if bar is not None:
             bar.close()
+    dep_stats = sim.run_stats   # before with_friction, which makes a new engine
     if mu_dep is not None:
         sim = sim.with_friction(mu, mu_fixed)
     # From here on, the step of the finished scene: t_c / 50 of its lightest pair
     # (the engine's default), or the user's.
     sim.dt = sim.contact_time / 50 if dt is None else float(dt)
     w_dep, c_dep = _time.perf_counter(), _time.process_time()
-    dep_stats = sim.run_stats
     sim.set_sleep(None)
     info = sim.relax(tol_force=tol_force, tol_velocity=tol_velocity, max_steps=max_relax_steps,
                      method=relax_method, progress=bool(progress),
@@ -174,8 +174,6 @@ def prepare_sample(
         "seed": int(seed) if isinstance(seed, (int, np.integer)) else repr(seed),
         "layers": dep["layers"],
         "deposition_steps": dep["steps"],
-        "deposition_disk_steps": dep["disk_steps"],
-        "relax_disk_steps": relax_disk_steps(sim, info),
         "deposition_time": dep["time"],
         "relax_method": relax_method,
         "deposit_dt": deposit_dt_factor * t_c / 50,

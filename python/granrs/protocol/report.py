@@ -11,7 +11,6 @@ from ..cg import floor_forces as _cg_floor_forces
 from ..simulation import Simulation
 
 __all__ = ["FORCE_BINS", "NEAR_COULOMB", "force_measures", "bulk_diameter", "pile_height", "packing_fraction", "rattlers", "floor_fz", "sample_report",
-           "relax_disk_steps",
            "format_report"]
 
 
@@ -181,14 +180,6 @@ def sample_report(sim: Simulation, relax_info: dict | None = None) -> dict:
             "max_omega": float(relax_info.get("max_omega", float("nan"))),
         })
     return rep
-
-
-def relax_disk_steps(sim, relax_info: dict) -> int:
-    """The disk-steps a relaxation integrated: its own count where the engine keeps one
-    (``relax_info["disk_steps"]``), else its steps times the free disks."""
-    if "disk_steps" in relax_info:
-        return int(relax_info["disk_steps"])
-    return int(relax_info["steps"]) * int(np.count_nonzero(~sim.fixed))
 
 
 def format_report(rep: dict) -> str:
