@@ -338,3 +338,26 @@ def test_a_pool_that_breaks_between_its_results_and_the_next_submission_is_repla
     monkeypatch.setattr(ensemble, "process_pool", lambda max_workers: Inline(refuse=range(1, 100)))
     with pytest.raises(BrokenProcessPool, match="broke 4 times"):
         run_ensemble(EnsembleSpec(**SMALL), tmp_path / "always", max_workers=1, progress=False)
+
+
+def test_sleeping_off_keeps_the_keys_written_before_it_existed(monkeypatch):
+    """Sleeping off gives the bits of the engine before it could sleep (the digests of
+    tests/test_sleep.py), so its options and constants stay out of the keys: the
+    paper's ensemble keeps the keys of version 2 of the protocol's bits, which caches
+    made before sleeping was added carry in their folder names."""
+    from granrs.ensemble import PROTOCOL_VERSION
+
+    spec = EnsembleSpec()
+    if PROTOCOL_VERSION == 2:
+        assert (spec.key(), spec.sample_key()) == ("687e3bd56d", "93afb83b55")
+    off = EnsembleSpec(prepare_kw={"sleep": False}, load_kw={})
+    assert (off.key(), off.sample_key()) == (spec.key(), spec.sample_key())
+    on = EnsembleSpec(prepare_kw={"sleep": True})
+    assert on.sample_key() != spec.sample_key()
+    # with sleeping on, its thresholds are part of the sample key
+    from granrs.protocol import prepare
+
+    key_on = on.sample_key()
+    monkeypatch.setitem(prepare.SLEEP_DEFAULTS, "window", prepare.SLEEP_DEFAULTS["window"] + 1)
+    assert on.sample_key() != key_on
+    assert EnsembleSpec().sample_key() == spec.sample_key()   # and not when it is off

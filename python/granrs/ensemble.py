@@ -208,9 +208,41 @@ def _is_int(v) -> bool:
         return False
 
 
+#: Options added after cache keys were first written, with the values that leave the
+#: bits as they were: a key leaves such an option out when it has one of them (and,
+#: sleeping off everywhere, the constants of sleeping), so every key written before
+#: stays valid. Sleeping off gives the bits of the engine before it could sleep
+#: (``tests/test_sleep.py`` checks the preparation against digests of that build).
+_NEUTRAL_OPTIONS = {"sleep": (False, None)}
+_SLEEP_CONSTANTS = ("SLEEP_DEFAULTS",)
+
+
+def _neutral(value) -> bool:
+    return any(value is v or (type(value) is type(v) and value == v) for v in _NEUTRAL_OPTIONS["sleep"])
+
+
+def _without_neutral(d):
+    """``d`` with every neutral option (`_NEUTRAL_OPTIONS`) left out, recursively."""
+    if isinstance(d, dict):
+        return {k: _without_neutral(v) for k, v in d.items()
+                if not (k in _NEUTRAL_OPTIONS and _neutral(v))}
+    return d
+
+
+def _mentions_sleep(d) -> bool:
+    if isinstance(d, dict):
+        return any(k == "sleep" or _mentions_sleep(v) for k, v in d.items())
+    return False
+
+
 def _fingerprint(d: dict) -> str:
     import hashlib
 
+    d = _without_neutral(d)
+    if not _mentions_sleep(d):
+        consts = d.get("constants")
+        if isinstance(consts, dict):
+            d = {**d, "constants": {k: v for k, v in consts.items() if not k.endswith(_SLEEP_CONSTANTS)}}
     return hashlib.sha1(json.dumps(d, sort_keys=True, default=repr).encode()).hexdigest()[:10]
 
 
