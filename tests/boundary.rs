@@ -156,6 +156,7 @@ impl Opts {
                 gravity: self.skips[1],
                 fixed: self.skips[2],
                 rebuild: self.skips[3],
+                sleep: true,
             },
             sort: self.sort,
             scalar_kernel: self.scalar,
