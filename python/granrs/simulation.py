@@ -195,6 +195,11 @@ class Simulation:
             "sleep": _sleep_option(sleep, SLEEP_DEFAULTS),
         }
         self._engine = _granrs.Engine(scene, options)
+        if not (self._engine.dt_limit > 0 and self._engine.dt > 0):
+            # masses or stiffnesses so extreme (subnormal) that no contact has a time scale
+            raise ValueError(f"the two-body stability limit is {self._engine.dt_limit!r} and the step "
+                             f"{self._engine.dt!r}: the disks' masses and the stiffness (kn = "
+                             f"{scene.params.get('kn')!r}) give no contact time > 0")
         self._warn_packing_limit()
         #: Free-form JSON-serialisable notes (e.g. how a sample was prepared); saved with the simulation.
         self.metadata: dict = {}
