@@ -633,23 +633,12 @@ impl Simulation {
     /// local damping `damp`), the drift and the predicted velocities, as
     /// [`Simulation::kick_drift`] does per disk. Returns its maxima.
     pub(super) fn sleep_kick_drift(&mut self, damp: f64) -> (f64, f64) {
-        let (h, dt, frictional) = (0.5 * self.dt, self.dt, self.frictional);
+        let (h, dt) = (0.5 * self.dt, self.dt);
         let (mut disp2, mut speed2, mut finite) = (0.0f64, 0.0f64, true);
-        for &k in &self.sleep.awake {
-            let k = k as usize;
-            let (f, im) = (self.force[k], self.d.inv_mass[k]);
-            if damp > 0.0 {
-                let v = self.vel[k];
-                self.vel[k] += local_damping(f, v, damp) * (h * im);
-            } else {
-                self.vel[k] += f * (h * im);
-            }
-            if frictional {
-                let (t, w) = (self.torque[k], self.omega[k]);
-                let td = if damp > 0.0 { local_damping_torque(t, w, damp) } else { t };
-                self.omega[k] += td * (h * self.d.inv_inertia[k]);
-            }
-            let v = self.vel[k];
+        for i in 0..self.sleep.awake.len() {
+            let k = self.sleep.awake[i] as usize;
+            self.half_kick_disk(k, h, damp);
+            let (f, im, v) = (self.force[k], self.d.inv_mass[k], self.vel[k]);
             self.vel_pred[k] = v + f * (h * im);
             let mut p = self.pos[k] + v * dt;
             p.x = self.bx.wrap_x(p.x);
@@ -665,21 +654,27 @@ impl Simulation {
 
     /// The second half-kick `v += F/m h` on the awake disks (with local damping).
     pub(super) fn sleep_kick(&mut self, h: f64, damp: f64) {
+        for i in 0..self.sleep.awake.len() {
+            let k = self.sleep.awake[i] as usize;
+            self.half_kick_disk(k, h, damp);
+        }
+    }
+
+    /// The half-kick of disk `k`: `v += F/m h` and `ω += τ/I h` (with local damping
+    /// `damp`), the operations of the plain step's kick, in its order.
+    fn half_kick_disk(&mut self, k: usize, h: f64, damp: f64) {
         let frictional = self.frictional;
-        for &k in &self.sleep.awake {
-            let k = k as usize;
-            let (f, im) = (self.force[k], self.d.inv_mass[k]);
-            if damp > 0.0 {
-                let v = self.vel[k];
-                self.vel[k] += local_damping(f, v, damp) * (h * im);
-            } else {
-                self.vel[k] += f * (h * im);
-            }
-            if frictional {
-                let (t, w) = (self.torque[k], self.omega[k]);
-                let td = if damp > 0.0 { local_damping_torque(t, w, damp) } else { t };
-                self.omega[k] += td * (h * self.d.inv_inertia[k]);
-            }
+        let (f, im) = (self.force[k], self.d.inv_mass[k]);
+        if damp > 0.0 {
+            let v = self.vel[k];
+            self.vel[k] += local_damping(f, v, damp) * (h * im);
+        } else {
+            self.vel[k] += f * (h * im);
+        }
+        if frictional {
+            let (t, w) = (self.torque[k], self.omega[k]);
+            let td = if damp > 0.0 { local_damping_torque(t, w, damp) } else { t };
+            self.omega[k] += td * (h * self.d.inv_inertia[k]);
         }
     }
 
