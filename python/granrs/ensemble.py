@@ -217,15 +217,15 @@ _NEUTRAL_OPTIONS = {"sleep": (False, None)}
 _SLEEP_CONSTANTS = ("SLEEP_DEFAULTS",)
 
 
-def _neutral(value) -> bool:
-    return any(value is v or (type(value) is type(v) and value == v) for v in _NEUTRAL_OPTIONS["sleep"])
+def _neutral(name: str, value) -> bool:
+    return any(value is v or (type(value) is type(v) and value == v) for v in _NEUTRAL_OPTIONS[name])
 
 
 def _without_neutral(d):
     """``d`` with every neutral option (`_NEUTRAL_OPTIONS`) left out, recursively."""
     if isinstance(d, dict):
         return {k: _without_neutral(v) for k, v in d.items()
-                if not (k in _NEUTRAL_OPTIONS and _neutral(v))}
+                if not (k in _NEUTRAL_OPTIONS and _neutral(k, v))}
     return d
 
 

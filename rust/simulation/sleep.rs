@@ -440,16 +440,7 @@ impl Simulation {
             }
             touched.sort_unstable();
             touched.dedup();
-            let loads = self.load_table();
-            for &k in &touched {
-                self.gather_disk(k as usize, &loads);
-            }
-            for &k in &touched {
-                let k = k as usize;
-                if self.sleep.asleep[k] && self.over_wake(k) {
-                    self.wake(k);
-                }
-            }
+            self.gather_and_wake(&touched);
         }
     }
 
@@ -607,16 +598,7 @@ impl Simulation {
         for l in &self.loads {
             put(l.disk, &mut s.stamp);
         }
-        let loads = self.load_table();
-        for &k in &gather {
-            self.gather_disk(k as usize, &loads);
-        }
-        for &k in &gather {
-            let k = k as usize;
-            if self.sleep.asleep[k] && self.over_wake(k) {
-                self.wake(k);
-            }
-        }
+        self.gather_and_wake(&gather);
         for k in slid {
             let k = k as usize;
             if self.sleep.asleep[k] {
@@ -627,6 +609,21 @@ impl Simulation {
         // The disks woken take the step's second half-kick.
         self.sleep_lists();
         Ok(())
+    }
+
+    /// The net force of each of `disks` gathered from its pairs' stored forces (and its
+    /// weight and load), then every sleeping one of them over the wake threshold woken.
+    fn gather_and_wake(&mut self, disks: &[u32]) {
+        let loads = self.load_table();
+        for &k in disks {
+            self.gather_disk(k as usize, &loads);
+        }
+        for &k in disks {
+            let k = k as usize;
+            if self.sleep.asleep[k] && self.over_wake(k) {
+                self.wake(k);
+            }
+        }
     }
 
     /// The first half of a sleeping step on the awake disks: the half-kick (with
