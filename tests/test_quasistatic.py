@@ -150,6 +150,39 @@ def test_oblique_uniform_load(pile):
     assert np.allclose(r.applied, [F0 * math.cos(math.radians(45)), -F0 * math.sin(math.radians(45))])
 
 
+def test_dem_takes_the_load_on_after_max_hand_overs(pile, monkeypatch):
+    """A path that meets a mechanism at every state: after ``max_hand_overs``
+    hand-overs the DEM takes the load on to lam = 1 in doubling pushes, and the end
+    is the same static state of the full load a path that reached 1 gives."""
+    from granrs import quasistatic as qs
+
+    def no_rate(self, S, mask):
+        raise qs._Unstable("a mechanism everywhere (test)")
+
+    monkeypatch.setattr(qs._Path, "_consistent", no_rate)
+    r = quasistatic_response(pile, x=0.5 * pile.width, F0=7.0, max_hand_overs=2, progress=False)
+    hand = [e for e in r.events if e["kind"] == "hand-over"]
+    lams = [e["lam"] for e in hand]
+    # Two hand-overs of the path (pushes 1e-3, 2e-3), then the DEM's own pushes keep
+    # doubling (4e-3, 8e-3, ...): after k pushes lam = (2^k - 1) 1e-3, capped at 1, so
+    # the tenth reaches the full load.
+    assert r.relax["dem_from"] == pytest.approx(lams[1])
+    assert lams[:3] == pytest.approx([qs.HANDOVER_STEP, 3 * qs.HANDOVER_STEP, 7 * qs.HANDOVER_STEP])
+    assert lams[-1] == 1.0 and len(hand) == r.relax["hand_overs"] == 10
+    assert "the DEM takes the load on" in hand[2]["reason"]
+    n_free = int((~pile.fixed).sum())
+    tol = r.relax["tol_force"] * _unit(pile)
+    assert abs(-r.dfz.sum() - 7.0) <= 2 * n_free * tol
+    assert np.abs(r.sim.net_forces()[~r.sim.fixed]).max() <= tol
+    # With no hand-over allowed the DEM takes over at the first mechanism.
+    r0 = quasistatic_response(pile, x=0.5 * pile.width, F0=7.0, max_hand_overs=0, progress=False)
+    assert r0.relax["dem_from"] == 0.0 and r0.relax["hand_overs"] == 10
+
+
+def test_path_without_mechanisms_has_no_dem_finish(loaded):
+    assert loaded.relax["dem_from"] is None
+
+
 def test_bad_input(pile):
     with pytest.raises(ValueError, match="tol_force"):
         quasistatic_response(pile, x=1.0, F0=1.0, tol_force=0.0)
@@ -159,6 +192,8 @@ def test_bad_input(pile):
         quasistatic_load(pile, [int(np.flatnonzero(pile.fixed)[0])], 0.0, -1.0)
     with pytest.raises(ValueError, match="F0"):
         quasistatic_response(pile, x=1.0, F0=float("nan"))
+    with pytest.raises(ValueError, match="max_hand_overs = -1"):
+        quasistatic_response(pile, x=1.0, F0=1.0, max_hand_overs=-1)
 
 
 def test_lemke_against_enumeration():

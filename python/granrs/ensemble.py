@@ -213,7 +213,11 @@ def _is_int(v) -> bool:
 #: sleeping off everywhere, the constants of sleeping), so every key written before
 #: stays valid. Sleeping off gives the bits of the engine before it could sleep
 #: (``tests/test_sleep.py`` checks the preparation against digests of that build).
-_NEUTRAL_OPTIONS = {"sleep": (False, None)}
+_NEUTRAL_OPTIONS = {"sleep": (False, None),
+                    # 20 was the fixed limit (beyond it the path raised; now the DEM takes
+                    # the load on): every response written before it became an option is
+                    # the same
+                    "max_hand_overs": (20,)}
 _SLEEP_CONSTANTS = ("SLEEP_DEFAULTS",)
 
 

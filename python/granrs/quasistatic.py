@@ -320,7 +320,7 @@ class _Path:
                  max_step: float,
                  max_rank: int, correct: bool,
                  max_newton: int, skin: float | None, dem_tol_force: float | None, max_events: int,
-                 progress: bool | None):
+                 max_hand_overs: int, progress: bool | None):
         self.sample = sample
         self.engine = sample._engine
         self.n = sample.n_disks
@@ -382,7 +382,11 @@ class _Path:
         #: A Newton step that moves a disk further than this is a mechanism's.
         self.max_move = 0.05 * float(self.radius[self.free].min())
         self.max_events = int(max_events)
-        self.max_hand_overs = 20
+        if int(max_hand_overs) != max_hand_overs or max_hand_overs < 0:
+            raise ValueError(f"max_hand_overs = {max_hand_overs!r}: must be an integer >= 0")
+        self.max_hand_overs = int(max_hand_overs)
+        #: The lam from which the DEM alone takes the load on (None: the path reached 1).
+        self.dem_from: float | None = None
         self.progress = progress
         self.frictional = bool(_granrs.StiffnessCore(self.engine).frictional)
         self.events: list[dict] = []
@@ -751,14 +755,17 @@ class _Path:
 
     def _push(self) -> float:
         """How far in lam a hand-over takes the load: `HANDOVER_STEP`, doubled for
-        each hand-over since the last quasi-static step."""
+        each hand-over since the last quasi-static step (and, once the DEM alone takes
+        the load on, for each hand-over since then)."""
         self.pushes = getattr(self, "pushes", 0) + 1
         return HANDOVER_STEP * 2.0 ** (self.pushes - 1)
 
     def _dem(self, A: dict, lam: float, why: str) -> dict:
-        if self.counts["hand_overs"] >= self.max_hand_overs:
-            raise RuntimeError(f"the quasi-static path is unstable at lam = {A['lam']:.6g} after "
-                               f"{self.max_hand_overs} hand-overs to the DEM: {why}") from None
+        if self.dem_from is None and self.counts["hand_overs"] >= self.max_hand_overs:
+            # A path that keeps meeting mechanisms: the DEM takes the rest of the load,
+            # in pushes that keep doubling (a few more hand-overs to lam = 1).
+            self.dem_from = float(A["lam"])
+            why = f"{why}; after {self.max_hand_overs} hand-overs the DEM takes the load on to lam = 1"
         B = self._hand_over(A, lam, why)
         B["status"] = B["contacts"]["sliding"].copy()
         self._factorise(B, B["status"])
@@ -793,6 +800,10 @@ class _Path:
             self.stuck: set[int] = set()
             last: list = []
             while lam < 1.0:
+                if self.dem_from is not None:
+                    S = self._dem(S, min(1.0, lam + self._push()), "the DEM takes the load on")
+                    lam = S["lam"]
+                    continue
                 moved = math.inf if self.near_pos is None else float(np.abs(S["pos"] - self.near_pos).max())
                 if moved > 0.25 * self.skin or len(getattr(self, "opened", ())):
                     self._near(S)
@@ -832,7 +843,8 @@ class _Path:
                     target = B["lam"]
                 else:
                     B["status"] = self._changes(S, mask, B)
-                    self.pushes = 0
+                    if self.dem_from is None:
+                        self.pushes = 0
                 if not self.correct:
                     residual_drift.append(self._max_residual(B["Q"])[0])
                 self.counts["steps"] += 1
@@ -897,7 +909,7 @@ def _lemke(M: np.ndarray, q: np.ndarray, max_pivots: int = 10_000) -> np.ndarray
 def quasistatic_load(sample: Simulation, ids, fx, fz, *, tol_force: float = 1e-8, tol_event: float = 1e-5,
                      min_step: float = 0.0, max_step: float = 1.0, max_rank: int = 64,
                      correct: bool = True, max_newton: int = 12, skin: float | None = None,
-                     dem_tol_force: float | None = None, max_events: int = 100_000,
+                     dem_tol_force: float | None = None, max_events: int = 100_000, max_hand_overs: int = 20,
                      progress: bool | None = None, meta: dict | None = None) -> QuasiStaticResponse:
     """The quasi-static response of the static ``sample`` to forces ``(fx, fz)`` on
     disks ``ids`` (scalars or one per id), grown from 0 along the path of the module
@@ -915,12 +927,15 @@ def quasistatic_load(sample: Simulation, ids, fx, fz, *, tol_force: float = 1e-8
     ``correct=False``: no Newton correction (the linear predictor's drift);
     ``skin``: pairs closer than this (default 0.05 <d>) are watched for gap
     closures; ``dem_tol_force``: the FIRE tolerance of a hand-over to the DEM (default
-    the sample's; the Newton correction then takes the state on to ``tol_event``)."""
+    the sample's; the Newton correction then takes the state on to ``tol_event``);
+    ``max_hand_overs``: after this many hand-overs the DEM alone takes the load on to
+    ``lam = 1``, in pushes that keep doubling (``relax["dem_from"]`` is the lam where it
+    took over; None where the path reached 1 itself)."""
     w0, c0 = _time.perf_counter(), _time.process_time()
     path = _Path(sample, ids, fx, fz, tol_force=tol_force, tol_event=tol_event, min_step=min_step, max_step=max_step,
                  max_rank=max_rank, correct=correct,
                  max_newton=max_newton, skin=skin, dem_tol_force=dem_tol_force, max_events=max_events,
-                 progress=progress)
+                 max_hand_overs=max_hand_overs, progress=progress)
     raw, start, end = path.run()
     sim = path.simulation(end, 1.0)
     x_floor, fz_sample = floor_fz(sample)
@@ -932,7 +947,7 @@ def quasistatic_load(sample: Simulation, ids, fx, fz, *, tol_force: float = 1e-8
     kinds = {k: sum(e["kind"] == k for e in path.events) for k in EVENT_KINDS}
     relax = {"steps": path.counts["steps"], "converged": True, "events": len(path.events), "event_kinds": kinds,
              **path.counts, "residual_end": r_end, "residual_start_sample": path._max_residual(raw["Q"])[0]
-             / path.unit_force, "dem_steps": getattr(path, "dem_steps", 0), "correct": path.correct,
+             / path.unit_force, "dem_steps": getattr(path, "dem_steps", 0), "dem_from": path.dem_from, "correct": path.correct,
              "fz_sample": fz_sample, "tol_force": float(tol_force), "wall_s": wall}
     if not path.correct:
         relax["residual_drift"] = [x / path.unit_force for x in path.residual_drift]
