@@ -8,7 +8,8 @@
 4. every finding with its hierarchical error (`granrs.analysis.findings`: whole
    samples resampled, since the loads of one sample share its packing), and the
    same findings for sub-ensembles of 3, 6, 12, ... samples (``convergence.parquet``,
-   ``convergence.png``);
+   ``convergence.png``), and ``moments.npz``: what the figures draw, in a small file
+   (`granrs.analysis.EnsembleMoments`);
 5. ``summary.json`` with the measured quantities and a log of where time went.
 
 ``--quick`` runs a small ensemble on a small scene (minutes); without it, the
@@ -209,7 +210,9 @@ def reproduce(out: str | os.PathLike, quick: bool = False, executor=None, max_wo
     log["linearity_check_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    figures.all_figures(table, out, uniform=uni if uni.height else None, derivatives=(d1, d2))
+    figures.all_figures(ens, out, uniform=uni if uni.height else None, derivatives=(d1, d2))
+    # What the figures draw, small enough to keep (the table is 16 MB per 110 loads).
+    analysis.EnsembleMoments.from_ensemble(ens, derivatives=(d1, d2)).save(out / "moments.npz")
     conv_only = ["W_d", "exponent_0.1_10", "exponent_0.1_1", "exponent_1_10", "delta_w_d@0",
                  *(f"tail_mean_{t:g}" for t in fspec.tail_from), "tail_min", "tail_min_x_d"]
     conv_table = findings_vs_samples(ens, fspec, n_boot=max(2, n_boot // 4), seed=boot_seed, only=conv_only)

@@ -38,6 +38,7 @@ from .fits import (
     relative_std,
 )
 from .findings import FindingsSpec, findings
+from .moments import FIGURE_N_E, EnsembleMoments
 from .plateau import Plateau, all_plateaus, plateau_width
 from .resampling import (
     Estimate,
@@ -50,6 +51,8 @@ from .resampling import (
 __all__ = [
     "ConvolutionCheck",
     "Ensemble",
+    "EnsembleMoments",
+    "FIGURE_N_E",
     "Estimate",
     "FindingsSpec",
     "GaussianFit",

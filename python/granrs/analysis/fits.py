@@ -126,7 +126,8 @@ def ensemble_from_table(table, order: str = "interleaved") -> Ensemble:
 
     ``order``: ``"interleaved"`` (sorted by load then sample, the default; see module
     doc) or ``"sample"`` (sorted by sample then load). An :class:`Ensemble` is
-    returned unchanged.
+    returned unchanged, and so are `granrs.analysis.EnsembleMoments` (what the
+    figures need of an ensemble, without its realizations).
 
     Examples
     --------
@@ -137,7 +138,9 @@ def ensemble_from_table(table, order: str = "interleaved") -> Ensemble:
     >>> e.values.shape, e.mean().tolist()
     ((2, 1, 2), [[2.0, 3.0]])
     """
-    if isinstance(table, Ensemble):
+    from .moments import EnsembleMoments
+
+    if isinstance(table, (Ensemble, EnsembleMoments)):
         return table
     if not isinstance(table, pl.DataFrame):
         raise ValueError(f"table must be a polars.DataFrame, got {type(table).__name__}")
