@@ -82,3 +82,38 @@ def test_reproduce_writes_the_moments_of_its_table(tiny_run):
     assert m.n_e == ens.n_e
     assert np.array_equal(m.mean(), ens.mean())
     assert m.derivatives is not None and m.derivatives[0].shape == ens.x.shape
+
+
+def test_paper_page_rebuilds_from_its_small_files(tiny_run, tmp_path):
+    """``benches/paper_page.py``: collect a run's small files, then redraw its figures
+    and print its tables from them alone (the run folder gone)."""
+    import json
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    out, summary = tiny_run
+    run = tmp_path / "run"
+    shutil.copytree(out, run, ignore=shutil.ignore_patterns("cache"))
+    script = Path(__file__).resolve().parent.parent / "benches" / "paper_page.py"
+    docs = tmp_path / "docs"
+
+    def page(*args):
+        return subprocess.run([sys.executable, str(script), "--docs", str(docs), *args], check=True,
+                              capture_output=True, text=True).stdout
+
+    page("collect", "tiny", str(run), "--n-boot", "20")
+    shutil.rmtree(run)
+    small = sorted(p.name for p in (docs / "runs").iterdir())
+    assert small == ["tiny_convergence.parquet", "tiny_moments.npz", "tiny_summary.json", "tiny_tail.json",
+                     "tiny_uniform_x0.parquet"]
+    assert sum(p.stat().st_size for p in (docs / "runs").iterdir()) < 2_000_000
+    page("figures", "tiny")
+    assert sorted(p.name for p in (docs / "figures").iterdir()) == [
+        "tiny_convergence.png", "tiny_fig1.png", "tiny_fig2.png", "tiny_fig3.png", "tiny_fig4.png"]
+    text = page("tables", "tiny")
+    w = summary["estimates"]["W_d"]
+    assert f"| W (Gaussian fit, w = ⟨d⟩), ⟨d⟩ | {w['value']:.2f} ± {w['stderr']:.2f} |" in text
+    tail = json.loads((docs / "runs" / "tiny_tail.json").read_text())
+    assert len(tail["x_d"]) == len(tail["mean"]) == len(tail["stderr"]) > 0
