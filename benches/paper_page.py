@@ -1,11 +1,11 @@
 """The tables and figures of ``docs/paper.md`` from ``reproduce`` runs, and again from the
 small files they leave in ``docs/runs/`` (so the page can be rebuilt without the runs).
 
-    python benches/paper_page.py collect NAME RUN_DIR     # RUN_DIR: a reproduce --out
+    python benches/paper_page.py collect NAME RUN_DIR [--tables-only]  # RUN_DIR: a reproduce --out
     python benches/paper_page.py figures NAME [NAME ...]  # docs/figures/NAME_*.png
     python benches/paper_page.py tables NAME [NAME ...]   # markdown on stdout
 
-``collect`` copies what the page needs from a run into ``docs/runs/NAME_*``:
+``collect`` (``--tables-only``: without the figures' data) copies what the page needs from a run into ``docs/runs/NAME_*``:
 ``summary.json``, ``convergence.parquet``, ``moments.npz`` (the figures' means and
 standard deviations, `granrs.analysis.EnsembleMoments`), the uniform loads at the
 position nearest x = 0 (``uniform_x0.parquet``, Fig. 1's inset) and the far tail of
@@ -41,15 +41,15 @@ TAIL_W = 4.0
 TAIL_X = (30.0, 90.0)
 
 
-def collect(name: str, run: Path, n_boot: int = 400) -> None:
+def collect(name: str, run: Path, n_boot: int = 400, tables_only: bool = False) -> None:
     from granrs import analysis
 
     run = Path(run)
     RUNS.mkdir(parents=True, exist_ok=True)
-    for f in ("summary.json", "convergence.parquet", "moments.npz"):
+    for f in ("summary.json", "convergence.parquet") + (() if tables_only else ("moments.npz",)):
         shutil.copyfile(run / f, RUNS / f"{name}_{f}")
     uni = pl.read_parquet(run / "uniform_profiles.parquet")
-    if uni.height:
+    if uni.height and not tables_only:
         x0 = uni["x"].unique().to_numpy()
         x0 = float(x0[np.argmin(np.abs(x0))])
         uni.filter(pl.col("x") == x0).write_parquet(RUNS / f"{name}_uniform_x0.parquet")
@@ -171,12 +171,13 @@ def main() -> None:
     c.add_argument("name")
     c.add_argument("run", type=Path)
     c.add_argument("--n-boot", type=int, default=400)
+    c.add_argument("--tables-only", action="store_true", help="no figure data (moments, uniform loads)")
     for part in ("figures", "tables"):
         sub.add_parser(part).add_argument("names", nargs="+")
     a = ap.parse_args()
     _set_docs(a.docs)
     if a.part == "collect":
-        collect(a.name, a.run, a.n_boot)
+        collect(a.name, a.run, a.n_boot, a.tables_only)
     elif a.part == "figures":
         figures(a.names)
     else:
