@@ -10,6 +10,10 @@ statuses) is computed for
 - a load on **every top disk** (every disk that is the top disk at some ``x``),
   measured from the loaded disk's centre,
 
+and reports, for the 11 point loads of every sample, the linear range ``F0*`` (the
+load at which the linear solution makes a first contact slip or open:
+``relax["linear_range"] * F0``) and which event comes first,
+
 and each ensemble is analysed as ``reproduce`` does: the Gaussian width ``W`` at
 ``w = <d>``, the fluctuation exponent at ``x = 0`` over 0.1-1, 1-10 and 0.1-10 <d>, the
 plateau at ``x = 0``, the far tail (mean response beyond 60 <d> at ``w = 4 <d>``) and the
@@ -102,7 +106,7 @@ def main() -> None:
     samples = [granrs.Simulation.load(p) for p in paths]
     d = 1.5
     x_d, w_d = _grids(min(s.width for s in samples) / d / 2 - 0.5)
-    paper, tops = [], []
+    paper, tops, ranges = [], [], []
     t_solve, n_solve, t_fact = 0.0, 0, 0.0
     for si, s in enumerate(samples):
         t0 = time.process_time()
@@ -113,6 +117,7 @@ def main() -> None:
         for k, x in enumerate(load_positions(s.width, a.n_loads)):
             r = sol.point_load(float(x), F0=a.F0)
             paper.append({**base, "load": k, "x_load": float(x), "x_floor": r.x_floor, "dfz": r.dfz})
+            ranges.append((r.relax["linear_range"] * a.F0, r.relax["first_event"].get("event", "")))
         ids = top_disks(s, d / 8)
         t0 = time.process_time()
         for k, disk in enumerate(ids):
@@ -125,6 +130,14 @@ def main() -> None:
     res = {"n_samples": len(samples),
            "cpu_s_per_sample_factorisation": t_fact / len(samples),
            "cpu_s_per_load": t_solve / n_solve}
+    f_star = np.array([f for f, _ in ranges])
+    events = [e for _, e in ranges]
+    res["linear_range_paper_loads"] = {
+        "n": int(len(f_star)), "median": float(np.median(f_star)),
+        "quartiles": [float(np.quantile(f_star, 0.25)), float(np.quantile(f_star, 0.75))],
+        "min": float(f_star.min()), "max": float(f_star.max()),
+        "share_below": {f"{t:g}": float(np.mean(f_star < t)) for t in (0.01, 0.1, 1.0, 7.0)},
+        "first_events": {e: events.count(e) for e in sorted(set(events))}}
     ens_paper = analysis.ensemble_from_table(table_of(paper, x_d, w_d, d))
     res["paper_11_loads"] = analyse(ens_paper, d)
     ens_tops = analysis.ensemble_from_table(table_of(tops, x_d, w_d, d), order="sample")
