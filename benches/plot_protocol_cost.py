@@ -1,10 +1,10 @@
 """Figures of docs/protocol-cost.md from the JSON files the benches write.
 
-    python benches/plot_protocol_cost.py docs/accuracy/ramp_front.json docs/accuracy/fire_diagnosis.json \
-        --out docs/accuracy
+    python benches/plot_protocol_cost.py docs/accuracy/ramp_front.json [FIRE.json] --out docs/accuracy
 writes ``ramp_front.png`` (steps per point load against the response's peak error
-for each ramp and relaxation) and ``fire_variants.png`` (relaxation steps of the
-pile released from rest, per FIRE variant).
+for each ramp and relaxation) and, given the JSON of ``fire_diagnosis.py --json``,
+``fire_variants.png`` (relaxation steps of the pile released from rest, per FIRE
+variant).
 """
 
 from __future__ import annotations
@@ -64,11 +64,12 @@ def fire_variants(doc: dict, path: Path) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("ramp", type=Path)
-    ap.add_argument("fire", type=Path)
+    ap.add_argument("fire", type=Path, nargs="?", default=None)
     ap.add_argument("--out", type=Path, default=Path("docs/accuracy"))
     args = ap.parse_args()
     ramp_front(json.loads(args.ramp.read_text()), args.out / "ramp_front.png")
-    fire_variants(json.loads(args.fire.read_text()), args.out / "fire_variants.png")
+    if args.fire is not None:
+        fire_variants(json.loads(args.fire.read_text()), args.out / "fire_variants.png")
 
 
 if __name__ == "__main__":
