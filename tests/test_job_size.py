@@ -157,7 +157,9 @@ def test_counts_are_not_in_the_key():
 # ----- the cache when the size changes -----------------------------------------------------
 
 def mtimes(folder: Path) -> dict:
-    return {p.relative_to(folder): p.stat().st_mtime_ns for p in folder.rglob("*.npz")}
+    """The cache entries under ``folder`` (not the run's own ``moments.npz``)."""
+    return {p.relative_to(folder): p.stat().st_mtime_ns for p in folder.rglob("*.npz")
+            if p.relative_to(folder) != Path("moments.npz")}
 
 
 def test_a_grown_ensemble_computes_only_the_new_samples(tmp_path):
@@ -307,9 +309,14 @@ def partial_files(folder: Path) -> list[str]:
 
     bad = [str(p) for p in folder.rglob("*") if p.is_file() and (
         p.name.endswith((".tmp", ".claim")) or ".claim." in p.name or p.name.startswith(".clock."))]
+    from granrs.analysis import EnsembleMoments
+
     for p in folder.rglob("*.npz"):
         try:
-            Simulation.load(p) if p.name.startswith("sample_") else read_response(p)
+            if p.name == "moments.npz":  # the run's figure data, not a cache entry
+                EnsembleMoments.load(p)
+            else:
+                Simulation.load(p) if p.name.startswith("sample_") else read_response(p)
         except ValueError as e:
             bad.append(f"{p}: {e}")
     return bad
