@@ -157,9 +157,7 @@ def test_counts_are_not_in_the_key():
 # ----- the cache when the size changes -----------------------------------------------------
 
 def mtimes(folder: Path) -> dict:
-    """The cache entries under ``folder`` (not the run's own ``moments.npz``)."""
-    return {p.relative_to(folder): p.stat().st_mtime_ns for p in folder.rglob("*.npz")
-            if p.relative_to(folder) != Path("moments.npz")}
+    return {p.relative_to(folder): p.stat().st_mtime_ns for p in folder.rglob("*.npz")}
 
 
 def test_a_grown_ensemble_computes_only_the_new_samples(tmp_path):
@@ -361,7 +359,7 @@ def test_ctrl_c_stops_cleanly_and_the_rerun_resumes(tmp_path, to):
     assert len(lines) == 1 and lines[0].startswith("python -m granrs reproduce: interrupted; "), stderr
     assert took < 20, f"took {took:.1f} s to stop"
     assert partial_files(out) == []
-    finished = mtimes(out)
+    finished = mtimes(out / "cache")
     assert finished, "the finished entries were removed"
     assert not (out / "summary.json").exists()
     # the rerun takes up from there
@@ -369,7 +367,7 @@ def test_ctrl_c_stops_cleanly_and_the_rerun_resumes(tmp_path, to):
     assert r.returncode == 0, r.stderr
     summary = json.loads((out / "summary.json").read_text())
     assert summary["n_samples"] == 3 and summary["n_loads_per_sample"] == 4
-    now = mtimes(out)
+    now = mtimes(out / "cache")
     assert {k: now[k] for k in finished} == finished, "entries finished before the interrupt were recomputed"
     assert len(now) == 3 + 3 * 4 + 3 + 2 * 2        # samples, point, half and uniform loads (2 samples)
     assert partial_files(out) == []
