@@ -57,3 +57,17 @@ def test_the_real_command_exits_with_status_2_and_no_traceback(tmp_path):
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert r.stderr.strip().splitlines()[-1] == (
         "python -m granrs reproduce: error: argument --workers: -3: must be an integer >= 1")
+
+
+def test_bench_help_names_every_accuracy_knob(capsys):
+    """`--knobs` accepts the keys of the accuracy sweeps; its help must name each one
+    (a knob added to the sweeps and forgotten in the help fails here)."""
+    from granrs.bench.accuracy import SWEEPS
+
+    with pytest.raises(SystemExit) as e:
+        main(["bench", "--help"])
+    assert e.value.code == 0
+    text = " ".join(capsys.readouterr().out.split())
+    line = text[text.index("accuracy: a subset of"):].split(")")[0]
+    missing = [k for k in SWEEPS if k not in line.replace(",", " ").split()]
+    assert not missing, (missing, line)

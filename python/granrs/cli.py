@@ -386,7 +386,7 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument("--loads", type=_positive_int, default=None, metavar="L",
                    help="front: point loads per sample (default: the scene's; paper: 11)")
     b.add_argument("--knobs", nargs="+", default=None,
-                   help="accuracy: a subset of dt, tolerance, dissipation, skin, cutoff_floor, cutoff_field")
+                   help="accuracy: a subset of dt, tolerance, dissipation, skin, ramp, sleep, cutoff_floor, cutoff_field")
     b.add_argument("--force-parallel", action="store_true", default=None,
                    help="engine: run the parallel loops at every size (default: small scenes stay on one thread)")
     b.add_argument("--repeats", type=_positive_int, default=None,
