@@ -13,6 +13,12 @@ disk-steps of the deposition and of the final relaxation, CPU seconds.
 
     python benches/sleep_deposition.py [--n-bulk 1200 --n-floor 80] [--seeds 0-19]
                                        [--variant staged] [--json out.json]
+                                       [--plain-from earlier.json] [--append]
+
+``--plain-from`` takes the plain rows of an earlier run (the same bits: they are not
+prepared again; their CPU seconds are then the earlier run's, not interleaved).
+``--append`` keeps the rows already in ``--json`` (the same variant) and prepares only
+the seeds they lack, so a run can be extended to more seeds or resumed.
 """
 
 from __future__ import annotations
@@ -35,6 +41,15 @@ VARIANTS: dict[str, dict] = {
     "relax tol": {"relax": {"stages": []}},
     "relax staged 1e-2": {"relax": {"stages": [1e-2, 1e-3]}},
     "relax staged, wake on sliding": {"relax": {"stages": [1e-1, 1e-2, 1e-3], "wake_sliding": True}},
+    "relax staged 1e-3": {"relax": {"stages": [1e-3]}},
+    "relax staged, window 100": {"relax": {"stages": [1e-1, 1e-2, 1e-3], "window": 100}},
+    "relax staged, window 200": {"relax": {"stages": [1e-1, 1e-2, 1e-3], "window": 200}},
+    "relax staged, sleep_fraction 0.1": {"relax": {"stages": [1e-1, 1e-2, 1e-3], "sleep_fraction": 0.1}},
+    "relax staged, wake_fraction 0.55": {"relax": {"stages": [1e-1, 1e-2, 1e-3], "wake_fraction": 0.55}},
+    "relax staged 1e-2, wake_fraction 0.55": {"relax": {"stages": [1e-2, 1e-3], "wake_fraction": 0.55}},
+    "relax staged, sleep_fraction 0.1, window 100": {"relax": {"stages": [1e-1, 1e-2, 1e-3], "sleep_fraction": 0.1,
+                                                               "window": 100}},
+    "relax staged 1e-2, window 100": {"relax": {"stages": [1e-2, 1e-3], "window": 100}},
     "deposit 1e-3 + relax staged": {"deposit": {"force": 1e-3, "velocity": 1e-4, "wake": 2e-3, "window": 20},
                                     "relax": {"stages": [1e-1, 1e-2, 1e-3]}},
     "deposit 1e-2 + relax staged": {"deposit": {"force": 1e-2, "velocity": 1e-3, "wake": 2e-2, "window": 20},
@@ -68,6 +83,8 @@ def main() -> None:
     ap.add_argument("--json", type=Path)
     ap.add_argument("--plain-from", type=Path,
                     help="the plain samples' rows of an earlier run (the same bits: not prepared again)")
+    ap.add_argument("--append", action="store_true",
+                    help="keep the rows already in --json (same variant) and prepare the missing seeds only")
     a = ap.parse_args()
     earlier = {}
     if a.plain_from:
@@ -77,7 +94,16 @@ def main() -> None:
     print(f"machine: {machine()}")
     print(f"prepare_sample({a.n_bulk} bulk, {a.n_floor} floor), one thread, sleep = {VARIANTS[a.variant]}")
     rows = []
+    if a.append and a.json and a.json.exists():
+        old = json.loads(a.json.read_text())
+        if old["sleep"] != VARIANTS[a.variant]:
+            raise SystemExit(f"{a.json}: holds variant {old['sleep']}, not {VARIANTS[a.variant]}")
+        rows = [r for r in old["rows"] if r["seed"] in seeds]
+        print(f"{a.json}: kept seeds {[r['seed'] for r in rows]}")
+    done = {r["seed"] for r in rows}
     for seed in seeds:
+        if seed in done:
+            continue
         # Interleaved: the plain sample, then the sleeping one, seed by seed.
         plain = earlier[seed] if seed in earlier else measure(seed, a.n_bulk, a.n_floor, False, not a.no_nu)
         slept = measure(seed, a.n_bulk, a.n_floor, VARIANTS[a.variant], not a.no_nu)
@@ -88,8 +114,10 @@ def main() -> None:
               f"  CPU s {plain['cpu_s']:.1f}/{slept['cpu_s']:.1f}", flush=True)
         if a.json:
             a.json.write_text(json.dumps({"variant": a.variant, "sleep": VARIANTS[a.variant], "rows": rows}, indent=1))
+    rows.sort(key=lambda r: r["seed"])
     n = len(rows)
-    print(f"\n{n} seeds: mean ± standard error (plain | sleeping | paired difference | difference / seed-to-seed std)")
+    print(f"\n{n} seeds: mean ± standard error (plain | sleeping | paired difference | difference / seed-to-seed std"
+          " | difference / paired standard error)")
     for k in STATS + ["relax_steps", "relax_awake_disk_steps", "deposition_awake_disk_steps", "cpu_s"]:
         p = np.array([r["plain"][k] for r in rows], float)
         s = np.array([r["sleep"][k] for r in rows], float)
@@ -98,7 +126,12 @@ def main() -> None:
         d = s - p
         se = lambda x: x.std(ddof=1) / np.sqrt(len(x)) if len(x) > 1 else float("nan")  # noqa: E731
         print(f"  {k:<28} {p.mean():.5g} ± {se(p):.2g} | {s.mean():.5g} ± {se(s):.2g} | "
-              f"{d.mean():+.3g} ± {se(d):.2g} | {d.mean() / p.std(ddof=1) if n > 1 else float('nan'):+.2f}")
+              f"{d.mean():+.3g} ± {se(d):.2g} | {d.mean() / p.std(ddof=1) if n > 1 else float('nan'):+.2f} | "
+              f"{d.mean() / se(d) if n > 1 and se(d) > 0 else float('nan'):+.1f}")
+    for k in ("relax_steps", "relax_awake_disk_steps", "cpu_s"):
+        p = sum(r["plain"][k] for r in rows)
+        s = sum(r["sleep"][k] for r in rows)
+        print(f"  {k}: sleeping / plain, summed over the seeds: {s / p:.3f}")
 
 
 if __name__ == "__main__":
