@@ -20,7 +20,7 @@ integrated), CPU seconds. The tolerance's own error is the ``tol`` row: sleeping
 passes where its errors stay at or below it.
 
     python benches/sleep_loads.py [--sample sample_0000.npz | --seed 0 --n-bulk 3600 --n-floor 160]
-                                  [--x 0.5,0.25] [--variants tol-only,1e-3] [--json out.json]
+                                  [--x 0.5,0.25] [--variants tol-only,1e-3,1e-2+1e-3] [--json out.json]
 """
 
 from __future__ import annotations
@@ -44,6 +44,9 @@ VARIANTS: dict[str, dict] = {
     "1e-3": {"stages": [1e-3]},
     "1e-2+1e-3": {"stages": [1e-2, 1e-3]},
     "1e-1+1e-2+1e-3": {"stages": [1e-1, 1e-2, 1e-3]},
+    # Sleeping below 0.05 and waking above 0.1 of the tolerance: the disks at rest
+    # are held to the reference's tolerance.
+    "tol-only f0.05/0.1": {"stages": [], "sleep_fraction": 0.05, "wake_fraction": 0.1},
 }
 
 
