@@ -47,6 +47,8 @@ VARIANTS: dict[str, dict] = {
     "relax staged, sleep_fraction 0.1": {"relax": {"stages": [1e-1, 1e-2, 1e-3], "sleep_fraction": 0.1}},
     "relax staged, wake_fraction 0.55": {"relax": {"stages": [1e-1, 1e-2, 1e-3], "wake_fraction": 0.55}},
     "relax staged 1e-2, wake_fraction 0.55": {"relax": {"stages": [1e-2, 1e-3], "wake_fraction": 0.55}},
+    "relax staged, sleep_fraction 0.2": {"relax": {"stages": [1e-1, 1e-2, 1e-3], "sleep_fraction": 0.2}},
+    "relax staged, sleep_fraction 0.05": {"relax": {"stages": [1e-1, 1e-2, 1e-3], "sleep_fraction": 0.05}},
     "relax staged, sleep_fraction 0.1, window 100": {"relax": {"stages": [1e-1, 1e-2, 1e-3], "sleep_fraction": 0.1,
                                                                "window": 100}},
     "relax staged 1e-2, window 100": {"relax": {"stages": [1e-2, 1e-3], "window": 100}},
