@@ -170,7 +170,8 @@ impl Scene {
                 return Err(invalid!("disk {id}: position ({}, {}) must be finite", x[k], z[k]));
             }
             // Beyond 2^52 widths the wrap into [0, width) overflows or loses every digit.
-            if !(x[k].abs() / self.width < 4.5e15) {
+            let widths = x[k].abs() / self.width;
+            if widths.is_nan() || widths >= 4.5e15 {
                 return Err(invalid!(
                     "disk {id}: x = {}: more than 2^52 periodic widths ({}) from the origin; \
                      it cannot be wrapped into the box",
