@@ -35,6 +35,7 @@ def _set_docs(docs: Path) -> None:
     global RUNS, FIGS
     RUNS, FIGS = Path(docs) / "runs", Path(docs) / "figures"
 
+
 #: The far tail's profile: coarse-graining width and the |x| it covers, in <d> (a
 #: scene narrower than 60 <d>: the outer half of its |x|).
 TAIL_W = 4.0

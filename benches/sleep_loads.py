@@ -2,9 +2,8 @@
 
 A prepared sample (``--sample file.npz``, a `granrs.Simulation.save` file such as a
 cached ensemble sample; or ``prepare_sample(seed, n_bulk, n_floor)`` on one thread)
-takes a point load of `PAPER` F0 on the top disk at each ``--x`` (fractions of the
-width), as `granrs.protocol.point_load` applies it (the same ramp, FIRE up to
-`LOAD_FIRE_DT_MAX` dt). Each load is relaxed on one thread, in this order:
+takes the protocol's point load of `PAPER` F0 on the top disk at each ``--x``
+(fractions of the width; `granrs.protocol.point_load`, with its ramp and FIRE step). Each load is relaxed on one thread, in this order:
 
 - ``tol``: the sample's tolerances (the protocol's load), without sleeping;
 - each ``--variants`` entry: the same tolerances, with ``relax``'s ``sleep``;
@@ -27,15 +26,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import time
 from pathlib import Path
 
 import numpy as np
 
 import granrs
 from granrs.bench import machine
-from granrs.protocol import PAPER
-from granrs.protocol.loads import LOAD_FIRE_DT_MAX, default_ramp_time, top_disk
+from granrs.protocol import PAPER, point_load
+from granrs.protocol.loads import top_disk
 from granrs.protocol.report import bulk_diameter, floor_fz
 
 #: name: relax's ``sleep`` (the stages in <m>g, then the tolerance).
@@ -50,23 +48,15 @@ VARIANTS: dict[str, dict] = {
 }
 
 
-def relax_load(sample, disk: int, tol_force: float, tol_velocity: float, sleep) -> dict:
-    """The point load on ``disk`` of a copy of ``sample``, relaxed: dfz, steps, awake
-    disk-steps, CPU seconds."""
-    _, fz0 = floor_fz(sample)
-    c0 = time.process_time()
-    sim = sample.copy()
-    sim.apply_force([disk], [0.0], [-float(PAPER["F0"])], ramp_time=default_ramp_time(sample))
-    info = sim.relax(tol_force=tol_force, tol_velocity=tol_velocity, max_steps=2_000_000,
-                     fire_dt_max=LOAD_FIRE_DT_MAX, progress=False,
-                     **({} if sleep is None else {"sleep": sleep}))
-    cpu = time.process_time() - c0
-    _, fz1 = floor_fz(sim)
-    if not info["converged"]:
-        raise RuntimeError(f"the load on disk {disk} did not converge: {info}")
-    return {"dfz": (fz1 - fz0).tolist(), "steps": int(info["steps"]),
-            "awake_disk_steps": int(info["awake_disk_steps"]), "sleeps": int(info.get("sleeps", 0)),
-            "cpu_s": cpu}
+def relax_load(sample, x0: float, tol_force: float, tol_velocity: float, sleep) -> dict:
+    """The protocol's point load at ``x0`` on a copy of ``sample``, relaxed
+    (`granrs.protocol.point_load`): dfz, steps, awake disk-steps, CPU seconds."""
+    r = point_load(sample, x0, tol_force=tol_force, tol_velocity=tol_velocity, sleep=sleep or False,
+                   progress=False)
+    if not r.relax["converged"]:
+        raise RuntimeError(f"the load at x = {x0} did not converge: {r.relax}")
+    return {"dfz": r.dfz.tolist(), "steps": r.steps, "awake_disk_steps": r.disk_steps,
+            "sleeps": int(r.relax.get("sleeps", 0)), "cpu_s": r.cpu_s}
 
 
 def main() -> None:
@@ -107,7 +97,7 @@ def main() -> None:
         dx = xf - xl
         dx -= sample.width * np.round(dx / sample.width)
         tail = np.abs(dx) > a.tail * d
-        res = {name: relax_load(sample, disk, f, v, s) for name, f, v, s in runs}
+        res = {name: relax_load(sample, x0, f, v, s) for name, f, v, s in runs}
         ref = np.array(res["tol/10"]["dfz"])
         peak = np.abs(ref).max()
         tail_peak = np.abs(ref[tail]).max() if tail.any() else float("nan")
@@ -128,7 +118,7 @@ def main() -> None:
                   f"{r['cpu_s']:>7.1f}", flush=True)
         out["loads"].append({"x_frac": frac, "disk": disk, "peak": float(peak), "tail_peak": float(tail_peak),
                              "n_tail": int(tail.sum()), "x_floor_rel_d": (dx / d).tolist(),
-                             "runs": {k: {kk: vv for kk, vv in r.items()} for k, r in res.items()}})
+                             "runs": res})
         if a.json:
             a.json.write_text(json.dumps(out))
 

@@ -208,6 +208,19 @@ def test_point_load_applies_what_was_asked(sample):
     assert r.steps < 60_000
 
 
+
+def test_a_load_passes_sleeping_on_to_its_relaxation(sample):
+    """``sleep`` reaches the load's relaxation: disks fall asleep (the counters say so
+    and the free disks integrated fall below steps x free disks), the relaxed state still
+    meets the criterion, and the floor still carries the load (the same bound as above).
+    Off, the default, nothing sleeps."""
+    plain = granrs.point_load(sample, 0.5 * sample.width, F0=7.0)
+    r = granrs.point_load(sample, 0.5 * sample.width, F0=7.0, sleep=True)
+    n_free = int((~sample.fixed).sum())
+    assert plain.relax.get("sleeps", 0) == 0 and plain.disk_steps == plain.steps * n_free
+    assert r.relax["converged"] and r.relax["sleeps"] > 0 and r.disk_steps < r.steps * n_free
+    assert abs(-r.dfz.sum() - 7.0) < 2 * 300 * 1e-4
+
 @pytest.mark.parametrize("angle", [90.0, 45.0])
 def test_uniform_load_applies_what_was_asked(sample, angle):
     r = granrs.uniform_load(sample, F0=7.0, angle=angle)

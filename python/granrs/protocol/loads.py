@@ -130,6 +130,7 @@ def apply_load(
     max_steps: int = 2_000_000,
     method: str | None = None,
     fire_dt_max: float = LOAD_FIRE_DT_MAX,
+    sleep: bool | dict = False,
     copy: bool = True,
     progress: bool | None = None,
 ) -> LoadResponse:
@@ -138,7 +139,10 @@ def apply_load(
     ``ramp_time`` (default `default_ramp_time`), relaxes to the static state with the
     tolerances and method of the sample's preparation (unless given; FIRE's step up
     to ``fire_dt_max * dt``, see `LOAD_FIRE_DT_MAX`), and returns the `LoadResponse`
-    (floor forces of the loaded minus the unloaded state)."""
+    (floor forces of the loaded minus the unloaded state). ``sleep``: the
+    relaxation's sleeping disks (`granrs.Simulation.relax`), off by default: measured
+    on the paper's sample, every threshold that saves work makes the far tail of the
+    response several times as wrong as the static tolerance does."""
     prep = sample.metadata.get("sample", {})
     tol_force = prep.get("tol_force", 1e-4) if tol_force is None else tol_force
     tol_velocity = prep.get("tol_velocity", 1e-5) if tol_velocity is None else tol_velocity
@@ -154,7 +158,7 @@ def apply_load(
     sim = sample.copy() if copy else sample
     sim.apply_force(ids, fx, fz, ramp_time=ramp_time)
     info = sim.relax(tol_force=tol_force, tol_velocity=tol_velocity, max_steps=max_steps,
-                     method=method, fire_dt_max=fire_dt_max, progress=progress)
+                     method=method, fire_dt_max=fire_dt_max, sleep=sleep, progress=progress)
     wall, cpu = _time.perf_counter() - w0, _time.process_time() - c0
     _, fz1 = floor_fz(sim)
     return LoadResponse(sim=sim, ids=ids, force=np.stack([fx, fz], axis=1), x_floor=x_floor,
