@@ -76,6 +76,63 @@ def test_plateau_vectorised_equals_columns():
         assert p.delta_w[k] == q.delta_w and p.w0[k] == q.w0 and p.w_lo[k] == q.w_lo
 
 
+def _plateau_one_reference_at_a_time(w, s, eps, w0_max, refine):
+    """The plateau search written as its definition reads: one w0 after another, the
+    run around it, the first largest width kept (the implementation's reference)."""
+    n_w, n_x = s.shape
+    best = np.full(n_x, -np.inf)
+    out = np.full((3, n_x), np.nan)
+    for i0 in np.flatnonzero((w > 0) & (w < w0_max)):
+        for j in range(n_x):
+            ref = s[i0, j]
+            if not (np.isfinite(ref) and ref != 0):
+                continue
+            with np.errstate(divide="ignore", invalid="ignore"):
+                ratio = s[:, j] / ref
+            ok = np.abs(ratio - 1.0) < eps
+            ok[i0] = True
+            lo = i0
+            while lo > 0 and ok[lo - 1]:
+                lo -= 1
+            hi = i0
+            while hi < n_w - 1 and ok[hi + 1]:
+                hi += 1
+            w_lo, w_hi = w[lo], w[hi]
+            if refine and lo > 0:
+                w_lo = an.plateau._crossing(w[lo], w[lo - 1], ratio[lo], ratio[lo - 1], eps)
+            if refine and hi < n_w - 1:
+                w_hi = an.plateau._crossing(w[hi], w[hi + 1], ratio[hi], ratio[hi + 1], eps)
+            if w_hi - w_lo > best[j]:
+                best[j] = w_hi - w_lo
+                out[:, j] = (w[i0], w_lo, w_hi)
+    return np.where(np.isfinite(best), best, np.nan), out
+
+
+@pytest.mark.parametrize("refine", [False, True])
+def test_plateau_all_references_at_once_same_bits(refine, monkeypatch):
+    """All references are searched at once (in chunks of candidates); the result must
+    be bit for bit the one-reference-at-a-time search, ties (flat profiles, where every
+    w0 inside gives the same width) to the smallest w0, zeros and NaNs included —
+    also when the chunks hold a single candidate."""
+    rng = np.random.default_rng(3)
+    w = np.round(np.concatenate([np.arange(0.1, 5.0, 0.1), np.arange(5.0, 20.01, 0.25)]), 10)
+    n_x = 23
+    # smooth decreasing profiles with noise at the 5 % scale, a few flat ones (ties),
+    # a zero and a NaN in the candidates' range
+    s = (1.0 + 0.6 * np.exp(-w[:, None] / rng.uniform(1, 8, n_x))) * (1 + 0.03 * rng.standard_normal((w.size, n_x)))
+    s[:, 3] = 2.0
+    s[10, 5] = 0.0
+    s[20, 6] = np.nan
+    s[:, 7] = np.nan
+    want_dw, want = _plateau_one_reference_at_a_time(w, s, 0.05, 5.0, refine)
+    for chunk in (an.plateau._CHUNK, 1):
+        monkeypatch.setattr(an.plateau, "_CHUNK", chunk)
+        p = an.plateau_width(w, s, eps=0.05, refine=refine)
+        np.testing.assert_array_equal(p.delta_w, want_dw)
+        np.testing.assert_array_equal(np.stack([p.w0, p.w_lo, p.w_hi]), want)
+    assert np.isnan(p.delta_w[7]) and p.i0[7] == -1
+
+
 def test_plateau_refine_finds_exact_crossing():
     # σ = 1 up to w = 3, then rises linearly by 0.1 per <d>: leaves 1 ± 5% at w = 3.5 exactly;
     # the grid (step 0.4) does not contain 3.5, linear interpolation of a linear segment is exact.
@@ -165,6 +222,48 @@ def test_gaussian_fit_recovers_parameters_and_honest_errors():
             assert abs(f.W - W) < 3 * f.W_err and abs(f.A - A) < 3 * f.A_err
     assert np.std(pulls) == pytest.approx(1.0, rel=0.15)
     assert abs(np.mean(pulls)) < 3 / np.sqrt(300)
+
+
+def test_gaussian_fits_at_once_agree_with_scipy_curve_fit():
+    """The vectorised Levenberg–Marquardt reaches the least-squares minimum that
+    scipy's curve_fit (MINPACK) reaches when run to tight tolerances, row by row:
+    parameters within 1e-6 relative (measured: 5e-8 at worst, MINPACK's own stopping
+    point at xtol = ftol = 1e-14) and standard errors within 1e-5; its cost is never
+    above that of curve_fit at its defaults (which stop at a relative cost change of
+    1.5e-8, up to 5e-6 away in W); with and without absolute errors, with x_max and
+    with missing points; a profile it cannot fit is NaN."""
+    from scipy import optimize
+
+    rng = np.random.default_rng(11)
+    x = np.arange(-80.0, 81.0)
+    rows, errs = [], []
+    for k in range(40):
+        A, W = rng.uniform(0.5, 9), rng.uniform(4, 30)
+        noise = rng.uniform(0.002, 0.3) * A
+        y = an.gaussian(x, A, W) + noise * rng.standard_normal(x.size) - 0.05 * A * np.cos(x / 15)
+        rows.append(y)
+        errs.append(np.full(x.size, noise))
+    Y, E = np.array(rows), np.array(errs)
+    Y[3, 10:14] = np.nan
+    for err, x_max in ((None, None), (E, None), (None, 50.0)):
+        got = an.fit_gaussians(x, Y, err, x_max)
+        for i in range(Y.shape[0]):
+            keep = np.isfinite(Y[i]) & (np.abs(x) <= (x_max or np.inf))
+            kw = dict(p0=[Y[i, keep].max(), 10.0], sigma=None if err is None else err[i, keep],
+                      absolute_sigma=err is not None, maxfev=20000)
+            p, cov = optimize.curve_fit(an.gaussian, x[keep], Y[i, keep], xtol=1e-14, ftol=1e-14, **kw)
+            assert got["W"][i] == pytest.approx(abs(p[1]), rel=1e-6)
+            assert got["A"][i] == pytest.approx(p[0], rel=1e-6)
+            q = 1.0 if err is None else err[i, keep]
+            cost = lambda A, W: np.sum(((an.gaussian(x[keep], A, W) - Y[i, keep]) / q) ** 2)  # noqa: E731
+            p_default, _ = optimize.curve_fit(an.gaussian, x[keep], Y[i, keep], **kw)
+            assert cost(got["A"][i], got["W"][i]) <= cost(*p_default) * (1 + 1e-14)
+            assert got["W_err"][i] == pytest.approx(np.sqrt(cov[1, 1]), rel=1e-5)
+            assert got["A_err"][i] == pytest.approx(np.sqrt(cov[0, 0]), rel=1e-5)
+    bad = an.fit_gaussians(x, np.stack([np.zeros(x.size), np.r_[1.0, 2.0, np.full(x.size - 2, np.nan)]]))
+    assert np.isnan(bad["W"]).all()
+    with pytest.raises(ValueError, match="at least 3 usable points"):
+        an.fit_gaussian(x[:2], np.array([1.0, 2.0]))
 
 
 def test_convolution_check_exact_and_noisy():

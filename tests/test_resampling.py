@@ -9,7 +9,7 @@ import pytest
 
 from granrs.analysis import ensemble_from_table
 from granrs.analysis.findings import FindingsSpec, findings
-from granrs.analysis.fits import fit_gaussian, fluctuation_exponent
+from granrs.analysis.fits import convolution_check, fit_gaussian, fluctuation_exponent
 from granrs.analysis.resampling import (
     bootstrap_components,
     expanded_levels,
@@ -121,13 +121,40 @@ def test_findings_values_are_the_analysis_of_the_whole_ensemble():
     ens = ensemble_from_table(synthetic_ensemble(n_samples=3, n_loads=4, seed=2, sample_share=0.5))
     spec = FindingsSpec.for_ensemble(ens)
     v = spec.values(ens)
-    assert v["W_d"] == pytest.approx(fit_gaussian(ens.x, ens.mean()[int(np.argmin(abs(ens.w - 1)))]).W, rel=1e-9)
+    assert v["W_d"] == fit_gaussian(ens.x, ens.mean()[int(np.argmin(abs(ens.w - 1)))]).W
+    iw_conv = np.unique([int(np.argmin(abs(ens.w - c))) for c in spec.w_conv])
+    assert v["W0_d"] == convolution_check(ens.x, ens.w[iw_conv], ens.mean()[iw_conv]).W0
     assert v["exponent_1_10"] == pytest.approx(fluctuation_exponent(ens, w_min=1, w_max=10).exponent, rel=1e-12)
     iw = int(np.argmin(abs(ens.w - 4)))
     assert v["tail_mean_40"] == pytest.approx(ens.mean()[iw][np.abs(ens.x) >= 40].mean(), rel=1e-12)
     assert v["tail_min"] == ens.mean()[iw].min()
     # the box (170 <d>) reaches 60 <d> and the plateau table's 40 <d>
     assert {"tail_mean_60", "delta_w_d@40"} <= set(v)
+
+
+def test_a_replicate_is_the_same_alone_or_in_a_batch():
+    """The bootstraps compute replicates many at a time (`FindingsStatistic.batch`,
+    vectorised fits and plateau searches); each replicate's findings must be bit for
+    bit those of the replicate computed alone, whatever else is in its batch, and the
+    bootstrap must give the errors a loop over single replicates gives."""
+    ens = ensemble_from_table(synthetic_ensemble(5, 3, w=np.geomspace(0.1, 12, 30), sample_share=0.3, seed=8))
+    spec = FindingsSpec.for_ensemble(ens, x_plateau=(0, 10, 20), tail_from=(20.0, 40.0))
+    f = spec.statistic(ens)
+    reps = resample_indices(ens.sample, 23, seed=4, loads="resample") + [np.arange(ens.n_e)]
+    batch = f.batch(reps)
+    for b in (0, 7, 23):
+        one = f(reps[b])
+        assert set(one) == set(batch) == set(spec.names())
+        for k, v in one.items():
+            assert np.array_equal(v, batch[k][b], equal_nan=True), (k, b)
+    assert f.batch(reps[3:9])["W_d"].tolist() == batch["W_d"][3:9].tolist()
+
+    def one_at_a_time(idx):
+        return f(idx)
+
+    a = hierarchical_bootstrap(ens.sample, f, n_boot=150, seed=2)
+    b = hierarchical_bootstrap(ens.sample, one_at_a_time, n_boot=150, seed=2)
+    assert {k: e.to_dict() for k, e in a.items()} == {k: e.to_dict() for k, e in b.items()}
 
 
 def test_resampling_draws_whole_samples():

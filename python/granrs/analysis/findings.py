@@ -40,11 +40,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .fits import convolution_check, fit_gaussian, fit_power_law, nearest_index
+from .fits import fit_gaussians, fit_power_law, intrinsic_width, nearest_index
 from .plateau import plateau_width
 from .resampling import Estimate, bootstrap_components, hierarchical_bootstrap
 
-__all__ = ["FindingsSpec", "EXPONENT_RANGES", "TAIL_FROM", "PLATEAU_X", "TWO_STAGE_PREFIXES", "findings",
+__all__ = ["FindingsSpec", "FindingsStatistic", "EXPONENT_RANGES", "TAIL_FROM", "PLATEAU_X", "TWO_STAGE_PREFIXES", "findings",
            "findings_vs_samples", "resampling_scheme", "sample_counts"]
 
 #: ``(w_min, w_max)`` of the fluctuation exponents, in ``<d>``.
@@ -88,60 +88,91 @@ class FindingsSpec:
         out += [f"tail_mean_{t:g}" for t in self.tail_from] + ["tail_min", "tail_min_x_d"]
         return out
 
-    def statistic(self, ens, only=None):
+    def statistic(self, ens, only=None) -> "FindingsStatistic":
         """``f(idx) -> dict``: the findings of the realizations ``idx`` of ``ens``
-        (for :func:`granrs.analysis.resampling.hierarchical_bootstrap`); ``only``: the
-        names to compute (default all)."""
-        want = set(self.names() if only is None else only)
-        w, x, v = ens.w, ens.x, ens.values
-        iw_fit = int(nearest_index(w, self.w_fit))
-        iw_conv = np.unique(nearest_index(w, np.asarray(self.w_conv)))
-        iw_tail = int(nearest_index(w, self.w_tail))
-        ix0 = int(nearest_index(x, 0.0))
-        ix_pl = np.atleast_1d(nearest_index(x, np.asarray(self.x_plateau, dtype=float))) if self.x_plateau else None
-        ax = np.abs(x)
-        at0 = v[:, :, ix0]
-        ranges = [(lo, hi, f"exponent_{lo:g}_{hi:g}") for lo, hi in self.exponent_ranges]
-        # Only the widths (rows) and positions (columns) the findings read are averaged,
-        # not the whole (w, x) grid: a tenth of the work per replicate, with the same
-        # bits (the mean of each grid point is its own sum over the realizations).
-        rows = sorted({iw_fit, iw_tail, *iw_conv.tolist()})
-        at = {r: k for k, r in enumerate(rows)}
-        v_rows = np.ascontiguousarray(v[:, rows, :])
-        v_cols = np.ascontiguousarray(v[:, :, ix_pl]) if ix_pl is not None else None
-
-        def f(idx) -> dict:
-            idx = np.asarray(idx)
-            # a reduction over the realizations in their order (no BLAS): the same bits on every CPU
-            mean = v_rows[idx].mean(axis=0)
-            out = {}
-            if "W_d" in want:
-                out["W_d"] = _try(lambda: fit_gaussian(x, mean[at[iw_fit]]).W)
-            if "W0_d" in want:
-                out["W0_d"] = _try(lambda: convolution_check(x, w[iw_conv], mean[[at[i] for i in iw_conv]]).W0)
-            if want.intersection(r[2] for r in ranges):
-                s0 = at0[idx]
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    rel = s0.std(axis=0, ddof=1) / np.abs(s0.mean(axis=0)) if idx.size > 1 else np.full(w.size, np.nan)
-                for lo, hi, name in ranges:
-                    out[name] = _try(lambda: fit_power_law(w, rel, lo, hi).exponent)
-            if ix_pl is not None and any(k.startswith("delta_w_d@") for k in want):
-                p = plateau_width(w, v_cols[idx].mean(axis=0), eps=self.eps)
-                for xv, dw in zip(self.x_plateau, np.atleast_1d(p.delta_w)):
-                    out[f"delta_w_d@{xv:g}"] = float(dw)
-            tail = mean[at[iw_tail]]
-            for t in self.tail_from:
-                out[f"tail_mean_{t:g}"] = float(tail[ax >= t].mean())
-            k = int(np.argmin(tail))
-            out["tail_min"] = float(tail[k])
-            out["tail_min_x_d"] = float(ax[k])
-            return {k: v for k, v in out.items() if k in want}
-
-        return f
+        (for :func:`granrs.analysis.resampling.hierarchical_bootstrap`, which calls
+        its ``batch`` on many replicates at once); ``only``: the names to compute
+        (default all)."""
+        return FindingsStatistic(self, ens, only)
 
     def values(self, ens) -> dict:
         """The findings of the whole ensemble."""
         return self.statistic(ens)(np.arange(ens.n_e))
+
+
+class FindingsStatistic:
+    """The findings of any subset of an ensemble's realizations: ``f(idx)`` for one
+    index array, ``f.batch([idx, ...])`` for many (a dict of arrays, one entry per
+    replicate). The batch fits every replicate's Gaussians in one vectorised call
+    (`granrs.analysis.fits.fit_gaussians`) and finds every replicate's plateaus in one
+    call, so a bootstrap of a thousand replicates runs a few dozen array operations
+    per step of the fits instead of a thousand fits; ``f(idx)`` is the batch of one.
+    Each replicate's numbers do not depend on the others in its batch."""
+
+    def __init__(self, spec: FindingsSpec, ens, only=None):
+        self.spec = spec
+        self.want = set(spec.names() if only is None else only)
+        w, x, v = ens.w, ens.x, ens.values
+        self.w, self.x = w, x
+        self.iw_fit = int(nearest_index(w, spec.w_fit))
+        self.iw_conv = np.unique(nearest_index(w, np.asarray(spec.w_conv)))
+        self.iw_tail = int(nearest_index(w, spec.w_tail))
+        ix0 = int(nearest_index(x, 0.0))
+        self.ix_pl = (np.atleast_1d(nearest_index(x, np.asarray(spec.x_plateau, dtype=float)))
+                      if spec.x_plateau else None)
+        self.ax = np.abs(x)
+        self.at0 = v[:, :, ix0]
+        self.ranges = [(lo, hi, f"exponent_{lo:g}_{hi:g}") for lo, hi in spec.exponent_ranges]
+        # Only the widths (rows) and positions (columns) the findings read are averaged,
+        # not the whole (w, x) grid: a tenth of the work per replicate, with the same
+        # bits (the mean of each grid point is its own sum over the realizations).
+        rows = sorted({self.iw_fit, self.iw_tail, *self.iw_conv.tolist()})
+        self.at = {r: k for k, r in enumerate(rows)}
+        self.v_rows = np.ascontiguousarray(v[:, rows, :])
+        self.v_cols = np.ascontiguousarray(v[:, :, self.ix_pl]) if self.ix_pl is not None else None
+
+    def __call__(self, idx) -> dict:
+        return {k: float(a[0]) for k, a in self.batch([idx]).items()}
+
+    def batch(self, idx_list) -> dict[str, np.ndarray]:
+        spec, want, w, x, at = self.spec, self.want, self.w, self.x, self.at
+        idx_list = [np.asarray(i) for i in idx_list]
+        n = len(idx_list)
+        # a reduction over the realizations in their order (no BLAS): the same bits on every CPU
+        mean = np.stack([self.v_rows[i].mean(axis=0) for i in idx_list])
+        out: dict[str, np.ndarray] = {}
+        if "W_d" in want:
+            out["W_d"] = fit_gaussians(x, mean[:, at[self.iw_fit], :])["W"]
+        if "W0_d" in want:
+            conv = mean[:, [at[i] for i in self.iw_conv], :]
+            r = fit_gaussians(x, conv.reshape(-1, x.size))
+            out["W0_d"] = intrinsic_width(w[self.iw_conv], r["W"].reshape(n, -1), r["W_err"].reshape(n, -1))
+        if want.intersection(r[2] for r in self.ranges):
+            exps = {name: np.full(n, np.nan) for _, _, name in self.ranges}
+            for b, i in enumerate(idx_list):
+                if i.size < 2:
+                    continue
+                s0 = self.at0[i]
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    rel = s0.std(axis=0, ddof=1) / np.abs(s0.mean(axis=0))
+                for lo, hi, name in self.ranges:
+                    exps[name][b] = _try(lambda: fit_power_law(w, rel, lo, hi).exponent)
+            out.update(exps)
+        if self.ix_pl is not None and any(k.startswith("delta_w_d@") for k in want):
+            cols = np.concatenate([self.v_cols[i].mean(axis=0) for i in idx_list], axis=1)
+            dw = np.atleast_1d(plateau_width(w, cols, eps=spec.eps).delta_w).reshape(n, -1)
+            for j, xv in enumerate(spec.x_plateau):
+                out[f"delta_w_d@{xv:g}"] = dw[:, j]
+        tail = mean[:, at[self.iw_tail], :]
+        for t in spec.tail_from:
+            far = self.ax >= t
+            # each replicate's mean alone (a mean over axis 1 adds in an order that
+            # depends on the number of rows)
+            out[f"tail_mean_{t:g}"] = np.array([row[far].mean() for row in tail])
+        k = np.argmin(tail, axis=1)
+        out["tail_min"] = tail[np.arange(n), k]
+        out["tail_min_x_d"] = self.ax[k]
+        return {k: np.asarray(v, dtype=float) for k, v in out.items() if k in want}
 
 
 def _try(fn) -> float:

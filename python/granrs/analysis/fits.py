@@ -17,7 +17,7 @@ Choices made here where the paper is silent:
   load 1 of every sample, ... — so that a small ``N_e`` spans as many
   independent samples as possible. ``order="sample"`` gives sample-major order.
 * **Standard deviation** ``Δσ`` over the ensemble uses ``ddof=1`` (NaN for ``N_e = 1``).
-* **Stated uncertainties** are one standard error: from the curve_fit covariance
+* **Stated uncertainties** are one standard error: from the least-squares covariance
   (scaled by the residuals unless absolute errors are given) for the Gaussian,
   from ordinary least squares in log space for power laws and exponential
   decays. Points at different ``w`` (or ``x``) come from the same realizations
@@ -29,11 +29,12 @@ Choices made here where the paper is silent:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 import polars as pl
-from scipy import optimize, stats
+from scipy import stats
 
 from .derivatives import profile_derivatives
 from .plateau import plateau_width
@@ -45,8 +46,10 @@ __all__ = [
     "gaussian",
     "GaussianFit",
     "fit_gaussian",
+    "fit_gaussians",
     "ConvolutionCheck",
     "convolution_check",
+    "intrinsic_width",
     "PowerLawFit",
     "fit_power_law",
     "relative_std",
@@ -187,12 +190,6 @@ def gaussian(x, A, W):
     return A * np.exp(-((np.asarray(x) / W) ** 2))
 
 
-def _gaussian_jac(x, A, W):
-    """``∂/∂(A, W)`` of `gaussian` (an exact Jacobian: fewer evaluations than finite differences)."""
-    e = np.exp(-((x / W) ** 2))
-    return np.column_stack([e, A * e * 2 * x**2 / W**3])
-
-
 @dataclass(frozen=True)
 class GaussianFit:
     """``A exp(−x²/W²)`` fitted to a profile; ``*_err`` are one standard error."""
@@ -203,6 +200,124 @@ class GaussianFit:
     W_err: float
     chi2_red: float
     n: int
+
+
+def _gaussian_guess(x, y, q):
+    """The starting point of each row's fit (``q > 0`` marks the points used): the
+    largest |σ| for ``A``, and for ``W`` √2 times the rms |x| of the positive part."""
+    n = y.shape[0]
+    rows = np.arange(n)
+    A0 = y[rows, np.argmax(np.where(q > 0, np.abs(y), -np.inf), axis=1)]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        pos = np.where(q > 0, np.clip(y / A0[:, None], 0, None), 0.0)
+    spread = _rowsum(pos * x**2)
+    W0 = np.sqrt(2.0 * spread / np.maximum(_rowsum(pos), 1e-300))
+    used = q > 0
+    span = np.where(used, x, -np.inf).max(axis=1) - np.where(used, x, np.inf).min(axis=1)
+    W0 = np.where(W0 > 0, W0, span / 4)
+    return A0, W0
+
+
+def _rowsum(a):
+    """Each row's sum, added left to right: the same bits for a row alone or among any
+    others (``sum(axis=1)`` adds in an order that depends on the number of rows)."""
+    return np.cumsum(a, axis=1)[:, -1]
+
+
+def _normal(x, x2, y, q, A, W):
+    """Cost, gradient and the 2×2 normal matrix of ``q (A e − y)``, ``e = exp(−x²/W²)``
+    (``x2 = 2 x²``)."""
+    e = np.exp(-((x / W[:, None]) ** 2))
+    ja = q * e
+    r = A[:, None] * ja - q * y
+    jw = ja * (A / W**3)[:, None] * x2
+    return (_rowsum(r * r), _rowsum(ja * r), _rowsum(jw * r), _rowsum(ja * ja), _rowsum(ja * jw),
+            _rowsum(jw * jw))
+
+
+def fit_gaussians(x, sigma, sigma_err=None, x_max: float | None = None, max_iter: int = 200) -> dict:
+    """:func:`fit_gaussian` on every row of ``sigma`` (shape ``(m, n)``) at once.
+
+    Levenberg–Marquardt in ``(A, W)`` with the exact Jacobian, the rows vectorised:
+    each row's step solves its own damped 2×2 normal equations (Marquardt's scaling of
+    the diagonal), taken where the cost falls (damping ÷10) and refused otherwise
+    (×10). A row has converged when its step changes both parameters by less than
+    1e−10 of themselves (the Gauss–Newton steps shrink quadratically near the
+    minimum, so the last step taken is far below that); a row that does not converge
+    in ``max_iter`` steps, has fewer than 3 usable points, or starts from zero gets
+    NaN. Written here rather than a loop of ``scipy.optimize.curve_fit`` calls, which
+    spend a millisecond per fit in Python around the same two-parameter problem and
+    stop at a relative change of the cost of 1.5e−8 (up to a few 1e−6 from the minimum
+    in ``W``); the bootstraps fit thousands of profiles.
+
+    Each row's fit is the same to the last bit alone or among any other rows.
+
+    Returns a dict of ``(m,)`` arrays: ``A, W, A_err, W_err, chi2_red, n``.
+    """
+    x = np.asarray(x, dtype=float)
+    y = np.atleast_2d(np.asarray(sigma, dtype=float))
+    if x.ndim != 1 or y.shape[1] != x.size:
+        raise ValueError(f"x {x.shape} must be 1-D and sigma {y.shape} have len(x) columns")
+    q = np.isfinite(y).astype(float)
+    absolute = sigma_err is not None
+    if absolute:
+        err = np.broadcast_to(np.asarray(sigma_err, dtype=float), y.shape)
+        good = np.isfinite(err) & (err > 0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            q = np.where(good, q / np.where(good, err, 1.0), 0.0)
+    if x_max is not None:
+        if not x_max > 0:
+            raise ValueError(f"x_max must be positive, got {x_max}")
+        q = np.where(np.abs(x) <= x_max, q, 0.0)
+    y = np.where(q > 0, y, 0.0)
+    x2 = 2 * x**2
+    n_used = np.sum(q > 0, axis=1)
+    A, W = _gaussian_guess(x, y, q)
+    m = y.shape[0]
+    lam = np.full(m, 1e-3)
+    active = (n_used >= 3) & np.isfinite(A) & (A != 0) & np.isfinite(W) & (W > 0)
+    done = np.zeros(m, dtype=bool)
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        cost, g1, g2, a11, a12, a22 = _normal(x, x2, y, q, A, W)
+    for _ in range(int(max_iter)):
+        live = active & ~done
+        if not live.any():
+            break
+        i = np.flatnonzero(live) if not live.all() else slice(None)
+        d11, d22 = a11[i] * (1 + lam[i]), a22[i] * (1 + lam[i])
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            det = d11 * d22 - a12[i] ** 2
+            dA = -(d22 * g1[i] - a12[i] * g2[i]) / det
+            dW = -(d11 * g2[i] - a12[i] * g1[i]) / det
+            tA, tW = A[i] + dA, W[i] + dW
+            t = _normal(x, x2, y[i], q[i], tA, tW)
+        idx = np.arange(m)[i]
+        tiny = (np.abs(dA) <= 1e-10 * np.abs(A[i])) & (np.abs(dW) <= 1e-10 * np.abs(W[i]))
+        ok = np.isfinite(t[0]) & (t[0] <= cost[i]) & np.isfinite(tA) & np.isfinite(tW) & (tW != 0)
+        j = idx[ok]
+        A[j], W[j] = tA[ok], tW[ok]
+        cost[j], g1[j], g2[j], a11[j], a12[j], a22[j] = (v[ok] for v in t)
+        lam[j] = np.maximum(lam[j] / 10, 1e-12)
+        k = idx[~ok]
+        lam[k] = lam[k] * 10
+        done[idx[tiny]] = True
+        done[k[lam[k] > 1e16]] = True  # no step of any damping lowers the cost: at the minimum
+    ok = active & done
+    dof = np.maximum(n_used - 2, 1)
+    scale = np.ones(m) if absolute else cost / dof
+    with np.errstate(divide="ignore", invalid="ignore"):
+        det = a11 * a22 - a12**2
+        A_err = np.sqrt(scale * a22 / det)
+        W_err = np.sqrt(scale * a11 / det)
+    nan = np.full(m, np.nan)
+    return {
+        "A": np.where(ok, A, nan),
+        "W": np.where(ok, np.abs(W), nan),
+        "A_err": np.where(ok, A_err, nan),
+        "W_err": np.where(ok, W_err, nan),
+        "chi2_red": np.where(ok, cost / dof, nan),
+        "n": n_used,
+    }
 
 
 def fit_gaussian(x, sigma, sigma_err=None, x_max: float | None = None) -> GaussianFit:
@@ -217,6 +332,9 @@ def fit_gaussian(x, sigma, sigma_err=None, x_max: float | None = None) -> Gaussi
     x_max : fit only ``|x| ≤ x_max`` (the paper's Gaussian fails in the tail,
         where the response turns negative).
 
+    The fit is :func:`fit_gaussians` on one row; a fit that does not converge raises
+    ``RuntimeError``.
+
     Examples
     --------
     >>> x = np.linspace(-60, 60, 121)
@@ -228,38 +346,15 @@ def fit_gaussian(x, sigma, sigma_err=None, x_max: float | None = None) -> Gaussi
     sigma = np.asarray(sigma, dtype=float)
     if x.shape != sigma.shape or x.ndim != 1:
         raise ValueError(f"x {x.shape} and sigma {sigma.shape} must be 1-D of the same length")
-    keep = np.isfinite(sigma)
-    err = None
-    if sigma_err is not None:
-        err = np.asarray(sigma_err, dtype=float)
-        if err.shape != x.shape:
-            raise ValueError(f"sigma_err {err.shape} must match x {x.shape}")
-        keep &= np.isfinite(err) & (err > 0)
-    if x_max is not None:
-        if not x_max > 0:
-            raise ValueError(f"x_max must be positive, got {x_max}")
-        keep &= np.abs(x) <= x_max
-    if keep.sum() < 3:
-        raise ValueError(f"need at least 3 usable points to fit a Gaussian, got {int(keep.sum())}")
-    xs, ys = x[keep], sigma[keep]
-    es = None if err is None else err[keep]
-    A0 = ys[np.argmax(np.abs(ys))]
-    pos = np.clip(ys / A0, 0, None)
-    W0 = np.sqrt(2.0 * np.sum(pos * xs**2) / max(np.sum(pos), 1e-300)) or (np.ptp(xs) / 4)
-    popt, pcov = optimize.curve_fit(
-        gaussian, xs, ys, p0=[A0, W0], sigma=es, absolute_sigma=es is not None, maxfev=20000, jac=_gaussian_jac
-    )
-    resid = (ys - gaussian(xs, *popt)) / (1.0 if es is None else es)
-    dof = max(xs.size - 2, 1)
-    perr = np.sqrt(np.diag(pcov))
-    return GaussianFit(
-        A=float(popt[0]),
-        W=float(abs(popt[1])),
-        A_err=float(perr[0]),
-        W_err=float(perr[1]),
-        chi2_red=float(np.sum(resid**2) / dof),
-        n=int(xs.size),
-    )
+    if sigma_err is not None and np.shape(sigma_err) != x.shape:
+        raise ValueError(f"sigma_err {np.shape(sigma_err)} must match x {x.shape}")
+    r = fit_gaussians(x, sigma[None, :], None if sigma_err is None else np.asarray(sigma_err, float)[None, :], x_max)
+    if r["n"][0] < 3:
+        raise ValueError(f"need at least 3 usable points to fit a Gaussian, got {int(r['n'][0])}")
+    if not np.isfinite(r["W"][0]):
+        raise RuntimeError("the Gaussian fit did not converge")
+    return GaussianFit(A=float(r["A"][0]), W=float(r["W"][0]), A_err=float(r["A_err"][0]),
+                       W_err=float(r["W_err"][0]), chi2_red=float(r["chi2_red"][0]), n=int(r["n"][0]))
 
 
 @dataclass(frozen=True)
@@ -275,6 +370,27 @@ class ConvolutionCheck:
     W0: float
     W0_err: float
     max_abs_rel_dev: float
+
+
+def _conv_weights(W, We):
+    """The weights ``1/(2 W W_err)²`` of ``W(w)² − w²`` along the last axis (all 1 in a
+    row where no error is positive)."""
+    var = (2 * W * We) ** 2
+    wt = np.where(var > 0, 1.0 / np.where(var > 0, var, 1.0), 0.0)
+    return np.where(np.any(wt > 0, axis=-1, keepdims=True), wt, 1.0)
+
+
+def intrinsic_width(w, W, W_err) -> np.ndarray:
+    """``W₀`` of :func:`convolution_check` from fitted widths ``W`` (and their errors)
+    at the CG widths ``w`` (the last axis; any leading axes are separate checks): the
+    root of the weighted mean of ``W² − w²``, NaN where that is not positive or a
+    width is NaN."""
+    W, W_err = np.asarray(W, dtype=float), np.asarray(W_err, dtype=float)
+    wt = _conv_weights(W, W_err)
+    with np.errstate(invalid="ignore", over="ignore"):  # a runaway fit's W² may overflow: NaN below
+        W0sq = np.cumsum(wt * (W**2 - w**2), axis=-1)[..., -1] / np.cumsum(wt, axis=-1)[..., -1]
+        ok = np.all(np.isfinite(W), axis=-1) & (W0sq > 0)
+        return np.where(ok, np.sqrt(np.where(ok, W0sq, 1.0)), np.nan)
 
 
 def convolution_check(x, w, mean, x_max: float | None = None, mean_err=None) -> ConvolutionCheck:
@@ -296,21 +412,19 @@ def convolution_check(x, w, mean, x_max: float | None = None, mean_err=None) -> 
         raise ValueError(f"mean must have shape (len(w), len(x)) = {(w.size, x.size)}, got {mean.shape}")
     if mean_err is not None and np.shape(mean_err) != mean.shape:
         raise ValueError(f"mean_err {np.shape(mean_err)} must match mean {mean.shape}")
-    fits = [
-        fit_gaussian(x, mean[i], None if mean_err is None else np.asarray(mean_err)[i], x_max)
-        for i in range(w.size)
-    ]
-    W = np.array([f.W for f in fits])
-    We = np.array([f.W_err for f in fits])
-    var = (2 * W * We) ** 2
-    wt = np.where(var > 0, 1.0 / np.where(var > 0, var, 1.0), 0.0)
-    if not np.any(wt > 0):
-        wt = np.ones_like(W)
-    W0sq = float(np.sum(wt * (W**2 - w**2)) / np.sum(wt))
-    if W0sq <= 0:
+    fits = fit_gaussians(x, mean, None if mean_err is None else np.asarray(mean_err, dtype=float), x_max)
+    if np.any(fits["n"] < 3):
+        raise ValueError(f"need at least 3 usable points to fit a Gaussian, got {int(fits['n'].min())}")
+    if not np.all(np.isfinite(fits["W"])):
+        raise RuntimeError(f"the Gaussian fit did not converge at w = {w[~np.isfinite(fits['W'])].tolist()}")
+    W, We = fits["W"], fits["W_err"]
+    wt = _conv_weights(W, We)
+    # the sums of `intrinsic_width` (the findings' W0), to the last bit
+    W0sq = float(np.cumsum(wt * (W**2 - w**2))[-1] / np.cumsum(wt)[-1])
+    if not W0sq > 0:
         raise ValueError(f"fitted widths are narrower than the CG widths (W0² = {W0sq:.3g})")
-    W0 = np.sqrt(W0sq)
-    W0sq_err = 1.0 / np.sqrt(np.sum(wt)) if np.any(var > 0) else np.std(W**2 - w**2, ddof=1) / np.sqrt(w.size)
+    W0 = math.sqrt(W0sq)
+    W0sq_err = 1.0 / np.sqrt(np.sum(wt)) if np.any((2 * W * We) ** 2 > 0) else np.std(W**2 - w**2, ddof=1) / np.sqrt(w.size)
     W_pred = np.sqrt(W0sq + w**2)
     rel = W / W_pred - 1.0
     table = pl.DataFrame({"w": w, "W": W, "W_err": We, "W_pred": W_pred, "rel_dev": rel})

@@ -137,6 +137,36 @@ def _crossing(w_in, w_out, r_in, r_out, eps):
     return w_in + t * (w_out - w_in)
 
 
+#: Elements of the (candidates, widths, positions) arrays `plateau_width` holds at once.
+_CHUNK = 1 << 21
+
+
+def _widths(w, s, cands, eps, refine):
+    """Plateau widths (and run ends) around each reference ``cands[c]``: arrays of
+    shape (n_c, n_x); the width is ``-inf`` where the reference is 0 or not finite."""
+    n_w, n_x = s.shape
+    ref = s[cands]  # (n_c, n_x)
+    valid = np.isfinite(ref) & (ref != 0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = s[None, :, :] / np.where(valid, ref, 1.0)[:, None, :]
+    ok = np.abs(ratio - 1.0) < eps  # NaN compares False: a NaN breaks the run
+    rows = np.arange(cands.size)
+    ok[rows, cands, :] = True
+    idx = np.arange(n_w)[None, :, None]
+    at = cands[:, None, None]
+    bad = ~ok
+    lo = np.where(bad & (idx < at), idx, -1).max(axis=1) + 1
+    hi = np.where(bad & (idx > at), idx, n_w).min(axis=1) - 1
+    w_lo, w_hi = w[lo], w[hi]
+    if refine:
+        take = lambda j: np.take_along_axis(ratio, j[:, None, :], axis=1)[:, 0, :]  # noqa: E731
+        jb = np.maximum(lo - 1, 0)
+        w_lo = np.where(lo > 0, _crossing(w[lo], w[jb], take(lo), take(jb), eps), w_lo)
+        ja = np.minimum(hi + 1, n_w - 1)
+        w_hi = np.where(hi < n_w - 1, _crossing(w[hi], w[ja], take(hi), take(ja), eps), w_hi)
+    return np.where(valid, w_hi - w_lo, -np.inf), lo, hi, w_lo, w_hi
+
+
 def plateau_width(
     w,
     sigma,
@@ -180,41 +210,30 @@ def plateau_width(
             f"no sampled width lies in ({w0_min}, {w0_max}); w spans [{w[0]}, {w[-1]}]"
         )
 
+    # Every admissible w0 at once, in chunks of candidates that bound the memory to
+    # about _CHUNK elements: the same elementwise operations as one w0 at a time, so
+    # the same bits; ties go to the first (smallest) w0 as a sequential strict ">"
+    # would give them.
     best = np.full(n_x, -np.inf)
     best_i0 = np.full(n_x, -1)
     best_lo = np.full(n_x, -1)
     best_hi = np.full(n_x, -1)
     best_wlo = np.full(n_x, np.nan)
     best_whi = np.full(n_x, np.nan)
-    cols = np.arange(n_x)
-    for i0 in candidates:
-        ref = s[i0]
-        valid = np.isfinite(ref) & (ref != 0)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ratio = s / np.where(valid, ref, 1.0)
-        ok = np.abs(ratio - 1.0) < eps  # NaN compares False: a NaN breaks the run
-        ok[i0] = True
-        lo, hi = _runs_for_reference(ok, i0)
-        w_lo, w_hi = w[lo], w[hi]
-        if refine:
-            has_below = lo > 0
-            jb = np.maximum(lo - 1, 0)
-            w_lo = np.where(
-                has_below, _crossing(w[lo], w[jb], ratio[lo, cols], ratio[jb, cols], eps), w_lo
-            )
-            has_above = hi < n_w - 1
-            ja = np.minimum(hi + 1, n_w - 1)
-            w_hi = np.where(
-                has_above, _crossing(w[hi], w[ja], ratio[hi, cols], ratio[ja, cols], eps), w_hi
-            )
-        width = np.where(valid, w_hi - w_lo, -np.inf)
-        better = width > best
-        best = np.where(better, width, best)
-        best_i0 = np.where(better, i0, best_i0)
-        best_lo = np.where(better, lo, best_lo)
-        best_hi = np.where(better, hi, best_hi)
-        best_wlo = np.where(better, w_lo, best_wlo)
-        best_whi = np.where(better, w_hi, best_whi)
+    per = max(1, _CHUNK // max(n_w * n_x, 1))
+    for start in range(0, candidates.size, per):
+        c = candidates[start : start + per]
+        width, lo, hi, w_lo, w_hi = _widths(w, s, c, eps, refine)
+        k = np.argmax(width, axis=0)  # the first of the largest
+        cols = np.arange(n_x)
+        top = width[k, cols]
+        better = top > best
+        best = np.where(better, top, best)
+        best_i0 = np.where(better, c[k], best_i0)
+        best_lo = np.where(better, lo[k, cols], best_lo)
+        best_hi = np.where(better, hi[k, cols], best_hi)
+        best_wlo = np.where(better, w_lo[k, cols], best_wlo)
+        best_whi = np.where(better, w_hi[k, cols], best_whi)
 
     found = best_i0 >= 0
     delta = np.where(found, best, np.nan)

@@ -214,10 +214,27 @@ def _as_dict(value) -> dict[str, float]:
     return {"value": float(value)}
 
 
+#: Replicates per call of a statistic's ``batch``.
+_BATCH = 100
+
+
 def _replicates(statistic, idx_list, keys, progress=None) -> dict[str, np.ndarray]:
     """The named quantities of ``statistic`` on each replicate; NaN where it is not
     defined (NaN, or a ``ValueError``: a fit that fails, too few points)."""
     out = {k: np.full(len(idx_list), np.nan) for k in keys}
+    batch = getattr(statistic, "batch", None)
+    if batch is not None:
+        # a statistic that computes many replicates at once (`FindingsStatistic`), in
+        # fixed chunks: the progress bar still moves, and the memory stays bounded
+        for b in range(0, len(idx_list), _BATCH):
+            part = batch(idx_list[b : b + _BATCH])
+            for k in keys:
+                if k in part:
+                    out[k][b : b + _BATCH] = part[k]
+            if progress is not None:
+                for _ in range(len(idx_list[b : b + _BATCH])):
+                    progress()
+        return out
     for b, idx in enumerate(idx_list):
         try:
             r = _as_dict(statistic(idx))

@@ -249,6 +249,12 @@ def bench_front(knob: str, values, reference=None, out: str | os.PathLike = "out
                 a, b = f_v(idx), f_r(idx)
                 return {n: a[n] - b[n] for n in mine}
 
+            def diff_batch(idx_list, mine=mine):
+                a, b = f_v.batch(idx_list), f_r.batch(idx_list)
+                return {n: a[n] - b[n] for n in mine}
+
+            diff.batch = diff_batch   # the replicates many at a time, as the findings' own
+
             paired.update(analysis.hierarchical_bootstrap(ref.sample, diff, n_boot=n_boot, seed=seed,
                                                           loads=scheme))
         worst = 0.0
