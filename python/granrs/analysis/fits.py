@@ -34,7 +34,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import polars as pl
-from scipy import stats
 
 from .derivatives import profile_derivatives
 from .plateau import plateau_width
@@ -578,6 +577,8 @@ def decay_lengths(
     >>> bool(abs(d["decay_length"][0] - 12) < 1.5)
     True
     """
+    from scipy import stats  # here: importing scipy.stats takes seconds, and the job never needs it
+
     ens = ensemble_from_table(ens)
     iw = np.arange(ens.w.size) if w_values is None else np.unique(nearest_index(ens.w, w_values))
     std = ens.std(n_e)
@@ -724,6 +725,8 @@ def curvature_check(
     ratio = plateau_curvature_ratio(p.delta_w, d2, s, eps)
     table = pl.DataFrame({"x": ens.x, "delta_w": p.delta_w, "sigma": s, "d1": d1, "d2": d2, "ratio": ratio})
     fin = np.isfinite(ratio)
+    from scipy import stats  # here: importing scipy.stats takes seconds, and the job never needs it
+
     summary = {
         "w_deriv_used": float(ens.w[iw]),
         "median_ratio": float(np.median(ratio[fin])) if fin.any() else float("nan"),

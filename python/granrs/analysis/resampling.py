@@ -64,7 +64,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import stats
+from scipy import special
 
 __all__ = [
     "Estimate",
@@ -204,8 +204,8 @@ def expanded_levels(n_samples: int, level: float = 0.95) -> tuple[float, float]:
     ``n_samples`` independent units: ``Φ(∓√(S/(S−1)) t_{S−1, (1+level)/2})``."""
     if n_samples < 2:
         raise ValueError(f"n_samples = {n_samples}: need >= 2 for an interval")
-    z = math.sqrt(n_samples / (n_samples - 1)) * stats.t.ppf(0.5 + level / 2, n_samples - 1)
-    return float(stats.norm.cdf(-z)), float(stats.norm.cdf(z))
+    z = math.sqrt(n_samples / (n_samples - 1)) * special.stdtrit(n_samples - 1, 0.5 + level / 2)
+    return float(special.ndtr(-z)), float(special.ndtr(z))
 
 
 def _as_dict(value) -> dict[str, float]:
