@@ -73,7 +73,6 @@ from __future__ import annotations
 import concurrent.futures as cf
 import contextlib
 import functools
-import inspect
 import json
 import math
 import multiprocessing
@@ -85,13 +84,13 @@ import threading
 import time
 import uuid
 import warnings
-from collections.abc import Mapping
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from . import cache_key as _keys
 from ._util import atomic_write, progress_bar, write_error
 from .protocol import PAPER
 
@@ -174,28 +173,31 @@ class EnsembleSpec:
         if self.response == "linear":
             from .linear import LinearSolver
 
-            d["load_kw"] = _resolved(LinearSolver.__init__, ("self", "sample"), **self.load_kw)
-            return _fingerprint({**d, **_protocol_state(_linear_functions())})
+            d["load_kw"] = _keys.resolved(LinearSolver.__init__, ("self", "sample"), **self.load_kw)
+            return _keys.fingerprint({**d, **_keys.protocol_state(_keys.linear_functions(), PROTOCOL_VERSION)})
         if self.response == "quasistatic":
             from . import quasistatic
 
-            d["load_kw"] = _resolved(quasistatic.quasistatic_load, ("sample", "ids", "fx", "fz", "progress", "meta"),
-                                     **self.load_kw)
+            d["load_kw"] = _keys.resolved(quasistatic.quasistatic_load,
+                                          ("sample", "ids", "fx", "fz", "progress", "meta"),
+                                          **self.load_kw)
             consts = {k: v for k, v in vars(quasistatic).items()
                       if k.isupper() and isinstance(v, (bool, int, float, str, tuple))}
-            return _fingerprint({**d, "quasistatic": consts, **_protocol_state(_quasistatic_functions())})
+            state = _keys.protocol_state(_keys.quasistatic_functions(), PROTOCOL_VERSION)
+            return _keys.fingerprint({**d, "quasistatic": consts, **state})
         d.pop("response")  # DEM keys stay those of caches written before the field existed
-        d["load_kw"] = _load_call(self.load_kw)
-        return _fingerprint({**d, **_protocol_state(_load_functions())})
+        d["load_kw"] = _keys.load_call(self.load_kw)
+        return _keys.fingerprint({**d, **_keys.protocol_state(_keys.load_functions(), PROTOCOL_VERSION)})
 
     def sample_key(self) -> str:
         """A fingerprint of what changes the unloaded samples (the resolved parameters
         of `granrs.prepare_sample`, the defaults of what it calls, the protocol's
         constants, `PROTOCOL_VERSION`): ensembles that differ only in their loads share
         their samples."""
-        call = _resolved(_prepare_sample(), ("seed", "threads", "progress"),
-                         n_bulk=self.n_bulk, n_floor=self.n_floor, **self.prepare_kw)
-        return _fingerprint({"prepare_sample": call, **_protocol_state(_sample_functions())})
+        call = _keys.resolved(_keys.prepare_sample_function(), ("seed", "threads", "progress"),
+                              n_bulk=self.n_bulk, n_floor=self.n_floor, **self.prepare_kw)
+        state = _keys.protocol_state(_keys.sample_functions(), PROTOCOL_VERSION)
+        return _keys.fingerprint({"prepare_sample": call, **state})
 
 
 def _is_int(v) -> bool:
@@ -206,138 +208,6 @@ def _is_int(v) -> bool:
         return int(v) == v
     except (TypeError, ValueError, OverflowError):
         return False
-
-
-#: Options added after cache keys were first written, with the values that leave the
-#: bits as they were: a key leaves such an option out when it has one of them (and,
-#: sleeping off everywhere, the constants of sleeping), so every key written before
-#: stays valid. Sleeping off gives the bits of the engine before it could sleep
-#: (``tests/test_sleep.py`` checks the preparation against digests of that build).
-_NEUTRAL_OPTIONS = {"sleep": (False, None),
-                    # 20 was the fixed limit (beyond it the path raised; now the DEM takes
-                    # the load on): every response written before it became an option is
-                    # the same
-                    "max_hand_overs": (20,)}
-_SLEEP_CONSTANTS = ("SLEEP_DEFAULTS",)
-
-
-def _neutral(name: str, value) -> bool:
-    return any(value is v or (type(value) is type(v) and value == v) for v in _NEUTRAL_OPTIONS[name])
-
-
-def _without_neutral(d):
-    """``d`` with every neutral option (`_NEUTRAL_OPTIONS`) left out, recursively."""
-    if isinstance(d, dict):
-        return {k: _without_neutral(v) for k, v in d.items()
-                if not (k in _NEUTRAL_OPTIONS and _neutral(k, v))}
-    return d
-
-
-def _mentions_sleep(d) -> bool:
-    if isinstance(d, dict):
-        return any(k == "sleep" or _mentions_sleep(v) for k, v in d.items())
-    return False
-
-
-def _fingerprint(d: dict) -> str:
-    import hashlib
-
-    d = _without_neutral(d)
-    if not _mentions_sleep(d):
-        consts = d.get("constants")
-        if isinstance(consts, dict):
-            d = {**d, "constants": {k: v for k, v in consts.items() if not k.endswith(_SLEEP_CONSTANTS)}}
-    return hashlib.sha1(json.dumps(d, sort_keys=True, default=repr).encode()).hexdigest()[:10]
-
-
-# --- what a cache key is made of -------------------------------------------------------
-
-def _prepare_sample():
-    from .protocol import prepare_sample
-
-    return prepare_sample
-
-
-def _sample_functions() -> list:
-    """The functions whose defaults shape a sample (beyond `prepare_sample`'s own)."""
-    from . import protocol
-    from .simulation import Simulation
-
-    return [f for f in (getattr(protocol, "make_floor", None), getattr(protocol, "deposit", None),
-                        Simulation.__init__, Simulation.relax) if f is not None]
-
-
-def _load_functions() -> list:
-    """The functions whose defaults shape a response."""
-    from . import protocol
-    from .simulation import Simulation
-
-    return [f for f in (protocol.apply_load, protocol.point_load, protocol.uniform_load,
-                        getattr(protocol, "top_layer", None), Simulation.relax) if f is not None]
-
-
-def _linear_functions() -> list:
-    """The functions whose defaults shape a linear response."""
-    from . import protocol
-    from .linear import LinearSolver
-
-    return [LinearSolver.__init__, LinearSolver.point_load, LinearSolver.uniform_load, protocol.top_layer]
-
-
-def _quasistatic_functions() -> list:
-    """The functions whose defaults shape a quasi-static response."""
-    from . import protocol
-    from .quasistatic import quasistatic_load, quasistatic_response, quasistatic_uniform_load
-
-    return [quasistatic_load, quasistatic_response, quasistatic_uniform_load, protocol.top_layer]
-
-
-def _resolved(fn, skip: tuple = (), **kw) -> dict:
-    """The arguments of a call of ``fn`` with ``kw``, every default filled in (the
-    ones in ``skip`` — what cannot change a result, or is given per task — left out).
-    An unknown keyword is a ValueError naming it."""
-    sig = inspect.signature(fn)
-    try:
-        bound = sig.bind_partial(**kw)
-    except TypeError as e:
-        raise ValueError(f"{fn.__name__}: {e}; accepted: {', '.join(sig.parameters)}") from None
-    bound.apply_defaults()
-    return {k: v for k, v in bound.arguments.items() if k not in skip}
-
-
-def _load_call(load_kw: dict) -> dict:
-    """The loads' keywords as `granrs.apply_load` resolves them (the point and uniform
-    loads pass theirs on to it)."""
-    from .protocol import apply_load
-
-    return _resolved(apply_load, ("sample", "ids", "fx", "fz", "copy", "progress"), **load_kw)
-
-
-def _defaults(fn) -> dict:
-    return {name: p.default for name, p in inspect.signature(fn).parameters.items()
-            if p.default is not inspect.Parameter.empty and name not in ("progress", "threads")}
-
-
-def _protocol_state(functions: list) -> dict:
-    """Defaults of ``functions``, the constants (upper-case names: numbers, strings,
-    tuples, mappings such as ``PAPER``) of the protocol and of each of its modules,
-    and `PROTOCOL_VERSION`."""
-    import importlib
-    import pkgutil
-
-    from . import protocol
-
-    modules = [protocol]
-    if hasattr(protocol, "__path__"):
-        modules += [importlib.import_module(f"{protocol.__name__}.{m.name}")
-                    for m in pkgutil.iter_modules(protocol.__path__)]
-    constants = {}
-    for mod in modules:
-        for k, v in vars(mod).items():
-            if k.isupper() and isinstance(v, (bool, int, float, str, tuple, Mapping)):
-                constants[f"{mod.__name__}.{k}"] = dict(v) if isinstance(v, Mapping) else v
-    return {"defaults": {f"{f.__module__}.{f.__qualname__}": _defaults(f) for f in functions},
-            "constants": constants, "protocol_version": PROTOCOL_VERSION}
 
 
 def load_positions(width: float, n_loads: int, offset: float = 0.0) -> np.ndarray:
