@@ -124,7 +124,7 @@ def reproduce(out: str | os.PathLike, quick: bool = False, executor=None, max_wo
 
     from . import figures
     from ._util import progress_bar
-    from .analysis.findings import FindingsSpec, findings, findings_vs_samples
+    from .analysis.findings import FindingsSpec, findings, findings_vs_samples, resampling_scheme
 
     t_start = time.perf_counter()
     out = Path(out)
@@ -175,7 +175,9 @@ def reproduce(out: str | os.PathLike, quick: bool = False, executor=None, max_wo
     in_conv = (ens.w >= 1) & (ens.w <= 8)
     conv = analysis.convolution_check(ens.x, ens.w[in_conv], mean[in_conv])
     fspec = FindingsSpec.for_ensemble(ens)
-    bar = progress_bar(progress, n_boot, "errors", "replicate")
+    # findings resamples each scheme's findings on its own n_boot replicates
+    schemes = {resampling_scheme(n) for n in fspec.names()}
+    bar = progress_bar(progress, n_boot * len(schemes), "errors", "replicate")
     est = findings(ens, fspec, n_boot=n_boot, seed=boot_seed, progress=None if bar is None else bar.update)
     if bar is not None:
         bar.close()
