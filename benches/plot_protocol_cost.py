@@ -53,7 +53,10 @@ def fire_variants(doc: dict, path: Path) -> None:
     ax.invert_yaxis()
     for k, r in enumerate(runs):
         ax.text(r["steps"], k, f" {r['steps']}", va="center", fontsize=7)
-    ax.set_xlabel("steps to max|F| < 1e-4 <m>g, max|v| < 1e-5 sqrt(g<d>) (and torques, spins)")
+    ax.set_xlim(0, 1.15 * max(r["steps"] for r in runs))
+    ax.xaxis.set_major_locator(plt.MaxNLocator(5))
+    ax.set_xlabel("steps to max|F| < 1e-4 <m>g, max|v| < 1e-5 sqrt(g<d>)\n(and the same for torques and spins)",
+                  fontsize=8)
     ax.set_title(f"pile released from rest: {doc['n_bulk']} + {doc['n_floor']} disks, seed {doc['seed']}",
                  fontsize=8)
     fig.tight_layout()
