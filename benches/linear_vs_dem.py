@@ -2,14 +2,16 @@
 sample at rest, for each sliding status.
 
     python benches/linear_vs_dem.py [--n-bulk 900 --n-floor 40] [--seeds 5] [--loads 3] [--out FILE.json]
-    python benches/linear_vs_dem.py --sample CACHE/samples-*/sample_000[0-2].npz --F0 0.1 7
+    python benches/linear_vs_dem.py --sample CACHE/samples-*/sample_0000.npz --F0 0.1 1 7
 
 For each sample (prepared, then relaxed further to ``--tol-sample``), each load
 position and each ``F0``, the DEM response per unit load (`granrs.point_load`, relaxed
 to ``tol_force = max(1e-9, min(1e-7, 1e-6 F0))``, ``tol_velocity = tol_force / 10``;
 round-off in the forces of a pile this size is about ``k_n ulp(x) ~ 1e-10``) is compared
 with the linear one (`granrs.LinearSolver`) by the relative L2 distance over the floor
-disks, ``|dfz_DEM / F0 - dfz_lin| / |dfz_lin|``. Frictional samples (``mu = 0.5``) are
+disks, ``|dfz_DEM / F0 - dfz_lin| / |dfz_lin|``; each load's ``F0*`` (the sticking
+linear response's ``linear_range``: the load at which a first contact reaches the
+Coulomb bound or opens) is printed with it. Frictional samples (``mu = 0.5``) are
 loaded at F0 = 0.01, 0.1, 1, 7 <m>g, frictionless ones at 1e-4 ... 1e-1 (they are far
 more fragile). The statuses are compared at the default tolerance for "on the Coulomb
 bound" and at a wide one (``--wide-tol``), where some contacts count as on the bound.
@@ -76,6 +78,11 @@ def main() -> None:
                         lin[f"{s}@{tol:g}"] = sol.point_load(float(x), F0=1.0)
                     except RuntimeError as e:      # a cycle of the consistent statuses
                         print(f"  load {k}: {s}@{tol:g}: {e}", flush=True)
+                stick = lin.get(f"stick@{LIMIT_TOL:g}")
+                f_star = float(stick.relax["linear_range"]) if stick is not None else float("nan")
+                print(f"  load {k}: the sticking linear response stays exact up to F0* = {f_star:.3g} "
+                      f"(first event: a contact {stick.relax['first_event'].get('event', '-') if stick else '-'})",
+                      flush=True)
                 dem = {}
                 for F0 in F0s:
                     tol_f = max(1e-9, min(1e-7, 1e-6 * F0))
@@ -83,7 +90,7 @@ def main() -> None:
                     r = granrs.point_load(sample, float(x), F0=F0, tol_force=tol_f, tol_velocity=tol_f / 10,
                                           progress=False)
                     dem[F0] = r.dfz / F0
-                    row = {"mu": mu, "seed": seed, "load": k, "F0": F0, "steps": r.steps,
+                    row = {"mu": mu, "seed": seed, "load": k, "F0": F0, "F0_star": f_star, "steps": r.steps,
                            "converged": bool(r.relax["converged"]), "wall_s": time.perf_counter() - t1,
                            **{f"err_{name}": rel(dem[F0], l.dfz) for name, l in lin.items()},
                            "consistent_iterations": lin[f"consistent@{a.wide_tol:g}"].relax["iterations"]
