@@ -113,6 +113,42 @@ impl Simulation {
         m
     }
 
+    /// [`Self::kick_drift`]'s pass on `runs` (sorted, disjoint `[start, end)` of free
+    /// disks), serially and without a pending half-kick: the sleeping step's pass on
+    /// its awake disks. The disks outside the runs are not touched.
+    pub(super) fn kick_drift_on(&mut self, damp: f64, runs: &[(usize, usize)]) -> (f64, f64) {
+        let c = self.step_consts(damp, false);
+        let bx = self.bx;
+        let Self { pos, vel, vel_pred, omega, force, torque, mass, ref_pos, d, .. } = self;
+        let every = RunArrays {
+            pos,
+            vel,
+            vel_pred,
+            omega,
+            force,
+            torque,
+            inv_mass: &d.inv_mass,
+            inv_inertia: &d.inv_inertia,
+            mass,
+            ref_pos,
+            fixed: None,
+        };
+        let mut every = every;
+        let mut acc = Maxima { disp2: 0.0, speed2: 0.0, finite: true };
+        let mut m = (0.0, 0.0);
+        for &(s, e) in runs {
+            if e - s >= AVX_RUN_MIN {
+                m = max_both(m, kick_drift_slice(&bx, &c, every.sub(s, e)));
+            } else {
+                for k in s..e {
+                    kick_drift_one(&bx, &c, &mut every, k, &mut acc);
+                }
+            }
+        }
+        self.forces_stale = true;
+        max_both(m, (if acc.finite { acc.disp2 } else { f64::NAN }, acc.speed2))
+    }
+
     /// The constants of [`Self::kick_drift`]'s pass.
     pub(super) fn step_consts(&self, damp: f64, pending: bool) -> StepConsts {
         StepConsts {
@@ -153,7 +189,7 @@ fn max_nan(a: f64, b: f64) -> f64 {
 /// damping `F − α |F| sign(v)` per component (0: none).
 #[allow(clippy::too_many_arguments)]
 #[inline]
-fn kick_slice(
+pub(super) fn kick_slice(
     v: &mut [DVec2],
     f: &[DVec2],
     im: &[f64],
@@ -230,9 +266,31 @@ pub(super) struct RunArrays<'a> {
     pub(super) fixed: Option<&'a [bool]>,
 }
 
+/// The shortest run of awake disks that [`Simulation::kick_drift_on`] hands to the
+/// AVX pass as a run of its own; shorter ones go disk by disk through the scalar
+/// pass (the same bits), which saves cutting the arrays for them.
+const AVX_RUN_MIN: usize = 16;
+
 impl<'a> RunArrays<'a> {
     fn len(&self) -> usize {
         self.pos.len()
+    }
+
+    /// Disks `s..e` as a run of their own (borrowed).
+    fn sub(&mut self, s: usize, e: usize) -> RunArrays<'_> {
+        RunArrays {
+            pos: &mut self.pos[s..e],
+            vel: &mut self.vel[s..e],
+            vel_pred: &mut self.vel_pred[s..e],
+            omega: &mut self.omega[s..e],
+            force: &mut self.force[s..e],
+            torque: &mut self.torque[s..e],
+            inv_mass: &self.inv_mass[s..e],
+            inv_inertia: &self.inv_inertia[s..e],
+            mass: &self.mass[s..e],
+            ref_pos: &self.ref_pos[s..e],
+            fixed: self.fixed.map(|f| &f[s..e]),
+        }
     }
 
     /// The disks before `mid` and those from `mid` on.

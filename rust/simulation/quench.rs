@@ -45,7 +45,16 @@ impl Simulation {
         let mut pw = Power::default();
         let (force, torque, vel, omega, radius) = (&self.force, &self.torque, &self.vel, &self.omega, &self.radius);
         if self.sleep.on() {
-            // The awake disks, in index order: a sleeping disk adds nothing.
+            // The awake disks, in index order: a sleeping disk adds nothing. Their
+            // runs where up to date, the list otherwise (the same disks in the same order).
+            if let Some(runs) = self.awake_runs() {
+                for &(s, e) in runs {
+                    for k in s..e {
+                        pw.add(force[k], vel[k], torque[k], omega[k], radius[k], self.frictional);
+                    }
+                }
+                return pw;
+            }
             for &k in self.awake_disks() {
                 let k = k as usize;
                 pw.add(force[k], vel[k], torque[k], omega[k], radius[k], self.frictional);
@@ -64,15 +73,23 @@ impl Simulation {
     /// per disk the kick's operations and then the sums' (in the same order). Where
     /// the kick walks other disks than the free ones (the fixed-disk skip off) or
     /// runs in parallel, the two passes run apart instead (the same bits).
+    ///
+    /// While sleeping, the fused pass walks the runs of awake disks (serially, as
+    /// the sleeping step runs): the disks and the order of [`Self::power`]'s sums.
     fn kick_power(&mut self, h: f64) -> Power {
-        if !self.skips.fixed || self.parallel_disks() || self.sleep.on() {
+        let sleeping = self.sleep.on();
+        if !sleeping && (!self.skips.fixed || self.parallel_disks()) {
             self.kick(h, 0.0);
             return self.power_sums();
         }
+        if sleeping {
+            self.awake_runs_now();
+        }
         let (frictional, simd) = (self.frictional, !self.law.force_scalar);
         let Self { vel, omega, force, torque, radius, d, .. } = self;
+        let runs = if sleeping { self.sleep.runs() } else { &d.free_runs[..] };
         let mut pw = Power::default();
-        for &(s, e) in &d.free_runs {
+        for &(s, e) in runs {
             let run = KickRun {
                 vel: &mut vel[s..e],
                 omega: &mut omega[s..e],

@@ -39,8 +39,8 @@ use glam::DVec2;
 
 use super::Simulation;
 use super::forces::Store;
-use super::integrate::{local_damping, local_damping_torque};
-use crate::contact::{self, Pair, PairForce, Particles};
+use super::integrate::kick_slice;
+use crate::contact::{self, Pair, PairForce, Particles, Sink};
 use crate::error::Result;
 use crate::invalid;
 
@@ -116,32 +116,39 @@ pub(super) struct Sleep {
     /// Per disk (internal order): asleep, and consecutive quiet steps.
     pub(super) asleep: Vec<bool>,
     quiet: Vec<u32>,
-    /// The awake free disks, ascending; the pairs with an awake free disk (in the
-    /// order the events made it: the order of evaluation changes no bit); whether
-    /// each pair is in that list, and where; the pairs gone quiet since the kept
-    /// forces were last brought up to date.
+    /// The awake free disks, ascending, and as runs of consecutive disks `[s, e)`
+    /// (made from the list when it changed: `runs_ok`); the pairs with an awake free
+    /// disk, a bit per pair (a set of pair indices walked in ascending order), and
+    /// how many; the pairs gone quiet since the kept forces were last brought up to
+    /// date.
     awake: Vec<u32>,
-    active: Vec<u32>,
-    pair_active: Vec<bool>,
-    active_pos: Vec<u32>,
+    awake_runs: Vec<(usize, usize)>,
+    runs_ok: bool,
+    active: Bits,
+    n_active: usize,
     pending: Vec<u32>,
     /// The last force of every pair (kept for the quiet ones).
     pair_force: Vec<PairForce>,
     /// The lists follow the flags; the kept forces are those of the pairs at rest.
     lists_ok: bool,
     kept_ok: bool,
-    /// Scratch: the active pairs and their forces, the disks to gather and their stamps.
+    /// Per disk, how many of its pairs have an awake free disk on the other side;
+    /// the disks not awake (asleep or fixed) with such a pair, whose net forces are
+    /// gathered at every step (in no particular order: the order of the gather
+    /// changes no bit), and where each is in that list (`u32::MAX`: not in it).
+    nbr_awake: Vec<u32>,
+    boundary: Vec<u32>,
+    bpos: Vec<u32>,
+    /// Scratch: copies of the active pairs and their indices, the disks to gather.
     buf_pairs: Vec<Pair>,
-    buf_out: Vec<PairForce>,
+    buf_idx: Vec<u32>,
     gather: Vec<u32>,
-    stamp: Vec<u32>,
-    stamp_now: u32,
     pub(super) counters: SleepCounters,
 }
 
 impl Sleep {
     pub(super) fn new(n: usize, params: Option<SleepParams>) -> Self {
-        Self { params, asleep: vec![false; n], quiet: vec![0; n], stamp: vec![0; n], ..Self::default() }
+        Self { params, asleep: vec![false; n], quiet: vec![0; n], ..Self::default() }
     }
 
     pub(super) fn on(&self) -> bool {
@@ -160,39 +167,43 @@ impl Sleep {
             asleep,
             quiet,
             awake,
+            awake_runs,
+            runs_ok,
             active,
-            pair_active,
-            active_pos,
+            n_active,
             pending,
             pair_force,
             lists_ok,
             kept_ok,
             buf_pairs: _,
-            buf_out: _,
+            buf_idx: _,
             gather: _,
-            stamp,
-            stamp_now,
+            nbr_awake,
+            boundary,
+            bpos,
             counters,
         } = src;
         self.params = *params;
         self.asleep.clone_from(asleep);
         self.quiet.clone_from(quiet);
         self.awake.clone_from(awake);
-        self.active.clone_from(active);
-        self.pair_active.clone_from(pair_active);
-        self.active_pos.clone_from(active_pos);
+        self.awake_runs.clone_from(awake_runs);
+        self.active.0.clone_from(&active.0);
+        (self.runs_ok, self.n_active) = (*runs_ok, *n_active);
         self.pending.clone_from(pending);
         self.pair_force.clone_from(pair_force);
-        (self.lists_ok, self.kept_ok, self.stamp_now, self.counters) = (*lists_ok, *kept_ok, *stamp_now, *counters);
-        self.stamp.clone_from(stamp);
+        (self.lists_ok, self.kept_ok, self.counters) = (*lists_ok, *kept_ok, *counters);
+        self.nbr_awake.clone_from(nbr_awake);
+        self.boundary.clone_from(boundary);
+        self.bpos.clone_from(bpos);
     }
 
     /// Disks `n_old..n` added, awake.
     pub(super) fn extend(&mut self, n: usize) {
         self.asleep.resize(n, false);
         self.quiet.resize(n, 0);
-        self.stamp.resize(n, 0);
         self.lists_ok = false;
+        self.runs_ok = false;
     }
 
     /// The per-disk state moved with the disks (`out[k] = v[perm[k]]`).
@@ -200,12 +211,52 @@ impl Sleep {
         self.asleep = perm.iter().map(|&k| self.asleep[k as usize]).collect();
         self.quiet = perm.iter().map(|&k| self.quiet[k as usize]).collect();
         self.lists_ok = false;
+        self.runs_ok = false;
     }
 
     /// The neighbour list changed: the kept forces are to be found again.
     pub(super) fn rebuilt(&mut self) {
         self.lists_ok = false;
         self.kept_ok = false;
+    }
+
+    /// Disk `k` put in the boundary list or taken out of it, as it now belongs there
+    /// or not (not awake, with a pair of an awake free disk).
+    fn place(&mut self, k: usize, fixed: &[bool]) {
+        let want = (fixed[k] || self.asleep[k]) && self.nbr_awake[k] > 0;
+        let at = self.bpos[k];
+        if want && at == u32::MAX {
+            self.bpos[k] = self.boundary.len() as u32;
+            self.boundary.push(k as u32);
+        } else if !want && at != u32::MAX {
+            let at = at as usize;
+            self.boundary.swap_remove(at);
+            if at < self.boundary.len() {
+                self.bpos[self.boundary[at] as usize] = at as u32;
+            }
+            self.bpos[k] = u32::MAX;
+        }
+    }
+
+    /// The runs of awake disks made again from the list where it changed.
+    fn refresh_runs(&mut self) {
+        if self.runs_ok {
+            return;
+        }
+        self.awake_runs.clear();
+        for &k in &self.awake {
+            let k = k as usize;
+            match self.awake_runs.last_mut() {
+                Some((_, e)) if *e == k => *e = k + 1,
+                _ => self.awake_runs.push((k, k + 1)),
+            }
+        }
+        self.runs_ok = true;
+    }
+
+    /// The runs of awake disks as they stand (see [`Simulation::awake_runs_now`]).
+    pub(super) fn runs(&self) -> &[(usize, usize)] {
+        &self.awake_runs
     }
 
     /// Bytes held (see [`Simulation::memory_bytes`]).
@@ -216,15 +267,16 @@ impl Sleep {
         b(&self.asleep)
             + b(&self.quiet)
             + b(&self.awake)
-            + b(&self.active)
-            + b(&self.pair_active)
-            + b(&self.active_pos)
+            + b(&self.awake_runs)
+            + b(&self.active.0)
             + b(&self.pending)
             + b(&self.pair_force)
             + b(&self.buf_pairs)
-            + b(&self.buf_out)
+            + b(&self.buf_idx)
             + b(&self.gather)
-            + b(&self.stamp)
+            + b(&self.nbr_awake)
+            + b(&self.boundary)
+            + b(&self.bpos)
     }
 }
 
@@ -295,6 +347,7 @@ impl Simulation {
         self.sleep.asleep.iter_mut().for_each(|a| *a = false);
         self.sleep.quiet.iter_mut().for_each(|q| *q = 0);
         self.sleep.lists_ok = false;
+        self.sleep.runs_ok = false;
     }
 
     /// Wakes internal disk `k` (an outside change of it).
@@ -321,42 +374,53 @@ impl Simulation {
         }
         let Self { sleep: s, fixed, pairs, rows: r, .. } = self;
         let k32 = k as u32;
-        match (s.asleep[k], s.awake.binary_search(&k32)) {
+        let changed = match (s.asleep[k], s.awake.binary_search(&k32)) {
             (true, Ok(at)) => {
                 s.awake.remove(at);
+                true
             }
-            (false, Err(at)) => s.awake.insert(at, k32),
-            _ => {}
+            (false, Err(at)) => {
+                s.awake.insert(at, k32);
+                true
+            }
+            _ => false,
+        };
+        if !changed {
+            return;
         }
+        s.runs_ok = false;
         let incoming = r.in_pairs[r.in_start[k] as usize..r.in_start[k + 1] as usize].iter().copied();
         for p in incoming.chain(r.row_start[k]..r.row_start[k + 1]) {
             let p = p as usize;
             let (i, j) = (pairs[p].i as usize, pairs[p].j as usize);
+            let other = if i == k { j } else { i };
+            if s.asleep[k] {
+                s.nbr_awake[other] -= 1;
+            } else {
+                s.nbr_awake[other] += 1;
+            }
+            s.place(other, fixed);
             let a = (!fixed[i] && !s.asleep[i]) || (!fixed[j] && !s.asleep[j]);
-            if a == s.pair_active[p] {
+            if a == s.active.get(p) {
                 continue;
             }
-            s.pair_active[p] = a;
+            s.active.put(p, a);
             if a {
-                s.active_pos[p] = s.active.len() as u32;
-                s.active.push(p as u32);
+                s.n_active += 1;
             } else {
-                let at = s.active_pos[p] as usize;
-                s.active.swap_remove(at);
-                if at < s.active.len() {
-                    s.active_pos[s.active[at] as usize] = at as u32;
-                }
-                s.active_pos[p] = u32::MAX;
+                s.n_active -= 1;
                 s.pending.push(p as u32);
             }
         }
+        s.place(k, fixed);
     }
 
     /// Wakes every sleeping disk whose net force or torque is above the wake
     /// threshold (after the thresholds changed).
     fn wake_over_threshold(&mut self) {
+        let (_, _, wake2) = self.thresholds2();
         for k in 0..self.len() {
-            if self.sleep.asleep[k] && self.over_wake(k) {
+            if self.sleep.asleep[k] && self.over_wake(k, wake2) {
                 self.wake(k);
             }
         }
@@ -373,8 +437,9 @@ impl Simulation {
         (sq(p.force * fs), sq(p.velocity * vs), sq(p.wake * fs))
     }
 
-    fn over_wake(&self, k: usize) -> bool {
-        let (_, _, wake2) = self.thresholds2();
+    /// Whether disk `k`'s net force or torque is above the wake threshold
+    /// (`wake2`, squared: see [`Self::thresholds2`]).
+    fn over_wake(&self, k: usize, wake2: f64) -> bool {
         let r = self.radius[k];
         self.force[k].length_squared() > wake2
             || (self.frictional && (self.torque[k] / r) * (self.torque[k] / r) > wake2)
@@ -421,7 +486,7 @@ impl Simulation {
             let s = &mut self.sleep;
             let np = self.pairs.len();
             let mut quieted = std::mem::take(&mut s.pending);
-            quieted.retain(|&p| (p as usize) < np && !s.pair_active[p as usize]);
+            quieted.retain(|&p| (p as usize) < np && !s.active.get(p as usize));
             quieted.sort_unstable();
             quieted.dedup();
             if quieted.is_empty() {
@@ -442,6 +507,7 @@ impl Simulation {
             touched.dedup();
             self.gather_and_wake(&touched);
         }
+        self.sleep.refresh_runs();
     }
 
     /// The lists made afresh from the flags; the pairs now quiet that were not, or
@@ -451,29 +517,45 @@ impl Simulation {
         let n = self.len();
         let Self { sleep: s, fixed, pairs, .. } = self;
         s.lists_ok = true;
+        s.runs_ok = false;
         s.awake.clear();
         s.awake.extend((0..n as u32).filter(|&k| !fixed[k as usize] && !s.asleep[k as usize]));
         let np = pairs.len();
         if s.pair_force.len() != np {
             s.pair_force.resize(np, PairForce::default());
-            s.pair_active.resize(np, false);
+            s.active.resize(np);
             s.kept_ok = false;
         }
-        s.active_pos.clear();
-        s.active_pos.resize(np, u32::MAX);
-        s.active.clear();
+        s.n_active = 0;
         for (p, pair) in pairs.iter().enumerate() {
             let (i, j) = (pair.i as usize, pair.j as usize);
             let a = (!fixed[i] && !s.asleep[i]) || (!fixed[j] && !s.asleep[j]);
             if a {
-                s.active_pos[p] = s.active.len() as u32;
-                s.active.push(p as u32);
-            } else if s.pair_active[p] || !s.kept_ok {
+                s.n_active += 1;
+            } else if s.active.get(p) || !s.kept_ok {
                 s.pending.push(p as u32);
             }
-            s.pair_active[p] = a;
+            s.active.put(p, a);
         }
         s.kept_ok = true;
+        // The boundary afresh.
+        s.nbr_awake.clear();
+        s.nbr_awake.resize(n, 0);
+        for pair in pairs.iter() {
+            let (i, j) = (pair.i as usize, pair.j as usize);
+            if !fixed[i] && !s.asleep[i] {
+                s.nbr_awake[j] += 1;
+            }
+            if !fixed[j] && !s.asleep[j] {
+                s.nbr_awake[i] += 1;
+            }
+        }
+        s.boundary.clear();
+        s.bpos.clear();
+        s.bpos.resize(n, u32::MAX);
+        for k in 0..n {
+            s.place(k, fixed);
+        }
     }
 
     /// Evaluates `pairs` (copies of the engine's) into `out`; returns the largest
@@ -540,63 +622,42 @@ impl Simulation {
     // ----- the step -----------------------------------------------------------------
 
     /// The net forces while sleeping: the pairs with an awake disk evaluated (`dt_hist`
-    /// and `predicted` as [`Simulation::pair_forces`]), and the net force gathered of
-    /// every awake disk, every disk of an evaluated pair and every loaded one; a
-    /// sleeping one among them above the wake threshold wakes, before the step's
-    /// second half-kick.
+    /// and `predicted` as [`Simulation::pair_forces`]), and the net force of every
+    /// awake disk, every disk of an evaluated pair and every loaded one brought up to
+    /// date; a sleeping one among them above the wake threshold wakes, before the
+    /// step's second half-kick.
+    ///
+    /// The awake disks' net forces start at their weights (torques at 0); the active
+    /// pairs, copied in pair order into a buffer, go through the pair kernel, whose
+    /// sink writes each pair's advanced spring back to the list, keeps its force and
+    /// adds it to both disks' net forces, in pair order, as the plain step's scatter
+    /// does. An awake disk has every pair of it active, so its sum is the plain
+    /// step's, term by term. The other disks of the evaluated pairs (asleep or fixed:
+    /// their kept pairs are not in the buffer) and the loaded disks are then gathered
+    /// afresh from the pairs' stored forces, in pair order, over what the scatter
+    /// left them: the same operations, in the same order, as gathering every disk.
     pub(super) fn sleep_forces(&mut self, dt_hist: f64, predicted: bool) -> Result<()> {
         self.sleep_lists();
-        let mut bp = std::mem::take(&mut self.sleep.buf_pairs);
-        let mut out = std::mem::take(&mut self.sleep.buf_out);
-        bp.clear();
-        bp.extend(self.sleep.active.iter().map(|&p| self.pairs[p as usize]));
-        out.resize(bp.len(), PairForce::default());
-        let excess = self.eval_pairs(&mut bp, &mut out, dt_hist, predicted);
         let sliding = self.frictional && self.sleep.params.is_some_and(|p| p.wake_sliding);
         let mut slid = vec![];
-        for (c, &p) in self.sleep.active.iter().enumerate() {
-            self.pairs[p as usize].xi = bp[c].xi;
-            self.sleep.pair_force[p as usize] = out[c];
-            if sliding {
-                let (pf, pair) = (&out[c], &bp[c]);
-                let (ft2, f2) = (pf.ft * pf.ft, pf.f.length_squared());
-                let bound = 0.95 * pair.mu;
-                if f2 > 0.0 && ft2 >= bound * bound * (f2 - ft2) {
-                    slid.push(pair.i);
-                    slid.push(pair.j);
-                }
-            }
-        }
-        (self.sleep.buf_pairs, self.sleep.buf_out) = (bp, out);
+        let excess = if self.frictional {
+            self.eval_active::<true>(dt_hist, predicted, sliding, &mut slid)
+        } else {
+            self.eval_active::<false>(dt_hist, predicted, sliding, &mut slid)
+        };
         self.forces_stale = false;
         if excess > 0.0 {
             return Err(self.overlap_error(dt_hist == 0.0 && !predicted));
         }
-        // The disks to gather, each once.
+        // The disks to gather, each once: the boundary, and the loaded disks.
         let s = &mut self.sleep;
-        s.stamp_now = s.stamp_now.wrapping_add(1);
-        if s.stamp_now == 0 {
-            s.stamp.iter_mut().for_each(|x| *x = 0);
-            s.stamp_now = 1;
-        }
-        let now = s.stamp_now;
         let mut gather = std::mem::take(&mut s.gather);
         gather.clear();
-        let mut put = |k: u32, stamp: &mut [u32]| {
-            if stamp[k as usize] != now {
-                stamp[k as usize] = now;
-                gather.push(k);
-            }
-        };
-        for &k in &s.awake {
-            put(k, &mut s.stamp);
-        }
-        for &p in &s.active {
-            put(self.pairs[p as usize].i, &mut s.stamp);
-            put(self.pairs[p as usize].j, &mut s.stamp);
-        }
+        gather.extend_from_slice(&s.boundary);
         for l in &self.loads {
-            put(l.disk, &mut s.stamp);
+            if s.bpos[l.disk as usize] == u32::MAX {
+                gather.push(l.disk);
+            }
         }
         self.gather_and_wake(&gather);
         for k in slid {
@@ -611,6 +672,56 @@ impl Simulation {
         Ok(())
     }
 
+    /// The awake disks' net forces started at their weights, and the active pairs
+    /// evaluated in pair order through [`Active`]; leaves in `slid` the disks of the
+    /// pairs at the sliding bound (with `sliding`). Returns the largest overlap excess.
+    fn eval_active<const FRICTION: bool>(
+        &mut self,
+        dt_hist: f64,
+        predicted: bool,
+        sliding: bool,
+        slid: &mut Vec<u32>,
+    ) -> f64 {
+        let weight = self.weighs().then_some(self.gravity);
+        let Self { sleep: s, pairs, pos, vel, vel_pred, omega, radius, force, torque, mass, bx, law, .. } = self;
+        for &(a, e) in &s.awake_runs {
+            for k in a..e {
+                force[k] = match weight {
+                    Some(g) => DVec2::new(0.0, -(mass[k] * g)),
+                    None => DVec2::ZERO,
+                };
+            }
+            if FRICTION {
+                torque[a..e].iter_mut().for_each(|t| *t = 0.0);
+            }
+        }
+        let Sleep { active, n_active, buf_pairs, buf_idx, pair_force, .. } = s;
+        buf_pairs.clear();
+        buf_idx.clear();
+        buf_pairs.reserve(*n_active);
+        buf_idx.reserve(*n_active);
+        active.for_each(|p| {
+            buf_idx.push(p as u32);
+            buf_pairs.push(pairs[p]);
+        });
+        let vel_n = if predicted { &*vel_pred } else { &*vel };
+        let parts = Particles::all(pos, vel, vel_n, omega, radius);
+        let mut sink = Active::<FRICTION> { pairs, pair_force, idx: buf_idx, force, torque, sliding, slid };
+        // SAFETY: the buffer holds copies of the engine's pairs, which have
+        // `i < j < n` (the invariant of `Simulation::pairs`), and `parts` every disk.
+        unsafe {
+            contact::block_forces_unchecked::<FRICTION, false>(
+                buf_pairs,
+                &parts,
+                bx,
+                law,
+                dt_hist,
+                self.max_overlap,
+                &mut sink,
+            )
+        }
+    }
+
     /// The net force of each of `disks` gathered from its pairs' stored forces (and its
     /// weight and load), then every sleeping one of them over the wake threshold woken.
     fn gather_and_wake(&mut self, disks: &[u32]) {
@@ -618,61 +729,49 @@ impl Simulation {
         for &k in disks {
             self.gather_disk(k as usize, &loads);
         }
+        let (_, _, wake2) = self.thresholds2();
         for &k in disks {
             let k = k as usize;
-            if self.sleep.asleep[k] && self.over_wake(k) {
+            if self.sleep.asleep[k] && self.over_wake(k, wake2) {
                 self.wake(k);
             }
         }
     }
 
     /// The first half of a sleeping step on the awake disks: the half-kick (with
-    /// local damping `damp`), the drift and the predicted velocities, as
-    /// [`Simulation::kick_drift`] does per disk. Returns its maxima.
+    /// local damping `damp`), the drift and the predicted velocities, the
+    /// integrator's pass ([`Simulation::kick_drift`]) on the runs of awake disks.
+    /// Returns its maxima.
     pub(super) fn sleep_kick_drift(&mut self, damp: f64) -> (f64, f64) {
-        let (h, dt) = (0.5 * self.dt, self.dt);
-        let (mut disp2, mut speed2, mut finite) = (0.0f64, 0.0f64, true);
-        for i in 0..self.sleep.awake.len() {
-            let k = self.sleep.awake[i] as usize;
-            self.half_kick_disk(k, h, damp);
-            let (f, im, v) = (self.force[k], self.d.inv_mass[k], self.vel[k]);
-            self.vel_pred[k] = v + f * (h * im);
-            let mut p = self.pos[k] + v * dt;
-            p.x = self.bx.wrap_x(p.x);
-            self.pos[k] = p;
-            let d2 = self.bx.delta(p, self.ref_pos[k]).length_squared();
-            disp2 = disp2.max(d2);
-            speed2 = speed2.max(v.length_squared());
-            finite &= d2.is_finite();
-        }
-        self.forces_stale = true;
-        (if finite { disp2 } else { f64::NAN }, speed2)
+        self.sleep.refresh_runs();
+        let runs = std::mem::take(&mut self.sleep.awake_runs);
+        let m = self.kick_drift_on(damp, &runs);
+        self.sleep.awake_runs = runs;
+        m
     }
 
-    /// The second half-kick `v += F/m h` on the awake disks (with local damping).
+    /// The second half-kick `v += F/m h` on the awake disks (with local damping), the
+    /// integrator's kick on their runs.
     pub(super) fn sleep_kick(&mut self, h: f64, damp: f64) {
-        for i in 0..self.sleep.awake.len() {
-            let k = self.sleep.awake[i] as usize;
-            self.half_kick_disk(k, h, damp);
+        self.sleep.refresh_runs();
+        let frictional = self.frictional;
+        let Self { vel, omega, force, torque, d, sleep, .. } = self;
+        for &(s, e) in &sleep.awake_runs {
+            let (v, f, im) = (&mut vel[s..e], &force[s..e], &d.inv_mass[s..e]);
+            let (w, t, ii) = (&mut omega[s..e], &torque[s..e], &d.inv_inertia[s..e]);
+            kick_slice(v, f, im, w, t, ii, h, damp, frictional);
         }
     }
 
-    /// The half-kick of disk `k`: `v += F/m h` and `ω += τ/I h` (with local damping
-    /// `damp`), the operations of the plain step's kick, in its order.
-    fn half_kick_disk(&mut self, k: usize, h: f64, damp: f64) {
-        let frictional = self.frictional;
-        let (f, im) = (self.force[k], self.d.inv_mass[k]);
-        if damp > 0.0 {
-            let v = self.vel[k];
-            self.vel[k] += local_damping(f, v, damp) * (h * im);
-        } else {
-            self.vel[k] += f * (h * im);
-        }
-        if frictional {
-            let (t, w) = (self.torque[k], self.omega[k]);
-            let td = if damp > 0.0 { local_damping_torque(t, w, damp) } else { t };
-            self.omega[k] += td * (h * self.d.inv_inertia[k]);
-        }
+    /// The runs of awake disks, ascending, while sleeping (brought up to date).
+    pub(super) fn awake_runs_now(&mut self) -> &[(usize, usize)] {
+        self.sleep.refresh_runs();
+        &self.sleep.awake_runs
+    }
+
+    /// The runs of awake disks where they are up to date with the list.
+    pub(super) fn awake_runs(&self) -> Option<&[(usize, usize)]> {
+        self.sleep.runs_ok.then_some(&self.sleep.awake_runs[..])
     }
 
     /// The end of a step while sleeping: every awake disk whose residuals are below
@@ -685,19 +784,23 @@ impl Simulation {
         let (f2, v2, _) = self.thresholds2();
         let window = self.sleep.params.expect("sleeping").window;
         let frictional = self.frictional;
+        self.sleep.refresh_runs();
         let mut fell = vec![];
-        for a in 0..self.sleep.awake.len() {
-            let k = self.sleep.awake[a] as usize;
-            let r = self.radius[k];
-            let mut quiet = self.force[k].length_squared() < f2 && self.vel[k].length_squared() < v2;
-            if frictional {
-                let (t, w) = (self.torque[k] / r, self.omega[k] * r);
-                quiet &= t * t < f2 && w * w < v2;
-            }
-            let q = &mut self.sleep.quiet[k];
-            *q = if quiet { *q + 1 } else { 0 };
-            if *q >= window {
-                fell.push(k);
+        let Self { sleep, force, vel, torque, omega, radius, .. } = self;
+        for &(s, e) in &sleep.awake_runs {
+            // Without branches on the comparisons (the same decisions as `&&`).
+            let (f, v, q) = (&force[s..e], &vel[s..e], &mut sleep.quiet[s..e]);
+            let (t, w, r) = (&torque[s..e], &omega[s..e], &radius[s..e]);
+            for o in 0..f.len() {
+                let mut quiet = (f[o].length_squared() < f2) & (v[o].length_squared() < v2);
+                if frictional {
+                    let (t, w) = (t[o] / r[o], w[o] * r[o]);
+                    quiet &= (t * t < f2) & (w * w < v2);
+                }
+                q[o] = (q[o] + 1) * quiet as u32;
+                if q[o] >= window {
+                    fell.push(s + o);
+                }
             }
         }
         let any = !fell.is_empty();
@@ -721,7 +824,7 @@ impl Simulation {
         c.steps += 1;
         if self.sleep.params.is_some() {
             c.awake_disk_steps += self.sleep.awake.len() as u64;
-            c.pair_evals += self.sleep.active.len() as u64;
+            c.pair_evals += self.sleep.n_active as u64;
         } else {
             c.awake_disk_steps += self.d.n_free as u64;
             c.pair_evals += self.pairs.len() as u64;
@@ -729,9 +832,81 @@ impl Simulation {
     }
 }
 
-impl Simulation {
-    /// How many free disks are awake (while sleeping).
-    pub(super) fn sleep_awake_len(&self) -> usize {
-        self.sleep.awake.len()
+/// A set of pair indices, a bit each, walked in ascending order.
+#[derive(Clone, Debug, Default)]
+struct Bits(Vec<u64>);
+
+impl Bits {
+    /// Room for indices `0..n`; those from `n` on cleared.
+    fn resize(&mut self, n: usize) {
+        self.0.resize(n.div_ceil(64), 0);
+        if n % 64 != 0 {
+            *self.0.last_mut().expect("a word") &= (1u64 << (n % 64)) - 1;
+        }
+    }
+
+    #[inline]
+    fn get(&self, p: usize) -> bool {
+        self.0[p / 64] >> (p % 64) & 1 != 0
+    }
+
+    #[inline]
+    fn put(&mut self, p: usize, on: bool) {
+        let (w, b) = (p / 64, 1u64 << (p % 64));
+        if on { self.0[w] |= b } else { self.0[w] &= !b }
+    }
+
+    /// `f` on every index in the set, ascending.
+    #[inline]
+    fn for_each(&self, mut f: impl FnMut(usize)) {
+        for (w, &word) in self.0.iter().enumerate() {
+            let mut bits = word;
+            while bits != 0 {
+                f(w * 64 + bits.trailing_zeros() as usize);
+                bits &= bits - 1;
+            }
+        }
+    }
+}
+
+/// The sink of the sleeping step's pair kernel (see [`Simulation::sleep_forces`]):
+/// pair `k` of the buffer is pair `idx[k]` of the list. Writes the advanced spring
+/// back to the list, adds the force to both disks' net forces (as the plain step's
+/// scatter does), keeps it, and notes the disks of a pair at the sliding bound.
+struct Active<'a, const FRICTION: bool> {
+    pairs: &'a mut [Pair],
+    pair_force: &'a mut [PairForce],
+    idx: &'a [u32],
+    force: &'a mut [DVec2],
+    torque: &'a mut [f64],
+    sliding: bool,
+    slid: &'a mut Vec<u32>,
+}
+
+impl<const FRICTION: bool> Sink for Active<'_, FRICTION> {
+    #[inline(always)]
+    fn put(&mut self, k: usize, pair: &mut Pair, pf: PairForce) {
+        let p = self.idx[k] as usize;
+        let (i, j) = (pair.i as usize, pair.j as usize);
+        if FRICTION {
+            self.pairs[p].xi = pair.xi;
+        }
+        self.force[i] += pf.f;
+        if FRICTION {
+            self.torque[i] += pf.ti;
+        }
+        self.force[j] -= pf.f;
+        if FRICTION {
+            self.torque[j] += pf.tj;
+        }
+        if self.sliding {
+            let (ft2, f2) = (pf.ft * pf.ft, pf.f.length_squared());
+            let bound = 0.95 * pair.mu;
+            if f2 > 0.0 && ft2 >= bound * bound * (f2 - ft2) {
+                self.slid.push(pair.i);
+                self.slid.push(pair.j);
+            }
+        }
+        self.pair_force[p] = pf;
     }
 }

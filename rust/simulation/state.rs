@@ -332,12 +332,15 @@ impl Simulation {
         let frictional = self.frictional;
         if self.sleep.on() {
             // The awake disks only: a sleeping one stays at rest.
-            for a in 0..self.sleep_awake_len() {
-                let k = self.awake_disks()[a] as usize;
-                self.vel[k] = self.vel[k] * keep + self.force[k] * mix;
-                if frictional {
-                    let r2 = self.radius[k] * self.radius[k];
-                    self.omega[k] = self.omega[k] * keep + self.torque[k] / r2 * mix;
+            self.awake_runs_now();
+            let Self { vel, omega, force, torque, radius, sleep, .. } = self;
+            for &(s, e) in sleep.runs() {
+                for k in s..e {
+                    vel[k] = vel[k] * keep + force[k] * mix;
+                    if frictional {
+                        let r2 = radius[k] * radius[k];
+                        omega[k] = omega[k] * keep + torque[k] / r2 * mix;
+                    }
                 }
             }
             return;
