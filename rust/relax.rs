@@ -434,6 +434,8 @@ impl Relaxer {
         // The power of the state as it stands, known from the last step's fused pass
         // (the state is the caller's between chunks: found afresh).
         self.power = None;
+        // Where FIRE's mixing already did the sleep check (in the same pass).
+        let mut settled: Option<bool> = None;
         for _ in 0..chunk {
             if self.steps >= self.opts.max_steps {
                 kick(sim, &mut pending);
@@ -449,7 +451,7 @@ impl Relaxer {
                         sim.power()
                     };
                     self.steps += 1;
-                    self.fire_update(sim, pw);
+                    settled = self.fire_update(sim, pw);
                 }
                 Method::Fire2 => {
                     self.fire2_before_step(sim)?;
@@ -470,7 +472,11 @@ impl Relaxer {
                     self.steps += 1;
                 }
             }
-            if sleeping && sim.settle() {
+            let fell = match settled.take() {
+                Some(fell) => fell,
+                None => sleeping && sim.settle(),
+            };
+            if fell {
                 // Disks stopped: the power of the state is to be found again.
                 self.power = None;
             }
@@ -673,15 +679,23 @@ impl Relaxer {
     /// FIRE's velocity mixing and step adaptation, after a completed step of power
     /// `(P, |v|², |F|²)` ([`Simulation::power`]: summed serially in index order,
     /// deterministic for any thread count).
-    fn fire_update(&mut self, sim: &mut Simulation, (p, v2, f2): (f64, f64, f64)) {
+    ///
+    /// While sleeping, the plain mixing and the end of the step's sleep check go in
+    /// one pass ([`Simulation::mix_and_settle`]): then returns whether a disk went to
+    /// sleep, else `None` (the check is the caller's).
+    fn fire_update(&mut self, sim: &mut Simulation, (p, v2, f2): (f64, f64, f64)) -> Option<bool> {
         let fp = self.fire;
+        let mut settled = None;
         if p > 0.0 {
             if f2 > 0.0 {
                 let mix = self.alpha * (v2 / f2).sqrt();
                 if fp.stop_uphill || fp.per_disk_mixing {
                     Self::mix(sim, &fp, self.alpha, 1.0 - self.alpha, mix, 0.0);
                 } else {
-                    sim.mix_velocities(1.0 - self.alpha, mix);
+                    settled = sim.mix_and_settle(1.0 - self.alpha, mix);
+                    if settled.is_none() {
+                        sim.mix_velocities(1.0 - self.alpha, mix);
+                    }
                 }
             }
             self.n_positive += 1;
@@ -697,6 +711,7 @@ impl Relaxer {
             self.alpha = fp.alpha_start;
             self.n_positive = 0;
         }
+        settled
     }
 }
 

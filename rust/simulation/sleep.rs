@@ -143,6 +143,7 @@ pub(super) struct Sleep {
     buf_pairs: Vec<Pair>,
     buf_idx: Vec<u32>,
     gather: Vec<u32>,
+    fell: Vec<usize>,
     pub(super) counters: SleepCounters,
 }
 
@@ -178,6 +179,7 @@ impl Sleep {
             buf_pairs: _,
             buf_idx: _,
             gather: _,
+            fell: _,
             nbr_awake,
             boundary,
             bpos,
@@ -594,28 +596,38 @@ impl Simulation {
         t
     }
 
-    /// Disk `k`'s net force and torque from its weight, its load and the last force
-    /// of each of its pairs, in pair order (the operations of the plain loops).
-    fn gather_disk(&mut self, k: usize, loads: &[(u32, DVec2)]) {
-        let mut f =
-            if self.weighs() && !self.fixed[k] { DVec2::new(0.0, -(self.mass[k] * self.gravity)) } else { DVec2::ZERO };
-        if let Ok(l) = loads.binary_search_by_key(&(k as u32), |l| l.0) {
-            f += loads[l].1;
-        }
-        let mut t = 0.0;
-        let pf = &self.sleep.pair_force;
-        let r = &self.rows;
-        for &p in &r.in_pairs[r.in_start[k] as usize..r.in_start[k + 1] as usize] {
-            f -= pf[p as usize].f;
-            t += pf[p as usize].tj;
-        }
-        for c in &pf[r.row_start[k] as usize..r.row_start[k + 1] as usize] {
-            f += c.f;
-            t += c.ti;
-        }
-        self.force[k] = f;
-        if self.frictional {
-            self.torque[k] = t;
+    /// The net force and torque of each of `disks` from its weight, its load and the
+    /// last force of each of its pairs, in pair order (the operations of the plain
+    /// loops).
+    fn gather_disks(&mut self, disks: &[u32], loads: &[(u32, DVec2)]) {
+        let weight = self.weighs().then_some(self.gravity);
+        let frictional = self.frictional;
+        let Self { sleep, rows: r, force, torque, mass, fixed, .. } = self;
+        let pf = &sleep.pair_force;
+        for &k in disks {
+            let k = k as usize;
+            let mut f = match weight {
+                Some(g) if !fixed[k] => DVec2::new(0.0, -(mass[k] * g)),
+                _ => DVec2::ZERO,
+            };
+            if !loads.is_empty() {
+                if let Ok(l) = loads.binary_search_by_key(&(k as u32), |l| l.0) {
+                    f += loads[l].1;
+                }
+            }
+            let mut t = 0.0;
+            for &p in &r.in_pairs[r.in_start[k] as usize..r.in_start[k + 1] as usize] {
+                f -= pf[p as usize].f;
+                t += pf[p as usize].tj;
+            }
+            for c in &pf[r.row_start[k] as usize..r.row_start[k + 1] as usize] {
+                f += c.f;
+                t += c.ti;
+            }
+            force[k] = f;
+            if frictional {
+                torque[k] = t;
+            }
         }
     }
 
@@ -700,12 +712,28 @@ impl Simulation {
         buf_idx.clear();
         buf_pairs.reserve(*n_active);
         buf_idx.reserve(*n_active);
+        let cap = buf_pairs.capacity().min(buf_idx.capacity());
+        let (bp, bi) = (buf_pairs.as_mut_ptr(), buf_idx.as_mut_ptr());
+        let mut c = 0;
         active.for_each(|p| {
-            buf_idx.push(p as u32);
-            buf_pairs.push(pairs[p]);
+            assert!(c < cap, "more active pairs than counted");
+            // SAFETY: `c` is below both buffers' capacity (just checked).
+            unsafe {
+                bp.add(c).write(pairs[p]);
+                bi.add(c).write(p as u32);
+            }
+            c += 1;
         });
+        // SAFETY: the first `c` entries of both were written above.
+        unsafe {
+            buf_pairs.set_len(c);
+            buf_idx.set_len(c);
+        }
         let vel_n = if predicted { &*vel_pred } else { &*vel };
         let parts = Particles::all(pos, vel, vel_n, omega, radius);
+        let n = force.len();
+        assert!(buf_idx.len() == buf_pairs.len() && pair_force.len() == pairs.len(), "a force per pair");
+        assert!(torque.len() == n && radius.len() == n, "a torque per disk");
         let mut sink = Active::<FRICTION> { pairs, pair_force, idx: buf_idx, force, torque, sliding, slid };
         // SAFETY: the buffer holds copies of the engine's pairs, which have
         // `i < j < n` (the invariant of `Simulation::pairs`), and `parts` every disk.
@@ -726,9 +754,7 @@ impl Simulation {
     /// weight and load), then every sleeping one of them over the wake threshold woken.
     fn gather_and_wake(&mut self, disks: &[u32]) {
         let loads = self.load_table();
-        for &k in disks {
-            self.gather_disk(k as usize, &loads);
-        }
+        self.gather_disks(disks, &loads);
         let (_, _, wake2) = self.thresholds2();
         for &k in disks {
             let k = k as usize;
@@ -778,6 +804,21 @@ impl Simulation {
     /// the sleep thresholds counts a quiet step, and goes to sleep (at rest) after a
     /// window of them; the lists follow. Nothing without sleeping.
     pub(crate) fn settle(&mut self) -> bool {
+        self.settle_mixing(None)
+    }
+
+    /// A quench's velocity mixing on the awake disks (as
+    /// [`Simulation::mix_velocities`]: `v ← keep v + mix F`, `ω ← keep ω + mix τ/R²`)
+    /// and then [`Self::settle`], in one pass over them: per disk the mixing's
+    /// operations and then the check's, in their order (the check of a disk reads
+    /// its own mixed motion only), so the same bits as the two passes. Returns
+    /// `None` without sleeping (nothing done), else whether a disk went to sleep.
+    pub(crate) fn mix_and_settle(&mut self, keep: f64, mix: f64) -> Option<bool> {
+        self.sleep.on().then(|| self.settle_mixing(Some((keep, mix))))
+    }
+
+    /// [`Self::settle`], with the mixing `(keep, mix)` of each disk first.
+    fn settle_mixing(&mut self, mixing: Option<(f64, f64)>) -> bool {
         if !self.sleep.on() {
             return false;
         }
@@ -785,13 +826,21 @@ impl Simulation {
         let window = self.sleep.params.expect("sleeping").window;
         let frictional = self.frictional;
         self.sleep.refresh_runs();
-        let mut fell = vec![];
+        let mut fell = std::mem::take(&mut self.sleep.fell);
+        fell.clear();
         let Self { sleep, force, vel, torque, omega, radius, .. } = self;
         for &(s, e) in &sleep.awake_runs {
             // Without branches on the comparisons (the same decisions as `&&`).
-            let (f, v, q) = (&force[s..e], &vel[s..e], &mut sleep.quiet[s..e]);
-            let (t, w, r) = (&torque[s..e], &omega[s..e], &radius[s..e]);
+            let (f, v, q) = (&force[s..e], &mut vel[s..e], &mut sleep.quiet[s..e]);
+            let (t, w, r) = (&torque[s..e], &mut omega[s..e], &radius[s..e]);
             for o in 0..f.len() {
+                if let Some((keep, mix)) = mixing {
+                    v[o] = v[o] * keep + f[o] * mix;
+                    if frictional {
+                        let r2 = r[o] * r[o];
+                        w[o] = w[o] * keep + t[o] / r2 * mix;
+                    }
+                }
                 let mut quiet = (f[o].length_squared() < f2) & (v[o].length_squared() < v2);
                 if frictional {
                     let (t, w) = (t[o] / r[o], w[o] * r[o]);
@@ -804,7 +853,7 @@ impl Simulation {
             }
         }
         let any = !fell.is_empty();
-        for k in fell {
+        for &k in &fell {
             self.sleep.asleep[k] = true;
             self.vel[k] = DVec2::ZERO;
             self.vel_pred[k] = DVec2::ZERO;
@@ -812,6 +861,7 @@ impl Simulation {
             self.sleep.counters.sleeps += 1;
             self.flipped(k);
         }
+        self.sleep.fell = fell;
         if any {
             self.sleep_lists();
         }
@@ -886,18 +936,25 @@ struct Active<'a, const FRICTION: bool> {
 impl<const FRICTION: bool> Sink for Active<'_, FRICTION> {
     #[inline(always)]
     fn put(&mut self, k: usize, pair: &mut Pair, pf: PairForce) {
-        let p = self.idx[k] as usize;
         let (i, j) = (pair.i as usize, pair.j as usize);
-        if FRICTION {
-            self.pairs[p].xi = pair.xi;
-        }
-        self.force[i] += pf.f;
-        if FRICTION {
-            self.torque[i] += pf.ti;
-        }
-        self.force[j] -= pf.f;
-        if FRICTION {
-            self.torque[j] += pf.tj;
+        // SAFETY: `k` is below the buffer's length, which `idx` has (checked in
+        // `eval_active`); `idx` holds indices of the list (each indexed it, checked,
+        // when the buffer was filled; `pair_force` has its length, checked there); `i < j < n` (the engine's pairs'
+        // invariant), and `force` and `torque` hold the n disks (checked there).
+        let p = unsafe { *self.idx.get_unchecked(k) } as usize;
+        unsafe {
+            if FRICTION {
+                self.pairs.get_unchecked_mut(p).xi = pair.xi;
+            }
+            *self.force.get_unchecked_mut(i) += pf.f;
+            if FRICTION {
+                *self.torque.get_unchecked_mut(i) += pf.ti;
+            }
+            *self.force.get_unchecked_mut(j) -= pf.f;
+            if FRICTION {
+                *self.torque.get_unchecked_mut(j) += pf.tj;
+            }
+            *self.pair_force.get_unchecked_mut(p) = pf;
         }
         if self.sliding {
             let (ft2, f2) = (pf.ft * pf.ft, pf.f.length_squared());
@@ -907,6 +964,5 @@ impl<const FRICTION: bool> Sink for Active<'_, FRICTION> {
                 self.slid.push(pair.j);
             }
         }
-        self.pair_force[p] = pf;
     }
 }
