@@ -433,6 +433,9 @@ pub unsafe fn block_forces_unchecked<const FRICTION: bool, const SPAN: bool>(
         // CPU, and pairs within the arrays (the caller's promise).
         let excess = unsafe { pairs_avx::<FRICTION, SPAN>(head, p, bx, law, dt_hist, max_overlap, sink) };
         AVX_PAIRS.with(|c| c.set(c.get() + done as u64));
+        if tail.is_empty() {
+            return excess;
+        }
         // The last few pairs through the scalar pass, which gives the same bits.
         let sink = &mut Offset { sink, by: done };
         return excess.max(lanes_forces::<FRICTION, SPAN>(tail, p, bx, law, dt_hist, max_overlap, sink));

@@ -132,6 +132,9 @@ pub(super) struct Sleep {
     /// The lists follow the flags; the kept forces are those of the pairs at rest.
     lists_ok: bool,
     kept_ok: bool,
+    /// The awake disks' net forces hold their weights and their torques 0, as the
+    /// drift pass left them (cleared by a wake, new lists and the evaluation).
+    weighed: bool,
     /// Per disk, how many of its pairs have an awake free disk on the other side;
     /// the disks not awake (asleep or fixed) with such a pair, whose net forces are
     /// gathered at every step (in no particular order: the order of the gather
@@ -176,6 +179,7 @@ impl Sleep {
             pair_force,
             lists_ok,
             kept_ok,
+            weighed,
             buf_pairs: _,
             buf_idx: _,
             gather: _,
@@ -194,7 +198,7 @@ impl Sleep {
         (self.runs_ok, self.n_active) = (*runs_ok, *n_active);
         self.pending.clone_from(pending);
         self.pair_force.clone_from(pair_force);
-        (self.lists_ok, self.kept_ok, self.counters) = (*lists_ok, *kept_ok, *counters);
+        (self.lists_ok, self.kept_ok, self.weighed, self.counters) = (*lists_ok, *kept_ok, *weighed, *counters);
         self.nbr_awake.clone_from(nbr_awake);
         self.boundary.clone_from(boundary);
         self.bpos.clone_from(bpos);
@@ -350,6 +354,7 @@ impl Simulation {
         self.sleep.quiet.iter_mut().for_each(|q| *q = 0);
         self.sleep.lists_ok = false;
         self.sleep.runs_ok = false;
+        self.sleep.weighed = false;
     }
 
     /// Wakes internal disk `k` (an outside change of it).
@@ -361,6 +366,7 @@ impl Simulation {
 
     fn wake(&mut self, k: usize) {
         self.sleep.quiet[k] = 0;
+        self.sleep.weighed = false;
         if self.sleep.asleep[k] {
             self.sleep.asleep[k] = false;
             self.sleep.counters.wakes += 1;
@@ -520,6 +526,7 @@ impl Simulation {
         let Self { sleep: s, fixed, pairs, .. } = self;
         s.lists_ok = true;
         s.runs_ok = false;
+        s.weighed = false;
         s.awake.clear();
         s.awake.extend((0..n as u32).filter(|&k| !fixed[k as usize] && !s.asleep[k as usize]));
         let np = pairs.len();
@@ -696,7 +703,9 @@ impl Simulation {
     ) -> f64 {
         let weight = self.weighs().then_some(self.gravity);
         let Self { sleep: s, pairs, pos, vel, vel_pred, omega, radius, force, torque, mass, bx, law, .. } = self;
-        for &(a, e) in &s.awake_runs {
+        // (The drift pass has done it, unless a disk woke since.)
+        let runs: &[(usize, usize)] = if std::mem::take(&mut s.weighed) { &[] } else { &s.awake_runs };
+        for &(a, e) in runs {
             for k in a..e {
                 force[k] = match weight {
                     Some(g) => DVec2::new(0.0, -(mass[k] * g)),
@@ -729,10 +738,17 @@ impl Simulation {
             buf_pairs.set_len(c);
             buf_idx.set_len(c);
         }
+        // Padded to groups of four (copies of the last pair, whose results the sink
+        // drops), which the kernel's AVX pass takes whole.
+        if let Some(&last) = buf_pairs.last() {
+            while buf_pairs.len() % 4 != 0 {
+                buf_pairs.push(last);
+            }
+        }
         let vel_n = if predicted { &*vel_pred } else { &*vel };
         let parts = Particles::all(pos, vel, vel_n, omega, radius);
         let n = force.len();
-        assert!(buf_idx.len() == buf_pairs.len() && pair_force.len() == pairs.len(), "a force per pair");
+        assert!(buf_idx.len() <= buf_pairs.len() && pair_force.len() == pairs.len(), "a force per pair");
         assert!(torque.len() == n && radius.len() == n, "a torque per disk");
         let mut sink = Active::<FRICTION> { pairs, pair_force, idx: buf_idx, force, torque, sliding, slid };
         // SAFETY: the buffer holds copies of the engine's pairs, which have
@@ -773,6 +789,7 @@ impl Simulation {
         let runs = std::mem::take(&mut self.sleep.awake_runs);
         let m = self.kick_drift_on(damp, &runs);
         self.sleep.awake_runs = runs;
+        self.sleep.weighed = true;
         m
     }
 
@@ -936,9 +953,12 @@ struct Active<'a, const FRICTION: bool> {
 impl<const FRICTION: bool> Sink for Active<'_, FRICTION> {
     #[inline(always)]
     fn put(&mut self, k: usize, pair: &mut Pair, pf: PairForce) {
+        if k >= self.idx.len() {
+            // The padding.
+            return;
+        }
         let (i, j) = (pair.i as usize, pair.j as usize);
-        // SAFETY: `k` is below the buffer's length, which `idx` has (checked in
-        // `eval_active`); `idx` holds indices of the list (each indexed it, checked,
+        // SAFETY: `k` is below `idx`'s length (just checked); `idx` holds indices of the list (each indexed it, checked,
         // when the buffer was filled; `pair_force` has its length, checked there); `i < j < n` (the engine's pairs'
         // invariant), and `force` and `torque` hold the n disks (checked there).
         let p = unsafe { *self.idx.get_unchecked(k) } as usize;
