@@ -128,7 +128,7 @@ pub(super) struct Sleep {
     n_active: usize,
     pending: Vec<u32>,
     /// The last force of every pair (kept for the quiet ones).
-    pair_force: Vec<PairForce>,
+    pair_force: Vec<Kept>,
     /// The lists follow the flags; the kept forces are those of the pairs at rest.
     lists_ok: bool,
     kept_ok: bool,
@@ -487,6 +487,10 @@ impl Simulation {
     /// forces of the disks whose kept pairs changed are gathered again, and a
     /// sleeping one among them above the wake threshold wakes (and so on).
     pub(super) fn sleep_lists(&mut self) {
+        if self.sleep.lists_ok && self.sleep.pending.is_empty() {
+            self.sleep.refresh_runs();
+            return;
+        }
         loop {
             if !self.sleep.lists_ok {
                 self.full_lists();
@@ -500,14 +504,17 @@ impl Simulation {
             if quieted.is_empty() {
                 break;
             }
-            // Evaluated at rest: both disks still (zero velocities), the spring kept.
+            // Evaluated at rest: both disks still (zero velocities), the spring kept;
+            // padded to groups of four (copies of the last pair, whose results are
+            // dropped), which the kernel's AVX pass takes whole.
             let mut bp: Vec<Pair> = quieted.iter().map(|&p| self.pairs[p as usize]).collect();
+            bp.resize(bp.len().next_multiple_of(4), bp[bp.len() - 1]);
             let mut out = vec![PairForce::default(); bp.len()];
             self.eval_pairs(&mut bp, &mut out, 0.0, false);
             let mut touched = vec![];
             for (c, &p) in quieted.iter().enumerate() {
                 self.pairs[p as usize].xi = bp[c].xi;
-                self.sleep.pair_force[p as usize] = out[c];
+                self.sleep.pair_force[p as usize] = Kept::of(&out[c]);
                 touched.push(bp[c].i);
                 touched.push(bp[c].j);
             }
@@ -531,7 +538,7 @@ impl Simulation {
         s.awake.extend((0..n as u32).filter(|&k| !fixed[k as usize] && !s.asleep[k as usize]));
         let np = pairs.len();
         if s.pair_force.len() != np {
-            s.pair_force.resize(np, PairForce::default());
+            s.pair_force.resize(np, Kept::default());
             s.active.resize(np);
             s.kept_ok = false;
         }
@@ -899,6 +906,22 @@ impl Simulation {
     }
 }
 
+/// What the gather reads of a pair's last force: the force on `i` and the torques on
+/// both disks (the rest of a [`PairForce`] is not kept: a smaller array to walk).
+#[derive(Clone, Copy, Debug, Default)]
+struct Kept {
+    f: DVec2,
+    ti: f64,
+    tj: f64,
+}
+
+impl Kept {
+    #[inline(always)]
+    fn of(pf: &PairForce) -> Self {
+        Self { f: pf.f, ti: pf.ti, tj: pf.tj }
+    }
+}
+
 /// A set of pair indices, a bit each, walked in ascending order.
 #[derive(Clone, Debug, Default)]
 struct Bits(Vec<u64>);
@@ -942,7 +965,7 @@ impl Bits {
 /// scatter does), keeps it, and notes the disks of a pair at the sliding bound.
 struct Active<'a, const FRICTION: bool> {
     pairs: &'a mut [Pair],
-    pair_force: &'a mut [PairForce],
+    pair_force: &'a mut [Kept],
     idx: &'a [u32],
     force: &'a mut [DVec2],
     torque: &'a mut [f64],
@@ -974,7 +997,7 @@ impl<const FRICTION: bool> Sink for Active<'_, FRICTION> {
             if FRICTION {
                 *self.torque.get_unchecked_mut(j) += pf.tj;
             }
-            *self.pair_force.get_unchecked_mut(p) = pf;
+            *self.pair_force.get_unchecked_mut(p) = Kept::of(&pf);
         }
         if self.sliding {
             let (ft2, f2) = (pf.ft * pf.ft, pf.f.length_squared());
