@@ -396,7 +396,13 @@ impl Simulation {
         if !changed {
             return;
         }
-        s.runs_ok = false;
+        if s.runs_ok {
+            if s.asleep[k] {
+                run_remove(&mut s.awake_runs, k);
+            } else {
+                run_insert(&mut s.awake_runs, k);
+            }
+        }
         let incoming = r.in_pairs[r.in_start[k] as usize..r.in_start[k + 1] as usize].iter().copied();
         for p in incoming.chain(r.row_start[k]..r.row_start[k + 1]) {
             let p = p as usize;
@@ -906,6 +912,41 @@ impl Simulation {
     }
 }
 
+/// Disk `k` (not in them) added to `runs` (sorted, disjoint `[s, e)`, none adjacent
+/// to another), merged with the runs it touches.
+fn run_insert(runs: &mut Vec<(usize, usize)>, k: usize) {
+    let at = runs.partition_point(|r| r.0 <= k);
+    let left = at > 0 && runs[at - 1].1 == k;
+    let right = at < runs.len() && runs[at].0 == k + 1;
+    match (left, right) {
+        (true, true) => {
+            runs[at - 1].1 = runs[at].1;
+            runs.remove(at);
+        }
+        (true, false) => runs[at - 1].1 = k + 1,
+        (false, true) => runs[at].0 = k,
+        (false, false) => runs.insert(at, (k, k + 1)),
+    }
+}
+
+/// Disk `k` (in them) taken out of `runs` (as [`run_insert`]), its run cut in two
+/// where `k` was inside it.
+fn run_remove(runs: &mut Vec<(usize, usize)>, k: usize) {
+    let at = runs.partition_point(|r| r.0 <= k) - 1;
+    let (s, e) = runs[at];
+    assert!(s <= k && k < e, "disk {k} is not in a run of awake disks");
+    if e - s == 1 {
+        runs.remove(at);
+    } else if s == k {
+        runs[at].0 = k + 1;
+    } else if e == k + 1 {
+        runs[at].1 = k;
+    } else {
+        runs[at].1 = k;
+        runs.insert(at + 1, (k + 1, e));
+    }
+}
+
 /// What the gather reads of a pair's last force: the force on `i` and the torques on
 /// both disks (the rest of a [`PairForce`] is not kept: a smaller array to walk).
 #[derive(Clone, Copy, Debug, Default)]
@@ -1007,5 +1048,56 @@ impl<const FRICTION: bool> Sink for Active<'_, FRICTION> {
                 self.slid.push(pair.j);
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The runs kept on each event are the runs made afresh from the sorted list,
+    /// through random wakes and sleeps (runs merging, splitting, growing at either
+    /// end and vanishing).
+    #[test]
+    fn runs_kept_on_events_match_the_runs_made_from_the_list() {
+        let mut next = crate::xorshift(2024);
+        let n = 200;
+        let mut sleep = Sleep::new(n, None);
+        let mut on = vec![false; n];
+        sleep.refresh_runs();
+        for _ in 0..5000 {
+            let k = ((next() * n as f64) as usize).min(n - 1);
+            if on[k] {
+                run_remove(&mut sleep.awake_runs, k);
+            } else {
+                run_insert(&mut sleep.awake_runs, k);
+            }
+            on[k] = !on[k];
+            let kept = sleep.awake_runs.clone();
+            sleep.awake = (0..n as u32).filter(|&k| on[k as usize]).collect();
+            sleep.runs_ok = false;
+            sleep.refresh_runs();
+            assert_eq!(kept, sleep.awake_runs);
+        }
+    }
+
+    #[test]
+    fn the_bit_set_walks_its_indices_in_ascending_order() {
+        let mut b = Bits::default();
+        b.resize(300);
+        let set = [0, 5, 63, 64, 65, 127, 200, 299];
+        for &p in &set {
+            b.put(p, true);
+        }
+        b.put(5, false);
+        let mut got = vec![];
+        b.for_each(|p| got.push(p));
+        assert_eq!(got, [0, 63, 64, 65, 127, 200, 299]);
+        assert!(b.get(299) && !b.get(5));
+        b.resize(100);
+        b.resize(300);
+        let mut got = vec![];
+        b.for_each(|p| got.push(p));
+        assert_eq!(got, [0, 63, 64, 65], "indices past a shrink are cleared");
     }
 }
