@@ -7,8 +7,14 @@
 //! fixed) has a constant overlap and tangential spring and no dashpot force, so
 //! its force is constant: it is evaluated once, at rest, when it goes quiet, and
 //! kept ([`Sleep::pair_force`]). Each step evaluates only the pairs with an awake
-//! free disk, and gathers the net force of the disks they touch (and of the awake
-//! and loaded disks) from the stored force of every pair of theirs, in pair order.
+//! free disk: in pair order, from a bit set of them kept on each sleep and wake, the
+//! kernel's sink adding their forces to both disks' net forces as the plain step's
+//! scatter does (an awake disk has every pair of it evaluated, so its sum is the
+//! plain step's). The disks that are not awake but have an awake neighbour (a list
+//! kept on each event), and the loaded disks, have their net forces gathered from
+//! the stored force of every pair of theirs, in pair order. The kicks, the drift,
+//! a quench's sums and mixing and the sleep check walk the runs of consecutive
+//! awake disks (also kept on each event), with the integrator's passes.
 //!
 //! A sleeping disk wakes as soon as
 //! - its net force or torque (the kept pairs, the evaluated ones, its weight and its
@@ -30,8 +36,8 @@
 //! of quiet steps are part of it), the lists are in the engine's internal order
 //! (a function of the geometry), and the sleeping step runs serially: the bits are
 //! the same for any thread count and any numbering. With every disk awake the
-//! sleeping step does the operations of the plain step, in the same order (the
-//! gather sums each disk's pairs in pair order, as the scatter does), so it gives
+//! sleeping step does the operations of the plain step, in the same order (each
+//! disk's pairs are summed in pair order, scattered or gathered), so it gives
 //! the same bits; without sleep parameters (or with the `sleep` skip off) the
 //! engine never enters this room.
 
