@@ -286,6 +286,7 @@ impl Sleep {
             + b(&self.buf_pairs)
             + b(&self.buf_idx)
             + b(&self.gather)
+            + b(&self.fell)
             + b(&self.nbr_awake)
             + b(&self.boundary)
             + b(&self.bpos)
