@@ -322,6 +322,9 @@ def fit_gaussians(x, sigma, sigma_err=None, x_max: float | None = None, max_iter
 def fit_gaussian(x, sigma, sigma_err=None, x_max: float | None = None) -> GaussianFit:
     """Least-squares fit of ``A exp(−x²/W²)`` to ``sigma(x)``.
 
+    The fit is :func:`fit_gaussians` on one row; a fit that does not converge raises
+    ``RuntimeError``.
+
     Parameters
     ----------
     x, sigma : (n,) positions from the load (<d>) and response (F0/l).
@@ -330,9 +333,6 @@ def fit_gaussian(x, sigma, sigma_err=None, x_max: float | None = None) -> Gaussi
         by the residual variance.
     x_max : fit only ``|x| ≤ x_max`` (the paper's Gaussian fails in the tail,
         where the response turns negative).
-
-    The fit is :func:`fit_gaussians` on one row; a fit that does not converge raises
-    ``RuntimeError``.
 
     Examples
     --------
