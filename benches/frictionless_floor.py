@@ -24,7 +24,8 @@ the two errors combined. Everything goes to ``OUT/frictional`` and
 
 Cost on one thread: the frictionless samples' preparation (about 30 s of CPU each)
 and ``2 x samples x 11`` point loads (about 7 s each): 806 s of CPU for the defaults
-on a shared 2-core Xeon VM, the frictional samples taken from a cache.
+on a shared 2-core Xeon VM, the frictional samples taken from a cache; ``--samples 10``
+on that run's cache, 1,172 s more.
 """
 
 from __future__ import annotations
