@@ -7,8 +7,14 @@
 //! fixed) has a constant overlap and tangential spring and no dashpot force, so
 //! its force is constant: it is evaluated once, at rest, when it goes quiet, and
 //! kept ([`Sleep::pair_force`]). Each step evaluates only the pairs with an awake
-//! free disk, and gathers the net force of the disks they touch (and of the awake
-//! and loaded disks) from the stored force of every pair of theirs, in pair order.
+//! free disk: in pair order, from a bit set of them kept on each sleep and wake, the
+//! kernel's sink adding their forces to both disks' net forces as the plain step's
+//! scatter does (an awake disk has every pair of it evaluated, so its sum is the
+//! plain step's). The disks that are not awake but have an awake neighbour (a list
+//! kept on each event), and the loaded disks, have their net forces gathered from
+//! the stored force of every pair of theirs, in pair order. The kicks, the drift,
+//! a quench's sums and mixing and the sleep check walk the runs of consecutive
+//! awake disks (also kept on each event), with the integrator's passes.
 //!
 //! A sleeping disk wakes as soon as
 //! - its net force or torque (the kept pairs, the evaluated ones, its weight and its
@@ -30,8 +36,8 @@
 //! of quiet steps are part of it), the lists are in the engine's internal order
 //! (a function of the geometry), and the sleeping step runs serially: the bits are
 //! the same for any thread count and any numbering. With every disk awake the
-//! sleeping step does the operations of the plain step, in the same order (the
-//! gather sums each disk's pairs in pair order, as the scatter does), so it gives
+//! sleeping step does the operations of the plain step, in the same order (each
+//! disk's pairs are summed in pair order, scattered or gathered), so it gives
 //! the same bits; without sleep parameters (or with the `sleep` skip off) the
 //! engine never enters this room.
 
@@ -39,8 +45,8 @@ use glam::DVec2;
 
 use super::Simulation;
 use super::forces::Store;
-use super::integrate::{local_damping, local_damping_torque};
-use crate::contact::{self, Pair, PairForce, Particles};
+use super::integrate::kick_slice;
+use crate::contact::{self, Pair, PairForce, Particles, Sink};
 use crate::error::Result;
 use crate::invalid;
 
@@ -116,32 +122,43 @@ pub(super) struct Sleep {
     /// Per disk (internal order): asleep, and consecutive quiet steps.
     pub(super) asleep: Vec<bool>,
     quiet: Vec<u32>,
-    /// The awake free disks, ascending; the pairs with an awake free disk (in the
-    /// order the events made it: the order of evaluation changes no bit); whether
-    /// each pair is in that list, and where; the pairs gone quiet since the kept
-    /// forces were last brought up to date.
+    /// The awake free disks, ascending, and as runs of consecutive disks `[s, e)`
+    /// (made from the list when it changed: `runs_ok`); the pairs with an awake free
+    /// disk, a bit per pair (a set of pair indices walked in ascending order), and
+    /// how many; the pairs gone quiet since the kept forces were last brought up to
+    /// date.
     awake: Vec<u32>,
-    active: Vec<u32>,
-    pair_active: Vec<bool>,
-    active_pos: Vec<u32>,
+    awake_runs: Vec<(usize, usize)>,
+    runs_ok: bool,
+    active: Bits,
+    n_active: usize,
     pending: Vec<u32>,
     /// The last force of every pair (kept for the quiet ones).
-    pair_force: Vec<PairForce>,
+    pair_force: Vec<Kept>,
     /// The lists follow the flags; the kept forces are those of the pairs at rest.
     lists_ok: bool,
     kept_ok: bool,
-    /// Scratch: the active pairs and their forces, the disks to gather and their stamps.
+    /// The awake disks' net forces hold their weights and their torques 0, as the
+    /// drift pass left them (cleared by a wake, new lists and the evaluation).
+    weighed: bool,
+    /// Per disk, how many of its pairs have an awake free disk on the other side;
+    /// the disks not awake (asleep or fixed) with such a pair, whose net forces are
+    /// gathered at every step (in no particular order: the order of the gather
+    /// changes no bit), and where each is in that list (`u32::MAX`: not in it).
+    nbr_awake: Vec<u32>,
+    boundary: Vec<u32>,
+    bpos: Vec<u32>,
+    /// Scratch: copies of the active pairs and their indices, the disks to gather.
     buf_pairs: Vec<Pair>,
-    buf_out: Vec<PairForce>,
+    buf_idx: Vec<u32>,
     gather: Vec<u32>,
-    stamp: Vec<u32>,
-    stamp_now: u32,
+    fell: Vec<usize>,
     pub(super) counters: SleepCounters,
 }
 
 impl Sleep {
     pub(super) fn new(n: usize, params: Option<SleepParams>) -> Self {
-        Self { params, asleep: vec![false; n], quiet: vec![0; n], stamp: vec![0; n], ..Self::default() }
+        Self { params, asleep: vec![false; n], quiet: vec![0; n], ..Self::default() }
     }
 
     pub(super) fn on(&self) -> bool {
@@ -160,39 +177,45 @@ impl Sleep {
             asleep,
             quiet,
             awake,
+            awake_runs,
+            runs_ok,
             active,
-            pair_active,
-            active_pos,
+            n_active,
             pending,
             pair_force,
             lists_ok,
             kept_ok,
+            weighed,
             buf_pairs: _,
-            buf_out: _,
+            buf_idx: _,
             gather: _,
-            stamp,
-            stamp_now,
+            fell: _,
+            nbr_awake,
+            boundary,
+            bpos,
             counters,
         } = src;
         self.params = *params;
         self.asleep.clone_from(asleep);
         self.quiet.clone_from(quiet);
         self.awake.clone_from(awake);
-        self.active.clone_from(active);
-        self.pair_active.clone_from(pair_active);
-        self.active_pos.clone_from(active_pos);
+        self.awake_runs.clone_from(awake_runs);
+        self.active.0.clone_from(&active.0);
+        (self.runs_ok, self.n_active) = (*runs_ok, *n_active);
         self.pending.clone_from(pending);
         self.pair_force.clone_from(pair_force);
-        (self.lists_ok, self.kept_ok, self.stamp_now, self.counters) = (*lists_ok, *kept_ok, *stamp_now, *counters);
-        self.stamp.clone_from(stamp);
+        (self.lists_ok, self.kept_ok, self.weighed, self.counters) = (*lists_ok, *kept_ok, *weighed, *counters);
+        self.nbr_awake.clone_from(nbr_awake);
+        self.boundary.clone_from(boundary);
+        self.bpos.clone_from(bpos);
     }
 
     /// Disks `n_old..n` added, awake.
     pub(super) fn extend(&mut self, n: usize) {
         self.asleep.resize(n, false);
         self.quiet.resize(n, 0);
-        self.stamp.resize(n, 0);
         self.lists_ok = false;
+        self.runs_ok = false;
     }
 
     /// The per-disk state moved with the disks (`out[k] = v[perm[k]]`).
@@ -200,12 +223,52 @@ impl Sleep {
         self.asleep = perm.iter().map(|&k| self.asleep[k as usize]).collect();
         self.quiet = perm.iter().map(|&k| self.quiet[k as usize]).collect();
         self.lists_ok = false;
+        self.runs_ok = false;
     }
 
     /// The neighbour list changed: the kept forces are to be found again.
     pub(super) fn rebuilt(&mut self) {
         self.lists_ok = false;
         self.kept_ok = false;
+    }
+
+    /// Disk `k` put in the boundary list or taken out of it, as it now belongs there
+    /// or not (not awake, with a pair of an awake free disk).
+    fn place(&mut self, k: usize, fixed: &[bool]) {
+        let want = (fixed[k] || self.asleep[k]) && self.nbr_awake[k] > 0;
+        let at = self.bpos[k];
+        if want && at == u32::MAX {
+            self.bpos[k] = self.boundary.len() as u32;
+            self.boundary.push(k as u32);
+        } else if !want && at != u32::MAX {
+            let at = at as usize;
+            self.boundary.swap_remove(at);
+            if at < self.boundary.len() {
+                self.bpos[self.boundary[at] as usize] = at as u32;
+            }
+            self.bpos[k] = u32::MAX;
+        }
+    }
+
+    /// The runs of awake disks made again from the list where it changed.
+    fn refresh_runs(&mut self) {
+        if self.runs_ok {
+            return;
+        }
+        self.awake_runs.clear();
+        for &k in &self.awake {
+            let k = k as usize;
+            match self.awake_runs.last_mut() {
+                Some((_, e)) if *e == k => *e = k + 1,
+                _ => self.awake_runs.push((k, k + 1)),
+            }
+        }
+        self.runs_ok = true;
+    }
+
+    /// The runs of awake disks as they stand (see [`Simulation::awake_runs_now`]).
+    pub(super) fn runs(&self) -> &[(usize, usize)] {
+        &self.awake_runs
     }
 
     /// Bytes held (see [`Simulation::memory_bytes`]).
@@ -216,15 +279,17 @@ impl Sleep {
         b(&self.asleep)
             + b(&self.quiet)
             + b(&self.awake)
-            + b(&self.active)
-            + b(&self.pair_active)
-            + b(&self.active_pos)
+            + b(&self.awake_runs)
+            + b(&self.active.0)
             + b(&self.pending)
             + b(&self.pair_force)
             + b(&self.buf_pairs)
-            + b(&self.buf_out)
+            + b(&self.buf_idx)
             + b(&self.gather)
-            + b(&self.stamp)
+            + b(&self.fell)
+            + b(&self.nbr_awake)
+            + b(&self.boundary)
+            + b(&self.bpos)
     }
 }
 
@@ -295,6 +360,8 @@ impl Simulation {
         self.sleep.asleep.iter_mut().for_each(|a| *a = false);
         self.sleep.quiet.iter_mut().for_each(|q| *q = 0);
         self.sleep.lists_ok = false;
+        self.sleep.runs_ok = false;
+        self.sleep.weighed = false;
     }
 
     /// Wakes internal disk `k` (an outside change of it).
@@ -306,6 +373,7 @@ impl Simulation {
 
     fn wake(&mut self, k: usize) {
         self.sleep.quiet[k] = 0;
+        self.sleep.weighed = false;
         if self.sleep.asleep[k] {
             self.sleep.asleep[k] = false;
             self.sleep.counters.wakes += 1;
@@ -321,42 +389,59 @@ impl Simulation {
         }
         let Self { sleep: s, fixed, pairs, rows: r, .. } = self;
         let k32 = k as u32;
-        match (s.asleep[k], s.awake.binary_search(&k32)) {
+        let changed = match (s.asleep[k], s.awake.binary_search(&k32)) {
             (true, Ok(at)) => {
                 s.awake.remove(at);
+                true
             }
-            (false, Err(at)) => s.awake.insert(at, k32),
-            _ => {}
+            (false, Err(at)) => {
+                s.awake.insert(at, k32);
+                true
+            }
+            _ => false,
+        };
+        if !changed {
+            return;
+        }
+        if s.runs_ok {
+            if s.asleep[k] {
+                run_remove(&mut s.awake_runs, k);
+            } else {
+                run_insert(&mut s.awake_runs, k);
+            }
         }
         let incoming = r.in_pairs[r.in_start[k] as usize..r.in_start[k + 1] as usize].iter().copied();
         for p in incoming.chain(r.row_start[k]..r.row_start[k + 1]) {
             let p = p as usize;
             let (i, j) = (pairs[p].i as usize, pairs[p].j as usize);
+            let other = if i == k { j } else { i };
+            if s.asleep[k] {
+                s.nbr_awake[other] -= 1;
+            } else {
+                s.nbr_awake[other] += 1;
+            }
+            s.place(other, fixed);
             let a = (!fixed[i] && !s.asleep[i]) || (!fixed[j] && !s.asleep[j]);
-            if a == s.pair_active[p] {
+            if a == s.active.get(p) {
                 continue;
             }
-            s.pair_active[p] = a;
+            s.active.put(p, a);
             if a {
-                s.active_pos[p] = s.active.len() as u32;
-                s.active.push(p as u32);
+                s.n_active += 1;
             } else {
-                let at = s.active_pos[p] as usize;
-                s.active.swap_remove(at);
-                if at < s.active.len() {
-                    s.active_pos[s.active[at] as usize] = at as u32;
-                }
-                s.active_pos[p] = u32::MAX;
+                s.n_active -= 1;
                 s.pending.push(p as u32);
             }
         }
+        s.place(k, fixed);
     }
 
     /// Wakes every sleeping disk whose net force or torque is above the wake
     /// threshold (after the thresholds changed).
     fn wake_over_threshold(&mut self) {
+        let (_, _, wake2) = self.thresholds2();
         for k in 0..self.len() {
-            if self.sleep.asleep[k] && self.over_wake(k) {
+            if self.sleep.asleep[k] && self.over_wake(k, wake2) {
                 self.wake(k);
             }
         }
@@ -373,8 +458,9 @@ impl Simulation {
         (sq(p.force * fs), sq(p.velocity * vs), sq(p.wake * fs))
     }
 
-    fn over_wake(&self, k: usize) -> bool {
-        let (_, _, wake2) = self.thresholds2();
+    /// Whether disk `k`'s net force or torque is above the wake threshold
+    /// (`wake2`, squared: see [`Self::thresholds2`]).
+    fn over_wake(&self, k: usize, wake2: f64) -> bool {
         let r = self.radius[k];
         self.force[k].length_squared() > wake2
             || (self.frictional && (self.torque[k] / r) * (self.torque[k] / r) > wake2)
@@ -414,6 +500,10 @@ impl Simulation {
     /// forces of the disks whose kept pairs changed are gathered again, and a
     /// sleeping one among them above the wake threshold wakes (and so on).
     pub(super) fn sleep_lists(&mut self) {
+        if self.sleep.lists_ok && self.sleep.pending.is_empty() {
+            self.sleep.refresh_runs();
+            return;
+        }
         loop {
             if !self.sleep.lists_ok {
                 self.full_lists();
@@ -421,20 +511,23 @@ impl Simulation {
             let s = &mut self.sleep;
             let np = self.pairs.len();
             let mut quieted = std::mem::take(&mut s.pending);
-            quieted.retain(|&p| (p as usize) < np && !s.pair_active[p as usize]);
+            quieted.retain(|&p| (p as usize) < np && !s.active.get(p as usize));
             quieted.sort_unstable();
             quieted.dedup();
             if quieted.is_empty() {
                 break;
             }
-            // Evaluated at rest: both disks still (zero velocities), the spring kept.
+            // Evaluated at rest: both disks still (zero velocities), the spring kept;
+            // padded to groups of four (copies of the last pair, whose results are
+            // dropped), which the kernel's AVX pass takes whole.
             let mut bp: Vec<Pair> = quieted.iter().map(|&p| self.pairs[p as usize]).collect();
+            bp.resize(bp.len().next_multiple_of(4), bp[bp.len() - 1]);
             let mut out = vec![PairForce::default(); bp.len()];
             self.eval_pairs(&mut bp, &mut out, 0.0, false);
             let mut touched = vec![];
             for (c, &p) in quieted.iter().enumerate() {
                 self.pairs[p as usize].xi = bp[c].xi;
-                self.sleep.pair_force[p as usize] = out[c];
+                self.sleep.pair_force[p as usize] = Kept::of(&out[c]);
                 touched.push(bp[c].i);
                 touched.push(bp[c].j);
             }
@@ -442,6 +535,7 @@ impl Simulation {
             touched.dedup();
             self.gather_and_wake(&touched);
         }
+        self.sleep.refresh_runs();
     }
 
     /// The lists made afresh from the flags; the pairs now quiet that were not, or
@@ -451,29 +545,46 @@ impl Simulation {
         let n = self.len();
         let Self { sleep: s, fixed, pairs, .. } = self;
         s.lists_ok = true;
+        s.runs_ok = false;
+        s.weighed = false;
         s.awake.clear();
         s.awake.extend((0..n as u32).filter(|&k| !fixed[k as usize] && !s.asleep[k as usize]));
         let np = pairs.len();
         if s.pair_force.len() != np {
-            s.pair_force.resize(np, PairForce::default());
-            s.pair_active.resize(np, false);
+            s.pair_force.resize(np, Kept::default());
+            s.active.resize(np);
             s.kept_ok = false;
         }
-        s.active_pos.clear();
-        s.active_pos.resize(np, u32::MAX);
-        s.active.clear();
+        s.n_active = 0;
         for (p, pair) in pairs.iter().enumerate() {
             let (i, j) = (pair.i as usize, pair.j as usize);
             let a = (!fixed[i] && !s.asleep[i]) || (!fixed[j] && !s.asleep[j]);
             if a {
-                s.active_pos[p] = s.active.len() as u32;
-                s.active.push(p as u32);
-            } else if s.pair_active[p] || !s.kept_ok {
+                s.n_active += 1;
+            } else if s.active.get(p) || !s.kept_ok {
                 s.pending.push(p as u32);
             }
-            s.pair_active[p] = a;
+            s.active.put(p, a);
         }
         s.kept_ok = true;
+        // The boundary afresh.
+        s.nbr_awake.clear();
+        s.nbr_awake.resize(n, 0);
+        for pair in pairs.iter() {
+            let (i, j) = (pair.i as usize, pair.j as usize);
+            if !fixed[i] && !s.asleep[i] {
+                s.nbr_awake[j] += 1;
+            }
+            if !fixed[j] && !s.asleep[j] {
+                s.nbr_awake[i] += 1;
+            }
+        }
+        s.boundary.clear();
+        s.bpos.clear();
+        s.bpos.resize(n, u32::MAX);
+        for k in 0..n {
+            s.place(k, fixed);
+        }
     }
 
     /// Evaluates `pairs` (copies of the engine's) into `out`; returns the largest
@@ -512,91 +623,80 @@ impl Simulation {
         t
     }
 
-    /// Disk `k`'s net force and torque from its weight, its load and the last force
-    /// of each of its pairs, in pair order (the operations of the plain loops).
-    fn gather_disk(&mut self, k: usize, loads: &[(u32, DVec2)]) {
-        let mut f =
-            if self.weighs() && !self.fixed[k] { DVec2::new(0.0, -(self.mass[k] * self.gravity)) } else { DVec2::ZERO };
-        if let Ok(l) = loads.binary_search_by_key(&(k as u32), |l| l.0) {
-            f += loads[l].1;
-        }
-        let mut t = 0.0;
-        let pf = &self.sleep.pair_force;
-        let r = &self.rows;
-        for &p in &r.in_pairs[r.in_start[k] as usize..r.in_start[k + 1] as usize] {
-            f -= pf[p as usize].f;
-            t += pf[p as usize].tj;
-        }
-        for c in &pf[r.row_start[k] as usize..r.row_start[k + 1] as usize] {
-            f += c.f;
-            t += c.ti;
-        }
-        self.force[k] = f;
-        if self.frictional {
-            self.torque[k] = t;
+    /// The net force and torque of each of `disks` from its weight, its load and the
+    /// last force of each of its pairs, in pair order (the operations of the plain
+    /// loops).
+    fn gather_disks(&mut self, disks: &[u32], loads: &[(u32, DVec2)]) {
+        let weight = self.weighs().then_some(self.gravity);
+        let frictional = self.frictional;
+        let Self { sleep, rows: r, force, torque, mass, fixed, .. } = self;
+        let pf = &sleep.pair_force;
+        for &k in disks {
+            let k = k as usize;
+            let mut f = match weight {
+                Some(g) if !fixed[k] => DVec2::new(0.0, -(mass[k] * g)),
+                _ => DVec2::ZERO,
+            };
+            if !loads.is_empty() {
+                if let Ok(l) = loads.binary_search_by_key(&(k as u32), |l| l.0) {
+                    f += loads[l].1;
+                }
+            }
+            let mut t = 0.0;
+            for &p in &r.in_pairs[r.in_start[k] as usize..r.in_start[k + 1] as usize] {
+                f -= pf[p as usize].f;
+                t += pf[p as usize].tj;
+            }
+            for c in &pf[r.row_start[k] as usize..r.row_start[k + 1] as usize] {
+                f += c.f;
+                t += c.ti;
+            }
+            force[k] = f;
+            if frictional {
+                torque[k] = t;
+            }
         }
     }
 
     // ----- the step -----------------------------------------------------------------
 
     /// The net forces while sleeping: the pairs with an awake disk evaluated (`dt_hist`
-    /// and `predicted` as [`Simulation::pair_forces`]), and the net force gathered of
-    /// every awake disk, every disk of an evaluated pair and every loaded one; a
-    /// sleeping one among them above the wake threshold wakes, before the step's
-    /// second half-kick.
+    /// and `predicted` as [`Simulation::pair_forces`]), and the net force of every
+    /// awake disk, every disk of an evaluated pair and every loaded one brought up to
+    /// date; a sleeping one among them above the wake threshold wakes, before the
+    /// step's second half-kick.
+    ///
+    /// The awake disks' net forces start at their weights (torques at 0); the active
+    /// pairs, copied in pair order into a buffer, go through the pair kernel, whose
+    /// sink writes each pair's advanced spring back to the list, keeps its force and
+    /// adds it to both disks' net forces, in pair order, as the plain step's scatter
+    /// does. An awake disk has every pair of it active, so its sum is the plain
+    /// step's, term by term. The other disks of the evaluated pairs (asleep or fixed:
+    /// their kept pairs are not in the buffer) and the loaded disks are then gathered
+    /// afresh from the pairs' stored forces, in pair order, over what the scatter
+    /// left them: the same operations, in the same order, as gathering every disk.
     pub(super) fn sleep_forces(&mut self, dt_hist: f64, predicted: bool) -> Result<()> {
         self.sleep_lists();
-        let mut bp = std::mem::take(&mut self.sleep.buf_pairs);
-        let mut out = std::mem::take(&mut self.sleep.buf_out);
-        bp.clear();
-        bp.extend(self.sleep.active.iter().map(|&p| self.pairs[p as usize]));
-        out.resize(bp.len(), PairForce::default());
-        let excess = self.eval_pairs(&mut bp, &mut out, dt_hist, predicted);
         let sliding = self.frictional && self.sleep.params.is_some_and(|p| p.wake_sliding);
         let mut slid = vec![];
-        for (c, &p) in self.sleep.active.iter().enumerate() {
-            self.pairs[p as usize].xi = bp[c].xi;
-            self.sleep.pair_force[p as usize] = out[c];
-            if sliding {
-                let (pf, pair) = (&out[c], &bp[c]);
-                let (ft2, f2) = (pf.ft * pf.ft, pf.f.length_squared());
-                let bound = 0.95 * pair.mu;
-                if f2 > 0.0 && ft2 >= bound * bound * (f2 - ft2) {
-                    slid.push(pair.i);
-                    slid.push(pair.j);
-                }
-            }
-        }
-        (self.sleep.buf_pairs, self.sleep.buf_out) = (bp, out);
+        let excess = if self.frictional {
+            self.eval_active::<true>(dt_hist, predicted, sliding, &mut slid)
+        } else {
+            self.eval_active::<false>(dt_hist, predicted, sliding, &mut slid)
+        };
         self.forces_stale = false;
         if excess > 0.0 {
             return Err(self.overlap_error(dt_hist == 0.0 && !predicted));
         }
-        // The disks to gather, each once.
+        // The disks to gather, each once: the boundary, and the loaded disks.
         let s = &mut self.sleep;
-        s.stamp_now = s.stamp_now.wrapping_add(1);
-        if s.stamp_now == 0 {
-            s.stamp.iter_mut().for_each(|x| *x = 0);
-            s.stamp_now = 1;
-        }
-        let now = s.stamp_now;
         let mut gather = std::mem::take(&mut s.gather);
         gather.clear();
-        let mut put = |k: u32, stamp: &mut [u32]| {
-            if stamp[k as usize] != now {
-                stamp[k as usize] = now;
-                gather.push(k);
-            }
-        };
-        for &k in &s.awake {
-            put(k, &mut s.stamp);
-        }
-        for &p in &s.active {
-            put(self.pairs[p as usize].i, &mut s.stamp);
-            put(self.pairs[p as usize].j, &mut s.stamp);
-        }
+        gather.extend_from_slice(&s.boundary);
         for l in &self.loads {
-            put(l.disk, &mut s.stamp);
+            if s.bpos[l.disk as usize] == u32::MAX {
+                gather.push(l.disk);
+            }
         }
         self.gather_and_wake(&gather);
         for k in slid {
@@ -611,97 +711,186 @@ impl Simulation {
         Ok(())
     }
 
+    /// The awake disks' net forces started at their weights, and the active pairs
+    /// evaluated in pair order through [`Active`]; leaves in `slid` the disks of the
+    /// pairs at the sliding bound (with `sliding`). Returns the largest overlap excess.
+    fn eval_active<const FRICTION: bool>(
+        &mut self,
+        dt_hist: f64,
+        predicted: bool,
+        sliding: bool,
+        slid: &mut Vec<u32>,
+    ) -> f64 {
+        let weight = self.weighs().then_some(self.gravity);
+        let Self { sleep: s, pairs, pos, vel, vel_pred, omega, radius, force, torque, mass, bx, law, .. } = self;
+        // (The drift pass has done it, unless a disk woke since.)
+        let runs: &[(usize, usize)] = if std::mem::take(&mut s.weighed) { &[] } else { &s.awake_runs };
+        for &(a, e) in runs {
+            for k in a..e {
+                force[k] = match weight {
+                    Some(g) => DVec2::new(0.0, -(mass[k] * g)),
+                    None => DVec2::ZERO,
+                };
+            }
+            if FRICTION {
+                torque[a..e].iter_mut().for_each(|t| *t = 0.0);
+            }
+        }
+        let Sleep { active, n_active, buf_pairs, buf_idx, pair_force, .. } = s;
+        buf_pairs.clear();
+        buf_idx.clear();
+        buf_pairs.reserve(*n_active);
+        buf_idx.reserve(*n_active);
+        let cap = buf_pairs.capacity().min(buf_idx.capacity());
+        let (bp, bi) = (buf_pairs.as_mut_ptr(), buf_idx.as_mut_ptr());
+        let mut c = 0;
+        active.for_each(|p| {
+            assert!(c < cap, "more active pairs than counted");
+            // SAFETY: `c` is below both buffers' capacity (just checked).
+            unsafe {
+                bp.add(c).write(pairs[p]);
+                bi.add(c).write(p as u32);
+            }
+            c += 1;
+        });
+        // SAFETY: the first `c` entries of both were written above.
+        unsafe {
+            buf_pairs.set_len(c);
+            buf_idx.set_len(c);
+        }
+        // Padded to groups of four (copies of the last pair, whose results the sink
+        // drops), which the kernel's AVX pass takes whole.
+        if let Some(&last) = buf_pairs.last() {
+            while buf_pairs.len() % 4 != 0 {
+                buf_pairs.push(last);
+            }
+        }
+        let vel_n = if predicted { &*vel_pred } else { &*vel };
+        let parts = Particles::all(pos, vel, vel_n, omega, radius);
+        let n = force.len();
+        assert!(buf_idx.len() <= buf_pairs.len() && pair_force.len() == pairs.len(), "a force per pair");
+        assert!(torque.len() == n && radius.len() == n, "a torque per disk");
+        let mut sink = Active::<FRICTION> { pairs, pair_force, idx: buf_idx, force, torque, sliding, slid };
+        // SAFETY: the buffer holds copies of the engine's pairs, which have
+        // `i < j < n` (the invariant of `Simulation::pairs`), and `parts` every disk.
+        unsafe {
+            contact::block_forces_unchecked::<FRICTION, false>(
+                buf_pairs,
+                &parts,
+                bx,
+                law,
+                dt_hist,
+                self.max_overlap,
+                &mut sink,
+            )
+        }
+    }
+
     /// The net force of each of `disks` gathered from its pairs' stored forces (and its
     /// weight and load), then every sleeping one of them over the wake threshold woken.
     fn gather_and_wake(&mut self, disks: &[u32]) {
         let loads = self.load_table();
-        for &k in disks {
-            self.gather_disk(k as usize, &loads);
-        }
+        self.gather_disks(disks, &loads);
+        let (_, _, wake2) = self.thresholds2();
         for &k in disks {
             let k = k as usize;
-            if self.sleep.asleep[k] && self.over_wake(k) {
+            if self.sleep.asleep[k] && self.over_wake(k, wake2) {
                 self.wake(k);
             }
         }
     }
 
     /// The first half of a sleeping step on the awake disks: the half-kick (with
-    /// local damping `damp`), the drift and the predicted velocities, as
-    /// [`Simulation::kick_drift`] does per disk. Returns its maxima.
+    /// local damping `damp`), the drift and the predicted velocities, the
+    /// integrator's pass ([`Simulation::kick_drift`]) on the runs of awake disks.
+    /// Returns its maxima.
     pub(super) fn sleep_kick_drift(&mut self, damp: f64) -> (f64, f64) {
-        let (h, dt) = (0.5 * self.dt, self.dt);
-        let (mut disp2, mut speed2, mut finite) = (0.0f64, 0.0f64, true);
-        for i in 0..self.sleep.awake.len() {
-            let k = self.sleep.awake[i] as usize;
-            self.half_kick_disk(k, h, damp);
-            let (f, im, v) = (self.force[k], self.d.inv_mass[k], self.vel[k]);
-            self.vel_pred[k] = v + f * (h * im);
-            let mut p = self.pos[k] + v * dt;
-            p.x = self.bx.wrap_x(p.x);
-            self.pos[k] = p;
-            let d2 = self.bx.delta(p, self.ref_pos[k]).length_squared();
-            disp2 = disp2.max(d2);
-            speed2 = speed2.max(v.length_squared());
-            finite &= d2.is_finite();
-        }
-        self.forces_stale = true;
-        (if finite { disp2 } else { f64::NAN }, speed2)
+        self.sleep.refresh_runs();
+        let runs = std::mem::take(&mut self.sleep.awake_runs);
+        let m = self.kick_drift_on(damp, &runs);
+        self.sleep.awake_runs = runs;
+        self.sleep.weighed = true;
+        m
     }
 
-    /// The second half-kick `v += F/m h` on the awake disks (with local damping).
+    /// The second half-kick `v += F/m h` on the awake disks (with local damping), the
+    /// integrator's kick on their runs.
     pub(super) fn sleep_kick(&mut self, h: f64, damp: f64) {
-        for i in 0..self.sleep.awake.len() {
-            let k = self.sleep.awake[i] as usize;
-            self.half_kick_disk(k, h, damp);
+        self.sleep.refresh_runs();
+        let frictional = self.frictional;
+        let Self { vel, omega, force, torque, d, sleep, .. } = self;
+        for &(s, e) in &sleep.awake_runs {
+            let (v, f, im) = (&mut vel[s..e], &force[s..e], &d.inv_mass[s..e]);
+            let (w, t, ii) = (&mut omega[s..e], &torque[s..e], &d.inv_inertia[s..e]);
+            kick_slice(v, f, im, w, t, ii, h, damp, frictional);
         }
     }
 
-    /// The half-kick of disk `k`: `v += F/m h` and `ω += τ/I h` (with local damping
-    /// `damp`), the operations of the plain step's kick, in its order.
-    fn half_kick_disk(&mut self, k: usize, h: f64, damp: f64) {
-        let frictional = self.frictional;
-        let (f, im) = (self.force[k], self.d.inv_mass[k]);
-        if damp > 0.0 {
-            let v = self.vel[k];
-            self.vel[k] += local_damping(f, v, damp) * (h * im);
-        } else {
-            self.vel[k] += f * (h * im);
-        }
-        if frictional {
-            let (t, w) = (self.torque[k], self.omega[k]);
-            let td = if damp > 0.0 { local_damping_torque(t, w, damp) } else { t };
-            self.omega[k] += td * (h * self.d.inv_inertia[k]);
-        }
+    /// The runs of awake disks, ascending, while sleeping (brought up to date).
+    pub(super) fn awake_runs_now(&mut self) -> &[(usize, usize)] {
+        self.sleep.refresh_runs();
+        &self.sleep.awake_runs
+    }
+
+    /// The runs of awake disks where they are up to date with the list.
+    pub(super) fn awake_runs(&self) -> Option<&[(usize, usize)]> {
+        self.sleep.runs_ok.then_some(&self.sleep.awake_runs[..])
     }
 
     /// The end of a step while sleeping: every awake disk whose residuals are below
     /// the sleep thresholds counts a quiet step, and goes to sleep (at rest) after a
     /// window of them; the lists follow. Nothing without sleeping.
     pub(crate) fn settle(&mut self) -> bool {
+        self.settle_mixing(None)
+    }
+
+    /// A quench's velocity mixing on the awake disks (as
+    /// [`Simulation::mix_velocities`]: `v ← keep v + mix F`, `ω ← keep ω + mix τ/R²`)
+    /// and then [`Self::settle`], in one pass over them: per disk the mixing's
+    /// operations and then the check's, in their order (the check of a disk reads
+    /// its own mixed motion only), so the same bits as the two passes. Returns
+    /// `None` without sleeping (nothing done), else whether a disk went to sleep.
+    pub(crate) fn mix_and_settle(&mut self, keep: f64, mix: f64) -> Option<bool> {
+        self.sleep.on().then(|| self.settle_mixing(Some((keep, mix))))
+    }
+
+    /// [`Self::settle`], with the mixing `(keep, mix)` of each disk first.
+    fn settle_mixing(&mut self, mixing: Option<(f64, f64)>) -> bool {
         if !self.sleep.on() {
             return false;
         }
         let (f2, v2, _) = self.thresholds2();
         let window = self.sleep.params.expect("sleeping").window;
         let frictional = self.frictional;
-        let mut fell = vec![];
-        for a in 0..self.sleep.awake.len() {
-            let k = self.sleep.awake[a] as usize;
-            let r = self.radius[k];
-            let mut quiet = self.force[k].length_squared() < f2 && self.vel[k].length_squared() < v2;
-            if frictional {
-                let (t, w) = (self.torque[k] / r, self.omega[k] * r);
-                quiet &= t * t < f2 && w * w < v2;
-            }
-            let q = &mut self.sleep.quiet[k];
-            *q = if quiet { *q + 1 } else { 0 };
-            if *q >= window {
-                fell.push(k);
+        self.sleep.refresh_runs();
+        let mut fell = std::mem::take(&mut self.sleep.fell);
+        fell.clear();
+        let Self { sleep, force, vel, torque, omega, radius, .. } = self;
+        for &(s, e) in &sleep.awake_runs {
+            // Without branches on the comparisons (the same decisions as `&&`).
+            let (f, v, q) = (&force[s..e], &mut vel[s..e], &mut sleep.quiet[s..e]);
+            let (t, w, r) = (&torque[s..e], &mut omega[s..e], &radius[s..e]);
+            for o in 0..f.len() {
+                if let Some((keep, mix)) = mixing {
+                    v[o] = v[o] * keep + f[o] * mix;
+                    if frictional {
+                        let r2 = r[o] * r[o];
+                        w[o] = w[o] * keep + t[o] / r2 * mix;
+                    }
+                }
+                let mut quiet = (f[o].length_squared() < f2) & (v[o].length_squared() < v2);
+                if frictional {
+                    let (t, w) = (t[o] / r[o], w[o] * r[o]);
+                    quiet &= (t * t < f2) & (w * w < v2);
+                }
+                q[o] = (q[o] + 1) * quiet as u32;
+                if q[o] >= window {
+                    fell.push(s + o);
+                }
             }
         }
         let any = !fell.is_empty();
-        for k in fell {
+        for &k in &fell {
             self.sleep.asleep[k] = true;
             self.vel[k] = DVec2::ZERO;
             self.vel_pred[k] = DVec2::ZERO;
@@ -709,6 +898,7 @@ impl Simulation {
             self.sleep.counters.sleeps += 1;
             self.flipped(k);
         }
+        self.sleep.fell = fell;
         if any {
             self.sleep_lists();
         }
@@ -721,7 +911,7 @@ impl Simulation {
         c.steps += 1;
         if self.sleep.params.is_some() {
             c.awake_disk_steps += self.sleep.awake.len() as u64;
-            c.pair_evals += self.sleep.active.len() as u64;
+            c.pair_evals += self.sleep.n_active as u64;
         } else {
             c.awake_disk_steps += self.d.n_free as u64;
             c.pair_evals += self.pairs.len() as u64;
@@ -729,9 +919,192 @@ impl Simulation {
     }
 }
 
-impl Simulation {
-    /// How many free disks are awake (while sleeping).
-    pub(super) fn sleep_awake_len(&self) -> usize {
-        self.sleep.awake.len()
+/// Disk `k` (not in them) added to `runs` (sorted, disjoint `[s, e)`, none adjacent
+/// to another), merged with the runs it touches.
+fn run_insert(runs: &mut Vec<(usize, usize)>, k: usize) {
+    let at = runs.partition_point(|r| r.0 <= k);
+    let left = at > 0 && runs[at - 1].1 == k;
+    let right = at < runs.len() && runs[at].0 == k + 1;
+    match (left, right) {
+        (true, true) => {
+            runs[at - 1].1 = runs[at].1;
+            runs.remove(at);
+        }
+        (true, false) => runs[at - 1].1 = k + 1,
+        (false, true) => runs[at].0 = k,
+        (false, false) => runs.insert(at, (k, k + 1)),
+    }
+}
+
+/// Disk `k` (in them) taken out of `runs` (as [`run_insert`]), its run cut in two
+/// where `k` was inside it.
+fn run_remove(runs: &mut Vec<(usize, usize)>, k: usize) {
+    let at = runs.partition_point(|r| r.0 <= k) - 1;
+    let (s, e) = runs[at];
+    assert!(s <= k && k < e, "disk {k} is not in a run of awake disks");
+    if e - s == 1 {
+        runs.remove(at);
+    } else if s == k {
+        runs[at].0 = k + 1;
+    } else if e == k + 1 {
+        runs[at].1 = k;
+    } else {
+        runs[at].1 = k;
+        runs.insert(at + 1, (k + 1, e));
+    }
+}
+
+/// What the gather reads of a pair's last force: the force on `i` and the torques on
+/// both disks (the rest of a [`PairForce`] is not kept: a smaller array to walk).
+#[derive(Clone, Copy, Debug, Default)]
+struct Kept {
+    f: DVec2,
+    ti: f64,
+    tj: f64,
+}
+
+impl Kept {
+    #[inline(always)]
+    fn of(pf: &PairForce) -> Self {
+        Self { f: pf.f, ti: pf.ti, tj: pf.tj }
+    }
+}
+
+/// A set of pair indices, a bit each, walked in ascending order.
+#[derive(Clone, Debug, Default)]
+struct Bits(Vec<u64>);
+
+impl Bits {
+    /// Room for indices `0..n`; those from `n` on cleared.
+    fn resize(&mut self, n: usize) {
+        self.0.resize(n.div_ceil(64), 0);
+        if n % 64 != 0 {
+            *self.0.last_mut().expect("a word") &= (1u64 << (n % 64)) - 1;
+        }
+    }
+
+    #[inline]
+    fn get(&self, p: usize) -> bool {
+        self.0[p / 64] >> (p % 64) & 1 != 0
+    }
+
+    #[inline]
+    fn put(&mut self, p: usize, on: bool) {
+        let (w, b) = (p / 64, 1u64 << (p % 64));
+        if on { self.0[w] |= b } else { self.0[w] &= !b }
+    }
+
+    /// `f` on every index in the set, ascending.
+    #[inline]
+    fn for_each(&self, mut f: impl FnMut(usize)) {
+        for (w, &word) in self.0.iter().enumerate() {
+            let mut bits = word;
+            while bits != 0 {
+                f(w * 64 + bits.trailing_zeros() as usize);
+                bits &= bits - 1;
+            }
+        }
+    }
+}
+
+/// The sink of the sleeping step's pair kernel (see [`Simulation::sleep_forces`]):
+/// pair `k` of the buffer is pair `idx[k]` of the list. Writes the advanced spring
+/// back to the list, adds the force to both disks' net forces (as the plain step's
+/// scatter does), keeps it, and notes the disks of a pair at the sliding bound.
+struct Active<'a, const FRICTION: bool> {
+    pairs: &'a mut [Pair],
+    pair_force: &'a mut [Kept],
+    idx: &'a [u32],
+    force: &'a mut [DVec2],
+    torque: &'a mut [f64],
+    sliding: bool,
+    slid: &'a mut Vec<u32>,
+}
+
+impl<const FRICTION: bool> Sink for Active<'_, FRICTION> {
+    #[inline(always)]
+    fn put(&mut self, k: usize, pair: &mut Pair, pf: PairForce) {
+        if k >= self.idx.len() {
+            // The padding.
+            return;
+        }
+        let (i, j) = (pair.i as usize, pair.j as usize);
+        // SAFETY: `k` is below `idx`'s length (just checked); `idx` holds indices of the list (each indexed it, checked,
+        // when the buffer was filled; `pair_force` has its length, checked there); `i < j < n` (the engine's pairs'
+        // invariant), and `force` and `torque` hold the n disks (checked there).
+        let p = unsafe { *self.idx.get_unchecked(k) } as usize;
+        unsafe {
+            if FRICTION {
+                self.pairs.get_unchecked_mut(p).xi = pair.xi;
+            }
+            *self.force.get_unchecked_mut(i) += pf.f;
+            if FRICTION {
+                *self.torque.get_unchecked_mut(i) += pf.ti;
+            }
+            *self.force.get_unchecked_mut(j) -= pf.f;
+            if FRICTION {
+                *self.torque.get_unchecked_mut(j) += pf.tj;
+            }
+            *self.pair_force.get_unchecked_mut(p) = Kept::of(&pf);
+        }
+        if self.sliding {
+            let (ft2, f2) = (pf.ft * pf.ft, pf.f.length_squared());
+            let bound = 0.95 * pair.mu;
+            if f2 > 0.0 && ft2 >= bound * bound * (f2 - ft2) {
+                self.slid.push(pair.i);
+                self.slid.push(pair.j);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The runs kept on each event are the runs made afresh from the sorted list,
+    /// through random wakes and sleeps (runs merging, splitting, growing at either
+    /// end and vanishing).
+    #[test]
+    fn runs_kept_on_events_match_the_runs_made_from_the_list() {
+        let mut next = crate::xorshift(2024);
+        let n = 200;
+        let mut sleep = Sleep::new(n, None);
+        let mut on = vec![false; n];
+        sleep.refresh_runs();
+        for _ in 0..5000 {
+            let k = ((next() * n as f64) as usize).min(n - 1);
+            if on[k] {
+                run_remove(&mut sleep.awake_runs, k);
+            } else {
+                run_insert(&mut sleep.awake_runs, k);
+            }
+            on[k] = !on[k];
+            let kept = sleep.awake_runs.clone();
+            sleep.awake = (0..n as u32).filter(|&k| on[k as usize]).collect();
+            sleep.runs_ok = false;
+            sleep.refresh_runs();
+            assert_eq!(kept, sleep.awake_runs);
+        }
+    }
+
+    #[test]
+    fn the_bit_set_walks_its_indices_in_ascending_order() {
+        let mut b = Bits::default();
+        b.resize(300);
+        let set = [0, 5, 63, 64, 65, 127, 200, 299];
+        for &p in &set {
+            b.put(p, true);
+        }
+        b.put(5, false);
+        let mut got = vec![];
+        b.for_each(|p| got.push(p));
+        assert_eq!(got, [0, 63, 64, 65, 127, 200, 299]);
+        assert!(b.get(299) && !b.get(5));
+        b.resize(100);
+        b.resize(300);
+        let mut got = vec![];
+        b.for_each(|p| got.push(p));
+        assert_eq!(got, [0, 63, 64, 65], "indices past a shrink are cleared");
     }
 }
