@@ -157,6 +157,34 @@ def test_a_replicate_is_the_same_alone_or_in_a_batch():
     assert {k: e.to_dict() for k, e in a.items()} == {k: e.to_dict() for k, e in b.items()}
 
 
+def test_continuous_findings_move_by_less_than_a_grid_step():
+    """With ``continuous=True`` the tail minimum's position is the vertex of the
+    parabola through the grid minimum and its neighbours (exact for a parabola), and a
+    small change of the data moves a plateau width by less than one grid step, where
+    the grid findings jump by a whole step or not at all."""
+    from granrs.analysis.findings import _vertex_abs_x
+
+    x = np.arange(-10.0, 11.0)
+    f = np.stack([(x - 3.3) ** 2, (x + 6.75) ** 2 + 1, np.abs(x)])
+    k = np.argmin(f, axis=1)
+    got = _vertex_abs_x(x, f, k)
+    assert got[0] == pytest.approx(3.3, abs=1e-12) and got[1] == pytest.approx(6.75, abs=1e-12)
+    assert got[2] == 0.0  # |x| is not a parabola but its vertex is on the grid point
+    ens = ensemble_from_table(synthetic_ensemble(4, 3, w=np.geomspace(0.1, 12, 30), sample_share=0.3, seed=8))
+    cont = FindingsSpec.for_ensemble(ens, x_plateau=(0, 10), continuous=True)
+    grid = FindingsSpec.for_ensemble(ens, x_plateau=(0, 10))
+    a, b = cont.values(ens), grid.values(ens)
+    bumped = ens.subset(np.arange(ens.n_e))
+    bumped.values[:] = ens.values * (1 + 1e-4 * np.linspace(0, 1, ens.w.size))[None, :, None]
+    a2, b2 = cont.values(bumped), grid.values(bumped)
+    steps = np.diff(ens.w)
+    for name in ("delta_w_d@0", "delta_w_d@10"):
+        assert 0 < abs(a2[name] - a[name]) < steps.min(), (name, a[name], a2[name])
+        assert b2[name] == b[name]   # the grid finding does not see so small a change
+    assert {k: v for k, v in a.items() if not k.startswith(("delta_w", "tail_min_x"))} == \
+        {k: v for k, v in b.items() if not k.startswith(("delta_w", "tail_min_x"))}
+
+
 def test_resampling_draws_whole_samples():
     g = np.repeat([7, 8, 9], [2, 3, 4])          # unequal samples, labels not from 0
     members = [set(np.flatnonzero(g == s)) for s in (7, 8, 9)]

@@ -208,7 +208,7 @@ _BENCH_OPTIONS = {
     "accuracy": dict(quick=False, out="out_accuracy", seed=0, knobs=None),
     "calibration": dict(quick=False, out="out_calibration", seed=0, ensembles=8, cache=None, workers=None),
     "front": dict(knob=None, values=None, reference=None, scene="paper", samples=None, loads=None, out="out_front",
-                  seed=0, cache=None, workers=None),
+                  seed=0, cache=None, workers=None, continuous=False),
 }
 
 
@@ -262,7 +262,8 @@ def _bench(args: argparse.Namespace) -> int:
         if args.cache is not None:
             _check_writable_dir(args.parser, "--cache", args.cache)
         bench_front(args.knob, values, reference, out=args.out, scene=args.scene, n_samples=args.samples,
-                    n_loads=args.loads, seed=args.seed, cache_dir=args.cache, max_workers=args.workers)
+                    n_loads=args.loads, seed=args.seed, cache_dir=args.cache, max_workers=args.workers,
+                    continuous=args.continuous)
         return 0
     assert args.what == "calibration"
     _check_writable_dir(args.parser, "--out", args.out)
@@ -380,6 +381,9 @@ def main(argv: list[str] | None = None) -> int:
                    help="front: its values, comma-separated ('default': the protocol's own)")
     b.add_argument("--reference", default=None,
                    help="front: the reference value, one of --values (default: the most expensive)")
+    b.add_argument("--continuous", action="store_true", default=None,
+                   help="front: judge the plateau widths and the tail minimum's position as continuous functions of "
+                        "the data (interpolated plateau ends, the parabola's vertex) instead of on their grids")
     b.add_argument("--scene", default=None, help="front: paper (default), quick or tiny")
     b.add_argument("--samples", type=_front_samples, default=None, metavar="S",
                    help="front: samples, an integer >= 2 (default: the scene's; paper: 10)")

@@ -72,6 +72,12 @@ class FindingsSpec:
     w_conv: tuple = (1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0)
     w_tail: float = 4.0
     eps: float = 0.05
+    #: the grid findings as continuous functions of the data: each plateau's ends at the
+    #: interpolated 1 ± ε crossings (`plateau_width`'s ``refine``), the tail's minimum at
+    #: the vertex of the parabola through it and its two neighbours in x. Off in the job
+    #: (its plateau widths and the minimum's position stay on the grids); on, a setting's
+    #: paired move is not quantized at a grid step (`granrs.bench.front`'s ``continuous``).
+    continuous: bool = False
     _grid: dict = field(default_factory=dict, compare=False, repr=False)
 
     @classmethod
@@ -160,7 +166,7 @@ class FindingsStatistic:
             out.update(exps)
         if self.ix_pl is not None and any(k.startswith("delta_w_d@") for k in want):
             cols = np.concatenate([self.v_cols[i].mean(axis=0) for i in idx_list], axis=1)
-            dw = np.atleast_1d(plateau_width(w, cols, eps=spec.eps).delta_w).reshape(n, -1)
+            dw = np.atleast_1d(plateau_width(w, cols, eps=spec.eps, refine=spec.continuous).delta_w).reshape(n, -1)
             for j, xv in enumerate(spec.x_plateau):
                 out[f"delta_w_d@{xv:g}"] = dw[:, j]
         tail = mean[:, at[self.iw_tail], :]
@@ -171,8 +177,23 @@ class FindingsStatistic:
             out[f"tail_mean_{t:g}"] = np.array([row[far].mean() for row in tail])
         k = np.argmin(tail, axis=1)
         out["tail_min"] = tail[np.arange(n), k]
-        out["tail_min_x_d"] = self.ax[k]
+        out["tail_min_x_d"] = self.ax[k] if not spec.continuous else _vertex_abs_x(x, tail, k)
         return {k: np.asarray(v, dtype=float) for k, v in out.items() if k in want}
+
+
+def _vertex_abs_x(x, f, k):
+    """``|x|`` of the vertex of the parabola through ``f[:, k-1:k+2]`` (each row's
+    minimum ``k`` and its neighbours, on the evenly spaced ``x``); ``|x[k]|`` where
+    ``k`` is at an end of the grid or the three points are not convex."""
+    rows = np.arange(f.shape[0])
+    inner = (k > 0) & (k < x.size - 1)
+    km, kp = np.clip(k - 1, 0, x.size - 1), np.clip(k + 1, 0, x.size - 1)
+    fm, f0, fp = f[rows, km], f[rows, k], f[rows, kp]
+    curv = fp - 2 * f0 + fm
+    h = x[1] - x[0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        shift = np.where(inner & (curv > 0), -0.5 * h * (fp - fm) / np.where(curv > 0, curv, 1.0), 0.0)
+    return np.abs(x[k] + shift)
 
 
 def _try(fn) -> float:

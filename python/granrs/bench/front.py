@@ -174,11 +174,14 @@ def _cost(run) -> dict:
 def bench_front(knob: str, values, reference=None, out: str | os.PathLike = "out_front", scene: str = "paper",
                 n_samples: int | None = None, n_loads: int | None = None, seed: int = 0, n_boot: int = 400,
                 cache_dir: str | os.PathLike | None = None, max_workers: int | None = None,
-                progress: bool | None = True) -> dict:
+                progress: bool | None = True, continuous: bool = False) -> dict:
     """Runs the paired front of ``knob`` over ``values`` (module doc) against
     ``reference`` (one of the values; default the most expensive by point-load
     steps), prints its table, writes ``front.json``, ``front.parquet`` and
-    ``front.png`` into ``out`` and returns the ``front.json`` dict."""
+    ``front.png`` into ``out`` and returns the ``front.json`` dict. ``continuous``:
+    judge the grid findings (plateau widths, the tail minimum's position) as
+    continuous functions of the data (`FindingsSpec.continuous`) instead of on the
+    grids, where a move is 0 or at least one grid step."""
     import polars as pl
 
     from .. import analysis
@@ -230,7 +233,7 @@ def bench_front(knob: str, values, reference=None, out: str | os.PathLike = "out
     for v, e in ens.items():
         if not (np.array_equal(e.sample, ref.sample) and np.array_equal(e.load, ref.load)):
             raise RuntimeError(f"{_label(knob, v)}: its realizations differ from the reference's (not paired)")
-    fspec = FindingsSpec.for_ensemble(ref)
+    fspec = FindingsSpec.for_ensemble(ref, continuous=bool(continuous))
     names = fspec.names()
     est_ref = findings(ref, fspec, n_boot=n_boot, seed=seed, components=())
     iw = int(analysis.nearest_index(ref.w, fspec.w_fit))
@@ -279,6 +282,7 @@ def bench_front(knob: str, values, reference=None, out: str | os.PathLike = "out
     cheapest = next((s["setting"] for s in sorted(settings, key=lambda s: s["point_steps_total"]) if s["passes"]),
                     None)
     info = {"machine": machine(), "knob": knob, "scene": scene, **size, "seed": seed, "n_boot": n_boot,
+            "continuous": bool(continuous),
             "reference": _label(knob, ref_v), "path_noise": {"between": [_label(knob, by_cost[-2]),
                                                                          _label(knob, by_cost[-1])],
                                                              "max": float(noise.max()),
