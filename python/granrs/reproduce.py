@@ -52,6 +52,64 @@ def _write_parquet(table, path: Path) -> None:
         table.write_parquet(fh)
 
 
+def _draw_figures(out: str, moments: str, uniform: str | None) -> None:
+    """Figs. 1-4 from a run's ``moments.npz`` (and its uniform loads' table)."""
+    import polars as pl
+
+    from . import figures
+    from .analysis import EnsembleMoments
+
+    m = EnsembleMoments.load(moments)
+    figures.all_figures(m, out, uniform=None if uniform is None else pl.read_parquet(uniform),
+                        derivatives=m.derivatives)
+
+
+class _BackgroundFigures:
+    """Figs. 1-4 drawn in a worker process (`granrs.ensemble.process_pool`) from the
+    run's moments while this process computes the errors: they need nothing of the
+    analysis, and drawing them takes seconds that would otherwise add to the run. A
+    worker that cannot start or fails leaves the drawing to `finish`, in this process."""
+
+    def __init__(self, out: Path, uniform):
+        self.out, self.uniform, self.pool, self.job = out, uniform, None, None
+        try:
+            from .ensemble import process_pool
+
+            self.pool = process_pool(1)
+            uni = None if uniform is None else str(out / "uniform_profiles.parquet")
+            self.job = self.pool.submit(_draw_figures, str(out), str(out / "moments.npz"), uni)
+        except Exception:  # no worker to be had: the figures are drawn here, in finish
+            self.stop()
+
+    def stop(self) -> None:
+        """Stops the worker (after an error or a Ctrl-C in this process)."""
+        if self.pool is not None:
+            from .ensemble import stop_process_pool
+
+            stop_process_pool(self.pool, grace_s=1.0)
+            self.pool = None
+
+    def finish(self, ens, derivatives) -> None:
+        """Waits for the figures; draws them here if the worker could not."""
+        from . import figures
+
+        ok = False
+        if self.job is not None:
+            try:
+                self.job.result()
+                ok = True
+            except Exception as e:  # the worker broke: draw them here instead
+                import warnings
+
+                warnings.warn(f"the figures' worker failed ({type(e).__name__}: {e}); drawing them here",
+                              RuntimeWarning, stacklevel=2)
+            finally:
+                self.pool.shutdown()
+                self.pool = None
+        if not ok:
+            figures.all_figures(ens, self.out, uniform=self.uniform, derivatives=derivatives)
+
+
 def _with_size(base: dict, overrides: dict) -> dict:
     """The scene's ensemble with ``overrides``; the uniform loads stay on at most as
     many samples as there are."""
@@ -171,55 +229,65 @@ def reproduce(out: str | os.PathLike, quick: bool = False, executor=None, max_wo
         d2 += b * (w_l / spec.F0) * d * d
     d1 /= len(point)
     d2 /= len(point)
-    mean = ens.mean()
-    in_conv = (ens.w >= 1) & (ens.w <= 8)
-    conv = analysis.convolution_check(ens.x, ens.w[in_conv], mean[in_conv])
-    fspec = FindingsSpec.for_ensemble(ens)
-    # findings resamples each scheme's findings on its own n_boot replicates
-    schemes = {resampling_scheme(n) for n in fspec.names()}
-    bar = progress_bar(progress, n_boot * len(schemes), "errors", "replicate")
-    est = findings(ens, fspec, n_boot=n_boot, seed=boot_seed, progress=None if bar is None else bar.update)
-    if bar is not None:
-        bar.close()
-    # For comparison, labelled as such: the errors if the N_e loads were independent.
-    iid_names = ["W_d", "exponent_0.1_10", "delta_w_d@0"]
-    iid = analysis.hierarchical_bootstrap(np.arange(ens.n_e), fspec.statistic(ens, only=iid_names),
-                                          n_boot=max(2, n_boot // 2), seed=boot_seed)
-    gfit = analysis.fit_gaussian(ens.x, mean[int(analysis.nearest_index(ens.w, fspec.w_fit))])
-    plateaus = analysis.plateau_table(ens, eps=fspec.eps, x_values=list(fspec.x_plateau))
-    pl_records = []
-    for xv, r in zip(fspec.x_plateau, plateaus.iter_rows(named=True)):
-        e = est[f"delta_w_d@{xv:g}"]
-        pl_records.append({"x_d": float(r["x"]), "delta_w_d": float(r["delta_w"]), "delta_w_d_stderr": e.stderr,
-                           "delta_w_d_ci95": list(e.ci95), "w0_d": float(r["w0"]), "w_lo_d": float(r["w_lo"]),
-                           "w_hi_d": float(r["w_hi"])})
-    log["analysis_s"] = time.perf_counter() - t0
-
-    # linearity: the response to F0/2, doubled, against the response to F0, on the
-    # first load of every sample; resampled by samples like everything else
-    t0 = time.perf_counter()
-    full = {(r["sample"], r["load"]): r for r in point}
-    half = run.responses("half")
-    pairs = [(full[(h["sample"], h["load"])], h) for h in half]
-    lin = _linearity(pairs, x_scene, 2.0 * d)
-    lin_groups = np.array([h["sample"] for h in half])
-    if len(np.unique(lin_groups)) >= 2:
-        lin_est = analysis.hierarchical_bootstrap(lin_groups, lambda i: lin[i].mean(), n_boot=n_boot,
-                                                  seed=boot_seed)["value"]
-    else:
-        lin_est = analysis.Estimate(float(lin.mean()) if lin.size else float("nan"), float("nan"),
-                                    (float("nan"), float("nan")), 0)
-    log["linearity_check_s"] = time.perf_counter() - t0
-
-    t0 = time.perf_counter()
-    figures.all_figures(ens, out, uniform=uni if uni.height else None, derivatives=(d1, d2))
-    # What the figures draw, small enough to keep (the table is 16 MB per 110 loads).
+    # What the figures draw, small enough to keep (the table is 16 MB per 110 loads); the
+    # four figures are drawn from it in a process of their own while the errors run.
     analysis.EnsembleMoments.from_ensemble(ens, derivatives=(d1, d2)).save(out / "moments.npz")
-    conv_only = ["W_d", "exponent_0.1_10", "exponent_0.1_1", "exponent_1_10", "delta_w_d@0",
-                 *(f"tail_mean_{t:g}" for t in fspec.tail_from), "tail_min", "tail_min_x_d"]
-    conv_table = findings_vs_samples(ens, fspec, n_boot=max(2, n_boot // 4), seed=boot_seed, only=conv_only)
-    _write_parquet(conv_table, out / "convergence.parquet")
-    figures.convergence_figure(conv_table, path=out / "convergence.png")
+    figs = _BackgroundFigures(out, uni if uni.height else None)
+    try:
+        mean = ens.mean()
+        in_conv = (ens.w >= 1) & (ens.w <= 8)
+        conv = analysis.convolution_check(ens.x, ens.w[in_conv], mean[in_conv])
+        fspec = FindingsSpec.for_ensemble(ens)
+        # findings resamples each scheme's findings on its own n_boot replicates
+        schemes = {resampling_scheme(n) for n in fspec.names()}
+        bar = progress_bar(progress, n_boot * len(schemes), "errors", "replicate")
+        est = findings(ens, fspec, n_boot=n_boot, seed=boot_seed, progress=None if bar is None else bar.update)
+        if bar is not None:
+            bar.close()
+        # For comparison, labelled as such: the errors if the N_e loads were independent.
+        iid_names = ["W_d", "exponent_0.1_10", "delta_w_d@0"]
+        iid = analysis.hierarchical_bootstrap(np.arange(ens.n_e), fspec.statistic(ens, only=iid_names),
+                                              n_boot=max(2, n_boot // 2), seed=boot_seed)
+        gfit = analysis.fit_gaussian(ens.x, mean[int(analysis.nearest_index(ens.w, fspec.w_fit))])
+        plateaus = analysis.plateau_table(ens, eps=fspec.eps, x_values=list(fspec.x_plateau))
+        pl_records = []
+        for xv, r in zip(fspec.x_plateau, plateaus.iter_rows(named=True)):
+            e = est[f"delta_w_d@{xv:g}"]
+            pl_records.append({"x_d": float(r["x"]), "delta_w_d": float(r["delta_w"]), "delta_w_d_stderr": e.stderr,
+                               "delta_w_d_ci95": list(e.ci95), "w0_d": float(r["w0"]), "w_lo_d": float(r["w_lo"]),
+                               "w_hi_d": float(r["w_hi"])})
+        log["analysis_s"] = time.perf_counter() - t0
+
+        # linearity: the response to F0/2, doubled, against the response to F0, on the
+        # first load of every sample; resampled by samples like everything else
+        t0 = time.perf_counter()
+        full = {(r["sample"], r["load"]): r for r in point}
+        half = run.responses("half")
+        pairs = [(full[(h["sample"], h["load"])], h) for h in half]
+        lin = _linearity(pairs, x_scene, 2.0 * d)
+        lin_groups = np.array([h["sample"] for h in half])
+        if len(np.unique(lin_groups)) >= 2:
+            lin_est = analysis.hierarchical_bootstrap(lin_groups, lambda i: lin[i].mean(), n_boot=n_boot,
+                                                      seed=boot_seed)["value"]
+        else:
+            lin_est = analysis.Estimate(float(lin.mean()) if lin.size else float("nan"), float("nan"),
+                                        (float("nan"), float("nan")), 0)
+        log["linearity_check_s"] = time.perf_counter() - t0
+    except BaseException:
+        figs.stop()
+        raise
+
+    t0 = time.perf_counter()
+    try:
+        conv_only = ["W_d", "exponent_0.1_10", "exponent_0.1_1", "exponent_1_10", "delta_w_d@0",
+                     *(f"tail_mean_{t:g}" for t in fspec.tail_from), "tail_min", "tail_min_x_d"]
+        conv_table = findings_vs_samples(ens, fspec, n_boot=max(2, n_boot // 4), seed=boot_seed, only=conv_only)
+        _write_parquet(conv_table, out / "convergence.parquet")
+        figures.convergence_figure(conv_table, path=out / "convergence.png")
+    except BaseException:
+        figs.stop()
+        raise
+    figs.finish(ens, derivatives=(d1, d2))
     log["figures_s"] = time.perf_counter() - t0
 
     t = run.timings
