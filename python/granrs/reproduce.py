@@ -273,12 +273,8 @@ def reproduce(out: str | os.PathLike, quick: bool = False, executor=None, max_wo
             lin_est = analysis.Estimate(float(lin.mean()) if lin.size else float("nan"), float("nan"),
                                         (float("nan"), float("nan")), 0)
         log["linearity_check_s"] = time.perf_counter() - t0
-    except BaseException:
-        figs.stop()
-        raise
 
-    t0 = time.perf_counter()
-    try:
+        t0 = time.perf_counter()
         conv_only = ["W_d", "exponent_0.1_10", "exponent_0.1_1", "exponent_1_10", "delta_w_d@0",
                      *(f"tail_mean_{t:g}" for t in fspec.tail_from), "tail_min", "tail_min_x_d"]
         conv_table = findings_vs_samples(ens, fspec, n_boot=max(2, n_boot // 4), seed=boot_seed, only=conv_only)

@@ -120,7 +120,7 @@ impl Simulation {
         let c = self.step_consts(damp, false);
         let bx = self.bx;
         let Self { pos, vel, vel_pred, omega, force, torque, mass, ref_pos, d, .. } = self;
-        let every = RunArrays {
+        let mut every = RunArrays {
             pos,
             vel,
             vel_pred,
@@ -133,7 +133,6 @@ impl Simulation {
             ref_pos,
             fixed: None,
         };
-        let mut every = every;
         let mut acc = Maxima { disp2: 0.0, speed2: 0.0, finite: true };
         let mut m = (0.0, 0.0);
         for &(s, e) in runs {

@@ -204,14 +204,12 @@ class GaussianFit:
 def _gaussian_guess(x, y, q):
     """The starting point of each row's fit (``q > 0`` marks the points used): the
     largest |σ| for ``A``, and for ``W`` √2 times the rms |x| of the positive part."""
-    n = y.shape[0]
-    rows = np.arange(n)
-    A0 = y[rows, np.argmax(np.where(q > 0, np.abs(y), -np.inf), axis=1)]
+    used = q > 0
+    A0 = y[np.arange(y.shape[0]), np.argmax(np.where(used, np.abs(y), -np.inf), axis=1)]
     with np.errstate(divide="ignore", invalid="ignore"):
-        pos = np.where(q > 0, np.clip(y / A0[:, None], 0, None), 0.0)
+        pos = np.where(used, np.clip(y / A0[:, None], 0, None), 0.0)
     spread = _rowsum(pos * x**2)
     W0 = np.sqrt(2.0 * spread / np.maximum(_rowsum(pos), 1e-300))
-    used = q > 0
     span = np.where(used, x, -np.inf).max(axis=1) - np.where(used, x, np.inf).min(axis=1)
     W0 = np.where(W0 > 0, W0, span / 4)
     return A0, W0
@@ -371,12 +369,17 @@ class ConvolutionCheck:
     max_abs_rel_dev: float
 
 
-def _conv_weights(W, We):
-    """The weights ``1/(2 W W_err)²`` of ``W(w)² − w²`` along the last axis (all 1 in a
-    row where no error is positive)."""
-    var = (2 * W * We) ** 2
+def _intrinsic_sq(w, W, W_err):
+    """``W₀²``, the weighted mean of ``W² − w²`` along the last axis (weights
+    ``1/(2 W W_err)²``, all 1 in a row where no error is positive; each row's sums
+    added left to right), and the weights and whether they came from the errors."""
+    var = (2 * W * W_err) ** 2
     wt = np.where(var > 0, 1.0 / np.where(var > 0, var, 1.0), 0.0)
-    return np.where(np.any(wt > 0, axis=-1, keepdims=True), wt, 1.0)
+    from_errors = np.any(wt > 0, axis=-1, keepdims=True)
+    wt = np.where(from_errors, wt, 1.0)
+    with np.errstate(invalid="ignore", over="ignore"):  # a runaway fit's W² may overflow: NaN
+        W0sq = np.cumsum(wt * (W**2 - w**2), axis=-1)[..., -1] / np.cumsum(wt, axis=-1)[..., -1]
+    return W0sq, wt, from_errors[..., 0]
 
 
 def intrinsic_width(w, W, W_err) -> np.ndarray:
@@ -385,11 +388,10 @@ def intrinsic_width(w, W, W_err) -> np.ndarray:
     root of the weighted mean of ``W² − w²``, NaN where that is not positive or a
     width is NaN."""
     W, W_err = np.asarray(W, dtype=float), np.asarray(W_err, dtype=float)
-    wt = _conv_weights(W, W_err)
-    with np.errstate(invalid="ignore", over="ignore"):  # a runaway fit's W² may overflow: NaN below
-        W0sq = np.cumsum(wt * (W**2 - w**2), axis=-1)[..., -1] / np.cumsum(wt, axis=-1)[..., -1]
+    W0sq, _, _ = _intrinsic_sq(w, W, W_err)
+    with np.errstate(invalid="ignore"):
         ok = np.all(np.isfinite(W), axis=-1) & (W0sq > 0)
-        return np.where(ok, np.sqrt(np.where(ok, W0sq, 1.0)), np.nan)
+    return np.where(ok, np.sqrt(np.where(ok, W0sq, 1.0)), np.nan)
 
 
 def convolution_check(x, w, mean, x_max: float | None = None, mean_err=None) -> ConvolutionCheck:
@@ -417,13 +419,12 @@ def convolution_check(x, w, mean, x_max: float | None = None, mean_err=None) -> 
     if not np.all(np.isfinite(fits["W"])):
         raise RuntimeError(f"the Gaussian fit did not converge at w = {w[~np.isfinite(fits['W'])].tolist()}")
     W, We = fits["W"], fits["W_err"]
-    wt = _conv_weights(W, We)
-    # the sums of `intrinsic_width` (the findings' W0), to the last bit
-    W0sq = float(np.cumsum(wt * (W**2 - w**2))[-1] / np.cumsum(wt)[-1])
+    W0sq, wt, from_errors = _intrinsic_sq(w, W, We)   # as `intrinsic_width` (the findings' W0)
+    W0sq = float(W0sq)
     if not W0sq > 0:
         raise ValueError(f"fitted widths are narrower than the CG widths (W0² = {W0sq:.3g})")
     W0 = math.sqrt(W0sq)
-    W0sq_err = 1.0 / np.sqrt(np.sum(wt)) if np.any((2 * W * We) ** 2 > 0) else np.std(W**2 - w**2, ddof=1) / np.sqrt(w.size)
+    W0sq_err = 1.0 / np.sqrt(np.sum(wt)) if from_errors else np.std(W**2 - w**2, ddof=1) / np.sqrt(w.size)
     W_pred = np.sqrt(W0sq + w**2)
     rel = W / W_pred - 1.0
     table = pl.DataFrame({"w": w, "W": W, "W_err": We, "W_pred": W_pred, "rel_dev": rel})

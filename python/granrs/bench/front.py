@@ -248,13 +248,12 @@ def bench_front(knob: str, values, reference=None, out: str | os.PathLike = "out
         for scheme in ("keep", "resample"):
             mine = [n for n in names if resampling_scheme(n) == scheme]
 
-            def diff(idx, mine=mine):
-                a, b = f_v(idx), f_r(idx)
-                return {n: a[n] - b[n] for n in mine}
-
             def diff_batch(idx_list, mine=mine):
                 a, b = f_v.batch(idx_list), f_r.batch(idx_list)
                 return {n: a[n] - b[n] for n in mine}
+
+            def diff(idx, batch=diff_batch):
+                return {n: float(v[0]) for n, v in batch([idx]).items()}
 
             diff.batch = diff_batch   # the replicates many at a time, as the findings' own
 
