@@ -232,14 +232,27 @@ fn disks_added_and_velocities_set_wake_what_they_touch() {
     sim.run(100).unwrap();
     let n0 = sim.len();
     assert_eq!(sim.asleep_count(), sim.n_free());
-    // A disk just above the highest one: within the skin of it, so that it wakes.
+    // A disk just above the highest one, within the skin of it but not touching it:
+    // the disk below sleeps on until the new one lands on it, and wakes in that step.
     let (pos, rad) = (sim.positions(), sim.radius());
     let top = (0..n0).filter(|&k| !sim.fixed()[k]).max_by(|&a, &b| pos[a].y.total_cmp(&pos[b].y)).unwrap();
     let r = 0.6;
     sim.add_disks(&[pos[top].x], &[pos[top].y + rad[top] + r + 0.01], &[r], None, &[false]).unwrap();
     let asleep = sim.asleep();
     assert!(!asleep[n0], "a new disk is awake");
-    assert!(!asleep[top], "the disk it lands on wakes (within the skin)");
+    assert!(asleep[top], "a disk within the skin of an awake one but not touched sleeps on");
+    let touching = |sim: &Simulation| {
+        let p = sim.positions();
+        (p[n0] - p[top]).length() < r + rad[top]
+    };
+    let mut steps = 0;
+    while !touching(&sim) {
+        assert!(sim.asleep()[top], "step {steps}: woken before the new disk touched it");
+        sim.run(1).unwrap();
+        steps += 1;
+        assert!(steps < 3000, "the new disk never landed");
+    }
+    assert!(!sim.asleep()[top], "the disk the new one lands on wakes in the step the contact forms");
     sim.run(3000).unwrap();
     assert!(sim.sleep_counters().wakes > 1);
     sim.set_velocities(&vec![DVec2::ZERO; sim.len()]).unwrap();

@@ -1,6 +1,9 @@
 """The sleeping step's bits: sleeping relaxations give, bit for bit, what the build
-before its bookkeeping was reworked gave (digests recorded by that build, commit
-296028d, in ``tests/data/sleep_step_reference_bits.json``).
+that made waking a matter of contacts gave (digests in
+``tests/data/sleep_step_reference_bits.json``, written by ``python
+tests/test_sleep_bits.py --record``; a rework of the sleeping step's bookkeeping must
+keep them), and the same bits with any skin and after a save and load: which disks
+sleep depends on the state alone, not on when the neighbour list was rebuilt.
 
 The cases walk every path of the sleeping step: FIRE (released from rest and with
 the deposition's velocities), FIRE 2.0, local damping (the damped kicks), waking on
@@ -20,6 +23,9 @@ import granrs
 
 REFERENCE = json.loads((Path(__file__).parent / "data" / "sleep_step_reference_bits.json").read_text())["cases"]
 COUNTERS = ("steps", "awake_disk_steps", "pair_evals", "sleeps", "wakes", "restarts", "rebuilds")
+#: What the skin may change: how often the list is rebuilt and how many candidate
+#: pairs (in contact or not) are evaluated, nothing else.
+PHYSICAL = tuple(c for c in COUNTERS if c not in ("rebuilds", "pair_evals"))
 
 
 def _digest(sim: granrs.Simulation) -> str:
@@ -75,3 +81,41 @@ def test_a_sleeping_relaxation_keeps_the_bits_of_the_build_before(name):
     assert {k: int(info[k]) for k in COUNTERS} == {k: ref[k] for k in COUNTERS}
     assert info["sleeps"] > 0, "the case must put disks to sleep"
     assert _digest(sim) == ref["digest"]
+
+
+def _relaxed(sim: granrs.Simulation, kw: dict) -> tuple[dict, str]:
+    info = sim.relax(tol_force=1e-4, tol_velocity=1e-5, max_steps=2_000_000, progress=False, **kw)
+    return {k: int(info[k]) for k in PHYSICAL}, _digest(sim)
+
+
+@pytest.mark.parametrize("name", ["staged seed0", "tol w5 sliding seed1", "point load staged seed0"])
+def test_the_sleeping_path_is_the_same_with_any_skin_and_after_a_save_and_load(name, tmp_path):
+    make, kw = CASES[name]
+    base = make()
+    skin = base.skin
+    want = _relaxed(base.copy(), kw)
+    assert want[0]["sleeps"] > 0
+    for factor in (0.25, 4.0):
+        assert _relaxed(base.with_options(skin=factor * skin), kw) == want, f"skin x {factor}"
+    base.save(tmp_path / "pile.npz")
+    assert _relaxed(granrs.Simulation.load(tmp_path / "pile.npz"), kw) == want, "saved and loaded"
+
+
+if __name__ == "__main__":
+    import sys
+
+    if sys.argv[1:] != ["--record"]:
+        sys.exit("usage: python tests/test_sleep_bits.py --record  (rewrites the reference digests)")
+    cases = {}
+    for name, (make, kw) in CASES.items():
+        sim = make()
+        info = sim.relax(tol_force=1e-4, tol_velocity=1e-5, max_steps=2_000_000, progress=False, **kw)
+        cases[name] = {"digest": _digest(sim), **{k: int(info[k]) for k in COUNTERS}}
+        print(name, cases[name])
+    path = Path(__file__).parent / "data" / "sleep_step_reference_bits.json"
+    what = ("sha256 of positions, velocities, omega, net forces and net torques (float64 bytes, user numbering) "
+            "after sleeping relaxations of piles from prepare_sample(seed, n_bulk=200, n_floor=20, "
+            "max_relax_steps=1) (tests/test_sleep_bits.py makes them), with the relaxation's counters, recorded "
+            "by the build whose sleeping disks wake when an awake disk touches them (no longer on a new "
+            "candidate pair of the neighbour list)")
+    path.write_text(json.dumps({"what": what, "cases": cases}, indent=1) + "\n")

@@ -149,7 +149,7 @@ class Simulation:
         and ``|v|``, ``|ω| R`` below ``velocity`` for ``window`` consecutive steps is
         stopped and no longer integrated; pairs of disks at rest keep their force;
         a sleeping disk wakes when its force exceeds ``wake``, when an awake disk
-        comes within the skin, or when it is changed from outside (and, with
+        touches it (a contact forms), or when it is changed from outside (and, with
         ``wake_sliding``, when a contact of it with an awake disk comes to 95% of the
         Coulomb bound). This is an approximation (the motion of disks below the thresholds is set to zero); a
         sleeping run is serial, and bit-identical for any thread count and

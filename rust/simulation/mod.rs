@@ -595,7 +595,7 @@ impl Simulation {
         let (mu, mu_fixed) = (self.params.mu, self.params.mu_of_fixed());
         let mut pairs = Vec::with_capacity(cand.len());
         let sleeping = self.sleep.on();
-        let mut new = vec![];
+        let mut old_of_new = vec![];
         let mut k = 0;
         for &(i, j) in &cand {
             while k < old.len() && (old[k].i, old[k].j) < (i, j) {
@@ -603,7 +603,7 @@ impl Simulation {
             }
             let found = k < old.len() && old[k].i == i && old[k].j == j;
             if sleeping {
-                new.push(!found);
+                old_of_new.push(if found { k as u32 } else { u32::MAX });
             }
             let xi = if found { old[k].xi } else { 0.0 };
             let inv = self.d.inv_mass[i as usize] + self.d.inv_mass[j as usize];
@@ -621,7 +621,7 @@ impl Simulation {
         self.ref_pos.copy_from_slice(&self.pos);
         self.rebuilds += 1;
         if sleeping {
-            self.sleep_after_rebuild(&new);
+            self.sleep_after_rebuild(&old_of_new, old.len());
         }
     }
 

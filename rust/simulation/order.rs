@@ -167,7 +167,15 @@ impl Simulation {
             let (a, b) = (new_of_old[p.i as usize], new_of_old[p.j as usize]);
             (p.i, p.j) = (a.min(b), a.max(b));
         }
-        self.pairs.sort_unstable_by_key(|p| (p.i, p.j));
+        if self.sleep.on() {
+            // The pairs' last forces, which the sleeping step reads, follow them.
+            let mut order: Vec<u32> = (0..self.pairs.len() as u32).collect();
+            order.sort_unstable_by_key(|&p| (self.pairs[p as usize].i, self.pairs[p as usize].j));
+            self.pairs = order.iter().map(|&p| self.pairs[p as usize]).collect();
+            self.sleep_pairs_reordered(&order);
+        } else {
+            self.pairs.sort_unstable_by_key(|p| (p.i, p.j));
+        }
         self.d = Derived::of(&self.params, &self.mass, &self.radius, &self.fixed);
     }
 

@@ -22,18 +22,28 @@
 //!   in which a pair of it was evaluated or it carries a load, so that no step runs
 //!   with a sleeping disk above the threshold (it wakes before the step's second
 //!   half-kick, which then moves it);
-//! - an awake disk comes within the neighbour skin: a new candidate pair of the
-//!   neighbour list between an awake and a sleeping disk wakes the sleeping one;
+//! - an awake disk touches it: a pair of a sleeping and an awake disk whose force
+//!   was zero at its last evaluation carries a force now (a contact forms, or one
+//!   at zero force loads again), checked by the pair kernel's sink in the same step;
 //! - it is changed from outside: velocities or spins set, a load applied or removed
 //!   on it, a state imported (every disk wakes; disks added come in awake, and wake
-//!   their neighbours by the skin rule).
+//!   their neighbours by the contact rule).
+//!
+//! The contact rule replaces waking on a new candidate pair of the neighbour list
+//! (an awake disk coming within the skin): that rule woke disks when the list was
+//! rebuilt, which depends on where the disks were at the last rebuild, not on the
+//! state, so the sleeping path changed with the skin and with a save and load. A
+//! pair new to the list is not in contact at the step before (the list it replaces
+//! held every contact then), so its last force is zero: the contact rule reads the
+//! same with any skin and any rebuild schedule.
 //!
 //! The one change to the dynamics: the motion of a disk whose residuals stayed
 //! below the thresholds is set to zero, as a FIRE restart does for the whole, and
 //! the dashpots of its quiet pairs with it.
 //!
 //! Determinism: which disks sleep depends on the state alone (the per-disk counts
-//! of quiet steps are part of it), the lists are in the engine's internal order
+//! of quiet steps and the pairs' last forces are part of it; neither the skin nor
+//! the rebuilds of the neighbour list enter), the lists are in the engine's internal order
 //! (a function of the geometry), and the sleeping step runs serially: the bits are
 //! the same for any thread count and any numbering. With every disk awake the
 //! sleeping step does the operations of the plain step, in the same order (each
@@ -321,6 +331,8 @@ impl Simulation {
             (false, true) => {
                 self.sleep.asleep.iter_mut().for_each(|a| *a = false);
                 self.sleep.quiet.iter_mut().for_each(|q| *q = 0);
+                // No pair's last force is known yet (none is read before a disk sleeps).
+                self.sleep.pair_force.clear();
                 self.sleep.rebuilt();
             }
             (true, true) => self.wake_over_threshold(),
@@ -473,25 +485,34 @@ impl Simulation {
 
     // ----- the neighbour list ---------------------------------------------------------
 
-    /// After a rebuild: a new candidate pair between an awake free disk and a
-    /// sleeping one wakes the sleeping one (`new[p]`: pair `p` was not in the list
-    /// before).
-    pub(super) fn sleep_after_rebuild(&mut self, new: &[bool]) {
-        self.sleep.rebuilt();
-        // The flags as they were at the rebuild: a disk woken here wakes no other.
-        let awake = |k: usize| !self.fixed[k] && !self.sleep.asleep[k];
-        let mut woken = vec![];
-        for (pair, _) in self.pairs.iter().zip(new).filter(|(_, n)| **n) {
-            let (i, j) = (pair.i as usize, pair.j as usize);
-            if awake(i) && self.sleep.asleep[j] {
-                woken.push(j);
-            } else if awake(j) && self.sleep.asleep[i] {
-                woken.push(i);
-            }
+    /// After a rebuild: the pairs' last forces follow them to the new list
+    /// (`old_of_new[p]`: pair `p`'s index in the list before, `u32::MAX` for a pair new
+    /// to the list, whose last force is zero: no contact of the step before was
+    /// missing from the list it replaces).
+    pub(super) fn sleep_after_rebuild(&mut self, old_of_new: &[u32], n_old: usize) {
+        let s = &mut self.sleep;
+        if s.pair_force.len() == n_old {
+            let old = std::mem::take(&mut s.pair_force);
+            s.pair_force = old_of_new
+                .iter()
+                .map(|&o| if o == u32::MAX { Kept::default() } else { old[o as usize] })
+                .collect();
+        } else {
+            s.pair_force.clear();
         }
-        for k in woken {
-            self.wake(k);
+        s.active.resize(0);
+        s.active.resize(old_of_new.len());
+        s.rebuilt();
+    }
+
+    /// The pairs were put in a new order (`order[p]`: the index before of pair `p`):
+    /// their last forces follow them.
+    pub(super) fn sleep_pairs_reordered(&mut self, order: &[u32]) {
+        let s = &mut self.sleep;
+        if s.pair_force.len() == order.len() {
+            s.pair_force = order.iter().map(|&o| s.pair_force[o as usize]).collect();
         }
+        s.rebuilt();
     }
 
     /// Brings the lists up to date with the flags: the awake disks, the pairs to
@@ -678,11 +699,11 @@ impl Simulation {
     pub(super) fn sleep_forces(&mut self, dt_hist: f64, predicted: bool) -> Result<()> {
         self.sleep_lists();
         let sliding = self.frictional && self.sleep.params.is_some_and(|p| p.wake_sliding);
-        let mut slid = vec![];
+        let mut woken = vec![];
         let excess = if self.frictional {
-            self.eval_active::<true>(dt_hist, predicted, sliding, &mut slid)
+            self.eval_active::<true>(dt_hist, predicted, sliding, &mut woken)
         } else {
-            self.eval_active::<false>(dt_hist, predicted, sliding, &mut slid)
+            self.eval_active::<false>(dt_hist, predicted, sliding, &mut woken)
         };
         self.forces_stale = false;
         if excess > 0.0 {
@@ -699,7 +720,7 @@ impl Simulation {
             }
         }
         self.gather_and_wake(&gather);
-        for k in slid {
+        for k in woken {
             let k = k as usize;
             if self.sleep.asleep[k] {
                 self.wake(k);
@@ -712,14 +733,15 @@ impl Simulation {
     }
 
     /// The awake disks' net forces started at their weights, and the active pairs
-    /// evaluated in pair order through [`Active`]; leaves in `slid` the disks of the
-    /// pairs at the sliding bound (with `sliding`). Returns the largest overlap excess.
+    /// evaluated in pair order through [`Active`]; leaves in `woken` the disks of the
+    /// pairs whose contact formed and (with `sliding`) of those at the sliding bound.
+    /// Returns the largest overlap excess.
     fn eval_active<const FRICTION: bool>(
         &mut self,
         dt_hist: f64,
         predicted: bool,
         sliding: bool,
-        slid: &mut Vec<u32>,
+        woken: &mut Vec<u32>,
     ) -> f64 {
         let weight = self.weighs().then_some(self.gravity);
         let Self { sleep: s, pairs, pos, vel, vel_pred, omega, radius, force, torque, mass, bx, law, .. } = self;
@@ -770,7 +792,7 @@ impl Simulation {
         let n = force.len();
         assert!(buf_idx.len() <= buf_pairs.len() && pair_force.len() == pairs.len(), "a force per pair");
         assert!(torque.len() == n && radius.len() == n, "a torque per disk");
-        let mut sink = Active::<FRICTION> { pairs, pair_force, idx: buf_idx, force, torque, sliding, slid };
+        let mut sink = Active::<FRICTION> { pairs, pair_force, idx: buf_idx, force, torque, sliding, woken };
         // SAFETY: the buffer holds copies of the engine's pairs, which have
         // `i < j < n` (the invariant of `Simulation::pairs`), and `parts` every disk.
         unsafe {
@@ -1010,7 +1032,9 @@ impl Bits {
 /// The sink of the sleeping step's pair kernel (see [`Simulation::sleep_forces`]):
 /// pair `k` of the buffer is pair `idx[k]` of the list. Writes the advanced spring
 /// back to the list, adds the force to both disks' net forces (as the plain step's
-/// scatter does), keeps it, and notes the disks of a pair at the sliding bound.
+/// scatter does), keeps it, and notes the disks of a pair whose force was zero at
+/// its last evaluation and is not now (a contact that forms), and with `sliding`
+/// those of a pair at the sliding bound.
 struct Active<'a, const FRICTION: bool> {
     pairs: &'a mut [Pair],
     pair_force: &'a mut [Kept],
@@ -1018,7 +1042,7 @@ struct Active<'a, const FRICTION: bool> {
     force: &'a mut [DVec2],
     torque: &'a mut [f64],
     sliding: bool,
-    slid: &'a mut Vec<u32>,
+    woken: &'a mut Vec<u32>,
 }
 
 impl<const FRICTION: bool> Sink for Active<'_, FRICTION> {
@@ -1045,14 +1069,20 @@ impl<const FRICTION: bool> Sink for Active<'_, FRICTION> {
             if FRICTION {
                 *self.torque.get_unchecked_mut(j) += pf.tj;
             }
-            *self.pair_force.get_unchecked_mut(p) = Kept::of(&pf);
+            let last = self.pair_force.get_unchecked_mut(p);
+            if last.f == DVec2::ZERO && pf.f != DVec2::ZERO {
+                // A contact forms (or loads again): its sleeping disk wakes.
+                self.woken.push(pair.i);
+                self.woken.push(pair.j);
+            }
+            *last = Kept::of(&pf);
         }
         if self.sliding {
             let (ft2, f2) = (pf.ft * pf.ft, pf.f.length_squared());
             let bound = 0.95 * pair.mu;
             if f2 > 0.0 && ft2 >= bound * bound * (f2 - ft2) {
-                self.slid.push(pair.i);
-                self.slid.push(pair.j);
+                self.woken.push(pair.i);
+                self.woken.push(pair.j);
             }
         }
     }
