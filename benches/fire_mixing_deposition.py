@@ -69,7 +69,7 @@ def prepare(seed: int, n_bulk: int, n_floor: int, fire: dict | None) -> tuple[Si
     c0 = time.process_time()
     Simulation.relax = relax
     try:
-        sim = granrs.prepare_sample(seed=seed, n_bulk=n_bulk, n_floor=n_floor, threads=1, progress=False)
+        sim = granrs.prepare_sample(seed=seed, n_bulk=n_bulk, n_floor=n_floor, threads=1, progress=False, sleep=False)
     finally:
         Simulation.relax = plain_relax
     cpu = time.process_time() - c0

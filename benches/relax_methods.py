@@ -30,7 +30,7 @@ def main() -> None:
     for method in ("fire", "local", "viscous"):
         t0 = time.perf_counter()
         s = granrs.prepare_sample(seed=args.seed, n_bulk=n_bulk, n_floor=n_floor, relax_method=method,
-                                  max_relax_steps=3_000_000, threads=1, progress=False)
+                                  max_relax_steps=3_000_000, threads=1, progress=False, sleep=False)
         wall = time.perf_counter() - t0
         rep = s.metadata["sample"]
         _, fz = floor_fz(s)

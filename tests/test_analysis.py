@@ -260,6 +260,14 @@ def test_gaussian_fits_at_once_agree_with_scipy_curve_fit():
             assert cost(got["A"][i], got["W"][i]) <= cost(*p_default) * (1 + 1e-14)
             assert got["W_err"][i] == pytest.approx(np.sqrt(cov[1, 1]), rel=1e-5)
             assert got["A_err"][i] == pytest.approx(np.sqrt(cov[0, 0]), rel=1e-5)
+    # A small scene's noisy, two-humped mean profile (17 floor points) that takes the
+    # iteration a few hundred steps from its start: it still reaches MINPACK's minimum.
+    xs = np.arange(-8.0, 9.0)
+    ys = np.array([0.7801, 0.0562, -0.0199, 0.1323, 0.3758, 1.0712, 1.9898, 2.2987, 1.8937, 1.4833, 1.2115, 0.7905,
+                   0.3645, 0.2534, 0.7202, 1.5609, 1.8622])
+    slow = an.fit_gaussians(xs, ys[None])
+    p, _ = optimize.curve_fit(an.gaussian, xs, ys, p0=[ys.max(), 10.0], xtol=1e-14, ftol=1e-14, maxfev=20000)
+    assert slow["W"][0] == pytest.approx(abs(p[1]), rel=1e-6) and slow["A"][0] == pytest.approx(p[0], rel=1e-6)
     bad = an.fit_gaussians(x, np.stack([np.zeros(x.size), np.r_[1.0, 2.0, np.full(x.size - 2, np.nan)]]))
     assert np.isnan(bad["W"]).all()
     with pytest.raises(ValueError, match="at least 3 usable points"):

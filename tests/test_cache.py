@@ -148,8 +148,8 @@ def test_the_protocol_version_pins_the_bits(reference):
     physics changed: bump `granrs.ensemble.PROTOCOL_VERSION` (old caches then
     recompute) and record the new digest under the new number."""
     # 2: the engine's spatial order of the disks (summation order), and the forces
-    # recomputed after FIRE's restarts.
-    digests = {1: "78c6ce1da337f5b2", 2: "55bb3ffa10500429"}
+    # recomputed after FIRE's restarts. 3: samples relaxed with sleeping disks.
+    digests = {1: "78c6ce1da337f5b2", 2: "55bb3ffa10500429", 3: "9f2bb927fa817539"}
     b = reference[2]
     digest = hashlib.sha256(b"".join(b[k] for k in sorted(b))).hexdigest()[:16]
     assert ensemble.PROTOCOL_VERSION in digests, f"record the digest {digest} for this version"
@@ -342,22 +342,23 @@ def test_a_pool_that_breaks_between_its_results_and_the_next_submission_is_repla
 
 def test_sleeping_off_keeps_the_keys_written_before_it_existed(monkeypatch):
     """Sleeping off gives the bits of the engine before it could sleep (the digests of
-    tests/test_sleep.py), so its options and constants stay out of the keys: the
-    paper's ensemble keeps the keys of version 2 of the protocol's bits, which caches
-    made before sleeping was added carry in their folder names."""
-    from granrs.ensemble import PROTOCOL_VERSION
-
+    tests/test_sleep.py), so its options and constants stay out of the keys: with
+    ``sleep=False`` the paper's ensemble has the keys of version 2 of the protocol's
+    bits but for the version itself. The default sleeps (version 3): its own keys."""
     spec = EnsembleSpec()
-    if PROTOCOL_VERSION == 2:
-        assert (spec.key(), spec.sample_key()) == ("687e3bd56d", "93afb83b55")
     off = EnsembleSpec(prepare_kw={"sleep": False}, load_kw={})
-    assert (off.key(), off.sample_key()) == (spec.key(), spec.sample_key())
+    assert off.sample_key() != spec.sample_key()
     on = EnsembleSpec(prepare_kw={"sleep": True})
-    assert on.sample_key() != spec.sample_key()
-    # with sleeping on, its thresholds are part of the sample key
+    assert len({on.sample_key(), off.sample_key(), spec.sample_key()}) == 3
+    # with sleeping on, its thresholds are part of the sample key, and not when it is off
     from granrs.protocol import prepare
 
-    key_on = on.sample_key()
+    key_on, key_default, key_off = on.sample_key(), spec.sample_key(), off.sample_key()
     monkeypatch.setitem(prepare.SLEEP_DEFAULTS, "window", prepare.SLEEP_DEFAULTS["window"] + 1)
     assert on.sample_key() != key_on
-    assert EnsembleSpec().sample_key() == spec.sample_key()   # and not when it is off
+    assert off.sample_key() == key_off
+    monkeypatch.setitem(prepare.SAMPLE_SLEEP, "relax", {"stages": [1e-2, 1e-3], "sleep_fraction": 0.05})
+    assert spec.sample_key() != key_default and off.sample_key() == key_off
+    monkeypatch.undo()
+    monkeypatch.setattr(ensemble, "PROTOCOL_VERSION", 2)
+    assert (off.key(), off.sample_key()) == ("687e3bd56d", "93afb83b55")

@@ -29,7 +29,7 @@ _NEUTRAL_OPTIONS = {"sleep": (False, None),
                     # the load on): every response written before it became an option is
                     # the same
                     "max_hand_overs": (20,)}
-_SLEEP_CONSTANTS = ("SLEEP_DEFAULTS",)
+_SLEEP_CONSTANTS = ("SLEEP_DEFAULTS", "SAMPLE_SLEEP")
 
 
 def _neutral(name: str, value) -> bool:

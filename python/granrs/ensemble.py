@@ -105,7 +105,10 @@ __all__ = ["EnsembleSpec", "run_ensemble", "response_table", "load_positions", "
 #: fingerprints. Parameters and defaults need no bump: they are keyed by value
 #: (`EnsembleSpec.key`). ``tests/test_cache.py`` pins the bits of a small sample and
 #: load to this number, so that a change of the physics without a bump fails there.
-PROTOCOL_VERSION = 2
+#: Versions: 1 the first; 2 the engine's spatial order of the disks (summation order)
+#: and the forces recomputed after FIRE's restarts; 3 samples relaxed with sleeping
+#: disks by default (`granrs.protocol.SAMPLE_SLEEP`), whose disks wake on contact.
+PROTOCOL_VERSION = 3
 
 #: The kinds of response an ensemble can use (`EnsembleSpec.response`).
 RESPONSES = ("dem", "linear", "quasistatic")

@@ -232,7 +232,7 @@ def _normal(x, x2, y, q, A, W):
             _rowsum(jw * jw))
 
 
-def fit_gaussians(x, sigma, sigma_err=None, x_max: float | None = None, max_iter: int = 200) -> dict:
+def fit_gaussians(x, sigma, sigma_err=None, x_max: float | None = None, max_iter: int = 1000) -> dict:
     """:func:`fit_gaussian` on every row of ``sigma`` (shape ``(m, n)``) at once.
 
     Levenberg–Marquardt in ``(A, W)`` with the exact Jacobian, the rows vectorised:
@@ -241,8 +241,9 @@ def fit_gaussians(x, sigma, sigma_err=None, x_max: float | None = None, max_iter
     (×10). A row has converged when its step changes both parameters by less than
     1e−10 of themselves (the Gauss–Newton steps shrink quadratically near the
     minimum, so the last step taken is far below that); a row that does not converge
-    in ``max_iter`` steps, has fewer than 3 usable points, or starts from zero gets
-    NaN. Written here rather than a loop of ``scipy.optimize.curve_fit`` calls, which
+    in ``max_iter`` steps (a noisy profile far from a Gaussian can take a few hundred;
+    a row stops being stepped once it has converged), has fewer than 3 usable points,
+    or starts from zero gets NaN. Written here rather than a loop of ``scipy.optimize.curve_fit`` calls, which
     spend a millisecond per fit in Python around the same two-parameter problem and
     stop at a relative change of the cost of 1.5e−8 (up to a few 1e−6 from the minimum
     in ``W``); the bootstraps fit thousands of profiles.

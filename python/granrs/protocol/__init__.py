@@ -98,7 +98,7 @@ from .loads import (
 )
 from .measures import contact_changes, poisson_ratio
 from .paper import PAPER, paper_density
-from .prepare import prepare_sample
+from .prepare import SAMPLE_SLEEP, prepare_sample
 from .report import FORCE_BINS, NEAR_COULOMB, floor_fz, force_measures, format_report, packing_fraction, pile_height, rattlers, sample_report
 
 __all__ = [
@@ -116,6 +116,7 @@ __all__ = [
     "contact_changes",
     "poisson_ratio",
     "prepare_sample",
+    "SAMPLE_SLEEP",
     "sample_report",
     "format_report",
     "pile_height",

@@ -18,7 +18,17 @@ from .floor import make_floor
 from .paper import PAPER, paper_density, radii_range
 from .report import sample_report
 
-__all__ = ["prepare_sample"]
+__all__ = ["prepare_sample", "SAMPLE_SLEEP"]
+
+#: How `prepare_sample` sleeps by default: not in the deposition, and in the final
+#: relaxation with thresholds tightened in stages (10^-1, 10^-2, 10^-3 <m>g, then the
+#: tolerance), a disk falling asleep below 0.05 of a stage's thresholds. Measured on
+#: 20 seeds of a 1,200-grain pile (docs: Cost of the protocol, "What sleeping changes
+#: in the samples"): a third of the relaxation's disk-steps, and every statistic of
+#: the samples within a quarter of its seed-to-seed spread of the plain preparation.
+#: ``sleep=False`` gives the preparation without sleeping (the bits of version 2 of
+#: the protocol).
+SAMPLE_SLEEP: dict = {"deposit": None, "relax": {"stages": [1e-1, 1e-2, 1e-3], "sleep_fraction": 0.05}}
 
 
 def prepare_sample(
@@ -50,7 +60,7 @@ def prepare_sample(
     relax_method: str = "fire",
     max_relax_steps: int = 2_000_000,
     threads: int | None = None,
-    sleep: bool | dict = False,
+    sleep: bool | dict | None = SAMPLE_SLEEP,
     progress: bool | None = True,
 ) -> Simulation:
     """The relaxed, unloaded sample of the paper's protocol, as a `granrs.Simulation`.
@@ -86,12 +96,14 @@ def prepare_sample(
     tol_force, tol_velocity, relax_method, max_relax_steps : the final relaxation
         (`granrs.Simulation.relax`); loads on this sample reuse them by default.
     threads : engine threads (``None``: ``RAYON_NUM_THREADS`` / all cores).
-    sleep : put disks at rest to sleep (an approximation; see `granrs.Simulation`):
-        ``True`` sleeps in the deposition (`granrs.simulation.SLEEP_DEFAULTS`) and in
-        the final relaxation (`granrs.simulation.RELAX_SLEEP_DEFAULTS`); a dict with
-        ``"deposit"`` (thresholds of `Simulation`'s ``sleep``, or None) and ``"relax"``
-        (``relax``'s ``sleep``, or None) chooses each. The sample returned does not
-        sleep. Default ``False``: the bits of a preparation without sleeping.
+    sleep : put disks at rest to sleep (an approximation; see `granrs.Simulation`).
+        Default `SAMPLE_SLEEP`: in the final relaxation only, with staged thresholds.
+        A dict with ``"deposit"`` (thresholds of `Simulation`'s ``sleep``, or None)
+        and ``"relax"`` (``relax``'s ``sleep``, or None) chooses each; ``True`` sleeps
+        in the deposition (`granrs.simulation.SLEEP_DEFAULTS`) and in the final
+        relaxation (`granrs.simulation.RELAX_SLEEP_DEFAULTS`); ``False`` or ``None``
+        never (the bits of a preparation without sleeping). The sample returned does
+        not sleep.
     progress : show tqdm bars.
 
     Notes
