@@ -1,7 +1,7 @@
 """Which relaxation lets a deposited pile settle region by region: sleeping disks.
 
-The piles: `prepare_sample(seed, n_bulk, n_floor, max_relax_steps=1)` (every grain
-in and landed, before the final relaxation), built once and cached under
+The piles: `prepare_sample(seed, n_bulk, n_floor, max_relax_steps=1, sleep=False)`
+(every grain in and landed, before the final relaxation), built once and cached under
 ``--cache``. Each variant relaxes a copy on one thread to the protocol's
 tolerances (1e-4 <m>g, 1e-5 sqrt(g<d>)), either released from rest (velocities
 and spins set to 0, as `benches/fire_diagnosis.py`) or as `prepare_sample` does
@@ -34,6 +34,8 @@ VARIANTS: dict[str, dict | None] = {
     "tol w5": {"stages": [], "window": 5},
     "staged 1e-2,1e-3": {"stages": [1e-2, 1e-3]},
     "staged 1e-1..1e-3": {"stages": [1e-1, 1e-2, 1e-3]},
+    # `granrs.protocol.SAMPLE_SLEEP`'s relaxation: what `prepare_sample` does by default.
+    "staged 1e-1..1e-3 s0.05": {"stages": [1e-1, 1e-2, 1e-3], "sleep_fraction": 0.05},
     "staged 1e-2,1e-3 w5": {"stages": [1e-2, 1e-3], "window": 5},
     "staged 1e-2,1e-3 s0.1": {"stages": [1e-2, 1e-3], "sleep_fraction": 0.1},
 }
@@ -44,7 +46,7 @@ def pile(cache: Path, n_bulk: int, n_floor: int, seed: int) -> granrs.Simulation
     if path.exists():
         return granrs.Simulation.load(path)
     sim = granrs.prepare_sample(seed=seed, n_bulk=n_bulk, n_floor=n_floor, max_relax_steps=1, progress=False,
-                                threads=1)
+                                threads=1, sleep=False)
     cache.mkdir(parents=True, exist_ok=True)
     sim.save(path)
     return sim
