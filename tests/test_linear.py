@@ -74,32 +74,44 @@ def test_frictional_stiffness_is_not_symmetric(sample):
     assert 1e-3 < asym < 1e3
 
 
+def _check_slip_rule(sol, r):
+    """In consistent statuses a contact on the bound slides exactly when the increment
+    drives its spring past the bound; returns the number of status changes."""
+    drive = sol._core.slip_drive(r.dq)
+    np.testing.assert_array_equal(r.contacts["sliding"], sol.on_bound & (drive > 0))
+    assert r.relax["iterations"] == len(r.relax["status_changes"]) + 1
+    return sum(r.relax["status_changes"])
+
+
 def test_consistent_statuses_satisfy_the_slip_rule(sample):
-    # With a wide tolerance some contacts count as on the bound, and the iteration has
-    # something to decide: in the answer, a contact on the bound slides exactly when
-    # the increment drives its spring past the bound. With 28 contacts counted on the
-    # bound the status iteration may go round in a circle: that is the documented
-    # error, and most loads (here 4 of 5) find their consistent set.
-    sol = LinearSolver(sample, sliding="consistent", limit_tol=0.2)
+    # With a wide tolerance some contacts count as on the bound (20 of this sample's at
+    # 0.15), and the iteration has something to decide.
+    sol = LinearSolver(sample, sliding="consistent", limit_tol=0.15)
     assert sol.on_bound.sum() >= 3
-    changed, solved = 0, 0
+    changed = 0
+    for x in np.linspace(0.05, 0.95, 5) * sample.width:
+        changed += _check_slip_rule(sol, sol.point_load(x, F0=7.0))
+    assert changed > 0, "no load changed a status: the test decides nothing"
+    stick = LinearSolver(sample, sliding="stick", limit_tol=0.2).point_load(0.5 * sample.width)
+    slide = LinearSolver(sample, sliding="slide", limit_tol=0.2).point_load(0.5 * sample.width)
+    assert np.abs(stick.dfz - slide.dfz).max() > 1e-6
+
+
+def test_cycling_statuses_raise(sample):
+    # With more contacts counted on the bound (0.25: over 30 of this sample's) the
+    # status iteration can go round in a circle on some loads: it then says so, and the
+    # loads it solves obey the slip rule.
+    sol = LinearSolver(sample, sliding="consistent", limit_tol=0.25)
+    cycled = 0
     for x in np.linspace(0.05, 0.95, 5) * sample.width:
         try:
             r = sol.point_load(x, F0=7.0)
         except RuntimeError as e:
             assert "sliding statuses cycle" in str(e)
+            cycled += 1
             continue
-        solved += 1
-        drive = sol._core.slip_drive(r.dq)
-        sliding = r.contacts["sliding"]
-        np.testing.assert_array_equal(sliding, sol.on_bound & (drive > 0))
-        assert r.relax["iterations"] == len(r.relax["status_changes"]) + 1
-        changed += sum(r.relax["status_changes"])
-    assert solved >= 3, f"only {solved} of 5 loads found consistent statuses"
-    assert changed > 0, "no load changed a status: the test decides nothing"
-    stick = LinearSolver(sample, sliding="stick", limit_tol=0.2).point_load(0.5 * sample.width)
-    slide = LinearSolver(sample, sliding="slide", limit_tol=0.2).point_load(0.5 * sample.width)
-    assert np.abs(stick.dfz - slide.dfz).max() > 1e-6
+        _check_slip_rule(sol, r)
+    assert cycled > 0, "no load cycled: the error path is not reached"
 
 
 def test_load_on_a_rattler_is_refused(sample):
