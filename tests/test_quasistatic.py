@@ -16,7 +16,12 @@ from granrs.quasistatic import _lemke, quasistatic_load, quasistatic_response, q
 
 @pytest.fixture(scope="module")
 def pile():
-    return granrs.prepare_sample(seed=1, n_bulk=200, n_floor=16, progress=False, threads=1)
+    # Prepared without sleeping: on this pile the paths below meet no mechanism. The
+    # default preparation of the same seed (sleeping in its final relaxation) ends in
+    # another static state, on which the path at F0 = 3 hands over to the DEM once, and
+    # a hand-over's FIRE path is not the brute force's: the comparison with fine steps
+    # would measure the two DEM relaxations, not the event detection.
+    return granrs.prepare_sample(seed=1, n_bulk=200, n_floor=16, progress=False, threads=1, sleep=False)
 
 
 @pytest.fixture(scope="module")
@@ -95,6 +100,7 @@ def test_events_against_fine_steps(pile):
     fine = quasistatic_response(pile, x=0.5 * pile.width, F0=F0, progress=False, min_step=1 / 400,
                                 max_step=1 / 400)
     assert fine.relax["steps"] == 400 and ev.relax["steps"] < 100
+    assert ev.relax["hand_overs"] == 0 and fine.relax["hand_overs"] == 0, "a mechanism on the path"
     err = np.linalg.norm(ev.dfz - fine.dfz) / np.linalg.norm(ev.dfz)
     assert err < 5e-3
     # The first stick->slide events happen at the same loads: the brute-force path

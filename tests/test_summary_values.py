@@ -135,16 +135,20 @@ def check_summary(out, spec, summary):
     assert s["linearity_rel_error"] == pytest.approx(np.mean(lins), rel=1e-12)
 
     # The cost ledger: sums over the cache entries. Every free disk is integrated on
-    # every step of a relaxation or a load (the engine skips none here), so its
-    # disk-steps are its steps times the free disks; the deposition integrates at most
-    # every bulk disk on each step, and at least the first batch.
+    # every step of a load (the engine skips none there), so its disk-steps are its
+    # steps times the free disks; the deposition integrates at most every bulk disk on
+    # each step, and at least the first batch; the final relaxation lets disks at rest
+    # sleep (the samples' default), so it integrates at most every free disk on each
+    # step, and its disk-steps are the engine's count of the awake ones.
     c = s["cost"]
     reps = [x.metadata["sample"] for x in samples]
     n_free = [int((~x.fixed).sum()) for x in samples]
     assert c["deposition"]["steps"] == sum(r["deposition_steps"] for r in reps)
     assert 0 < c["deposition"]["disk_steps"] <= sum(r["deposition_steps"] * n for r, n in zip(reps, n_free))
     assert c["final_relaxation"]["steps"] == sum(r["relax_steps"] for r in reps)
-    assert c["final_relaxation"]["disk_steps"] == sum(r["relax_steps"] * n for r, n in zip(reps, n_free))
+    assert c["final_relaxation"]["disk_steps"] == sum(r["relax_awake_disk_steps"] for r in reps)
+    for r, n in zip(reps, n_free):
+        assert 0 < r["relax_awake_disk_steps"] <= r["relax_steps"] * n
     for kind in ("point", "half", "uniform"):
         rs = run.responses(kind)
         led = c["loads"][kind]
