@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 import granrs
-from granrs import ensemble, protocol
+from granrs import _claims, ensemble, protocol
 from granrs.ensemble import EnsembleSpec, run_ensemble
 
 SMALL = dict(n_samples=2, n_loads=2, n_bulk=60, n_floor=8, uniform_samples=0)
@@ -203,7 +203,7 @@ def test_stale_claims_expire_and_fresh_ones_are_waited_for(reference, tmp_path, 
     os.utime(old, (clock["t"] - 3600, clock["t"] - 3600))
     cond = threading.Condition()
     seen = {"polls": 0, "fresh_stale_at": None, "old_stale": None}
-    claim_stale = ensemble._claim_stale
+    claim_stale = _claims.claim_stale
 
     def watched(claim, sharing):
         with cond:
@@ -217,8 +217,8 @@ def test_stale_claims_expire_and_fresh_ones_are_waited_for(reference, tmp_path, 
             cond.notify_all()
         return r
 
-    monkeypatch.setattr(ensemble, "_fs_now", lambda folder: clock["t"])
-    monkeypatch.setattr(ensemble, "_claim_stale", watched)
+    monkeypatch.setattr(_claims, "fs_now", lambda folder: clock["t"])
+    monkeypatch.setattr(_claims, "claim_stale", watched)
     out = {}
 
     def go():

@@ -19,8 +19,8 @@ from pathlib import Path
 
 import pytest
 
-from granrs import ensemble
-from granrs.ensemble import Sharing
+from granrs import _claims
+from granrs._claims import Sharing
 
 WAIT_S = 60.0   # for an event that must come; only a broken run waits this long
 
@@ -59,7 +59,7 @@ def clock(monkeypatch):
             return
         real_utime(path, times, **kw)
 
-    monkeypatch.setattr(ensemble, "_fs_now", lambda folder: c.t)
+    monkeypatch.setattr(_claims, "fs_now", lambda folder: c.t)
     monkeypatch.setattr(os, "utime", utime)
     return c
 
@@ -90,12 +90,12 @@ def check(path: Path) -> None:
 def test_a_claim_is_a_hard_link_and_a_second_one_fails(tmp_path):
     entry = tmp_path / "e.npz"
     a, b = Sharing("run-a"), Sharing("run-b")
-    claim = ensemble._take_claim(entry, a)
+    claim = _claims.take_claim(entry, a)
     assert claim == tmp_path / "e.npz.claim" and holder(claim) == "run-a"
     info = json.loads(claim.read_text())
-    assert info["pid"] == os.getpid() and info["host"] == ensemble._HOST
+    assert info["pid"] == os.getpid() and info["host"] == _claims.HOST
     assert claim.stat().st_nlink == 1          # the unique file it was linked from is gone
-    assert ensemble._take_claim(entry, b) is None
+    assert _claims.take_claim(entry, b) is None
     assert holder(claim) == "run-a"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["e.npz.claim"]
 
@@ -120,11 +120,11 @@ def test_without_hard_links_a_claim_is_an_exclusive_create(tmp_path, monkeypatch
 
     monkeypatch.setattr(os, "open", spy_open)
     entry = tmp_path / "e.npz"
-    claim = ensemble._take_claim(entry, Sharing("run-a"))
+    claim = _claims.take_claim(entry, Sharing("run-a"))
     assert claim == tmp_path / "e.npz.claim" and holder(claim) == "run-a"
     assert len(calls) == 1 and flags and all(f & os.O_EXCL and f & os.O_CREAT for f in flags)
     # A second run, on the same file system: link fails, the exclusive create finds the claim.
-    assert ensemble._take_claim(entry, Sharing("run-b")) is None
+    assert _claims.take_claim(entry, Sharing("run-b")) is None
     assert len(calls) == 2 and holder(claim) == "run-a"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["e.npz.claim"]
 
@@ -140,11 +140,11 @@ def test_a_link_that_reports_an_error_but_succeeded_is_a_claim(tmp_path, monkeyp
 
     monkeypatch.setattr(os, "link", link_then_fail)
     entry = tmp_path / "e.npz"
-    claim = ensemble._take_claim(entry, Sharing("run-a"))
+    claim = _claims.take_claim(entry, Sharing("run-a"))
     assert claim is not None and holder(claim) == "run-a"
     # A failing link with the claim already there (another run's): not ours, untouched.
     monkeypatch.setattr(os, "link", fail_link(errno.EIO))
-    assert ensemble._take_claim(entry, Sharing("run-b")) is None
+    assert _claims.take_claim(entry, Sharing("run-b")) is None
     assert holder(claim) == "run-a"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["e.npz.claim"]
 
@@ -168,7 +168,7 @@ def test_a_full_disk_while_writing_an_exclusive_claim_leaves_nothing(tmp_path, m
 
     monkeypatch.setattr(os, "fdopen", lambda fd, *a, **kw: Full(real_fdopen(fd, *a, **kw)))
     with pytest.raises(OSError, match="disk is full") as e:
-        ensemble._take_claim(tmp_path / "e.npz", Sharing("run-a"))
+        _claims.take_claim(tmp_path / "e.npz", Sharing("run-a"))
     assert e.value.errno == errno.ENOSPC and "e.npz.claim" in str(e.value)
     assert list(tmp_path.iterdir()) == []
 
@@ -199,7 +199,7 @@ def test_a_task_longer_than_stale_after_s_is_not_taken_over_while_its_owner_live
 
     def own():
         try:
-            out["owner"] = ensemble._shared_entry(entry, check, compute, owner, {"who": "owner"})
+            out["owner"] = _claims.shared_entry(entry, check, compute, owner, {"who": "owner"})
         except BaseException as e:  # noqa: BLE001 - reported below
             out["error"] = e
 
@@ -215,7 +215,7 @@ def test_a_task_longer_than_stale_after_s_is_not_taken_over_while_its_owner_live
             clock.wait_beats(seen + 1)
             # refreshed at the clock's new time (to the file system's timestamp resolution)
             assert abs(clock.t - claim.stat().st_mtime) < 1e-3, "the claim was not refreshed"
-            assert ensemble._shared_entry(entry, check, taken_over, poller, {}) == {"wait": True}
+            assert _claims.shared_entry(entry, check, taken_over, poller, {}) == {"wait": True}
             assert holder(claim) == "owner"
         assert clock.t >= 1.0e9 + 5.9 * stale
     finally:
@@ -224,7 +224,7 @@ def test_a_task_longer_than_stale_after_s_is_not_taken_over_while_its_owner_live
     assert "error" not in out, out.get("error")
     assert out["owner"]["cached"] is False and out["owner"]["who"] == "owner"
     assert not claim.exists()
-    assert ensemble._shared_entry(entry, check, taken_over, poller, {})["cached"] is True
+    assert _claims.shared_entry(entry, check, taken_over, poller, {})["cached"] is True
 
 
 def test_a_claim_no_one_refreshes_is_taken_over_once_stale_and_not_before(tmp_path, clock):
@@ -247,10 +247,10 @@ def test_a_claim_no_one_refreshes_is_taken_over_once_stale_and_not_before(tmp_pa
 
     for _ in range(4):                         # 0.25, 0.5, 0.75, 1.0 stale_after_s: still waited for
         clock.advance(0.25 * stale)
-        assert ensemble._shared_entry(entry, check, compute, poller, {}) == {"wait": True}
+        assert _claims.shared_entry(entry, check, compute, poller, {}) == {"wait": True}
         assert holder(claim) == "other"
     clock.advance(0.01 * stale)
-    r = ensemble._shared_entry(entry, check, compute, poller, {})
+    r = _claims.shared_entry(entry, check, compute, poller, {})
     assert r["cached"] is False and computed == [clock.t]
     assert not claim.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["e.npz"]
 
@@ -264,15 +264,15 @@ def test_a_claim_of_a_dead_process_on_this_host_is_taken_over_at_once(tmp_path, 
     dead = int(child.stdout)      # reaped: no process has this id (until the system reuses it)
     entry = tmp_path / "e.npz"
     claim = tmp_path / "e.npz.claim"
-    claim.write_text(json.dumps({"run": "gone", "host": ensemble._HOST, "pid": dead}))
+    claim.write_text(json.dumps({"run": "gone", "host": _claims.HOST, "pid": dead}))
     stamp(claim, clock.t)
 
     def compute():
         entry.write_text("done")
         return {"wall_s": 0.0}
 
-    assert ensemble._pid_dead(dead)
-    assert ensemble._shared_entry(entry, check, compute, Sharing("poller", 300.0), {})["cached"] is False
+    assert _claims.pid_dead(dead)
+    assert _claims.shared_entry(entry, check, compute, Sharing("poller", 300.0), {})["cached"] is False
     assert not claim.exists()
 
 
@@ -287,7 +287,7 @@ def test_an_owner_whose_claim_was_taken_over_leaves_the_new_claim_alone(tmp_path
     started, finish = threading.Event(), threading.Event()
     looked = threading.Condition()
     verdicts = []
-    ours = ensemble._ours
+    ours = _claims.ours
 
     def watched(c, sharing):
         r = ours(c, sharing)
@@ -296,7 +296,7 @@ def test_an_owner_whose_claim_was_taken_over_leaves_the_new_claim_alone(tmp_path
             looked.notify_all()
         return r
 
-    monkeypatch.setattr(ensemble, "_ours", watched)
+    monkeypatch.setattr(_claims, "ours", watched)
 
     def compute():
         started.set()
@@ -305,12 +305,12 @@ def test_an_owner_whose_claim_was_taken_over_leaves_the_new_claim_alone(tmp_path
         return {"wall_s": 0.0}
 
     out = {}
-    t = threading.Thread(target=lambda: out.update(r=ensemble._shared_entry(entry, check, compute, owner, {})))
+    t = threading.Thread(target=lambda: out.update(r=_claims.shared_entry(entry, check, compute, owner, {})))
     t.start()
     try:
         assert started.wait(WAIT_S)
-        ensemble._break_claim(claim)
-        assert ensemble._take_claim(entry, poller) == claim
+        _claims.break_claim(claim)
+        assert _claims.take_claim(entry, poller) == claim
         stamp(claim, clock.t - 1000.0)
         # the owner's heartbeat looks once more, finds the claim another's and stops
         with looked:

@@ -79,7 +79,6 @@ import multiprocessing
 import os
 import re
 import signal
-import socket
 import threading
 import time
 import uuid
@@ -91,7 +90,10 @@ from pathlib import Path
 import numpy as np
 
 from . import cache_key as _keys
-from ._util import atomic_write, progress_bar, write_error
+from ._claims import HOST as _HOST
+from ._claims import Sharing
+from ._claims import shared_entry as _shared_entry
+from ._util import atomic_write, progress_bar
 from .protocol import PAPER
 
 __all__ = ["EnsembleSpec", "run_ensemble", "response_table", "load_positions", "read_response", "stop_process_pool",
@@ -218,11 +220,6 @@ def load_positions(width: float, n_loads: int, offset: float = 0.0) -> np.ndarra
     return (offset + width * (np.arange(n_loads) + 0.5) / n_loads) % width
 
 
-def _unique(path: Path, what: str) -> Path:
-    """A name beside ``path`` that no other process or run uses."""
-    return path.with_name(f"{path.name}.{what}.{_HOST}.{os.getpid()}.{uuid.uuid4().hex[:8]}")
-
-
 def _atomic_savez(path: Path, **arrays) -> None:
     with atomic_write(path) as fh:
         np.savez(fh, **arrays)
@@ -278,195 +275,6 @@ def _check_sample(path: Path) -> None:
 
 def _check_response(path: Path) -> None:
     read_response(path)
-
-
-def _verify(path: Path, check) -> str | None:
-    """``None`` if the entry is there and sound, ``"missing"``, or why it is corrupt."""
-    if not path.exists():
-        return "missing"
-    try:
-        check(path)
-    except FileNotFoundError:
-        return "missing"
-    except ValueError as e:
-        return str(e)
-    return None
-
-
-# --- claims: sharing the work of one cache between runs --------------------------------
-
-_HOST = socket.gethostname()
-
-
-@dataclass(frozen=True)
-class Sharing:
-    """How a run shares a cache: its id (in the claims it writes) and when another
-    run's claim counts as abandoned."""
-
-    run_id: str
-    stale_after_s: float = 300.0
-
-    @property
-    def heartbeat_s(self) -> float:
-        return self.stale_after_s / 5
-
-
-def _claim_path(entry: Path) -> Path:
-    return entry.with_name(entry.name + ".claim")
-
-
-def _take_claim(entry: Path, sharing: Sharing) -> Path | None:
-    """Creates ``<entry>.claim`` atomically; its path, or ``None`` if it exists."""
-    claim = _claim_path(entry)
-    tmp = _unique(claim, "new")
-    try:
-        try:
-            tmp.write_text(json.dumps({"run": sharing.run_id, "host": _HOST, "pid": os.getpid(), "time": time.time()}))
-        except OSError as e:   # a full disk: the error names the claim, nothing is left of it
-            raise write_error(claim, e) from e
-        try:
-            os.link(tmp, claim)
-        except FileExistsError:
-            return None
-        except OSError:
-            # No hard links here (some network or FUSE file systems): an exclusive create.
-            if os.stat(tmp).st_nlink != 2:
-                try:
-                    fd = os.open(claim, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-                except FileExistsError:
-                    return None
-                try:
-                    with os.fdopen(fd, "w") as fh:
-                        fh.write(tmp.read_text())
-                except OSError as e:   # no half-written claim stays behind
-                    claim.unlink(missing_ok=True)
-                    raise write_error(claim, e) from e
-                return claim
-        # NFS: link may report an error although it succeeded; the link count decides.
-        return claim if os.stat(tmp).st_nlink == 2 else None
-    finally:
-        tmp.unlink(missing_ok=True)
-
-
-def _pid_dead(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return True
-    except PermissionError:
-        return False
-    try:  # a killed child not yet reaped is a zombie: dead for our purpose
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] == "Z"
-    except (OSError, IndexError):
-        return False
-
-
-def _fs_now(folder: Path) -> float:
-    """The file system's clock (which sets the claims' times), read by touching a file:
-    runs on machines whose clocks differ agree on it."""
-    probe = folder / f".clock.{_HOST}.{os.getpid()}.{threading.get_ident()}"
-    probe.touch()
-    try:
-        return probe.stat().st_mtime
-    finally:
-        probe.unlink(missing_ok=True)
-
-
-def _claim_stale(claim: Path, sharing: Sharing) -> bool:
-    try:
-        st = claim.stat()
-        info = json.loads(claim.read_text() or "{}")
-    except FileNotFoundError:
-        return True
-    except (OSError, ValueError):
-        info = {}
-    if info.get("host") == _HOST and isinstance(info.get("pid"), int) and _pid_dead(info["pid"]):
-        return True
-    return _fs_now(claim.parent) - st.st_mtime > sharing.stale_after_s
-
-
-def _break_claim(claim: Path) -> None:
-    """Removes a stale claim (renamed first, so that only one run removes it)."""
-    aside = _unique(claim, "stale")
-    try:
-        os.rename(claim, aside)
-    except FileNotFoundError:
-        return
-    aside.unlink(missing_ok=True)
-
-
-def _ours(claim: Path, sharing: Sharing) -> bool:
-    """Whether ``claim`` is still this run's: not broken as stale and taken by another
-    run (a run stopped longer than ``stale_after_s``, a suspended machine)."""
-    try:
-        return json.loads(claim.read_text()).get("run") == sharing.run_id
-    except FileNotFoundError:
-        return False
-    except (OSError, ValueError, AttributeError):
-        return True   # unreadable: leave the decision to the time stamp
-
-
-def _release_claim(claim: Path, sharing: Sharing) -> None:
-    """Removes this run's claim; one another run has taken over is theirs, and stays."""
-    if _ours(claim, sharing):
-        claim.unlink(missing_ok=True)
-
-
-@contextlib.contextmanager
-def _heartbeat(claim: Path, sharing: Sharing):
-    """Refreshes the claim's time while the task runs (the engine releases the GIL),
-    as long as the claim is this run's."""
-    stop = threading.Event()
-
-    def beat():
-        while not stop.wait(sharing.heartbeat_s):
-            if not _ours(claim, sharing):
-                return
-            try:
-                os.utime(claim)
-            except OSError:
-                return
-
-    t = threading.Thread(target=beat, daemon=True)
-    t.start()
-    try:
-        yield
-    finally:
-        stop.set()
-        t.join()
-
-
-def _shared_entry(path: Path, check, compute, sharing: Sharing | None, note: dict) -> dict:
-    """The common part of every task: use the cached entry at ``path`` if it is sound;
-    otherwise claim it, compute it (``compute()`` writes it and returns a dict of
-    timings) and release the claim. Returns ``note`` updated with ``cached`` (bool),
-    ``wait`` (claimed by another live run: try again later) and ``corrupt`` (the
-    reason, when a corrupt entry was recomputed)."""
-    state = _verify(path, check)
-    if state is None:
-        return {**note, "cached": True, "wall_s": 0.0}
-    corrupt = None if state == "missing" else state
-    if sharing is None:
-        claim = None
-    else:
-        claim = _take_claim(path, sharing)
-        if claim is None:
-            if not _claim_stale(_claim_path(path), sharing):
-                return {**note, "wait": True}
-            _break_claim(_claim_path(path))
-            claim = _take_claim(path, sharing)
-            if claim is None:
-                return {**note, "wait": True}
-    try:
-        if claim is not None and _verify(path, check) is None:
-            # finished by another run between our look and our claim
-            return {**note, "cached": True, "wall_s": 0.0}
-        with _heartbeat(claim, sharing) if claim is not None else contextlib.nullcontext():
-            out = compute()
-    finally:
-        if claim is not None:
-            _release_claim(claim, sharing)
-    return {**note, **out, "cached": False, "corrupt": corrupt}
 
 
 # --- Ctrl-C: interrupting a run and what its processes leave ----------------------------
@@ -566,8 +374,8 @@ def _stop_pool(executor: cf.ProcessPoolExecutor, grace_s: float) -> set[int]:
 
 
 #: Names of the temporary files a process (its pid in group 1) may leave in a cache
-#: folder: `_util.atomic_write`'s, a claim being taken (`_unique`), a stale claim being
-#: broken, the file system clock's probe (`_fs_now`).
+#: folder: `_util.atomic_write`'s, a claim being taken (`_claims.unique_name`), a stale claim being
+#: broken, the file system clock's probe (`_claims.fs_now`).
 _LEFTOVERS = (
     re.compile(r".+\.(\d+)\.[0-9a-f]{12}\.tmp"),
     re.compile(r".+\.claim\.(?:new|stale)\." + re.escape(_HOST) + r"\.(\d+)\.[0-9a-f]{8}"),
