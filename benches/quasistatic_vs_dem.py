@@ -4,7 +4,7 @@ agreement as the DEM ramp grows, the DEM's slip-stick flips, and the cost.
     python benches/quasistatic_vs_dem.py agree [--sample FILE | --n-bulk 900 --n-floor 40 --seed 5]
         [--F0 0.1 1 7] [--ramps 5 20 40 80] [--loads 3] [--json OUT]
     python benches/quasistatic_vs_dem.py flips --sample FILE [--F0 7] [--ramp 5] [--every 200]
-    python benches/quasistatic_vs_dem.py cost --sample FILE [FILE ...] [--loads 2] [--repeat 2]
+    python benches/quasistatic_vs_dem.py cost --sample FILE [FILE ...] [--loads 2] [--repeat 2] [--variants JSON]
 
 ``agree``: for each load position and ``F0``, the DEM point load ramped over each T
 (in sqrt(<d>/g)), FIRE up to 1 dt, relaxed to ``tol_force = min(1e-7, 1e-6 F0)``
@@ -21,6 +21,9 @@ stop sliding, open and close, against the quasi-static path's events.
 ``cost``: CPU seconds (this process, one thread: run with ``RAYON_NUM_THREADS=1
 OMP_NUM_THREADS=1``) of the DEM point load with today's defaults and of the
 quasi-static response, interleaved, ``--repeat`` times each; events and steps counted.
+``--variants '[{"dem_sleep": false}, {}]'``: each keyword dict in turn at each load
+(A B A B in one process), the responses' change against the first variant printed;
+a key ``_SPLU_OPTIONS`` or ``_REUSE_COLUMNS`` sets that constant of `granrs.quasistatic`.
 """
 
 from __future__ import annotations
@@ -132,7 +135,35 @@ def flips(a) -> None:
         print(f"  DEM (T = {a.ramp:g}, statuses every {a.every} steps, {steps} steps): {counts}", flush=True)
 
 
+_DEFAULTS: dict = {}
+
+
+def _variant(v: dict) -> dict:
+    """A variant's keywords of `quasistatic_response`; a key ``_NAME`` sets the
+    constant ``NAME`` of `granrs.quasistatic` for it (``_SPLU_OPTIONS``,
+    ``_REUSE_COLUMNS``; the others back to their values at the start). Returns the
+    keywords without those."""
+    from granrs import quasistatic as q
+
+    kw = {}
+    for k in _DEFAULTS:
+        setattr(q, k, _DEFAULTS[k])
+    for k, val in v.items():
+        if k.startswith("_"):
+            if k[1:] not in _DEFAULTS:
+                raise SystemExit(f"{k}: not a constant of granrs.quasistatic the bench switches ({list(_DEFAULTS)})")
+            setattr(q, k[1:], val)
+        else:
+            kw[k] = val
+    return kw
+
+
 def cost(a) -> None:
+    from granrs import quasistatic as q
+
+    _DEFAULTS.update(SPLU_OPTIONS=dict(q.SPLU_OPTIONS), REUSE_COLUMNS=q.REUSE_COLUMNS)
+    variants = json.loads(a.variants) if a.variants else [{}]
+    names = [json.dumps(v, sort_keys=True) for v in variants]
     rows = []
     for path in a.sample:
         sample = granrs.Simulation.load(path)
@@ -141,16 +172,33 @@ def cost(a) -> None:
                 c0 = time.process_time()
                 d = granrs.point_load(sample, float(x), progress=False)
                 dem = time.process_time() - c0
-                c0 = time.process_time()
-                qs = granrs.quasistatic_response(sample, float(x), F0=7.0, progress=False)
-                qcpu = time.process_time() - c0
-                rows.append((dem, qcpu))
-                print(f"{os.path.basename(path)} x = {x:.1f} rep {rep}: DEM {dem:.2f} s CPU ({d.steps} steps), "
-                      f"quasi-static {qcpu:.2f} s CPU ({summary(qs)}); ratio {dem / qcpu:.2f}; "
-                      f"DEM vs quasi-static L2 {rel(d.dfz, qs.dfz):.2e}", flush=True)
-    dem, q = np.array(rows).T
-    print(f"median DEM {np.median(dem):.2f} s, quasi-static {np.median(q):.2f} s, median ratio "
-          f"{np.median(dem / q):.2f} (range {np.min(dem / q):.2f}-{np.max(dem / q):.2f})")
+                row, first = [dem], None
+                for name, v in zip(names, variants):
+                    kw = _variant(v)
+                    c0 = time.process_time()
+                    qs = granrs.quasistatic_response(sample, float(x), F0=7.0, progress=False, **kw)
+                    qcpu = time.process_time() - c0
+                    row.append(qcpu)
+                    line = (f"{os.path.basename(path)} x = {x:.1f} rep {rep}: DEM {dem:.2f} s CPU ({d.steps} steps), "
+                            f"quasi-static{' ' + name if len(variants) > 1 else ''} {qcpu:.2f} s CPU ({summary(qs)}, "
+                            f"{qs.relax.get('dem_awake_disk_steps', 0)} awake disk-steps); ratio {dem / qcpu:.2f}; "
+                            f"DEM vs quasi-static L2 {rel(d.dfz, qs.dfz):.2e} (peak {peak(d.dfz, qs.dfz):.2e})")
+                    if first is None:
+                        first = qs.dfz
+                    else:
+                        line += f"; vs the first variant L2 {rel(qs.dfz, first):.2e} (peak {peak(qs.dfz, first):.2e})"
+                    print(line, flush=True)
+                rows.append(row)
+    _variant({})
+    r = np.array(rows)
+    dem = r[:, 0]
+    print(f"{len(r)} loads: DEM median {np.median(dem):.2f} s, sum {dem.sum():.1f} s")
+    for k, name in enumerate(names):
+        q = r[:, k + 1]
+        print(f"quasi-static {name}: median {np.median(q):.2f} s, sum {q.sum():.1f} s; median ratio "
+              f"{np.median(dem / q):.2f} (range {np.min(dem / q):.2f}-{np.max(dem / q):.2f}), ratio of the sums "
+              f"{dem.sum() / q.sum():.2f}" + (f"; against the first variant: median {np.median(q / r[:, 1]):.3f}, "
+                                              f"sum {q.sum() / r[:, 1].sum():.3f}" if k else ""))
 
 
 def main() -> None:
@@ -167,6 +215,10 @@ def main() -> None:
     ap.add_argument("--loads", type=int, default=3)
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--json", default=None)
+    ap.add_argument("--variants", default=None,
+                    help="cost: a JSON list of keyword dicts of quasistatic_response, run in turn at each load "
+                         "(keys '_SPLU_OPTIONS', '_REUSE_COLUMNS': those constants of granrs.quasistatic); the first is "
+                         "the reference of the responses' change")
     a = ap.parse_args()
     print(f"machine: {machine()}; load average {os.getloadavg()}", flush=True)
     {"agree": agree, "flips": flips, "cost": cost}[a.part](a)

@@ -105,6 +105,23 @@ STUCK_STEP = 1e-6
 #: the load at least this much further (in lam; doubled for each hand-over in a row).
 HANDOVER_STEP = 1e-3
 
+#: The sleeping of a hand-over's FIRE relaxation (``dem_sleep=True``; see
+#: `Simulation.relax`): disks at rest sleep, in stages of force thresholds above the
+#: hand-over's tolerance (those at or below it are dropped), so that the relaxation
+#: costs the region that rearranges, not the whole packing.
+HANDOVER_SLEEP = {"stages": [1e-1, 1e-2, 1e-3], "sleep_fraction": 0.05}
+
+#: SuperLU's options for the factorisation of the tangent stiffness, which is
+#: structurally symmetric: a minimum-degree ordering of its pattern, applied to rows
+#: and columns alike, and diagonal pivots unless one is under a tenth of its column's
+#: largest entry. On a paper sample this halves the factors' fill against a COLAMD
+#: column ordering with partial pivoting (0.48 against 0.95 million entries).
+SPLU_OPTIONS = {"permc_spec": "MMD_AT_PLUS_A", "diag_pivot_thresh": 0.1, "options": {"SymmetricMode": True}}
+
+#: A contact whose status returns to one it had since the last factorisation takes
+#: back the Woodbury columns of that status instead of a new LU solve.
+REUSE_COLUMNS = True
+
 #: A Newton iteration that reduces the residual by less than this factor refactorises
 #: the tangent at the current state (once per correction).
 NEWTON_RATE = 0.3
@@ -146,7 +163,8 @@ class _Tangent:
     ``K0`` (``core0`` with ``mask0``) and the Woodbury update ``K = K0 + U V^T`` for
     the contacts whose status or existence differs from the base."""
 
-    def __init__(self, core, mask: np.ndarray, n_disks: int, frictional: bool, fixed: np.ndarray):
+    def __init__(self, core, mask: np.ndarray, n_disks: int, frictional: bool, fixed: np.ndarray,
+                 reuse: bool = True):
         import scipy.sparse as sp
         from scipy.sparse.linalg import splu
 
@@ -161,7 +179,7 @@ class _Tangent:
             raise SingularStiffness(f"no coordinate is held by the contacts ({removed})")
         self.K0 = sp.csr_array((data, indices, indptr), shape=(n, n))
         try:
-            self.lu = splu(self.K0.tocsc(), permc_spec="COLAMD")
+            self.lu = splu(self.K0.tocsc(), **SPLU_OPTIONS)
         except RuntimeError as e:
             raise SingularStiffness(f"the stiffness ({n} coordinates, {removed}) is singular: {e}") from None
         u = np.abs(self.lu.U.diagonal())
@@ -180,6 +198,12 @@ class _Tangent:
         self.mask0 = mask.copy()
         #: Per changed contact (by pair key): (mode, gidx, Wu (n_loc x r), Z (n_loc x r), Y (n x r)).
         self.mods: dict[int, tuple] = {}
+        #: Changes left since they were made, by (pair key, mode): a contact that
+        #: returns to a status it had since the factorisation takes its columns back
+        #: (with ``reuse``) rather than a new LU solve.
+        self.spare: dict[tuple[int, int], tuple] = {}
+        self.reuse = reuse
+        self.reused = 0
         self._capacitance = None
         self.solves = 0
 
@@ -208,8 +232,16 @@ class _Tangent:
         spent = 0
         for k in list(self.mods):
             if k not in want or self.mods[k][0] != want[k][0]:
-                del self.mods[k]
+                # Kept for the contact's return to this status (its solve is not redone).
+                m = self.mods.pop(k)
+                self.spare[(k, m[0])] = m
                 self._capacitance = None
+        if self.reuse:
+            for k, (mode, m) in want.items():
+                if k not in self.mods and (k, mode) in self.spare:
+                    self.mods[k] = self.spare.pop((k, mode))
+                    self.reused += self.mods[k][2].shape[1]
+                    self._capacitance = None
         need = [m for k, (mode, m) in want.items() if k not in self.mods and mode >= 0]
         new_blocks = dict(zip(need, core.blocks(mask, np.asarray(need, dtype=np.int64)))) if need else {}
         fresh = []
@@ -320,7 +352,8 @@ class _Path:
                  max_step: float,
                  max_rank: int, correct: bool,
                  max_newton: int, skin: float | None, dem_tol_force: float | None, max_events: int,
-                 max_hand_overs: int, progress: bool | None):
+                 max_hand_overs: int, dem_sleep: bool | dict | None, dem_fire_dt_max: float,
+                 progress: bool | None):
         self.sample = sample
         self.engine = sample._engine
         self.n = sample.n_disks
@@ -385,13 +418,23 @@ class _Path:
         if int(max_hand_overs) != max_hand_overs or max_hand_overs < 0:
             raise ValueError(f"max_hand_overs = {max_hand_overs!r}: must be an integer >= 0")
         self.max_hand_overs = int(max_hand_overs)
+        if dem_sleep is True:
+            dem_sleep = dict(HANDOVER_SLEEP)
+        elif dem_sleep is None or dem_sleep is False:
+            dem_sleep = None
+        elif not isinstance(dem_sleep, dict):
+            raise TypeError(f"dem_sleep = {dem_sleep!r}: expected True, False, None or a dict of `Simulation.relax`'s "
+                            f"sleep options")
+        self.dem_sleep = dem_sleep
+        self.dem_fire_dt_max = float(dem_fire_dt_max)
         #: The lam from which the DEM alone takes the load on (None: the path reached 1).
         self.dem_from: float | None = None
         self.progress = progress
         self.frictional = bool(_granrs.StiffnessCore(self.engine).frictional)
         self.events: list[dict] = []
         self.counts = {"steps": 0, "solves": 0, "factorisations": 0, "force_evaluations": 0, "hand_overs": 0,
-                       "newton_iterations": 0, "consistency_iterations": 0, "non_unique": 0}
+                       "newton_iterations": 0, "consistency_iterations": 0, "non_unique": 0,
+                       "reused_columns": 0}
 
     # --- the engine's law -------------------------------------------------------------
     def _core(self, pos: np.ndarray, hist: tuple[np.ndarray, np.ndarray, np.ndarray]):
@@ -468,7 +511,8 @@ class _Path:
         self.counts["factorisations"] += 1
         if getattr(self, "tangent", None) is not None:
             self.counts["solves"] += self.tangent.solves
-        self.tangent = _Tangent(S["core"], mask, self.n, self.frictional, self.fixed)
+            self.counts["reused_columns"] += self.tangent.reused
+        self.tangent = _Tangent(S["core"], mask, self.n, self.frictional, self.fixed, REUSE_COLUMNS)
 
     def _tangent_for(self, S: dict, mask: np.ndarray) -> _Tangent:
         """The tangent for the contacts of ``S`` with statuses ``mask``: updated, or
@@ -732,7 +776,8 @@ class _Path:
     def _hand_over(self, A: dict, lam: float, why: str) -> dict:
         sim = self.simulation(A, lam)
         info = sim.relax(tol_force=self.dem_tol, tol_velocity=self.dem_tol / 10,
-                         max_steps=2_000_000, method="fire", fire_dt_max=LOAD_FIRE_DT_MAX, progress=False)
+                         max_steps=2_000_000, method="fire", fire_dt_max=self.dem_fire_dt_max,
+                         sleep=False if self.dem_sleep is None else self.dem_sleep, progress=False)
         st = sim._engine.to_state()
         pos = A["pos"].copy()
         # Keep positions continuous (no jump of a width across the seam).
@@ -744,8 +789,9 @@ class _Path:
         S = self._state(self._core(pos, hist), pos, lam)
         self.counts["hand_overs"] += 1
         self.dem_steps = getattr(self, "dem_steps", 0) + int(info["steps"])
+        self.dem_awake = getattr(self, "dem_awake", 0) + int(info["awake_disk_steps"])
         self._log(lam, "hand-over", -1, -1, reason=why, dem_steps=int(info["steps"]),
-                  converged=bool(info["converged"]))
+                  dem_awake_disk_steps=int(info["awake_disk_steps"]), converged=bool(info["converged"]))
         return S
 
     @staticmethod
@@ -859,6 +905,7 @@ class _Path:
             if bar is not None:
                 bar.close()
         self.counts["solves"] += self.tangent.solves
+        self.counts["reused_columns"] += self.tangent.reused
         self.residual_drift = residual_drift
         return S0_raw, start, S
 
@@ -910,6 +957,7 @@ def quasistatic_load(sample: Simulation, ids, fx, fz, *, tol_force: float = 1e-8
                      min_step: float = 0.0, max_step: float = 1.0, max_rank: int = 64,
                      correct: bool = True, max_newton: int = 12, skin: float | None = None,
                      dem_tol_force: float | None = None, max_events: int = 100_000, max_hand_overs: int = 20,
+                     dem_sleep: bool | dict | None = False, dem_fire_dt_max: float = LOAD_FIRE_DT_MAX,
                      progress: bool | None = None, meta: dict | None = None) -> QuasiStaticResponse:
     """The quasi-static response of the static ``sample`` to forces ``(fx, fz)`` on
     disks ``ids`` (scalars or one per id), grown from 0 along the path of the module
@@ -935,7 +983,8 @@ def quasistatic_load(sample: Simulation, ids, fx, fz, *, tol_force: float = 1e-8
     path = _Path(sample, ids, fx, fz, tol_force=tol_force, tol_event=tol_event, min_step=min_step, max_step=max_step,
                  max_rank=max_rank, correct=correct,
                  max_newton=max_newton, skin=skin, dem_tol_force=dem_tol_force, max_events=max_events,
-                 max_hand_overs=max_hand_overs, progress=progress)
+                 max_hand_overs=max_hand_overs, dem_sleep=dem_sleep, dem_fire_dt_max=dem_fire_dt_max,
+                 progress=progress)
     raw, start, end = path.run()
     sim = path.simulation(end, 1.0)
     x_floor, fz_sample = floor_fz(sample)
@@ -947,7 +996,8 @@ def quasistatic_load(sample: Simulation, ids, fx, fz, *, tol_force: float = 1e-8
     kinds = {k: sum(e["kind"] == k for e in path.events) for k in EVENT_KINDS}
     relax = {"steps": path.counts["steps"], "converged": True, "events": len(path.events), "event_kinds": kinds,
              **path.counts, "residual_end": r_end, "residual_start_sample": path._max_residual(raw["Q"])[0]
-             / path.unit_force, "dem_steps": getattr(path, "dem_steps", 0), "dem_from": path.dem_from, "correct": path.correct,
+             / path.unit_force, "dem_steps": getattr(path, "dem_steps", 0),
+             "dem_awake_disk_steps": getattr(path, "dem_awake", 0), "dem_from": path.dem_from, "correct": path.correct,
              "fz_sample": fz_sample, "tol_force": float(tol_force), "wall_s": wall}
     if not path.correct:
         relax["residual_drift"] = [x / path.unit_force for x in path.residual_drift]
