@@ -217,8 +217,8 @@ def main() -> None:
     ap.add_argument("--json", default=None)
     ap.add_argument("--variants", default=None,
                     help="cost: a JSON list of keyword dicts of quasistatic_response, run in turn at each load "
-                         "(keys '_SPLU_OPTIONS', '_REUSE_COLUMNS': those constants of granrs.quasistatic); the first is "
-                         "the reference of the responses' change")
+                         "(keys '_SPLU_OPTIONS', '_REUSE_COLUMNS': those constants of granrs.quasistatic); "
+                         "the first is the reference of the responses' change")
     a = ap.parse_args()
     print(f"machine: {machine()}; load average {os.getloadavg()}", flush=True)
     {"agree": agree, "flips": flips, "cost": cost}[a.part](a)

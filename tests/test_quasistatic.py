@@ -179,6 +179,65 @@ def test_dem_takes_the_load_on_after_max_hand_overs(pile, monkeypatch):
     assert r0.relax["dem_from"] == 0.0 and r0.relax["hand_overs"] == 10
 
 
+def test_hand_overs_with_sleeping_disks(pile, monkeypatch):
+    """``dem_sleep``: the hand-overs' relaxations put disks at rest to sleep (fewer
+    awake disk-steps than disks times steps; without it every free disk is awake in
+    every step), and the end is static to the path's tolerance all the same."""
+    from granrs import quasistatic as qs
+
+    def no_rate(self, S, mask):
+        raise qs._Unstable("a mechanism everywhere (test)")
+
+    monkeypatch.setattr(qs._Path, "_consistent", no_rate)
+    n_free = int((~pile.fixed).sum())
+    tol = 1e-8 * _unit(pile)
+    plain = quasistatic_response(pile, x=0.5 * pile.width, F0=7.0, max_hand_overs=0, progress=False)
+    slept = quasistatic_response(pile, x=0.5 * pile.width, F0=7.0, max_hand_overs=0, dem_sleep=True, progress=False)
+    assert plain.relax["dem_awake_disk_steps"] == n_free * plain.relax["dem_steps"] > 0
+    assert 0 < slept.relax["dem_awake_disk_steps"] < n_free * slept.relax["dem_steps"]
+    hand = [e for e in slept.events if e["kind"] == "hand-over"]
+    assert sum(e["dem_awake_disk_steps"] for e in hand) == slept.relax["dem_awake_disk_steps"]
+    for r in (plain, slept):
+        assert np.abs(r.sim.net_forces()[~r.sim.fixed]).max() <= tol
+        assert abs(-r.dfz.sum() - 7.0) <= 2 * n_free * tol
+
+
+def test_woodbury_columns_come_back(pile):
+    """A contact that returns to a status it had since the factorisation takes its
+    Woodbury columns back (no new LU solve), and the updated tangent solves as a
+    fresh factorisation of the same statuses does."""
+    from granrs import quasistatic as qs
+
+    core = granrs._granrs.StiffnessCore(pile._engine)
+    n, fixed = pile.n_disks, np.asarray(pile.fixed, dtype=bool)
+    frictional = bool(core.frictional)
+    c = core.contacts()
+    mask0 = c["sliding"].copy()
+    rng = np.random.default_rng(0)
+    # Contacts between two free disks (a change acts on coordinates the base keeps).
+    both = np.flatnonzero(~fixed[c["i"]] & ~fixed[c["j"]] & (c["mu"] > 0))
+    flip = rng.choice(both, 4, replace=False)
+    m1 = mask0.copy()
+    m1[flip] = ~m1[flip]
+    m2 = m1.copy()
+    m2[flip[:2]] = mask0[flip[:2]]
+    Q = rng.standard_normal((n, 3))
+    T = qs._Tangent(core, mask0, n, frictional, fixed, reuse=True)
+    fresh_solves = []
+    for m in (m1, m2, m1):
+        spent = T.update(core, m)
+        fresh_solves.append(spent)
+        direct = qs._Tangent(core, m, n, frictional, fixed).solve(Q)
+        assert np.allclose(T.solve(Q), direct, rtol=0.0, atol=1e-9 * np.abs(direct).max())
+    keys = c["i"][flip[:2]] * n + c["j"][flip[:2]]
+    back = sum(T.mods[int(k)][2].shape[1] for k in keys)
+    assert back > 0 and T.reused == back and fresh_solves[2] == 0
+    # Without reuse the return costs its solves again.
+    T = qs._Tangent(core, mask0, n, frictional, fixed, reuse=False)
+    spent = [T.update(core, m) for m in (m1, m2, m1)]
+    assert T.reused == 0 and spent[2] == back
+
+
 def test_path_without_mechanisms_has_no_dem_finish(loaded):
     assert loaded.relax["dem_from"] is None
 
@@ -194,6 +253,10 @@ def test_bad_input(pile):
         quasistatic_response(pile, x=1.0, F0=float("nan"))
     with pytest.raises(ValueError, match="max_hand_overs = -1"):
         quasistatic_response(pile, x=1.0, F0=1.0, max_hand_overs=-1)
+    with pytest.raises(ValueError, match="dem_fire_dt_max"):
+        quasistatic_response(pile, x=1.0, F0=1.0, dem_fire_dt_max=0.0)
+    with pytest.raises(TypeError, match="dem_sleep"):
+        quasistatic_response(pile, x=1.0, F0=1.0, dem_sleep="yes")
 
 
 def test_lemke_against_enumeration():

@@ -81,7 +81,6 @@ from . import _granrs
 from ._util import progress_bar
 from .linear import PIVOT_TOL, SingularStiffness
 from .protocol import LoadResponse, floor_fz, top_disk, top_layer
-from .protocol.loads import LOAD_FIRE_DT_MAX
 from .simulation import Simulation
 
 __all__ = ["EVENT_KINDS", "QuasiStaticResponse", "quasistatic_load", "quasistatic_response",
@@ -104,6 +103,12 @@ STUCK_STEP = 1e-6
 #: Where no consistent rate exists, or the correction of a step fails, the DEM takes
 #: the load at least this much further (in lam; doubled for each hand-over in a row).
 HANDOVER_STEP = 1e-3
+
+#: FIRE's largest step in a hand-over's relaxation, in units of ``dt``
+#: (``dem_fire_dt_max``): most of a hand-over's steps are the slow escape of a few
+#: disks from the unstable state, about halved against the DEM load's 1 dt
+#: (`granrs.protocol.LOAD_FIRE_DT_MAX`); which nearby static state FIRE finds changes with it.
+HANDOVER_FIRE_DT_MAX = 2.0
 
 #: The sleeping of a hand-over's FIRE relaxation (``dem_sleep=True``; see
 #: `Simulation.relax`): disks at rest sleep, in stages of force thresholds above the
@@ -427,6 +432,8 @@ class _Path:
                             f"sleep options")
         self.dem_sleep = dem_sleep
         self.dem_fire_dt_max = float(dem_fire_dt_max)
+        if not (math.isfinite(self.dem_fire_dt_max) and self.dem_fire_dt_max > 0):
+            raise ValueError(f"dem_fire_dt_max = {dem_fire_dt_max!r}: must be a finite number > 0")
         #: The lam from which the DEM alone takes the load on (None: the path reached 1).
         self.dem_from: float | None = None
         self.progress = progress
@@ -957,7 +964,7 @@ def quasistatic_load(sample: Simulation, ids, fx, fz, *, tol_force: float = 1e-8
                      min_step: float = 0.0, max_step: float = 1.0, max_rank: int = 64,
                      correct: bool = True, max_newton: int = 12, skin: float | None = None,
                      dem_tol_force: float | None = None, max_events: int = 100_000, max_hand_overs: int = 20,
-                     dem_sleep: bool | dict | None = False, dem_fire_dt_max: float = LOAD_FIRE_DT_MAX,
+                     dem_sleep: bool | dict | None = False, dem_fire_dt_max: float = HANDOVER_FIRE_DT_MAX,
                      progress: bool | None = None, meta: dict | None = None) -> QuasiStaticResponse:
     """The quasi-static response of the static ``sample`` to forces ``(fx, fz)`` on
     disks ``ids`` (scalars or one per id), grown from 0 along the path of the module
