@@ -20,7 +20,8 @@ stop sliding, open and close, against the quasi-static path's events.
 
 ``cost``: CPU seconds (this process, one thread: run with ``RAYON_NUM_THREADS=1
 OMP_NUM_THREADS=1``) of the DEM point load with today's defaults and of the
-quasi-static response, interleaved, ``--repeat`` times each; events and steps counted.
+quasi-static response, interleaved, ``--repeat`` times each (SciPy's modules imported
+before the first timing); events and steps counted.
 ``--variants '[{"dem_sleep": false}, {}]'``: each keyword dict in turn at each load
 (A B A B in one process), the responses' change against the first variant printed;
 a key ``_SPLU_OPTIONS`` or ``_REUSE_COLUMNS`` sets that constant of `granrs.quasistatic`.
@@ -159,6 +160,10 @@ def _variant(v: dict) -> dict:
 
 
 def cost(a) -> None:
+    import scipy.linalg  # noqa: F401  (imported here so that no timing counts the imports)
+    import scipy.sparse.linalg  # noqa: F401
+    import scipy.spatial  # noqa: F401
+
     from granrs import quasistatic as q
 
     _DEFAULTS.update(SPLU_OPTIONS=dict(q.SPLU_OPTIONS), REUSE_COLUMNS=q.REUSE_COLUMNS)

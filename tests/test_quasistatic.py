@@ -16,7 +16,10 @@ from granrs.quasistatic import _lemke, quasistatic_load, quasistatic_response, q
 
 @pytest.fixture(scope="module")
 def pile():
-    return granrs.prepare_sample(seed=1, n_bulk=200, n_floor=16, progress=False, threads=1)
+    # Prepared without sleeping, the pile these tests' figures were measured on: the
+    # sleeping preparation's pile of this seed meets a mechanism at F0 = 3, where the
+    # path hands over to the DEM and the brute-force comparison is the DEM's.
+    return granrs.prepare_sample(seed=1, n_bulk=200, n_floor=16, progress=False, threads=1, sleep=False)
 
 
 @pytest.fixture(scope="module")
@@ -95,6 +98,7 @@ def test_events_against_fine_steps(pile):
     fine = quasistatic_response(pile, x=0.5 * pile.width, F0=F0, progress=False, min_step=1 / 400,
                                 max_step=1 / 400)
     assert fine.relax["steps"] == 400 and ev.relax["steps"] < 100
+    assert ev.relax["hand_overs"] == 0
     err = np.linalg.norm(ev.dfz - fine.dfz) / np.linalg.norm(ev.dfz)
     assert err < 5e-3
     # The first stick->slide events happen at the same loads: the brute-force path

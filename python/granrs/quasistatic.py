@@ -211,6 +211,8 @@ class _Tangent:
         self.reused = 0
         self._capacitance = None
         self.solves = 0
+        #: The core and statuses of the last update (an update again to the same is none).
+        self._last: tuple | None = None
 
     # --- the update -------------------------------------------------------------------
     @property
@@ -221,6 +223,8 @@ class _Tangent:
         """Makes the tangent that of the contacts of ``core`` with statuses ``mask``
         (contacts unchanged from the base keep the base's block; a changed one takes
         its block at ``core``'s geometry). Returns the number of LU solves spent."""
+        if self._last is not None and self._last[0] is core and np.array_equal(self._last[1], mask):
+            return 0
         c = core.contacts()
         key = c["i"] * self.n_disks + c["j"]
         # Modes: 0 stick, 1 slide (as the blocks take them), -1 absent (opened).
@@ -290,6 +294,7 @@ class _Tangent:
                 self.mods[k] = (mode, gidx, Wu, Z, Y[:, col:col + r])
                 col += r
             self._capacitance = None
+        self._last = (core, mask.copy())
         return spent
 
     def _cap(self):
