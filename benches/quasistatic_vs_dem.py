@@ -5,6 +5,7 @@ agreement as the DEM ramp grows, the DEM's slip-stick flips, and the cost.
         [--F0 0.1 1 7] [--ramps 5 20 40 80] [--loads 3] [--json OUT]
     python benches/quasistatic_vs_dem.py flips --sample FILE [--F0 7] [--ramp 5] [--every 200]
     python benches/quasistatic_vs_dem.py cost --sample FILE [FILE ...] [--loads 2] [--repeat 2] [--variants JSON]
+    python benches/quasistatic_vs_dem.py profile --sample FILE [FILE ...] [--loads 2]
 
 ``agree``: for each load position and ``F0``, the DEM point load ramped over each T
 (in sqrt(<d>/g)), FIRE up to 1 dt, relaxed to ``tol_force = min(1e-7, 1e-6 F0)``
@@ -25,6 +26,12 @@ before the first timing); events and steps counted.
 ``--variants '[{"dem_sleep": false}, {}]'``: each keyword dict in turn at each load
 (A B A B in one process), the responses' change against the first variant printed;
 a key ``_SPLU_OPTIONS`` or ``_REUSE_COLUMNS`` sets that constant of `granrs.quasistatic`.
+
+``profile``: the quasi-static response of each load under cProfile, its time split by
+the own time of the kernels (SuperLU's solves and factorisations, the engine's force
+law ``StiffnessCore.at``, the other ``StiffnessCore`` calls, the hand-overs' DEM
+relaxations) and the rest (Python and NumPy around them); profiled times, inflated
+by the profiler in the rest more than in the kernels.
 """
 
 from __future__ import annotations
@@ -206,9 +213,48 @@ def cost(a) -> None:
                                               f"sum {q.sum() / r[:, 1].sum():.3f}" if k else ""))
 
 
+#: The kernels of `profile`: a category and the names (as cProfile gives them) it takes.
+_KERNELS = {
+    "LU solves": ("'solve' of 'SuperLU'",),
+    "LU factorisations": ("gstrf",),
+    "force evaluations": ("built-in method at",),
+    "other StiffnessCore calls": ("'assemble'", "'blocks'", "'floppy'", "'contacts'", "'increments'",
+                                  "'slip_drive'", "'contact_forces'"),
+    "hand-overs' DEM": ("'relax' of 'granrs._granrs.Engine'",),
+}
+
+
+def profile(a) -> None:
+    import cProfile
+    import pstats
+
+    import scipy.linalg  # noqa: F401
+    import scipy.sparse.linalg  # noqa: F401
+    import scipy.spatial  # noqa: F401
+
+    total = dict.fromkeys([*_KERNELS, "rest"], 0.0)
+    for path in a.sample:
+        sample = granrs.Simulation.load(path)
+        for x in load_positions(sample.width, a.loads):
+            pr = cProfile.Profile()
+            pr.enable()
+            qs = granrs.quasistatic_response(sample, float(x), F0=7.0, progress=False)
+            pr.disable()
+            row = dict.fromkeys(total, 0.0)
+            for (_, _, name), (_, _, own, _, _) in pstats.Stats(pr).stats.items():
+                kind = next((k for k, pats in _KERNELS.items() if any(p in name for p in pats)), "rest")
+                row[kind] += own
+            for k, v in row.items():
+                total[k] += v
+            print(f"{os.path.basename(path)} x = {x:.1f}: {summary(qs)}; profiled {sum(row.values()):.2f} s: "
+                  + ", ".join(f"{k} {v:.2f}" for k, v in row.items()), flush=True)
+    t = sum(total.values())
+    print(f"all: profiled {t:.2f} s: " + ", ".join(f"{k} {v:.2f} ({v / t:.0%})" for k, v in total.items()))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("part", choices=("agree", "flips", "cost"))
+    ap.add_argument("part", choices=("agree", "flips", "cost", "profile"))
     ap.add_argument("--sample", nargs="+", default=None)
     ap.add_argument("--n-bulk", type=int, default=900)
     ap.add_argument("--n-floor", type=int, default=40)
@@ -226,7 +272,7 @@ def main() -> None:
                          "the first is the reference of the responses' change")
     a = ap.parse_args()
     print(f"machine: {machine()}; load average {os.getloadavg()}", flush=True)
-    {"agree": agree, "flips": flips, "cost": cost}[a.part](a)
+    {"agree": agree, "flips": flips, "cost": cost, "profile": profile}[a.part](a)
 
 
 if __name__ == "__main__":

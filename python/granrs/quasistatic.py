@@ -41,13 +41,13 @@ uncorrected path is then ``relax["residual_end"]``).
 
 Cost
 ----
-A factorisation of a paper sample costs about 50 ms; an event changes one contact,
-so the path factorises ``K`` once and updates it by Woodbury's formula: a contact
-whose status or existence differs from the factorised one adds its block's
-difference, of rank 1 for a status change and up to 3 for a contact that opens or
-forms, at one LU solve per rank. The factorisation is renewed (at the current
-geometry and statuses) when the update's rank passes ``max_rank`` or a solve is
-inaccurate.
+A factorisation of a paper sample costs about 35 ms (a solve 1.2 ms); an event
+changes one contact, so the path factorises ``K`` once and updates it by Woodbury's
+formula: a contact whose status or existence differs from the factorised one adds
+its block's difference, of rank 1 for a status change and up to 3 for a contact that
+opens or forms, at one LU solve per rank. The factorisation is renewed (at the
+current geometry and statuses) when the update's rank passes ``max_rank``, a solve is
+inaccurate or a Newton step converges slowly.
 
 Instabilities
 -------------
