@@ -25,7 +25,8 @@ quasi-static response, interleaved, ``--repeat`` times each (SciPy's modules imp
 before the first timing); events and steps counted.
 ``--variants '[{"dem_sleep": false}, {}]'``: each keyword dict in turn at each load
 (A B A B in one process), the responses' change against the first variant printed;
-a key ``_SPLU_OPTIONS`` or ``_REUSE_COLUMNS`` sets that constant of `granrs.quasistatic`.
+a key ``_SPLU_OPTIONS``, ``_REUSE_COLUMNS`` or ``_STATUS_AT_GEOMETRY`` sets that constant
+of `granrs.quasistatic`.
 
 ``profile``: the quasi-static response of each load under cProfile, its time split by
 the own time of the kernels (SuperLU's solves and factorisations, the engine's force
@@ -149,7 +150,8 @@ _DEFAULTS: dict = {}
 def _variant(v: dict) -> dict:
     """A variant's keywords of `quasistatic_response`; a key ``_NAME`` sets the
     constant ``NAME`` of `granrs.quasistatic` for it (``_SPLU_OPTIONS``,
-    ``_REUSE_COLUMNS``; the others back to their values at the start). Returns the
+    ``_REUSE_COLUMNS``, ``_STATUS_AT_GEOMETRY``; the others back to their values at the
+    start). Returns the
     keywords without those."""
     from granrs import quasistatic as q
 
@@ -173,7 +175,8 @@ def cost(a) -> None:
 
     from granrs import quasistatic as q
 
-    _DEFAULTS.update(SPLU_OPTIONS=dict(q.SPLU_OPTIONS), REUSE_COLUMNS=q.REUSE_COLUMNS)
+    _DEFAULTS.update(SPLU_OPTIONS=dict(q.SPLU_OPTIONS), REUSE_COLUMNS=q.REUSE_COLUMNS,
+                     STATUS_AT_GEOMETRY=q.STATUS_AT_GEOMETRY)
     variants = json.loads(a.variants) if a.variants else [{}]
     names = [json.dumps(v, sort_keys=True) for v in variants]
     rows = []
@@ -268,7 +271,8 @@ def main() -> None:
     ap.add_argument("--json", default=None)
     ap.add_argument("--variants", default=None,
                     help="cost: a JSON list of keyword dicts of quasistatic_response, run in turn at each load "
-                         "(keys '_SPLU_OPTIONS', '_REUSE_COLUMNS': those constants of granrs.quasistatic); "
+                         "(keys '_SPLU_OPTIONS', '_REUSE_COLUMNS', '_STATUS_AT_GEOMETRY': those constants of "
+                         "granrs.quasistatic); "
                          "the first is the reference of the responses' change")
     a = ap.parse_args()
     print(f"machine: {machine()}; load average {os.getloadavg()}", flush=True)

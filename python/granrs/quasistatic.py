@@ -127,6 +127,15 @@ SPLU_OPTIONS = {"permc_spec": "MMD_AT_PLUS_A", "diag_pivot_thresh": 0.1, "option
 #: back the Woodbury columns of that status instead of a new LU solve.
 REUSE_COLUMNS = True
 
+#: True: a contact of the factorisation whose status changed adds the difference of
+#: its two statuses' blocks at the current geometry (rank 1: the tangential force's
+#: row; its geometry stays the factorisation's, as every unchanged contact's). False
+#: (the default): its block at the current geometry less the factorised one (rank 3
+#: once the geometry has moved). On 33 loads of paper samples the rank-1 update took
+#: a third fewer LU solves but more Newton iterations, the same CPU within 2%, and
+#: moved responses without a hand-over by up to 4e-4.
+STATUS_AT_GEOMETRY = False
+
 #: A Newton iteration that reduces the residual by less than this factor refactorises
 #: the tangent at the current state (once per correction).
 NEWTON_RATE = 0.3
@@ -169,7 +178,7 @@ class _Tangent:
     the contacts whose status or existence differs from the base."""
 
     def __init__(self, core, mask: np.ndarray, n_disks: int, frictional: bool, fixed: np.ndarray,
-                 reuse: bool = True):
+                 reuse: bool = True, contacts: dict | None = None):
         import scipy.sparse as sp
         from scipy.sparse.linalg import splu
 
@@ -195,7 +204,8 @@ class _Tangent:
         self.index = np.full((n_disks, 3), -1, dtype=np.int64)
         self.index[dof_disk, dof_comp] = np.arange(n)
         self.dof_disk, self.dof_comp = dof_disk, dof_comp
-        c = core.contacts()
+        self._removed = None
+        c = core.contacts() if contacts is None else contacts
         self.key0 = c["i"] * n_disks + c["j"]
         self.order0 = np.argsort(self.key0)
         self.sorted0 = self.key0[self.order0]
@@ -219,13 +229,14 @@ class _Tangent:
     def rank(self) -> int:
         return sum(m[2].shape[1] for m in self.mods.values())
 
-    def update(self, core, mask: np.ndarray) -> int:
-        """Makes the tangent that of the contacts of ``core`` with statuses ``mask``
-        (contacts unchanged from the base keep the base's block; a changed one takes
-        its block at ``core``'s geometry). Returns the number of LU solves spent."""
+    def update(self, core, mask: np.ndarray, contacts: dict | None = None) -> int:
+        """Makes the tangent that of the contacts of ``core`` (``contacts``: its
+        ``contacts()`` where the caller has them) with statuses ``mask`` (contacts
+        unchanged from the base keep the base's block; a changed one takes its block at
+        ``core``'s geometry). Returns the number of LU solves spent."""
         if self._last is not None and self._last[0] is core and np.array_equal(self._last[1], mask):
             return 0
-        c = core.contacts()
+        c = core.contacts() if contacts is None else contacts
         key = c["i"] * self.n_disks + c["j"]
         # Modes: 0 stick, 1 slide (as the blocks take them), -1 absent (opened).
         at = np.searchsorted(self.sorted0, key)
@@ -253,6 +264,16 @@ class _Tangent:
                     self._capacitance = None
         need = [m for k, (mode, m) in want.items() if k not in self.mods and mode >= 0]
         new_blocks = dict(zip(need, core.blocks(mask, np.asarray(need, dtype=np.int64)))) if need else {}
+        # With STATUS_AT_GEOMETRY, a contact of the factorisation with another status:
+        # its block with that status less its block with the factorised one, both at
+        # this geometry (rank 1).
+        flip = [m for k, (mode, m) in want.items() if k not in self.mods and mode >= 0 and k in pos0]
+        old_blocks = {}
+        if flip and STATUS_AT_GEOMETRY:
+            fl = np.asarray(flip, dtype=np.int64)
+            was = mask.copy()
+            was[fl] = ~mask[fl]
+            old_blocks = dict(zip(flip, core.blocks(was, fl)))
         fresh = []
         for k, (mode, m) in want.items():
             if k in self.mods:
@@ -263,7 +284,7 @@ class _Tangent:
             if mode >= 0:
                 D += new_blocks[m]
             if b is not None:
-                D -= self.blocks0[b]
+                D -= old_blocks[m] if m in old_blocks else self.blocks0[b]
             gidx = np.concatenate([self.index[i], self.index[j]])
             keep = gidx >= 0
             lost = ~keep & np.repeat(~self.fixed[[i, j]], 3) & (np.arange(6) % 3 < self.per_disk)
@@ -349,10 +370,13 @@ class _Tangent:
         return dq
 
     def removed(self) -> np.ndarray:
-        """(N, 3) mask of the coordinates of free disks that take no part."""
-        out = np.ones((self.n_disks, 3), dtype=bool)
-        out[self.dof_disk, self.dof_comp] = False
-        return out
+        """(N, 3) mask of the coordinates of free disks that take no part (not to be
+        written to: kept for the next call)."""
+        if self._removed is None:
+            out = np.ones((self.n_disks, 3), dtype=bool)
+            out[self.dof_disk, self.dof_comp] = False
+            self._removed = out
+        return self._removed
 
 
 class _Path:
@@ -493,9 +517,9 @@ class _Path:
         t = np.stack([-mid[:, 1], mid[:, 0]], axis=1)
         xi = xi0 + np.einsum("ij,ij->i", t, u - u_ref) - (w - w_ref)
         core = self._core(A["pos"] + dq[:, :2], (i, j, xi))
+        ck = core.contacts()
         if ref is not None:
             # Contacts first seen here start from this move.
-            ck = core.contacts()
             key = ck["i"] * self.n + ck["j"]
             new = key[~_member(key, np.sort(A["key"]))]
             for k in new:
@@ -503,10 +527,10 @@ class _Path:
                 if k not in ref:
                     a, b = divmod(k, self.n)
                     ref[k] = (dq[a, 0] - dq[b, 0], dq[a, 1] - dq[b, 1], dq[a, 2] + dq[b, 2])
-        return core
+        return core, ck
 
-    def _state(self, core, pos: np.ndarray, lam: float) -> dict:
-        c = core.contacts()
+    def _state(self, core, pos: np.ndarray, lam: float, contacts: dict | None = None) -> dict:
+        c = core.contacts() if contacts is None else contacts
         return {"core": core, "contacts": c, "pos": pos, "lam": lam, "key": c["i"] * self.n + c["j"],
                 "Q": self._residual(core, lam)}
 
@@ -524,13 +548,13 @@ class _Path:
         if getattr(self, "tangent", None) is not None:
             self.counts["solves"] += self.tangent.solves
             self.counts["reused_columns"] += self.tangent.reused
-        self.tangent = _Tangent(S["core"], mask, self.n, self.frictional, self.fixed, REUSE_COLUMNS)
+        self.tangent = _Tangent(S["core"], mask, self.n, self.frictional, self.fixed, REUSE_COLUMNS, S["contacts"])
 
     def _tangent_for(self, S: dict, mask: np.ndarray) -> _Tangent:
         """The tangent for the contacts of ``S`` with statuses ``mask``: updated, or
         factorised afresh when the update grows past ``max_rank`` or fails."""
         try:
-            self.counts["solves"] += self.tangent.update(S["core"], mask)
+            self.counts["solves"] += self.tangent.update(S["core"], mask, S["contacts"])
             if self.tangent.rank > self.max_rank:
                 raise SingularStiffness("rank")
             self.tangent._cap()
@@ -551,8 +575,8 @@ class _Path:
         """Corrects A moved by ``dq`` to equilibrium at ``lam``; ``mask_of(core)``
         gives the statuses for the tangent at an iterate."""
         ref: dict = {}
-        core = self._trial(A, dq, ref)
-        S = self._state(core, A["pos"] + dq[:, :2], lam)
+        core, c = self._trial(A, dq, ref)
+        S = self._state(core, A["pos"] + dq[:, :2], lam, c)
         if not self.correct:
             return S
         best, prev, fresh = math.inf, math.inf, False
@@ -577,7 +601,8 @@ class _Path:
             if big > self.max_move:
                 raise _Unstable(f"the Newton correction moves a disk by {big:.3g} (a mechanism)")
             dq = dq + ddq
-            S = self._state(self._trial(A, dq, ref), A["pos"] + dq[:, :2], lam)
+            core, c = self._trial(A, dq, ref)
+            S = self._state(core, A["pos"] + dq[:, :2], lam, c)
         return S
 
     # --- statuses ---------------------------------------------------------------------
