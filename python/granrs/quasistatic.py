@@ -44,8 +44,9 @@ Cost
 A factorisation of a paper sample costs about 35 ms (a solve 1.2 ms); an event
 changes one contact, so the path factorises ``K`` once and updates it by Woodbury's
 formula: a contact whose status or existence differs from the factorised one adds
-its block's difference, of rank 1 for a status change and up to 3 for a contact that
-opens or forms, at one LU solve per rank. The factorisation is renewed (at the
+its block's difference (its block at the current state less the factorised one), of
+rank up to 3 (1 for a status change at an unchanged geometry; see
+`STATUS_AT_GEOMETRY`), at one LU solve per rank. The factorisation is renewed (at the
 current geometry and statuses) when the update's rank passes ``max_rank``, a solve is
 inaccurate or a Newton step converges slowly.
 
