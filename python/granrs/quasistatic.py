@@ -41,13 +41,14 @@ uncorrected path is then ``relax["residual_end"]``).
 
 Cost
 ----
-A factorisation of a paper sample costs about 50 ms; an event changes one contact,
-so the path factorises ``K`` once and updates it by Woodbury's formula: a contact
-whose status or existence differs from the factorised one adds its block's
-difference, of rank 1 for a status change and up to 3 for a contact that opens or
-forms, at one LU solve per rank. The factorisation is renewed (at the current
-geometry and statuses) when the update's rank passes ``max_rank`` or a solve is
-inaccurate.
+A factorisation of a paper sample costs about 35 ms (a solve 1.2 ms); an event
+changes one contact, so the path factorises ``K`` once and updates it by Woodbury's
+formula: a contact whose status or existence differs from the factorised one adds
+its block's difference (its block at the current state less the factorised one), of
+rank up to 3 (1 for a status change at an unchanged geometry; see
+`STATUS_AT_GEOMETRY`), at one LU solve per rank. The factorisation is renewed (at the
+current geometry and statuses) when the update's rank passes ``max_rank``, a solve is
+inaccurate or a Newton step converges slowly.
 
 Instabilities
 -------------
@@ -81,7 +82,6 @@ from . import _granrs
 from ._util import progress_bar
 from .linear import PIVOT_TOL, SingularStiffness
 from .protocol import LoadResponse, floor_fz, top_disk, top_layer
-from .protocol.loads import LOAD_FIRE_DT_MAX
 from .simulation import Simulation
 
 __all__ = ["EVENT_KINDS", "QuasiStaticResponse", "quasistatic_load", "quasistatic_response",
@@ -104,6 +104,38 @@ STUCK_STEP = 1e-6
 #: Where no consistent rate exists, or the correction of a step fails, the DEM takes
 #: the load at least this much further (in lam; doubled for each hand-over in a row).
 HANDOVER_STEP = 1e-3
+
+#: FIRE's largest step in a hand-over's relaxation, in units of ``dt``
+#: (``dem_fire_dt_max``): most of a hand-over's steps are the slow escape of a few
+#: disks from the unstable state, about halved against the DEM load's 1 dt
+#: (`granrs.protocol.LOAD_FIRE_DT_MAX`); which nearby static state FIRE finds changes with it.
+HANDOVER_FIRE_DT_MAX = 2.0
+
+#: The sleeping of a hand-over's FIRE relaxation (``dem_sleep=True``; see
+#: `Simulation.relax`): disks at rest sleep, in stages of force thresholds above the
+#: hand-over's tolerance (those at or below it are dropped), so that the relaxation
+#: costs the region that rearranges, not the whole packing.
+HANDOVER_SLEEP = {"stages": [1e-1, 1e-2, 1e-3], "sleep_fraction": 0.05}
+
+#: SuperLU's options for the factorisation of the tangent stiffness, which is
+#: structurally symmetric: a minimum-degree ordering of its pattern, applied to rows
+#: and columns alike, and diagonal pivots unless one is under a tenth of its column's
+#: largest entry. On a paper sample this halves the factors' fill against a COLAMD
+#: column ordering with partial pivoting (0.48 against 0.95 million entries).
+SPLU_OPTIONS = {"permc_spec": "MMD_AT_PLUS_A", "diag_pivot_thresh": 0.1, "options": {"SymmetricMode": True}}
+
+#: A contact whose status returns to one it had since the last factorisation takes
+#: back the Woodbury columns of that status instead of a new LU solve.
+REUSE_COLUMNS = True
+
+#: True: a contact of the factorisation whose status changed adds the difference of
+#: its two statuses' blocks at the current geometry (rank 1: the tangential force's
+#: row; its geometry stays the factorisation's, as every unchanged contact's). False
+#: (the default): its block at the current geometry less the factorised one (rank 3
+#: once the geometry has moved). On 33 loads of paper samples the rank-1 update took
+#: a third fewer LU solves but more Newton iterations, the same CPU within 2%, and
+#: moved responses without a hand-over by up to 4e-4.
+STATUS_AT_GEOMETRY = False
 
 #: A Newton iteration that reduces the residual by less than this factor refactorises
 #: the tangent at the current state (once per correction).
@@ -146,7 +178,8 @@ class _Tangent:
     ``K0`` (``core0`` with ``mask0``) and the Woodbury update ``K = K0 + U V^T`` for
     the contacts whose status or existence differs from the base."""
 
-    def __init__(self, core, mask: np.ndarray, n_disks: int, frictional: bool, fixed: np.ndarray):
+    def __init__(self, core, mask: np.ndarray, n_disks: int, frictional: bool, fixed: np.ndarray,
+                 reuse: bool = True, contacts: dict | None = None):
         import scipy.sparse as sp
         from scipy.sparse.linalg import splu
 
@@ -161,7 +194,7 @@ class _Tangent:
             raise SingularStiffness(f"no coordinate is held by the contacts ({removed})")
         self.K0 = sp.csr_array((data, indices, indptr), shape=(n, n))
         try:
-            self.lu = splu(self.K0.tocsc(), permc_spec="COLAMD")
+            self.lu = splu(self.K0.tocsc(), **SPLU_OPTIONS)
         except RuntimeError as e:
             raise SingularStiffness(f"the stiffness ({n} coordinates, {removed}) is singular: {e}") from None
         u = np.abs(self.lu.U.diagonal())
@@ -172,7 +205,8 @@ class _Tangent:
         self.index = np.full((n_disks, 3), -1, dtype=np.int64)
         self.index[dof_disk, dof_comp] = np.arange(n)
         self.dof_disk, self.dof_comp = dof_disk, dof_comp
-        c = core.contacts()
+        self._removed = None
+        c = core.contacts() if contacts is None else contacts
         self.key0 = c["i"] * n_disks + c["j"]
         self.order0 = np.argsort(self.key0)
         self.sorted0 = self.key0[self.order0]
@@ -180,19 +214,30 @@ class _Tangent:
         self.mask0 = mask.copy()
         #: Per changed contact (by pair key): (mode, gidx, Wu (n_loc x r), Z (n_loc x r), Y (n x r)).
         self.mods: dict[int, tuple] = {}
+        #: Changes left since they were made, by (pair key, mode): a contact that
+        #: returns to a status it had since the factorisation takes its columns back
+        #: (with ``reuse``) rather than a new LU solve.
+        self.spare: dict[tuple[int, int], tuple] = {}
+        self.reuse = reuse
+        self.reused = 0
         self._capacitance = None
         self.solves = 0
+        #: The core and statuses of the last update (an update again to the same is none).
+        self._last: tuple | None = None
 
     # --- the update -------------------------------------------------------------------
     @property
     def rank(self) -> int:
         return sum(m[2].shape[1] for m in self.mods.values())
 
-    def update(self, core, mask: np.ndarray) -> int:
-        """Makes the tangent that of the contacts of ``core`` with statuses ``mask``
-        (contacts unchanged from the base keep the base's block; a changed one takes
-        its block at ``core``'s geometry). Returns the number of LU solves spent."""
-        c = core.contacts()
+    def update(self, core, mask: np.ndarray, contacts: dict | None = None) -> int:
+        """Makes the tangent that of the contacts of ``core`` (``contacts``: its
+        ``contacts()`` where the caller has them) with statuses ``mask`` (contacts
+        unchanged from the base keep the base's block; a changed one takes its block at
+        ``core``'s geometry). Returns the number of LU solves spent."""
+        if self._last is not None and self._last[0] is core and np.array_equal(self._last[1], mask):
+            return 0
+        c = core.contacts() if contacts is None else contacts
         key = c["i"] * self.n_disks + c["j"]
         # Modes: 0 stick, 1 slide (as the blocks take them), -1 absent (opened).
         at = np.searchsorted(self.sorted0, key)
@@ -208,10 +253,28 @@ class _Tangent:
         spent = 0
         for k in list(self.mods):
             if k not in want or self.mods[k][0] != want[k][0]:
-                del self.mods[k]
+                # Kept for the contact's return to this status (its solve is not redone).
+                m = self.mods.pop(k)
+                self.spare[(k, m[0])] = m
                 self._capacitance = None
+        if self.reuse:
+            for k, (mode, m) in want.items():
+                if k not in self.mods and (k, mode) in self.spare:
+                    self.mods[k] = self.spare.pop((k, mode))
+                    self.reused += self.mods[k][2].shape[1]
+                    self._capacitance = None
         need = [m for k, (mode, m) in want.items() if k not in self.mods and mode >= 0]
         new_blocks = dict(zip(need, core.blocks(mask, np.asarray(need, dtype=np.int64)))) if need else {}
+        # With STATUS_AT_GEOMETRY, a contact of the factorisation with another status:
+        # its block with that status less its block with the factorised one, both at
+        # this geometry (rank 1).
+        flip = [m for k, (mode, m) in want.items() if k not in self.mods and mode >= 0 and k in pos0]
+        old_blocks = {}
+        if flip and STATUS_AT_GEOMETRY:
+            fl = np.asarray(flip, dtype=np.int64)
+            was = mask.copy()
+            was[fl] = ~mask[fl]
+            old_blocks = dict(zip(flip, core.blocks(was, fl)))
         fresh = []
         for k, (mode, m) in want.items():
             if k in self.mods:
@@ -222,7 +285,7 @@ class _Tangent:
             if mode >= 0:
                 D += new_blocks[m]
             if b is not None:
-                D -= self.blocks0[b]
+                D -= old_blocks[m] if m in old_blocks else self.blocks0[b]
             gidx = np.concatenate([self.index[i], self.index[j]])
             keep = gidx >= 0
             lost = ~keep & np.repeat(~self.fixed[[i, j]], 3) & (np.arange(6) % 3 < self.per_disk)
@@ -253,6 +316,7 @@ class _Tangent:
                 self.mods[k] = (mode, gidx, Wu, Z, Y[:, col:col + r])
                 col += r
             self._capacitance = None
+        self._last = (core, mask.copy())
         return spent
 
     def _cap(self):
@@ -307,10 +371,13 @@ class _Tangent:
         return dq
 
     def removed(self) -> np.ndarray:
-        """(N, 3) mask of the coordinates of free disks that take no part."""
-        out = np.ones((self.n_disks, 3), dtype=bool)
-        out[self.dof_disk, self.dof_comp] = False
-        return out
+        """(N, 3) mask of the coordinates of free disks that take no part (not to be
+        written to: kept for the next call)."""
+        if self._removed is None:
+            out = np.ones((self.n_disks, 3), dtype=bool)
+            out[self.dof_disk, self.dof_comp] = False
+            self._removed = out
+        return self._removed
 
 
 class _Path:
@@ -320,7 +387,8 @@ class _Path:
                  max_step: float,
                  max_rank: int, correct: bool,
                  max_newton: int, skin: float | None, dem_tol_force: float | None, max_events: int,
-                 max_hand_overs: int, progress: bool | None):
+                 max_hand_overs: int, dem_sleep: bool | dict | None, dem_fire_dt_max: float,
+                 progress: bool | None):
         self.sample = sample
         self.engine = sample._engine
         self.n = sample.n_disks
@@ -385,13 +453,25 @@ class _Path:
         if int(max_hand_overs) != max_hand_overs or max_hand_overs < 0:
             raise ValueError(f"max_hand_overs = {max_hand_overs!r}: must be an integer >= 0")
         self.max_hand_overs = int(max_hand_overs)
+        if dem_sleep is True:
+            dem_sleep = dict(HANDOVER_SLEEP)
+        elif dem_sleep is None or dem_sleep is False:
+            dem_sleep = None
+        elif not isinstance(dem_sleep, dict):
+            raise TypeError(f"dem_sleep = {dem_sleep!r}: expected True, False, None or a dict of `Simulation.relax`'s "
+                            f"sleep options")
+        self.dem_sleep = dem_sleep
+        self.dem_fire_dt_max = float(dem_fire_dt_max)
+        if not (math.isfinite(self.dem_fire_dt_max) and self.dem_fire_dt_max > 0):
+            raise ValueError(f"dem_fire_dt_max = {dem_fire_dt_max!r}: must be a finite number > 0")
         #: The lam from which the DEM alone takes the load on (None: the path reached 1).
         self.dem_from: float | None = None
         self.progress = progress
         self.frictional = bool(_granrs.StiffnessCore(self.engine).frictional)
         self.events: list[dict] = []
         self.counts = {"steps": 0, "solves": 0, "factorisations": 0, "force_evaluations": 0, "hand_overs": 0,
-                       "newton_iterations": 0, "consistency_iterations": 0, "non_unique": 0}
+                       "newton_iterations": 0, "consistency_iterations": 0, "non_unique": 0,
+                       "reused_columns": 0}
 
     # --- the engine's law -------------------------------------------------------------
     def _core(self, pos: np.ndarray, hist: tuple[np.ndarray, np.ndarray, np.ndarray]):
@@ -438,9 +518,9 @@ class _Path:
         t = np.stack([-mid[:, 1], mid[:, 0]], axis=1)
         xi = xi0 + np.einsum("ij,ij->i", t, u - u_ref) - (w - w_ref)
         core = self._core(A["pos"] + dq[:, :2], (i, j, xi))
+        ck = core.contacts()
         if ref is not None:
             # Contacts first seen here start from this move.
-            ck = core.contacts()
             key = ck["i"] * self.n + ck["j"]
             new = key[~_member(key, np.sort(A["key"]))]
             for k in new:
@@ -448,10 +528,10 @@ class _Path:
                 if k not in ref:
                     a, b = divmod(k, self.n)
                     ref[k] = (dq[a, 0] - dq[b, 0], dq[a, 1] - dq[b, 1], dq[a, 2] + dq[b, 2])
-        return core
+        return core, ck
 
-    def _state(self, core, pos: np.ndarray, lam: float) -> dict:
-        c = core.contacts()
+    def _state(self, core, pos: np.ndarray, lam: float, contacts: dict | None = None) -> dict:
+        c = core.contacts() if contacts is None else contacts
         return {"core": core, "contacts": c, "pos": pos, "lam": lam, "key": c["i"] * self.n + c["j"],
                 "Q": self._residual(core, lam)}
 
@@ -468,13 +548,14 @@ class _Path:
         self.counts["factorisations"] += 1
         if getattr(self, "tangent", None) is not None:
             self.counts["solves"] += self.tangent.solves
-        self.tangent = _Tangent(S["core"], mask, self.n, self.frictional, self.fixed)
+            self.counts["reused_columns"] += self.tangent.reused
+        self.tangent = _Tangent(S["core"], mask, self.n, self.frictional, self.fixed, REUSE_COLUMNS, S["contacts"])
 
     def _tangent_for(self, S: dict, mask: np.ndarray) -> _Tangent:
         """The tangent for the contacts of ``S`` with statuses ``mask``: updated, or
         factorised afresh when the update grows past ``max_rank`` or fails."""
         try:
-            self.counts["solves"] += self.tangent.update(S["core"], mask)
+            self.counts["solves"] += self.tangent.update(S["core"], mask, S["contacts"])
             if self.tangent.rank > self.max_rank:
                 raise SingularStiffness("rank")
             self.tangent._cap()
@@ -495,8 +576,8 @@ class _Path:
         """Corrects A moved by ``dq`` to equilibrium at ``lam``; ``mask_of(core)``
         gives the statuses for the tangent at an iterate."""
         ref: dict = {}
-        core = self._trial(A, dq, ref)
-        S = self._state(core, A["pos"] + dq[:, :2], lam)
+        core, c = self._trial(A, dq, ref)
+        S = self._state(core, A["pos"] + dq[:, :2], lam, c)
         if not self.correct:
             return S
         best, prev, fresh = math.inf, math.inf, False
@@ -521,7 +602,8 @@ class _Path:
             if big > self.max_move:
                 raise _Unstable(f"the Newton correction moves a disk by {big:.3g} (a mechanism)")
             dq = dq + ddq
-            S = self._state(self._trial(A, dq, ref), A["pos"] + dq[:, :2], lam)
+            core, c = self._trial(A, dq, ref)
+            S = self._state(core, A["pos"] + dq[:, :2], lam, c)
         return S
 
     # --- statuses ---------------------------------------------------------------------
@@ -732,7 +814,8 @@ class _Path:
     def _hand_over(self, A: dict, lam: float, why: str) -> dict:
         sim = self.simulation(A, lam)
         info = sim.relax(tol_force=self.dem_tol, tol_velocity=self.dem_tol / 10,
-                         max_steps=2_000_000, method="fire", fire_dt_max=LOAD_FIRE_DT_MAX, progress=False)
+                         max_steps=2_000_000, method="fire", fire_dt_max=self.dem_fire_dt_max,
+                         sleep=False if self.dem_sleep is None else self.dem_sleep, progress=False)
         st = sim._engine.to_state()
         pos = A["pos"].copy()
         # Keep positions continuous (no jump of a width across the seam).
@@ -744,8 +827,9 @@ class _Path:
         S = self._state(self._core(pos, hist), pos, lam)
         self.counts["hand_overs"] += 1
         self.dem_steps = getattr(self, "dem_steps", 0) + int(info["steps"])
+        self.dem_awake = getattr(self, "dem_awake", 0) + int(info["awake_disk_steps"])
         self._log(lam, "hand-over", -1, -1, reason=why, dem_steps=int(info["steps"]),
-                  converged=bool(info["converged"]))
+                  dem_awake_disk_steps=int(info["awake_disk_steps"]), converged=bool(info["converged"]))
         return S
 
     @staticmethod
@@ -859,6 +943,7 @@ class _Path:
             if bar is not None:
                 bar.close()
         self.counts["solves"] += self.tangent.solves
+        self.counts["reused_columns"] += self.tangent.reused
         self.residual_drift = residual_drift
         return S0_raw, start, S
 
@@ -910,6 +995,7 @@ def quasistatic_load(sample: Simulation, ids, fx, fz, *, tol_force: float = 1e-8
                      min_step: float = 0.0, max_step: float = 1.0, max_rank: int = 64,
                      correct: bool = True, max_newton: int = 12, skin: float | None = None,
                      dem_tol_force: float | None = None, max_events: int = 100_000, max_hand_overs: int = 20,
+                     dem_sleep: bool | dict | None = False, dem_fire_dt_max: float = HANDOVER_FIRE_DT_MAX,
                      progress: bool | None = None, meta: dict | None = None) -> QuasiStaticResponse:
     """The quasi-static response of the static ``sample`` to forces ``(fx, fz)`` on
     disks ``ids`` (scalars or one per id), grown from 0 along the path of the module
@@ -935,7 +1021,8 @@ def quasistatic_load(sample: Simulation, ids, fx, fz, *, tol_force: float = 1e-8
     path = _Path(sample, ids, fx, fz, tol_force=tol_force, tol_event=tol_event, min_step=min_step, max_step=max_step,
                  max_rank=max_rank, correct=correct,
                  max_newton=max_newton, skin=skin, dem_tol_force=dem_tol_force, max_events=max_events,
-                 max_hand_overs=max_hand_overs, progress=progress)
+                 max_hand_overs=max_hand_overs, dem_sleep=dem_sleep, dem_fire_dt_max=dem_fire_dt_max,
+                 progress=progress)
     raw, start, end = path.run()
     sim = path.simulation(end, 1.0)
     x_floor, fz_sample = floor_fz(sample)
@@ -947,7 +1034,8 @@ def quasistatic_load(sample: Simulation, ids, fx, fz, *, tol_force: float = 1e-8
     kinds = {k: sum(e["kind"] == k for e in path.events) for k in EVENT_KINDS}
     relax = {"steps": path.counts["steps"], "converged": True, "events": len(path.events), "event_kinds": kinds,
              **path.counts, "residual_end": r_end, "residual_start_sample": path._max_residual(raw["Q"])[0]
-             / path.unit_force, "dem_steps": getattr(path, "dem_steps", 0), "dem_from": path.dem_from, "correct": path.correct,
+             / path.unit_force, "dem_steps": getattr(path, "dem_steps", 0),
+             "dem_awake_disk_steps": getattr(path, "dem_awake", 0), "dem_from": path.dem_from, "correct": path.correct,
              "fz_sample": fz_sample, "tol_force": float(tol_force), "wall_s": wall}
     if not path.correct:
         relax["residual_drift"] = [x / path.unit_force for x in path.residual_drift]
