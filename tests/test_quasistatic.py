@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import granrs
+from granrs._tangent import Tangent
 from granrs.protocol import floor_fz
 from granrs.quasistatic import _lemke, quasistatic_load, quasistatic_response, quasistatic_uniform_load
 
@@ -228,18 +229,19 @@ def test_woodbury_columns_come_back(pile):
     m2 = m1.copy()
     m2[flip[:2]] = mask0[flip[:2]]
     Q = rng.standard_normal((n, 3))
-    T = qs._Tangent(core, mask0, n, frictional, fixed, reuse=True)
+    opts = dict(splu_options=qs.SPLU_OPTIONS, status_at_geometry=qs.STATUS_AT_GEOMETRY)
+    T = Tangent(core, mask0, n, frictional, fixed, reuse=True, **opts)
     fresh_solves = []
     for m in (m1, m2, m1):
         spent = T.update(core, m)
         fresh_solves.append(spent)
-        direct = qs._Tangent(core, m, n, frictional, fixed).solve(Q)
+        direct = Tangent(core, m, n, frictional, fixed, **opts).solve(Q)
         assert np.allclose(T.solve(Q), direct, rtol=0.0, atol=1e-9 * np.abs(direct).max())
     keys = c["i"][flip[:2]] * n + c["j"][flip[:2]]
     back = sum(T.mods[int(k)][2].shape[1] for k in keys)
     assert back > 0 and T.reused == back and fresh_solves[2] == 0
     # Without reuse the return costs its solves again.
-    T = qs._Tangent(core, mask0, n, frictional, fixed, reuse=False)
+    T = Tangent(core, mask0, n, frictional, fixed, reuse=False, **opts)
     spent = [T.update(core, m) for m in (m1, m2, m1)]
     assert T.reused == 0 and spent[2] == back
 
