@@ -110,9 +110,13 @@ def test_full_disk_during_cache_write_is_a_clear_error_and_the_rerun_recovers(tm
     assert "the disk is full" in msg and "writing failed" in msg and Path(e.filename).name in msg, msg
 
     kept = entries(tmp_path)
-    # Both samples and the first response were written before the disk filled up.
-    assert sum(Path(n).name.startswith("sample_") for n in kept) == 2, sorted(kept)
-    assert sum(Path(n).name.startswith(("point_", "half_")) for n in kept) >= 1, sorted(kept)
+    # The first response, and its sample, were written before the disk filled up; the
+    # other sample too unless the two threads reached the second response first (its
+    # preparation and the first sample's loads run side by side).
+    n_samples_kept = sum(Path(n).name.startswith("sample_") for n in kept)
+    n_responses_kept = sum(Path(n).name.startswith(("point_", "half_")) for n in kept)
+    assert n_samples_kept >= 1 and n_responses_kept >= 1, sorted(kept)
+    assert len(kept) == n_samples_kept + n_responses_kept
     # Nothing of the failed writes: neither at the entry's path nor as a temporary file or claim.
     for f in disk.failed:
         assert not Path(f).exists(), f
@@ -124,8 +128,8 @@ def test_full_disk_during_cache_write_is_a_clear_error_and_the_rerun_recovers(tm
         run = run_ensemble(spec, tmp_path, executor=ex, progress=False)
     n_responses = spec.n_samples * (spec.n_loads + spec.linearity_loads)
     t = run.timings
-    assert t["prepare_s"] == [] and t["recomputed_corrupt"] == []
-    assert len(t["point_s"]) + len(t["half_s"]) == n_responses - (len(kept) - 2)
+    assert len(t["prepare_s"]) == spec.n_samples - n_samples_kept and t["recomputed_corrupt"] == []
+    assert len(t["point_s"]) + len(t["half_s"]) == n_responses - n_responses_kept
     after = entries(tmp_path)
     assert len(after) == 2 + n_responses
     assert {k: after[k] for k in kept} == kept
