@@ -17,27 +17,12 @@ impl Simulation {
         let vel_n = if predicted { &self.vel_pred } else { &self.vel };
         let parts = Particles::all(&self.pos, &self.vel, vel_n, &self.omega, &self.radius);
         let mut sink = Store(out);
-        if self.frictional {
-            contact::block_forces::<true, false>(
-                pairs,
-                &parts,
-                &self.bx,
-                &self.law,
-                dt_hist,
-                self.max_overlap,
-                &mut sink,
-            )
+        let kernel = if self.frictional {
+            contact::block_forces::<true, false>
         } else {
-            contact::block_forces::<false, false>(
-                pairs,
-                &parts,
-                &self.bx,
-                &self.law,
-                dt_hist,
-                self.max_overlap,
-                &mut sink,
-            )
-        }
+            contact::block_forces::<false, false>
+        };
+        kernel(pairs, &parts, &self.bx, &self.law, dt_hist, self.max_overlap, &mut sink)
     }
 
     /// The loads at the current time as `(internal disk, force)`, sorted by disk.
