@@ -144,15 +144,23 @@ def flips(a) -> None:
         print(f"  DEM (T = {a.ramp:g}, statuses every {a.every} steps, {steps} steps): {counts}", flush=True)
 
 
+#: The constants of `granrs.quasistatic` a variant of ``cost`` may set (as ``_NAME``),
+#: and their values at the start.
+_SWITCHED = ("SPLU_OPTIONS", "REUSE_COLUMNS", "STATUS_AT_GEOMETRY")
 _DEFAULTS: dict = {}
+
+
+def _import_scipy() -> None:
+    """SciPy's modules the path uses, imported before any timing counts them."""
+    import scipy.linalg  # noqa: F401
+    import scipy.sparse.linalg  # noqa: F401
+    import scipy.spatial  # noqa: F401
 
 
 def _variant(v: dict) -> dict:
     """A variant's keywords of `quasistatic_response`; a key ``_NAME`` sets the
-    constant ``NAME`` of `granrs.quasistatic` for it (``_SPLU_OPTIONS``,
-    ``_REUSE_COLUMNS``, ``_STATUS_AT_GEOMETRY``; the others back to their values at the
-    start). Returns the
-    keywords without those."""
+    constant ``NAME`` of `granrs.quasistatic` for it (one of `_SWITCHED`; the others
+    back to their values at the start). Returns the keywords without those."""
     from granrs import quasistatic as q
 
     kw = {}
@@ -169,14 +177,12 @@ def _variant(v: dict) -> dict:
 
 
 def cost(a) -> None:
-    import scipy.linalg  # noqa: F401  (imported here so that no timing counts the imports)
-    import scipy.sparse.linalg  # noqa: F401
-    import scipy.spatial  # noqa: F401
+    import copy
 
     from granrs import quasistatic as q
 
-    _DEFAULTS.update(SPLU_OPTIONS=dict(q.SPLU_OPTIONS), REUSE_COLUMNS=q.REUSE_COLUMNS,
-                     STATUS_AT_GEOMETRY=q.STATUS_AT_GEOMETRY)
+    _import_scipy()
+    _DEFAULTS.update({k: copy.deepcopy(getattr(q, k)) for k in _SWITCHED})
     variants = json.loads(a.variants) if a.variants else [{}]
     names = [json.dumps(v, sort_keys=True) for v in variants]
     rows = []
@@ -231,9 +237,7 @@ def profile(a) -> None:
     import cProfile
     import pstats
 
-    import scipy.linalg  # noqa: F401
-    import scipy.sparse.linalg  # noqa: F401
-    import scipy.spatial  # noqa: F401
+    _import_scipy()
 
     total = dict.fromkeys([*_KERNELS, "rest"], 0.0)
     for path in a.sample:
@@ -271,8 +275,7 @@ def main() -> None:
     ap.add_argument("--json", default=None)
     ap.add_argument("--variants", default=None,
                     help="cost: a JSON list of keyword dicts of quasistatic_response, run in turn at each load "
-                         "(keys '_SPLU_OPTIONS', '_REUSE_COLUMNS', '_STATUS_AT_GEOMETRY': those constants of "
-                         "granrs.quasistatic); "
+                         f"(keys {', '.join('_' + k for k in _SWITCHED)}: those constants of granrs.quasistatic); "
                          "the first is the reference of the responses' change")
     a = ap.parse_args()
     print(f"machine: {machine()}; load average {os.getloadavg()}", flush=True)

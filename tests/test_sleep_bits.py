@@ -72,20 +72,20 @@ CASES = {
 }
 
 
+def _relaxed(sim: granrs.Simulation, kw: dict, counters=COUNTERS) -> tuple[dict, str]:
+    """The case's relaxation of ``sim``: its ``counters`` and the digest of the end state."""
+    info = sim.relax(tol_force=1e-4, tol_velocity=1e-5, max_steps=2_000_000, progress=False, **kw)
+    return {k: int(info[k]) for k in counters}, _digest(sim)
+
+
 @pytest.mark.parametrize("name", list(CASES))
 def test_a_sleeping_relaxation_keeps_the_bits_of_the_build_before(name):
     make, kw = CASES[name]
-    sim = make()
-    info = sim.relax(tol_force=1e-4, tol_velocity=1e-5, max_steps=2_000_000, progress=False, **kw)
+    counts, digest = _relaxed(make(), kw)
     ref = REFERENCE[name]
-    assert {k: int(info[k]) for k in COUNTERS} == {k: ref[k] for k in COUNTERS}
-    assert info["sleeps"] > 0, "the case must put disks to sleep"
-    assert _digest(sim) == ref["digest"]
-
-
-def _relaxed(sim: granrs.Simulation, kw: dict) -> tuple[dict, str]:
-    info = sim.relax(tol_force=1e-4, tol_velocity=1e-5, max_steps=2_000_000, progress=False, **kw)
-    return {k: int(info[k]) for k in PHYSICAL}, _digest(sim)
+    assert counts == {k: ref[k] for k in COUNTERS}
+    assert counts["sleeps"] > 0, "the case must put disks to sleep"
+    assert digest == ref["digest"]
 
 
 @pytest.mark.parametrize("name", ["staged seed0", "tol w5 sliding seed1", "point load staged seed0"])
@@ -93,12 +93,12 @@ def test_the_sleeping_path_is_the_same_with_any_skin_and_after_a_save_and_load(n
     make, kw = CASES[name]
     base = make()
     skin = base.skin
-    want = _relaxed(base.copy(), kw)
+    want = _relaxed(base.copy(), kw, PHYSICAL)
     assert want[0]["sleeps"] > 0
     for factor in (0.25, 4.0):
-        assert _relaxed(base.with_options(skin=factor * skin), kw) == want, f"skin x {factor}"
+        assert _relaxed(base.with_options(skin=factor * skin), kw, PHYSICAL) == want, f"skin x {factor}"
     base.save(tmp_path / "pile.npz")
-    assert _relaxed(granrs.Simulation.load(tmp_path / "pile.npz"), kw) == want, "saved and loaded"
+    assert _relaxed(granrs.Simulation.load(tmp_path / "pile.npz"), kw, PHYSICAL) == want, "saved and loaded"
 
 
 if __name__ == "__main__":
@@ -108,9 +108,8 @@ if __name__ == "__main__":
         sys.exit("usage: python tests/test_sleep_bits.py --record  (rewrites the reference digests)")
     cases = {}
     for name, (make, kw) in CASES.items():
-        sim = make()
-        info = sim.relax(tol_force=1e-4, tol_velocity=1e-5, max_steps=2_000_000, progress=False, **kw)
-        cases[name] = {"digest": _digest(sim), **{k: int(info[k]) for k in COUNTERS}}
+        counts, digest = _relaxed(make(), kw)
+        cases[name] = {"digest": digest, **counts}
         print(name, cases[name])
     path = Path(__file__).parent / "data" / "sleep_step_reference_bits.json"
     what = ("sha256 of positions, velocities, omega, net forces and net torques (float64 bytes, user numbering) "

@@ -331,11 +331,16 @@ class _Path:
         return float(np.where(rm, 0.0, a).max(initial=0.0)), float(np.where(rm, a, 0.0).max(initial=0.0))
 
     # --- the tangent ------------------------------------------------------------------
-    def _factorise(self, S: dict, mask: np.ndarray) -> None:
-        self.counts["factorisations"] += 1
+    def _count_tangent(self) -> None:
+        """Adds the current tangent's LU solves and reused columns to the counts (once,
+        when it is replaced or the path ends)."""
         if getattr(self, "tangent", None) is not None:
             self.counts["solves"] += self.tangent.solves
             self.counts["reused_columns"] += self.tangent.reused
+
+    def _factorise(self, S: dict, mask: np.ndarray) -> None:
+        self.counts["factorisations"] += 1
+        self._count_tangent()
         self.tangent = Tangent(S["core"], mask, self.n, self.frictional, self.fixed, REUSE_COLUMNS, S["contacts"],
                                splu_options=SPLU_OPTIONS, status_at_geometry=STATUS_AT_GEOMETRY)
 
@@ -730,8 +735,7 @@ class _Path:
         finally:
             if bar is not None:
                 bar.close()
-        self.counts["solves"] += self.tangent.solves
-        self.counts["reused_columns"] += self.tangent.reused
+        self._count_tangent()
         self.residual_drift = residual_drift
         return S0_raw, start, S
 

@@ -75,10 +75,7 @@ fn residuals_are_the_largest_norms() {
         max_velocity: m.max_velocity / vs,
         max_omega: m.max_omega / vs,
     };
-    assert!(
-        got.max_force > 0.0 && got.max_torque > 0.0 && got.max_velocity > 0.0 && got.max_omega > 0.0,
-        "{got:?}"
-    );
+    assert!(got.max_force > 0.0 && got.max_torque > 0.0 && got.max_velocity > 0.0 && got.max_omega > 0.0, "{got:?}");
     assert!(got == want, "{got:?} != {want:?}");
 }
 
@@ -90,8 +87,7 @@ fn residuals_are_the_largest_norms() {
 fn fused_passes_give_the_separate_passes_bits() {
     let one = Options { threads: Some(1), ..Default::default() };
     let two = Options { threads: Some(2), parallel_min_pairs: 0, parallel_min_disks: 0, ..Default::default() };
-    let walk_fixed =
-        Options { threads: Some(1), skips: Skips::disabling(&["fixed"]).unwrap(), ..Default::default() };
+    let walk_fixed = Options { threads: Some(1), skips: Skips::disabling(&["fixed"]).unwrap(), ..Default::default() };
     let methods = [
         (Method::Fire, None),
         (Method::Fire, Some(FireParams { dt_max_factor: 1.0, ..FireParams::bitzek() })),

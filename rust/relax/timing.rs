@@ -18,8 +18,7 @@ fn fire_step_cost() {
         let mut results = vec![];
         for &on in if round % 2 == 0 { &[true, false] } else { &[false, true] } {
             let mut sim = base.clone();
-            let opts =
-                RelaxOptions { max_steps: block, tol_force: 1e-300, tol_velocity: 1e-300, ..Default::default() };
+            let opts = RelaxOptions { max_steps: block, tol_force: 1e-300, tol_velocity: 1e-300, ..Default::default() };
             let mut r = Relaxer::new(&sim, opts).unwrap();
             r.fused = on;
             let t0 = Instant::now();

@@ -142,7 +142,7 @@ def prepare_sample(
     elif sleep is False or sleep is None:
         sleep_dep = sleep_relax = None
     else:
-        raise TypeError(f"sleep = {sleep!r}: expected True, False or a dict with 'deposit' and 'relax'")
+        raise TypeError(f"sleep = {sleep!r}: expected True, False, None or a dict with 'deposit' and 'relax'")
     rng = np.random.default_rng(seed)
     floor = make_floor(n_floor, r_min=r_min, r_max=r_max, radius_range=floor_radius_range,
                        floor_gap=floor_gap, rng=rng)

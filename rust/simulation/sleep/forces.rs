@@ -17,11 +17,8 @@ impl Simulation {
         let vel_n = if predicted { &self.vel_pred } else { &self.vel };
         let parts = Particles::all(&self.pos, &self.vel, vel_n, &self.omega, &self.radius);
         let mut sink = Store(out);
-        let kernel = if self.frictional {
-            contact::block_forces::<true, false>
-        } else {
-            contact::block_forces::<false, false>
-        };
+        let kernel =
+            if self.frictional { contact::block_forces::<true, false> } else { contact::block_forces::<false, false> };
         kernel(pairs, &parts, &self.bx, &self.law, dt_hist, self.max_overlap, &mut sink)
     }
 
@@ -209,9 +206,7 @@ impl Simulation {
             }
         }
     }
-
 }
-
 
 /// The sink of the sleeping step's pair kernel (see [`Simulation::sleep_forces`]):
 /// pair `k` of the buffer is pair `idx[k]` of the list. Writes the advanced spring

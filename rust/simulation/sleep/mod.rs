@@ -498,10 +498,8 @@ impl Simulation {
         let s = &mut self.sleep;
         if s.pair_force.len() == n_old {
             let old = std::mem::take(&mut s.pair_force);
-            s.pair_force = old_of_new
-                .iter()
-                .map(|&o| if o == u32::MAX { Kept::default() } else { old[o as usize] })
-                .collect();
+            s.pair_force =
+                old_of_new.iter().map(|&o| if o == u32::MAX { Kept::default() } else { old[o as usize] }).collect();
         } else {
             s.pair_force.clear();
         }
@@ -612,9 +610,7 @@ impl Simulation {
             s.place(k, fixed);
         }
     }
-
 }
-
 
 /// Disk `k` (not in them) added to `runs` (sorted, disjoint `[s, e)`, none adjacent
 /// to another), merged with the runs it touches.
@@ -703,7 +699,6 @@ impl Bits {
         }
     }
 }
-
 
 #[cfg(test)]
 mod tests {
