@@ -144,9 +144,10 @@ def flips(a) -> None:
         print(f"  DEM (T = {a.ramp:g}, statuses every {a.every} steps, {steps} steps): {counts}", flush=True)
 
 
-#: The constants of `granrs.quasistatic` a variant of ``cost`` may set (as ``_NAME``),
-#: and their values at the start.
-_SWITCHED = ("SPLU_OPTIONS", "REUSE_COLUMNS", "STATUS_AT_GEOMETRY")
+#: The constants of `granrs.quasistatic` (and of its hand-overs, `granrs._handover`) a
+#: variant of ``cost`` may set (as ``_NAME``), and their values at the start.
+_SWITCHED = ("SPLU_OPTIONS", "REUSE_COLUMNS", "STATUS_AT_GEOMETRY", "HANDOVER_START", "HANDOVER_LOCAL",
+             "LOCAL_AFTER", "LOCAL_RADIUS", "LOCAL_MAX_MOVE")
 _DEFAULTS: dict = {}
 
 
@@ -161,16 +162,23 @@ def _variant(v: dict) -> dict:
     """A variant's keywords of `quasistatic_response`; a key ``_NAME`` sets the
     constant ``NAME`` of `granrs.quasistatic` for it (one of `_SWITCHED`; the others
     back to their values at the start). Returns the keywords without those."""
-    from granrs import quasistatic as q
+    from granrs import _handover, quasistatic
+
+    def put(name, value):
+        # Where the constant is read (the hand-overs' in their own module), and in
+        # the path's module, whose constants the cache keys take.
+        for m in (quasistatic, _handover):
+            if hasattr(m, name):
+                setattr(m, name, value)
 
     kw = {}
     for k in _DEFAULTS:
-        setattr(q, k, _DEFAULTS[k])
+        put(k, _DEFAULTS[k])
     for k, val in v.items():
         if k.startswith("_"):
             if k[1:] not in _DEFAULTS:
                 raise SystemExit(f"{k}: not a constant of granrs.quasistatic the bench switches ({list(_DEFAULTS)})")
-            setattr(q, k[1:], val)
+            put(k[1:], val)
         else:
             kw[k] = val
     return kw

@@ -186,6 +186,41 @@ def test_dem_takes_the_load_on_after_max_hand_overs(pile, monkeypatch):
     assert r0.relax["dem_from"] == 0.0 and r0.relax["hand_overs"] == 10
 
 
+def test_hand_over_by_the_region_that_moves(pile, monkeypatch):
+    """A hand-over that FIRE on the whole has not relaxed within `LOCAL_AFTER` steps
+    relaxes the disks around the unbalanced ones alone, then corrects the whole by
+    Newton: fewer disks than the pile in that relaxation, its steps counted, and the
+    end static with the load carried as ever. Without it (`HANDOVER_LOCAL` off) the
+    same hand-overs relax the whole."""
+    from granrs import _handover as ho
+    from granrs import quasistatic as qs
+
+    def no_rate(self, S, mask):
+        raise qs._Unstable("a mechanism everywhere (test)")
+
+    monkeypatch.setattr(qs._Path, "_consistent", no_rate)
+    monkeypatch.setattr(ho, "LOCAL_AFTER", 5)
+    monkeypatch.setattr(ho, "LOCAL_RADIUS", 3.0)
+    n_free = int((~pile.fixed).sum())
+    tol = 1e-8 * _unit(pile)
+    r = quasistatic_response(pile, x=0.5 * pile.width, F0=7.0, max_hand_overs=2, progress=False)
+    hand = [e for e in r.events if e["kind"] == "hand-over"]
+    local = [e for e in hand if "local_steps" in e]
+    # The path's own two hand-overs try the region; the DEM's pushes after them relax
+    # the whole.
+    assert len(local) == 2 and all(e["lam"] <= r.relax["dem_from"] + 1e-12 for e in local)
+    assert all(0 < e["local_disks"] < n_free and e["local_steps"] > 0 for e in local)
+    assert all(e["local"] == "corrected" or e["local"].startswith(("the whole relaxed", "the region rearranged"))
+               for e in local)
+    assert r.relax["dem_local_steps"] == sum(e["local_steps"] for e in local)
+    assert np.abs(r.sim.net_forces()[~r.sim.fixed]).max() <= tol
+    assert abs(-r.dfz.sum() - 7.0) <= 2 * n_free * tol
+    monkeypatch.setattr(ho, "HANDOVER_LOCAL", False)
+    w = quasistatic_response(pile, x=0.5 * pile.width, F0=7.0, max_hand_overs=2, progress=False)
+    assert w.relax["dem_local_steps"] == 0 and not any("local_steps" in e for e in w.events)
+    assert len([e for e in w.events if e["kind"] == "hand-over"]) == len(hand)
+
+
 def test_hand_overs_with_sleeping_disks(pile, monkeypatch):
     """``dem_sleep``: the hand-overs' relaxations put disks at rest to sleep (fewer
     awake disk-steps than disks times steps; without it every free disk is awake in

@@ -181,12 +181,12 @@ class EnsembleSpec:
             d["load_kw"] = _keys.resolved(LinearSolver.__init__, ("self", "sample"), **self.load_kw)
             return _keys.fingerprint({**d, **_keys.protocol_state(_keys.linear_functions(), PROTOCOL_VERSION)})
         if self.response == "quasistatic":
-            from . import quasistatic
+            from . import _handover, quasistatic
 
             d["load_kw"] = _keys.resolved(quasistatic.quasistatic_load,
                                           ("sample", "ids", "fx", "fz", "progress", "meta"),
                                           **self.load_kw)
-            consts = {k: v for k, v in vars(quasistatic).items()
+            consts = {k: v for m in (quasistatic, _handover) for k, v in vars(m).items()
                       if k.isupper() and isinstance(v, (bool, int, float, str, tuple))}
             state = _keys.protocol_state(_keys.quasistatic_functions(), PROTOCOL_VERSION)
             return _keys.fingerprint({**d, "quasistatic": consts, **state})

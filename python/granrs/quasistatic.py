@@ -79,6 +79,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import _granrs
+from ._handover import HANDOVER_FIRE_DT_MAX, HANDOVER_LOCAL, HANDOVER_SLEEP, HANDOVER_START, HANDOVER_STEP  # noqa: F401
+from ._handover import LOCAL_AFTER, LOCAL_FRACTION, LOCAL_MAX_MOVE, LOCAL_RADIUS, LOCAL_SHELL  # noqa: F401
+from ._handover import HandOvers, _Unstable, _wrap
 from ._util import progress_bar
 from ._tangent import Tangent
 from ._tangent import member as _member
@@ -102,22 +105,6 @@ BOUND_TOL = 1e-9
 
 #: An event predicted again, within this step in lam, right after a step aimed at it.
 STUCK_STEP = 1e-6
-
-#: Where no consistent rate exists, or the correction of a step fails, the DEM takes
-#: the load at least this much further (in lam; doubled for each hand-over in a row).
-HANDOVER_STEP = 1e-3
-
-#: FIRE's largest step in a hand-over's relaxation, in units of ``dt``
-#: (``dem_fire_dt_max``): most of a hand-over's steps are the slow escape of a few
-#: disks from the unstable state, about halved against the DEM load's 1 dt
-#: (`granrs.protocol.LOAD_FIRE_DT_MAX`); which nearby static state FIRE finds changes with it.
-HANDOVER_FIRE_DT_MAX = 2.0
-
-#: The sleeping of a hand-over's FIRE relaxation (``dem_sleep=True``; see
-#: `Simulation.relax`): disks at rest sleep, in stages of force thresholds above the
-#: hand-over's tolerance (those at or below it are dropped), so that the relaxation
-#: costs the region that rearranges, not the whole packing.
-HANDOVER_SLEEP = {"stages": [1e-1, 1e-2, 1e-3], "sleep_fraction": 0.05}
 
 #: SuperLU's options for the factorisation of the tangent stiffness, which is
 #: structurally symmetric: a minimum-degree ordering of its pattern, applied to rows
@@ -144,10 +131,6 @@ STATUS_AT_GEOMETRY = False
 NEWTON_RATE = 0.3
 
 
-class _Unstable(RuntimeError):
-    """The quasi-static path cannot go on from this state (a mechanism)."""
-
-
 @dataclass
 class QuasiStaticResponse(LoadResponse):
     """The quasi-static response: `LoadResponse` with ``sim`` the static state at
@@ -161,14 +144,9 @@ class QuasiStaticResponse(LoadResponse):
     events: list = field(default_factory=list)
 
 
-def _wrap(pos: np.ndarray, width: float) -> np.ndarray:
-    out = pos.copy()
-    out[:, 0] = np.mod(out[:, 0], width)
-    return out
-
-
-class _Path:
-    """The quasi-static path of one load on one sample (see the module doc)."""
+class _Path(HandOvers):
+    """The quasi-static path of one load on one sample (see the module doc; its
+    hand-overs to the DEM in `granrs._handover`)."""
 
     def __init__(self, sample: Simulation, ids, fx, fz, *, tol_force: float, tol_event: float, min_step: float,
                  max_step: float,
@@ -374,15 +352,19 @@ class _Path:
         if not self.correct:
             return S
         best, prev, fresh = math.inf, math.inf, False
+        best_S = S
         for it in range(self.max_newton + 1):
             T = self._tangent_for(S, mask_of(S))
             r, r_removed = self._max_residual(S["Q"], T.removed())
             if r <= (self.tol if tol is None else tol):
                 if r_removed > self.engine_tol:
-                    raise _Unstable(f"a removed coordinate keeps a force of {r_removed:.3g}")
+                    raise _Unstable(f"a removed coordinate keeps a force of {r_removed:.3g}", S)
                 return S
+            if r < best:
+                best_S = S
             if it == self.max_newton or (fresh and it >= 3 and r > 0.5 * best):
-                raise _Unstable(f"the Newton correction stalls at a residual of {r:.3g} <m>g after {it} iterations")
+                raise _Unstable(f"the Newton correction stalls at a residual of {r:.3g} <m>g after {it} iterations",
+                                best_S)
             if r > NEWTON_RATE * prev and not fresh:
                 # The factorised geometry is too far from this state for some mode (a
                 # disk held by few contacts): a tangent of the current state.
@@ -393,7 +375,7 @@ class _Path:
             ddq = self._solve(S, mask_of(S), S["Q"])
             big = float(np.abs(ddq[:, :2]).max())
             if big > self.max_move:
-                raise _Unstable(f"the Newton correction moves a disk by {big:.3g} (a mechanism)")
+                raise _Unstable(f"the Newton correction moves a disk by {big:.3g} (a mechanism)", best_S)
             dq = dq + ddq
             core, c = self._trial(A, dq, ref)
             S = self._state(core, A["pos"] + dq[:, :2], lam, c)
@@ -579,84 +561,6 @@ class _Path:
             self._log(lam, "slide->stick", *divmod(int(k), self.n))
         return status
 
-    # --- the DEM ----------------------------------------------------------------------
-    def simulation(self, S: dict, lam: float) -> Simulation:
-        """A `Simulation` in the state S at rest with the load ``lam F`` applied."""
-        st = self.engine.to_state()
-        st["positions"] = np.ascontiguousarray(_wrap(S["pos"], self.width))
-        st["velocities"] = np.zeros((self.n, 2))
-        st["omega"] = np.zeros(self.n)
-        st["force"] = np.zeros((self.n, 2))
-        st["torque"] = np.zeros(self.n)
-        c = S["contacts"]
-        st["history_i"], st["history_j"] = c["i"].astype(np.int64), c["j"].astype(np.int64)
-        st["history_xi"] = c["xi"].astype(np.float64)
-        ids = self.ids
-        F = np.zeros((len(ids), 2))
-        F[:, 0], F[:, 1] = lam * self.fx, lam * self.fz
-        uniq, inv = np.unique(ids, return_inverse=True)
-        Fu = np.zeros((len(uniq), 2))
-        np.add.at(Fu, inv, F)
-        st["load_disk"] = uniq.astype(np.int64)
-        st["load_force"] = Fu
-        st["load_t0"] = np.full(len(uniq), float(st["time"]))
-        st["load_ramp"] = np.zeros(len(uniq))
-        st["forces_stale"] = True
-        return Simulation._around(_granrs.Engine.from_state(st), self.sample.metadata)
-
-    def _hand_over(self, A: dict, lam: float, why: str) -> dict:
-        sim = self.simulation(A, lam)
-        info = sim.relax(tol_force=self.dem_tol, tol_velocity=self.dem_tol / 10,
-                         max_steps=2_000_000, method="fire", fire_dt_max=self.dem_fire_dt_max,
-                         sleep=False if self.dem_sleep is None else self.dem_sleep, progress=False)
-        st = sim._engine.to_state()
-        pos = A["pos"].copy()
-        # Keep positions continuous (no jump of a width across the seam).
-        new = np.asarray(st["positions"], dtype=float)
-        dx = new[:, 0] - pos[:, 0]
-        pos[:, 0] += dx - self.width * np.round(dx / self.width)
-        pos[:, 1] = new[:, 1]
-        hist = (np.asarray(st["history_i"]), np.asarray(st["history_j"]), np.asarray(st["history_xi"]))
-        S = self._state(self._core(pos, hist), pos, lam)
-        self.counts["hand_overs"] += 1
-        self.dem_steps = getattr(self, "dem_steps", 0) + int(info["steps"])
-        self.dem_awake = getattr(self, "dem_awake", 0) + int(info["awake_disk_steps"])
-        self._log(lam, "hand-over", -1, -1, reason=why, dem_steps=int(info["steps"]),
-                  dem_awake_disk_steps=int(info["awake_disk_steps"]), converged=bool(info["converged"]))
-        return S
-
-    @staticmethod
-    def _clamped(X: dict) -> np.ndarray:
-        """Statuses for the tangent at a Newton iterate: the contacts the law clamps."""
-        return X["contacts"]["sliding"].copy()
-
-    def _push(self) -> float:
-        """How far in lam a hand-over takes the load: `HANDOVER_STEP`, doubled for
-        each hand-over since the last quasi-static step (and, once the DEM alone takes
-        the load on, for each hand-over since then)."""
-        self.pushes = getattr(self, "pushes", 0) + 1
-        return HANDOVER_STEP * 2.0 ** (self.pushes - 1)
-
-    def _dem(self, A: dict, lam: float, why: str) -> dict:
-        if self.dem_from is None and self.counts["hand_overs"] >= self.max_hand_overs:
-            # A path that keeps meeting mechanisms: the DEM takes the rest of the load,
-            # in pushes that keep doubling (a few more hand-overs to lam = 1).
-            self.dem_from = float(A["lam"])
-            why = f"{why}; after {self.max_hand_overs} hand-overs the DEM takes the load on to lam = 1"
-        B = self._hand_over(A, lam, why)
-        B["status"] = B["contacts"]["sliding"].copy()
-        self._factorise(B, B["status"])
-        if self.correct:
-            # The DEM's state is static to its tolerance: on to the path's.
-            try:
-                B = self._newton(B, np.zeros((self.n, 3)), lam, self._clamped,
-                                 self.tol if lam >= 1.0 else self.tol_event)
-                B["status"] = B["contacts"]["sliding"].copy()
-            except (_Unstable, SingularStiffness) as e:
-                self.events[-1]["correction"] = f"not corrected: {e}"
-                self._factorise(B, B["status"])
-        return B
-
     # --- the path ---------------------------------------------------------------------
     def run(self) -> tuple[dict, dict, dict]:
         S = self._state(self._core(self.sample.positions.astype(float), self._history(
@@ -689,7 +593,7 @@ class _Path:
                     mask, v, non_unique = self._consistent(S, S["status"].copy())
                 except (_Unstable, SingularStiffness) as e:
                     # No rate from here: the DEM takes the load a little further.
-                    S = self._dem(S, min(1.0, lam + self._push()), str(e))
+                    S = self._dem(S, min(1.0, lam + self._push()), str(e), e)
                     lam = S["lam"]
                     continue
                 before = len(self.events)
@@ -716,7 +620,8 @@ class _Path:
                 except (_Unstable, SingularStiffness) as e:
                     # Near a mechanism the rate is large and the steps short: the DEM
                     # takes the load at least a push further.
-                    B = self._dem(S, max(target, min(1.0, lam + self._push())), str(e))
+                    t = max(target, min(1.0, lam + self._push()))
+                    B = self._dem(S, t, str(e), e if t == target else None)
                     target = B["lam"]
                 else:
                     B["status"] = self._changes(S, mask, B)
@@ -827,7 +732,7 @@ def quasistatic_load(sample: Simulation, ids, fx, fz, *, tol_force: float = 1e-8
     relax = {"steps": path.counts["steps"], "converged": True, "events": len(path.events), "event_kinds": kinds,
              **path.counts, "residual_end": r_end, "residual_start_sample": path._max_residual(raw["Q"])[0]
              / path.unit_force, "dem_steps": getattr(path, "dem_steps", 0),
-             "dem_awake_disk_steps": getattr(path, "dem_awake", 0), "dem_from": path.dem_from, "correct": path.correct,
+             "dem_awake_disk_steps": getattr(path, "dem_awake", 0), "dem_local_steps": getattr(path, "dem_local", 0), "dem_from": path.dem_from, "correct": path.correct,
              "fz_sample": fz_sample, "tol_force": float(tol_force), "wall_s": wall}
     if not path.correct:
         relax["residual_drift"] = [x / path.unit_force for x in path.residual_drift]
