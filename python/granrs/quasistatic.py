@@ -56,10 +56,15 @@ Where the tangent stiffness stops being invertible with the zero modes the netwo
 shows removed (`granrs.linear.SingularStiffness`), where the Newton correction does
 not converge, or where a removed coordinate (a rattler, a freely turning disk) keeps
 an unbalanced force above the engine's tolerance, the quasi-static path has reached
-a mechanism. It hands over to the DEM: FIRE from the last static state at the target
-load, at least `HANDOVER_STEP` further (doubled for each hand-over in a row), relaxed
-to the sample's tolerance and corrected by Newton (`hand-over` in the log, with the
-reason and the DEM's steps); the path resumes from there.
+a mechanism. It hands over to the DEM (`granrs._handover`): FIRE at the target load,
+at least `HANDOVER_STEP` further (doubled for each hand-over in a row), from where the
+path got to (the failed correction's iterate of least residual, or the last static
+state moved by the linear predictor of the push), relaxed to the sample's tolerance
+and corrected by Newton; where FIRE on the whole has not settled in `LOCAL_AFTER`
+steps, the disks around the unbalanced ones relax alone first, the rest held, and
+the whole is corrected by Newton (FIRE on the whole where that fails, or where the
+region rearranged rather than crept). The log's `hand-over` entry has the reason, the
+DEM's steps and the region's; the path resumes from there.
 
 Example
 -------
