@@ -94,3 +94,23 @@ def test_bad_region(loaded):
     bad = {**st, "params": {**st["params"], "mu_fixed": 0.9}}
     with pytest.raises(ValueError, match="mu_fixed = 0.9"):
         relax_region(bad, np.flatnonzero(~np.asarray(st["fixed"]))[:2], 1.0, **KW)
+
+
+def test_loads_on_held_disks_are_left_out(loaded):
+    """A load on disks of the shell or beyond (a uniform load on the top layer): the
+    region's engine carries only its own disks' loads, and the region ends static
+    under them."""
+    pile, disk, st = loaded
+    top = granrs.top_layer(pile)
+    unit = float(pile.mass[~pile.fixed].mean()) * abs(pile.gravity)
+    uni = {**st, "load_disk": np.asarray(top, dtype=np.int64),
+           "load_force": np.tile([[0.0, -0.5 * unit]], (len(top), 1)),
+           "load_t0": np.full(len(top), float(st["time"])), "load_ramp": np.zeros(len(top))}
+    d = float(pile.mean_diameter)
+    one = np.zeros(len(st["radius"]))
+    one[disk] = 1.0
+    region = active_region(uni, one, 0.5, 1.5 * d)
+    assert disk in region and set(np.asarray(top).tolist()) - set(region.tolist()), "no loaded disk left out"
+    whole, info = relax_region(uni, region, 2.0 * d, **KW)
+    assert info["converged"]
+    assert _net(whole)[region].max() <= (1e-6 + 2e-8) * unit

@@ -86,8 +86,10 @@ def relax_region(state: dict, region: np.ndarray, shell: float, **relax_kw) -> t
     # The springs of the pairs with a region disk (pairs of held disks are not the
     # region's engine's); `sub` is sorted, so i < j survives the renumbering.
     part["history_i"], part["history_j"], part["history_xi"] = inv[hi[keep]], inv[hj[keep]], hx[keep]
+    # Loads on the region's disks (a held disk does not move: its load is not the
+    # region's, and the engine refuses a load on a fixed disk).
     ld = np.asarray(state["load_disk"], dtype=np.int64)
-    on = inv[ld] >= 0
+    on = in_region[ld]
     part["load_disk"] = inv[ld[on]]
     for k in ("load_force", "load_t0", "load_ramp"):
         part[k] = np.ascontiguousarray(np.asarray(state[k])[on])
