@@ -35,8 +35,9 @@ beyond the bound onto it as a DEM step would. Rotations enter only through ``xi`
 
 The Newton correction solves ``Q(q) + lam F + W = 0`` (contact forces, load,
 weight) for ``dq`` with this law, using the tangent of the current statuses: each
-state between events is static to ``tol_event`` (default 1e-5 <m>g, a tenth of
-the DEM's 1e-4), the start and the end to ``tol_force`` (default 1e-8 <m>g). ``correct=False`` takes the linear predictor alone (the drift of the
+state between events is static to ``tol_event`` (default: the engine's own
+tolerance, the sample's ``tol_force``, 1e-4 <m>g for the protocol's samples), the
+start and the end to ``tol_force`` (default 1e-8 <m>g). ``correct=False`` takes the linear predictor alone (the drift of the
 uncorrected path is then ``relax["residual_end"]``).
 
 Cost
@@ -153,7 +154,8 @@ class _Path(HandOvers):
     """The quasi-static path of one load on one sample (see the module doc; its
     hand-overs to the DEM in `granrs._handover`)."""
 
-    def __init__(self, sample: Simulation, ids, fx, fz, *, tol_force: float, tol_event: float, min_step: float,
+    def __init__(self, sample: Simulation, ids, fx, fz, *, tol_force: float, tol_event: float | None,
+                 min_step: float,
                  max_step: float,
                  max_rank: int, correct: bool,
                  max_newton: int, skin: float | None, dem_tol_force: float | None, max_events: int,
@@ -195,9 +197,12 @@ class _Path(HandOvers):
         size = float(np.abs(np.asarray(sample.positions)).max()) + float(self.radius.max())
         self.roundoff = 8.0 * float(p["kn"]) * np.finfo(float).eps * size
         self.tol = max(tol_force * self.unit_force, self.roundoff)
+        prep = sample.metadata.get("sample", {})
+        if tol_event is None:
+            tol_event = prep.get("tol_force", 1e-4)
         tol_event = float(tol_event)
         if not (math.isfinite(tol_event) and tol_event > 0):
-            raise ValueError(f"tol_event = {tol_event!r}: must be a finite number > 0")
+            raise ValueError(f"tol_event = {tol_event!r}: must be a finite number > 0 (or None: the sample's tol_force)")
         self.tol_event = max(tol_event * self.unit_force, self.tol)
         min_step = float(min_step)
         if not (math.isfinite(min_step) and 0 <= min_step <= 1):
@@ -212,7 +217,6 @@ class _Path(HandOvers):
         self.max_rank = int(max_rank)
         self.correct = bool(correct)
         self.max_newton = int(max_newton)
-        prep = sample.metadata.get("sample", {})
         self.dem_tol = float(prep.get("tol_force", 1e-4) if dem_tol_force is None else dem_tol_force)
         self.engine_tol = float(prep.get("tol_force", 1e-4)) * self.unit_force
         d = float(sample.mean_diameter)
@@ -693,7 +697,7 @@ def _lemke(M: np.ndarray, q: np.ndarray, max_pivots: int = 10_000) -> np.ndarray
     return None
 
 
-def quasistatic_load(sample: Simulation, ids, fx, fz, *, tol_force: float = 1e-8, tol_event: float = 1e-5,
+def quasistatic_load(sample: Simulation, ids, fx, fz, *, tol_force: float = 1e-8, tol_event: float | None = None,
                      min_step: float = 0.0, max_step: float = 1.0, max_rank: int = 64,
                      correct: bool = True, max_newton: int = 12, skin: float | None = None,
                      dem_tol_force: float | None = None, max_events: int = 100_000, max_hand_overs: int = 20,
@@ -705,8 +709,10 @@ def quasistatic_load(sample: Simulation, ids, fx, fz, *, tol_force: float = 1e-8
 
     ``tol_force`` (<m>g): the residual to which the start and the end (``lam`` = 0
     and 1) are corrected (at least the forces' round-off, ``8 k_n eps L`` with ``L``
-    the scene's size); ``tol_event``: the same for the states between (default 1e-5,
-    a tenth of the DEM's default); ``min_step``: the smallest step in ``lam``
+    the scene's size); ``tol_event``: the same for the states between (default None:
+    the engine's own tolerance, the ``tol_force`` the sample was prepared to, 1e-4
+    <m>g for the protocol's samples and for a `Simulation` without that record);
+    ``min_step``: the smallest step in ``lam``
     (default 0: every event is a step; a larger one takes the events it spans in one
     step, whose law clamps and releases the springs as a DEM step does);
     ``max_step``: the largest (``min_step = max_step``: equal steps, no event
