@@ -146,8 +146,8 @@ def flips(a) -> None:
 
 #: The constants of `granrs.quasistatic` (and of its hand-overs, `granrs._handover`) a
 #: variant of ``cost`` may set (as ``_NAME``), and their values at the start.
-_SWITCHED = ("SPLU_OPTIONS", "REUSE_COLUMNS", "STATUS_AT_GEOMETRY", "HANDOVER_START", "HANDOVER_LOCAL",
-             "LOCAL_AFTER", "LOCAL_RADIUS", "LOCAL_MAX_MOVE")
+_SWITCHED = ("SPLU_OPTIONS", "REUSE_COLUMNS", "STATUS_AT_GEOMETRY", "NEAR_CANDIDATES", "HANDOVER_START",
+             "HANDOVER_LOCAL", "LOCAL_AFTER", "LOCAL_RADIUS", "LOCAL_MAX_MOVE")
 _DEFAULTS: dict = {}
 
 

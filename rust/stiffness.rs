@@ -58,7 +58,7 @@ use rayon::prelude::*;
 use crate::contact::{Law, PairInput, pair_geometry, pair_law, sign};
 use crate::error::Result;
 use crate::invalid;
-use crate::neighbor::Finder;
+use crate::neighbor::{Finder, is_candidate};
 use crate::scene::ContactParams;
 use crate::simulation::Simulation;
 use crate::space::PeriodicBox;
@@ -78,13 +78,19 @@ pub struct StaticState {
 impl StaticState {
     /// The state of a simulation (its velocities are ignored: the state at rest).
     pub fn of(sim: &Simulation) -> Self {
+        Self { history: sim.pairs_history().into_iter().filter(|h| h.2 != 0.0).collect(), ..Self::scene_of(sim) }
+    }
+
+    /// The scene of a simulation at its positions, with no history (for a caller
+    /// that brings its own: collecting the engine's would be wasted).
+    pub fn scene_of(sim: &Simulation) -> Self {
         Self {
             width: sim.width(),
             pos: sim.positions().to_vec(),
             radius: sim.radius().to_vec(),
             fixed: sim.fixed().to_vec(),
             params: sim.contact_params().clone(),
-            history: sim.pairs_history().into_iter().filter(|h| h.2 != 0.0).collect(),
+            history: Vec::new(),
         }
     }
 
@@ -208,13 +214,42 @@ pub struct Floppy {
 impl Stiffness {
     /// The contacts of `state` at rest (a clear error for coincident centres).
     pub fn new(state: &StaticState) -> Result<Self> {
+        Self::with_candidates(state, None)
+    }
+
+    /// The contacts of `state` at rest among `candidates`: pairs `i < j` sorted by
+    /// `(i, j)` that must hold every touching pair (a caller that keeps a list with a
+    /// skin, valid while no disk has moved half of it); `None` finds them on a grid.
+    /// Either way the same pairs in the same order, so the same contacts to the bit;
+    /// the list saves the grid's search (the most of a call on a paper sample).
+    pub fn with_candidates(state: &StaticState, candidates: Option<&[(u32, u32)]>) -> Result<Self> {
         state.check()?;
         let n = state.pos.len();
         let p = &state.params;
         let bx = PeriodicBox::new(state.width);
         let pos: Vec<DVec2> = state.pos.iter().map(|q| DVec2::new(bx.wrap_x(q.x), q.y)).collect();
         // Touching pairs: candidates with no skin use the law's own test (d < R_i + R_j).
-        let pairs = Finder::Grid.find(&bx, &pos, &state.radius, &state.fixed, 0.0);
+        let pairs = match candidates {
+            None => Finder::Grid.find(&bx, &pos, &state.radius, &state.fixed, 0.0),
+            Some(c) => {
+                if let Some(w) = c.windows(2).find(|w| w[0] >= w[1]) {
+                    return Err(invalid!(
+                        "candidates: ({}, {}) then ({}, {}): must be sorted and unique",
+                        w[0].0,
+                        w[0].1,
+                        w[1].0,
+                        w[1].1
+                    ));
+                }
+                if let Some(&(i, j)) = c.iter().find(|&&(i, j)| i >= j || j as usize >= n) {
+                    return Err(invalid!("candidates: pair ({i}, {j}) needs i < j < {n}"));
+                }
+                c.iter()
+                    .copied()
+                    .filter(|&(i, j)| is_candidate(&bx, &pos, &state.radius, &state.fixed, 0.0, i as usize, j as usize))
+                    .collect()
+            }
+        };
         let mut hist = state.history.clone();
         hist.sort_by_key(|h| (h.0, h.1));
         let frictional = p.frictional();

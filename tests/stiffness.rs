@@ -377,6 +377,39 @@ fn assembly_is_the_same_on_any_number_of_threads() {
 }
 
 #[test]
+fn candidates_with_a_skin_give_the_grids_contacts() {
+    // The pile's pairs within a skin (the caller's list) and the grid's own search
+    // must give the same contacts in the same order, to the bit; a list out of order
+    // or with a pair i >= j is refused with the pair named.
+    let sim = relaxed_pile(0.5);
+    let s = StaticState::of(&sim);
+    let grid = Stiffness::new(&s).unwrap();
+    assert!(grid.contacts().len() > 100);
+    let bx = PeriodicBox::new(s.width);
+    let n = s.pos.len();
+    let mut cand = vec![];
+    for i in 0..n {
+        for j in i + 1..n {
+            let cut = s.radius[i] + s.radius[j] + 0.3;
+            if !(s.fixed[i] && s.fixed[j]) && bx.delta(s.pos[i], s.pos[j]).length() < cut {
+                cand.push((i as u32, j as u32));
+            }
+        }
+    }
+    assert!(cand.len() > grid.contacts().len(), "the skin should add pairs that do not touch");
+    let listed = Stiffness::with_candidates(&s, Some(&cand)).unwrap();
+    assert_eq!(listed.contacts(), grid.contacts());
+    let modes = vec![Mode::Stick; grid.contacts().len()];
+    assert_eq!(full(&listed, &modes).1, full(&grid, &modes).1);
+    let mut shuffled = cand.clone();
+    shuffled.swap(0, 1);
+    let e = Stiffness::with_candidates(&s, Some(&shuffled)).unwrap_err().to_string();
+    assert!(e.contains("must be sorted"), "{e}");
+    let e = Stiffness::with_candidates(&s, Some(&[(3, 3)])).unwrap_err().to_string();
+    assert!(e.contains("(3, 3)") && e.contains("i < j"), "{e}");
+}
+
+#[test]
 fn rattlers_and_free_rotations_are_found() {
     // Disk 0 rests on two fixed disks; disk 3 touches only disk 0 (a rattler);
     // disk 4 touches nothing. With both of disk 0's contacts sliding, nothing

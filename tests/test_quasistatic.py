@@ -281,6 +281,35 @@ def test_woodbury_columns_come_back(pile):
     assert T.reused == 0 and spent[2] == back
 
 
+def test_listed_candidates_take_the_same_path(pile, loaded, monkeypatch):
+    """The force evaluations near the last refresh of the near pairs take those pairs
+    as their candidates instead of the grid's search: the same contacts, so the same
+    path to the bit (events, response and end state), with most evaluations listed."""
+    from granrs import quasistatic as qs
+
+    r = loaded
+    assert 0 < r.relax["listed_evaluations"] <= r.relax["force_evaluations"]
+    monkeypatch.setattr(qs, "NEAR_CANDIDATES", False)
+    g = quasistatic_response(pile, x=0.5 * pile.width, F0=7.0, progress=False)
+    assert g.relax["listed_evaluations"] == 0
+    assert g.events == r.events
+    assert np.array_equal(g.dfz, r.dfz)
+    assert np.array_equal(g.sim.positions, r.sim.positions)
+    assert g.relax["force_evaluations"] == r.relax["force_evaluations"]
+    # The engine's call with a list: the grid's contacts, and a list out of order refused.
+    core = granrs._granrs.StiffnessCore(pile._engine)
+    c = core.contacts()
+    pos = np.asarray(pile.positions, dtype=float)
+    listed = granrs._granrs.StiffnessCore.at(pile._engine, pos, c["i"], c["j"], c["xi"], c["i"], c["j"]).contacts()
+    grid = granrs._granrs.StiffnessCore.at(pile._engine, pos, c["i"], c["j"], c["xi"]).contacts()
+    assert all(np.array_equal(listed[k], grid[k]) for k in grid)
+    with pytest.raises(ValueError, match="must be sorted"):
+        granrs._granrs.StiffnessCore.at(pile._engine, pos, c["i"], c["j"], c["xi"],
+                                      np.ascontiguousarray(c["i"][::-1]), np.ascontiguousarray(c["j"][::-1]))
+    with pytest.raises(ValueError, match="both or neither"):
+        granrs._granrs.StiffnessCore.at(pile._engine, pos, c["i"], c["j"], c["xi"], c["i"], None)
+
+
 def test_path_without_mechanisms_has_no_dem_finish(loaded):
     assert loaded.relax["dem_from"] is None
 

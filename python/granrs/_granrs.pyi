@@ -235,6 +235,8 @@ class StiffnessCore:
         history_i: npt.NDArray[np.int64],
         history_j: npt.NDArray[np.int64],
         history_xi: npt.NDArray[np.float64],
+        candidates_i: npt.NDArray[np.int64] | None = None,
+        candidates_j: npt.NDArray[np.int64] | None = None,
     ) -> StiffnessCore: ...
     @property
     def frictional(self) -> bool: ...

@@ -187,7 +187,8 @@ class EnsembleSpec:
                                           ("sample", "ids", "fx", "fz", "progress", "meta"),
                                           **self.load_kw)
             consts = {k: v for m in (quasistatic, _handover) for k, v in vars(m).items()
-                      if k.isupper() and isinstance(v, (bool, int, float, str, tuple))}
+                      if k.isupper() and isinstance(v, (bool, int, float, str, tuple))
+                      and k not in quasistatic._SAME_PATH}
             state = _keys.protocol_state(_keys.quasistatic_functions(), PROTOCOL_VERSION)
             return _keys.fingerprint({**d, "quasistatic": consts, **state})
         d.pop("response")  # DEM keys stay those of caches written before the field existed

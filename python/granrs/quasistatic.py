@@ -132,6 +132,16 @@ REUSE_COLUMNS = True
 #: moved responses without a hand-over by up to 4e-4.
 STATUS_AT_GEOMETRY = False
 
+#: True: a force evaluation near the last refresh of the near pairs takes the pairs
+#: in contact there and the near pairs as its candidates (every pair within the skin
+#: of touching), and the law skips the grid's search of the whole packing; the same
+#: contacts, so the same path to the bit. False: the grid's search at every one.
+NEAR_CANDIDATES = True
+
+#: Constants that change how the path is computed, not the path: left out of the
+#: ensemble's cache keys.
+_SAME_PATH = ("NEAR_CANDIDATES",)
+
 #: A Newton iteration that reduces the residual by less than this factor refactorises
 #: the tangent at the current state (once per correction).
 NEWTON_RATE = 0.3
@@ -144,8 +154,9 @@ class QuasiStaticResponse(LoadResponse):
     log: a list of dicts ``lam, kind, i, j`` (``kind`` in `EVENT_KINDS`; ``i, j`` are
     -1 for a hand-over) with ``non_unique`` where the statuses at that event are not
     the only consistent ones. ``relax`` holds the counts (``steps`` the path's
-    steps, ``events``, ``solves``, ``factorisations``, ``force_evaluations``,
-    ``hand_overs``), the residual at the end and the timings."""
+    steps, ``events``, ``solves``, ``factorisations``, ``force_evaluations``, of
+    which ``listed_evaluations`` took the near pairs as candidates, ``hand_overs``),
+    the residual at the end and the timings."""
 
     events: list = field(default_factory=list)
 
@@ -245,11 +256,19 @@ class _Path(HandOvers):
         self.events: list[dict] = []
         self.counts = {"steps": 0, "solves": 0, "factorisations": 0, "force_evaluations": 0, "hand_overs": 0,
                        "newton_iterations": 0, "consistency_iterations": 0, "non_unique": 0,
-                       "reused_columns": 0}
+                       "reused_columns": 0, "listed_evaluations": 0}
 
     # --- the engine's law -------------------------------------------------------------
     def _core(self, pos: np.ndarray, hist: tuple[np.ndarray, np.ndarray, np.ndarray]):
         self.counts["force_evaluations"] += 1
+        cand = getattr(self, "candidates", None)
+        if cand is not None and NEAR_CANDIDATES:
+            # Every pair within the skin at near_pos: while no disk has moved half the
+            # skin from there, no other pair can touch (the same contacts as the grid's).
+            d = pos - self.near_pos
+            if float(np.einsum("ij,ij->i", d, d).max(initial=0.0)) < (0.45 * self.skin) ** 2:
+                self.counts["listed_evaluations"] += 1
+                return _granrs.StiffnessCore.at(self.engine, _wrap(pos, self.width), *hist, *cand)
         return _granrs.StiffnessCore.at(self.engine, _wrap(pos, self.width), *hist)
 
     def _residual(self, core, lam: float) -> np.ndarray:
@@ -478,6 +497,7 @@ class _Path(HandOvers):
         self.near_pos = S["pos"].copy()
         if len(pairs) == 0:
             self.near = np.zeros((0, 2), dtype=np.int64)
+            self.candidates = (S["contacts"]["i"], S["contacts"]["j"])
             return
         i, j = pairs.min(axis=1), pairs.max(axis=1)
         ok = self.free[i] | self.free[j]
@@ -486,6 +506,10 @@ class _Path(HandOvers):
         gap = np.linalg.norm(d, axis=1) - self.radius[i] - self.radius[j]
         keep = (gap < self.skin) & ~_member(i * self.n + j, np.sort(S["key"]))
         self.near = np.stack([i[keep], j[keep]], axis=1)
+        # The pairs the law may find touching near here: S's contacts and the near
+        # pairs, sorted (the force evaluations' candidates, `_core`).
+        key = np.sort(np.concatenate([S["key"], i[keep] * self.n + j[keep]]))
+        self.candidates = (key // self.n, key % self.n)
 
     def _delta(self, pos: np.ndarray, i: np.ndarray, j: np.ndarray) -> np.ndarray:
         d = pos[i] - pos[j]

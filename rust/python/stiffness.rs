@@ -61,8 +61,12 @@ impl StiffnessCore {
 
     /// The contacts of the engine's scene with other positions ((N, 2), the user's
     /// numbering) and other histories (pairs `i < j` and their `ξ`; other pairs start
-    /// at 0), at rest: the engine's state is not changed.
+    /// at 0), at rest: the engine's state is not changed. `candidates_i, candidates_j`
+    /// (optional): pairs `i < j`, sorted, that hold every touching pair; the same
+    /// contacts as without them, found without the grid's search.
     #[staticmethod]
+    #[pyo3(signature = (engine, positions, history_i, history_j, history_xi, candidates_i=None, candidates_j=None))]
+    #[allow(clippy::too_many_arguments)]
     fn at(
         py: Python<'_>,
         engine: PyRef<'_, Engine>,
@@ -70,8 +74,10 @@ impl StiffnessCore {
         history_i: PyReadonlyArray1<'_, i64>,
         history_j: PyReadonlyArray1<'_, i64>,
         history_xi: PyReadonlyArray1<'_, f64>,
+        candidates_i: Option<PyReadonlyArray1<'_, i64>>,
+        candidates_j: Option<PyReadonlyArray1<'_, i64>>,
     ) -> PyResult<Self> {
-        let mut state = StaticState::of(engine.sim());
+        let mut state = StaticState::scene_of(engine.sim());
         let n = state.pos.len();
         let p = positions.as_array();
         if p.ncols() != 2 || p.nrows() != n {
@@ -89,7 +95,22 @@ impl StiffnessCore {
             )));
         }
         state.history = hi.iter().zip(&hj).zip(hx).map(|((&i, &j), &x)| (i as u32, j as u32, x)).collect();
-        let st = py.detach(|| Stiffness::new(&state)).map_err(to_py)?;
+        let candidates: Option<Vec<(u32, u32)>> = match (&candidates_i, &candidates_j) {
+            (None, None) => None,
+            (Some(ci), Some(cj)) => {
+                let (ci, cj) = (index_list(ci, n, "candidates_i")?, index_list(cj, n, "candidates_j")?);
+                if ci.len() != cj.len() {
+                    return Err(PyValueError::new_err(format!(
+                        "candidates_i, candidates_j: {} and {} values (one per pair)",
+                        ci.len(),
+                        cj.len()
+                    )));
+                }
+                Some(ci.iter().zip(&cj).map(|(&i, &j)| (i as u32, j as u32)).collect())
+            }
+            _ => return Err(PyValueError::new_err("candidates_i and candidates_j: give both or neither")),
+        };
+        let st = py.detach(|| Stiffness::with_candidates(&state, candidates.as_deref())).map_err(to_py)?;
         Ok(Self { st })
     }
 
