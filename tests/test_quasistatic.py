@@ -329,6 +329,18 @@ def test_bad_input(pile):
         quasistatic_response(pile, x=1.0, F0=1.0, dem_fire_dt_max=0.0)
     with pytest.raises(TypeError, match="dem_sleep"):
         quasistatic_response(pile, x=1.0, F0=1.0, dem_sleep="yes")
+    # Each option refused by name, with what it accepts, before any work is done.
+    for kw, msg in [({"max_step": 2.0}, r"max_step = 2.0: must be in \(0, 1\]"),
+                    ({"max_rank": 0}, "max_rank = 0: must be an integer >= 1"),
+                    ({"max_newton": 0}, "max_newton = 0: must be an integer >= 1"),
+                    ({"max_newton": 2.5}, "max_newton = 2.5: must be an integer >= 1"),
+                    ({"max_events": 0}, "max_events = 0: must be an integer >= 1"),
+                    ({"skin": -0.1}, "skin = -0.1: must be a finite number > 0"),
+                    ({"skin": float("nan")}, "skin = nan: must be a finite number > 0"),
+                    ({"dem_tol_force": 0.0}, "dem_tol_force = 0.0: must be a finite number > 0"),
+                    ({"tol_event": float("inf")}, "tol_event = inf: must be a finite number > 0")]:
+        with pytest.raises(ValueError, match=msg):
+            quasistatic_response(pile, x=1.0, F0=1.0, **kw)
 
 
 def test_lemke_against_enumeration():

@@ -17,7 +17,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any
 
-__all__ = ["check_positive", "check_count", "progress_bar", "atomic_write", "write_error", "read_npz"]
+__all__ = ["check_positive", "check_finite", "check_count", "progress_bar", "atomic_write", "write_error", "read_npz"]
 
 
 def check_positive(name: str, value: float) -> float:
@@ -25,6 +25,14 @@ def check_positive(name: str, value: float) -> float:
     v = float(value)
     if not math.isfinite(v) or v <= 0:
         raise ValueError(f"{name} = {value!r}: must be a finite number > 0")
+    return v
+
+
+def check_finite(name: str, value: float, what: str = "number") -> float:
+    """``value`` as a float, or ``ValueError`` naming ``name`` unless finite."""
+    v = float(value)
+    if not math.isfinite(v):
+        raise ValueError(f"{name} = {value!r}: must be a finite {what}")
     return v
 
 

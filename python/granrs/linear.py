@@ -49,6 +49,7 @@ from typing import Any
 import numpy as np
 
 from . import _granrs
+from ._util import check_finite
 from .protocol import LoadResponse, floor_fz, top_disk, top_layer
 
 __all__ = ["SLIDING", "LinearSolver", "LinearResponse", "SingularStiffness", "linear_response"]
@@ -349,26 +350,19 @@ class LinearSolver:
 
     def point_load(self, x: float, F0: float = 7.0) -> LinearResponse:
         """Vertical compressive force ``F0`` on the top disk at ``x`` (`granrs.top_disk`)."""
-        F0 = _check_force(F0)
+        F0 = check_finite("F0", F0, "force")
         disk = top_disk(self.sample, x)
         return self.load([disk], 0.0, -F0, meta={"kind": "point", "x": float(x), "F0": F0, "disk": disk})
 
     def uniform_load(self, F0: float = 7.0, angle: float = 90.0, z_min: float | None = None) -> LinearResponse:
         """``F0 / n_t`` on each of the ``n_t`` disks of `granrs.top_layer`, pushing down at
         ``angle`` degrees to the horizontal (as `granrs.uniform_load`)."""
-        F0 = _check_force(F0)
+        F0 = check_finite("F0", F0, "force")
         ids = top_layer(self.sample, z_min)
         f = F0 / len(ids)
         a = math.radians(float(angle))
         return self.load(ids, f * math.cos(a), -f * math.sin(a),
                          meta={"kind": "uniform", "F0": F0, "angle": float(angle), "n_t": int(len(ids))})
-
-
-def _check_force(F0: float) -> float:
-    F0 = float(F0)
-    if not math.isfinite(F0):
-        raise ValueError(f"F0 = {F0!r}: must be a finite force")
-    return F0
 
 
 def linear_response(sample, x: float, F0: float = 7.0, sliding: str = "consistent", **kw) -> LinearResponse:

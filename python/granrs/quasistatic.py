@@ -88,7 +88,7 @@ from . import _granrs
 from ._handover import HANDOVER_FIRE_DT_MAX, HANDOVER_LOCAL, HANDOVER_SLEEP, HANDOVER_START, HANDOVER_STEP  # noqa: F401
 from ._handover import LOCAL_AFTER, LOCAL_FRACTION, LOCAL_MAX_MOVE, LOCAL_RADIUS, LOCAL_SHELL  # noqa: F401
 from ._handover import HandOvers, _Unstable, _wrap
-from ._util import progress_bar
+from ._util import check_count, check_finite, check_positive, progress_bar
 from ._tangent import Tangent
 from ._tangent import member as _member
 from .linear import SingularStiffness
@@ -200,9 +200,7 @@ class _Path(HandOvers):
         self.load = np.zeros((self.n, 3))
         np.add.at(self.load[:, 0], self.ids, self.fx)
         np.add.at(self.load[:, 1], self.ids, self.fz)
-        tol_force = float(tol_force)
-        if not (math.isfinite(tol_force) and tol_force > 0):
-            raise ValueError(f"tol_force = {tol_force!r}: must be a finite number > 0")
+        tol_force = check_positive("tol_force", tol_force)
         # The forces' round-off: k_n times the spacing of doubles at the scene's size,
         # for a few contacts per disk; a tolerance below it cannot be reached.
         size = float(np.abs(np.asarray(sample.positions)).max()) + float(self.radius.max())
@@ -220,24 +218,21 @@ class _Path(HandOvers):
             raise ValueError(f"min_step = {min_step!r}: must be in [0, 1]")
         self.min_step = min_step
         max_step = float(max_step)
-        if not (math.isfinite(max_step) and min_step <= max_step and max_step > 0):
+        if not (math.isfinite(max_step) and min_step <= max_step <= 1 and max_step > 0):
             raise ValueError(f"max_step = {max_step!r}: must be in (0, 1] and at least min_step = {min_step!r}")
         self.max_step = max_step
-        if int(max_rank) != max_rank or max_rank < 1:
-            raise ValueError(f"max_rank = {max_rank!r}: must be a positive integer")
-        self.max_rank = int(max_rank)
+        self.max_rank = check_count("max_rank", max_rank, 1)
         self.correct = bool(correct)
-        self.max_newton = int(max_newton)
-        self.dem_tol = float(prep.get("tol_force", 1e-4) if dem_tol_force is None else dem_tol_force)
+        self.max_newton = check_count("max_newton", max_newton, 1)
+        self.dem_tol = float(prep.get("tol_force", 1e-4)) if dem_tol_force is None else check_positive(
+            "dem_tol_force", dem_tol_force)
         self.engine_tol = float(prep.get("tol_force", 1e-4)) * self.unit_force
         d = float(sample.mean_diameter)
-        self.skin = 0.05 * d if skin is None else float(skin)
+        self.skin = 0.05 * d if skin is None else check_positive("skin", skin)
         #: A Newton step that moves a disk further than this is a mechanism's.
         self.max_move = 0.05 * float(self.radius[self.free].min())
-        self.max_events = int(max_events)
-        if int(max_hand_overs) != max_hand_overs or max_hand_overs < 0:
-            raise ValueError(f"max_hand_overs = {max_hand_overs!r}: must be an integer >= 0")
-        self.max_hand_overs = int(max_hand_overs)
+        self.max_events = check_count("max_events", max_events, 1)
+        self.max_hand_overs = check_count("max_hand_overs", max_hand_overs, 0)
         if dem_sleep is True:
             dem_sleep = dict(HANDOVER_SLEEP)
         elif dem_sleep is None or dem_sleep is False:
@@ -246,9 +241,7 @@ class _Path(HandOvers):
             raise TypeError(f"dem_sleep = {dem_sleep!r}: expected True, False, None or a dict of `Simulation.relax`'s "
                             f"sleep options")
         self.dem_sleep = dem_sleep
-        self.dem_fire_dt_max = float(dem_fire_dt_max)
-        if not (math.isfinite(self.dem_fire_dt_max) and self.dem_fire_dt_max > 0):
-            raise ValueError(f"dem_fire_dt_max = {dem_fire_dt_max!r}: must be a finite number > 0")
+        self.dem_fire_dt_max = check_positive("dem_fire_dt_max", dem_fire_dt_max)
         #: The lam from which the DEM alone takes the load on (None: the path reached 1).
         self.dem_from: float | None = None
         self.progress = progress
@@ -780,7 +773,7 @@ def quasistatic_load(sample: Simulation, ids, fx, fz, *, tol_force: float = 1e-8
 def quasistatic_response(sample: Simulation, x: float, F0: float = 7.0, **kw) -> QuasiStaticResponse:
     """The quasi-static response to a vertical compressive force ``F0`` on the top disk
     at ``x`` (mirrors `granrs.point_load`; ``kw`` go to `quasistatic_load`)."""
-    F0 = _check_force(F0)
+    F0 = check_finite("F0", F0, "force")
     disk = top_disk(sample, x)
     return quasistatic_load(sample, [disk], 0.0, -F0, meta={"kind": "point", "x": float(x), "F0": F0, "disk": disk},
                             **kw)
@@ -790,7 +783,7 @@ def quasistatic_uniform_load(sample: Simulation, F0: float = 7.0, angle: float =
                              **kw) -> QuasiStaticResponse:
     """``F0 / n_t`` on each of the ``n_t`` disks of `granrs.top_layer`, pushing down at
     ``angle`` degrees to the horizontal (as `granrs.uniform_load`), quasi-statically."""
-    F0 = _check_force(F0)
+    F0 = check_finite("F0", F0, "force")
     ids = top_layer(sample, z_min)
     f = F0 / len(ids)
     a = math.radians(float(angle))
@@ -798,8 +791,3 @@ def quasistatic_uniform_load(sample: Simulation, F0: float = 7.0, angle: float =
                             meta={"kind": "uniform", "F0": F0, "angle": float(angle), "n_t": int(len(ids))}, **kw)
 
 
-def _check_force(F0: float) -> float:
-    F0 = float(F0)
-    if not math.isfinite(F0):
-        raise ValueError(f"F0 = {F0!r}: must be a finite force")
-    return F0
