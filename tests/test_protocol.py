@@ -303,3 +303,12 @@ def test_load_rejects_bad_values(sample):
         granrs.point_load(sample, 1.0, ramp_time=-1.0)
     with pytest.raises(ValueError, match="fixed"):
         granrs.apply_load(sample, [0], 0.0, -1.0)          # disk 0 is a floor disk
+    # A non-finite force or angle is refused by name, not passed on as NaN forces.
+    with pytest.raises(ValueError, match="F0 = nan: must be a finite force"):
+        granrs.point_load(sample, 1.0, F0=float("nan"))
+    with pytest.raises(ValueError, match="F0 = inf: must be a finite force"):
+        granrs.uniform_load(sample, F0=float("inf"))
+    with pytest.raises(ValueError, match="angle = nan: must be a finite angle in degrees"):
+        granrs.uniform_load(sample, F0=1.0, angle=float("nan"))
+    with pytest.raises(ValueError, match="angle = nan"):
+        granrs.LinearSolver(sample).uniform_load(1.0, angle=float("nan"))

@@ -100,7 +100,8 @@ def test_step_beyond_the_limit_refused_or_stopped_with_a_clear_error():
         small_pile(dt=1.5 * limit)
     with pytest.raises(ValueError, match="stability limit"):
         sim.dt = 1.5 * limit
-    forced = small_pile(dt=1.5 * limit, force_dt=True)
+    with pytest.warns(RuntimeWarning, match=r"1\.50 of the two-body stability limit"):
+        forced = small_pile(dt=1.5 * limit, force_dt=True)
     with pytest.raises(granrs.InstabilityError, match=r"^step \d+: particle \d+: ") as err:
         forced.run(20_000)
     step = int(str(err.value).split(":")[0].split()[1])

@@ -93,7 +93,7 @@ def _widths(w: Any) -> tuple[np.ndarray, bool]:
         raise ValueError(f"w: expected a scalar or a 1-D array, got shape {a.shape}")
     bad = ~(np.isfinite(a) & (a > 0))
     if np.any(bad):
-        raise ValueError(f"w = {np.atleast_1d(a)[np.atleast_1d(bad)][0]!r}: the coarse-graining width must be a finite number > 0")
+        raise ValueError(f"w = {float(np.atleast_1d(a)[np.atleast_1d(bad)][0])!r}: the coarse-graining width must be a finite number > 0")
     return np.ascontiguousarray(np.atleast_1d(a)), a.ndim == 0
 
 

@@ -360,7 +360,7 @@ class LinearSolver:
         F0 = check_finite("F0", F0, "force")
         ids = top_layer(self.sample, z_min)
         f = F0 / len(ids)
-        a = math.radians(float(angle))
+        a = math.radians(check_finite("angle", angle, "angle in degrees"))
         return self.load(ids, f * math.cos(a), -f * math.sin(a),
                          meta={"kind": "uniform", "F0": F0, "angle": float(angle), "n_t": int(len(ids))})
 

@@ -786,7 +786,7 @@ def quasistatic_uniform_load(sample: Simulation, F0: float = 7.0, angle: float =
     F0 = check_finite("F0", F0, "force")
     ids = top_layer(sample, z_min)
     f = F0 / len(ids)
-    a = math.radians(float(angle))
+    a = math.radians(check_finite("angle", angle, "angle in degrees"))
     return quasistatic_load(sample, ids, f * math.cos(a), -f * math.sin(a),
                             meta={"kind": "uniform", "F0": F0, "angle": float(angle), "n_t": int(len(ids))}, **kw)
 

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .._util import check_count
+from .._util import check_count, check_finite
 from ..simulation import Simulation
 from .paper import PAPER
 from .report import bulk_diameter, floor_fz, pile_height
@@ -169,8 +169,9 @@ def apply_load(
 def point_load(sample: Simulation, x: float, F0: float = PAPER["F0"], **kw) -> LoadResponse:
     """Point load: vertical compressive force ``F0`` (``<m> g``) on the
     top disk at ``x`` (`top_disk`), ramped and held until static (`apply_load` keywords)."""
+    F0 = check_finite("F0", F0, "force")
     disk = top_disk(sample, x)
-    r = apply_load(sample, [disk], 0.0, -float(F0), **kw)
+    r = apply_load(sample, [disk], 0.0, -F0, **kw)
     r.meta.update({"kind": "point", "x": float(x), "F0": float(F0), "disk": disk})
     return r
 
@@ -180,9 +181,10 @@ def uniform_load(sample: Simulation, F0: float = PAPER["F0"], angle: float = 90.
     """Uniform load: ``F0 / n_t`` on each of the ``n_t`` disks of
     `top_layer` (``z_min``), pushing down at ``angle`` degrees to the horizontal
     (90: vertical; 45: components ``(F cos 45°, -F sin 45°)``)."""
+    F0 = check_finite("F0", F0, "force")
     ids = top_layer(sample, z_min)
-    f = float(F0) / len(ids)
-    a = math.radians(float(angle))
+    f = F0 / len(ids)
+    a = math.radians(check_finite("angle", angle, "angle in degrees"))
     r = apply_load(sample, ids, f * math.cos(a), -f * math.sin(a), **kw)
     r.meta.update({"kind": "uniform", "F0": float(F0), "angle": float(angle), "n_t": int(len(ids))})
     return r
