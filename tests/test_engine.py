@@ -86,7 +86,7 @@ def test_contact_sign_conventions():
         (lambda s: s.add_disks(1.0, 1.0, 0.5, mass=0.0), r"mass = 0"),
         (lambda s: s.add_disks(1.0, 1.0, 0.5, mass=-1.0), r"mass = -1"),
         (lambda s: s.add_disks(1.0, 1.0, 6.0), r"not smaller than the periodic width 10"),
-        (lambda s: s.add_disks([1.0, 2.0], [1.0, 2.0, 3.0], 0.5), r"shape|broadcast"),
+        (lambda s: s.add_disks([1.0, 2.0], [1.0, 2.0, 3.0], 0.5), r"x, z and radius: shapes x \(2,\), z \(3,\), radius \(1,\) do not match"),
     ],
 )
 def test_bad_disks_are_rejected_with_the_value_named(call, match):
@@ -121,7 +121,8 @@ def test_step_above_stability_limit_refused_unless_forced():
         granrs.Simulation(scene, dt=1.5 * limit)
     with pytest.raises(ValueError, match="dt = -1"):
         granrs.Simulation(scene, dt=-1.0)
-    assert granrs.Simulation(scene, dt=1.5 * limit, force_dt=True).dt == 1.5 * limit
+    with pytest.warns(RuntimeWarning, match=r"1\.50 of the two-body stability limit"):
+        assert granrs.Simulation(scene, dt=1.5 * limit, force_dt=True).dt == 1.5 * limit
     with pytest.raises(ValueError, match="stability limit"):
         sim.dt = 2 * limit
 
@@ -129,7 +130,8 @@ def test_step_above_stability_limit_refused_unless_forced():
 def test_instability_is_a_granrs_error_naming_step_and_disk():
     scene = granrs.Scene(width=10.0, gravity=0.0, damping_ratio=0.0)
     scene.add_disks([2.0, 2.9], [1.0, 1.0], 0.5)
-    sim = granrs.Simulation(scene, dt=0.05, force_dt=True)
+    with pytest.warns(RuntimeWarning, match="stability limit"):
+        sim = granrs.Simulation(scene, dt=0.05, force_dt=True)
     with pytest.raises(granrs.InstabilityError, match=r"step \d+: particle [01]"):
         sim.run(1000)
     assert np.isfinite(sim.positions).all() and np.isfinite(sim.velocities).all()

@@ -162,6 +162,8 @@ def test_same_seed_same_sample_and_progress_bar(capsys):
     ({"gravity": 0.0}, "gravity"),
     ({"deposit_dt_factor": 50.0}, "deposit_dt_factor"),
     ({"clear_fraction": 0.0}, "clear_fraction"),
+    ({"seed": -1}, r"seed = -1: expected an integer >= 0"),
+    ({"seed": 1.5}, r"seed = 1\.5: expected an integer >= 0"),
 ])
 def test_prepare_sample_rejects_bad_values(kw, word):
     with pytest.raises(ValueError, match=word):
@@ -190,6 +192,8 @@ def test_top_disk_and_top_layer(sample):
     assert 10 <= len(ids) <= 60                                   # about one layer of a 21 <d> wide pile
     with pytest.raises(ValueError, match="z_min"):
         granrs.top_layer(sample, z_min=1e6)
+    with pytest.raises(ValueError, match="z_min = nan: must be a finite height"):
+        granrs.top_layer(sample, z_min=float("nan"))
     with pytest.raises(ValueError, match="x"):
         granrs.top_disk(sample, float("nan"))
 
@@ -303,6 +307,11 @@ def test_load_rejects_bad_values(sample):
         granrs.point_load(sample, 1.0, ramp_time=-1.0)
     with pytest.raises(ValueError, match="fixed"):
         granrs.apply_load(sample, [0], 0.0, -1.0)          # disk 0 is a floor disk
+    top = granrs.top_layer(sample)[:2]
+    with pytest.raises(ValueError, match=r"fx: 3 values \(shape \(3,\)\) for 2 ids: expected a scalar or one value per id"):
+        granrs.apply_load(sample, top, [0.0, 0.0, 0.0], -1.0)
+    with pytest.raises(ValueError, match=r"fz: 3 values .* for 2 ids"):
+        granrs.LinearSolver(sample).load(top, 0.0, [1.0, 2.0, 3.0])
     # A non-finite force or angle is refused by name, not passed on as NaN forces.
     with pytest.raises(ValueError, match="F0 = nan: must be a finite force"):
         granrs.point_load(sample, 1.0, F0=float("nan"))

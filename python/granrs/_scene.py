@@ -31,11 +31,13 @@ def _finite(name: str, value: float, *, positive: bool = False, nonneg: bool = F
 def disk_arrays(x, z, radius, mass=None, fixed=False):
     """Broadcasts the per-disk inputs against each other into contiguous 1-D arrays:
     ``(x, z, radius, mass or None, fixed)``."""
-    x, z, radius = np.broadcast_arrays(
-        np.atleast_1d(np.asarray(x, dtype=np.float64)),
-        np.atleast_1d(np.asarray(z, dtype=np.float64)),
-        np.atleast_1d(np.asarray(radius, dtype=np.float64)),
-    )
+    arrays = [np.atleast_1d(np.asarray(a, dtype=np.float64)) for a in (x, z, radius)]
+    try:
+        x, z, radius = np.broadcast_arrays(*arrays)
+    except ValueError:
+        shapes = ", ".join(f"{k} {a.shape}" for k, a in zip(("x", "z", "radius"), arrays))
+        raise ValueError(f"x, z and radius: shapes {shapes} do not match: expected scalars or one value "
+                         f"per disk") from None
     if x.ndim != 1:
         raise ValueError(f"x, z, radius must be 1-D (got shape {x.shape})")
     n = len(x)

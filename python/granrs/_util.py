@@ -17,7 +17,9 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any
 
-__all__ = ["check_positive", "check_finite", "check_count", "progress_bar", "atomic_write", "write_error", "read_npz"]
+import numpy as np
+
+__all__ = ["check_positive", "check_finite", "check_count", "per_item", "progress_bar", "atomic_write", "write_error", "read_npz"]
 
 
 def check_positive(name: str, value: float) -> float:
@@ -45,6 +47,18 @@ def check_count(name: str, value: int, minimum: int) -> int:
     if v != value or v < minimum:
         raise ValueError(f"{name} = {value!r}: must be an integer >= {minimum}")
     return v
+
+
+def per_item(name: str, value: Any, shape: tuple[int, ...], what: str = "id") -> np.ndarray:
+    """``value`` as a float array of ``shape`` (a scalar repeated, or one value per
+    item), a fresh contiguous copy; or ``ValueError`` naming ``name``, its shape and
+    what it should have been."""
+    a = np.asarray(value, dtype=np.float64)
+    try:
+        return np.broadcast_to(a, shape).copy()
+    except ValueError:
+        raise ValueError(f"{name}: {a.size} values (shape {a.shape}) for {shape[0] if shape else 1} {what}s: "
+                         f"expected a scalar or one value per {what}") from None
 
 
 def progress_bar(progress: bool | None, total: int | None, desc: str, unit: str, *, leave: bool = False) -> Any:
@@ -108,8 +122,6 @@ def read_npz(path: str | os.PathLike, what: str) -> dict:
     file"). A missing file is ``FileNotFoundError``."""
     import zipfile
     import zlib
-
-    import numpy as np
 
     path = Path(path)
     try:

@@ -49,7 +49,7 @@ from typing import Any
 import numpy as np
 
 from . import _granrs
-from ._util import check_finite
+from ._util import check_finite, per_item
 from .protocol import LoadResponse, floor_fz, top_disk, top_layer
 
 __all__ = ["SLIDING", "LinearSolver", "LinearResponse", "SingularStiffness", "linear_response"]
@@ -257,9 +257,8 @@ class LinearSolver:
         if np.any((ids < 0) | (ids >= self.n_disks)):
             raise ValueError(f"ids: {ids[(ids < 0) | (ids >= self.n_disks)][:10].tolist()} are not disks "
                              f"(0..{self.n_disks - 1})")
-        fx = np.broadcast_to(np.asarray(fx, dtype=float), ids.shape).copy()
-        fz = np.broadcast_to(np.asarray(fz, dtype=float), ids.shape).copy()
-        tq = np.zeros(ids.shape) if torque is None else np.broadcast_to(np.asarray(torque, dtype=float), ids.shape)
+        fx, fz = per_item("fx", fx, ids.shape), per_item("fz", fz, ids.shape)
+        tq = np.zeros(ids.shape) if torque is None else per_item("torque", torque, ids.shape)
         if not (np.all(np.isfinite(fx)) and np.all(np.isfinite(fz)) and np.all(np.isfinite(tq))):
             raise ValueError("fx, fz and torque must be finite")
         if not self.frictional and np.any(tq != 0):

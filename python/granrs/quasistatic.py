@@ -88,7 +88,7 @@ from . import _granrs
 from ._handover import HANDOVER_FIRE_DT_MAX, HANDOVER_LOCAL, HANDOVER_SLEEP, HANDOVER_START, HANDOVER_STEP  # noqa: F401
 from ._handover import LOCAL_AFTER, LOCAL_FRACTION, LOCAL_MAX_MOVE, LOCAL_RADIUS, LOCAL_SHELL  # noqa: F401
 from ._handover import HandOvers, _Unstable, _wrap
-from ._util import check_count, check_finite, check_positive, progress_bar
+from ._util import check_count, check_finite, check_positive, per_item, progress_bar
 from ._tangent import Tangent
 from ._tangent import member as _member
 from .linear import SingularStiffness
@@ -193,8 +193,7 @@ class _Path(HandOvers):
         if np.any(self.fixed[self.ids]):
             raise ValueError(f"ids: disks {self.ids[self.fixed[self.ids]][:10].tolist()} are fixed; a load goes on "
                              f"free disks")
-        self.fx = np.broadcast_to(np.asarray(fx, dtype=float), self.ids.shape).copy()
-        self.fz = np.broadcast_to(np.asarray(fz, dtype=float), self.ids.shape).copy()
+        self.fx, self.fz = per_item("fx", fx, self.ids.shape), per_item("fz", fz, self.ids.shape)
         if not (np.all(np.isfinite(self.fx)) and np.all(np.isfinite(self.fz))):
             raise ValueError("fx and fz must be finite")
         self.load = np.zeros((self.n, 3))

@@ -36,7 +36,7 @@ import numpy as np
 
 from . import _granrs
 from ._scene import Scene, disk_arrays
-from ._util import atomic_write, progress_bar, read_npz
+from ._util import atomic_write, per_item, progress_bar, read_npz
 
 __all__ = ["Simulation", "SAVE_FORMAT_VERSION"]
 
@@ -378,8 +378,7 @@ class Simulation:
         from 0 over ``ramp_time`` starting now; replaces an earlier load on the same
         disks. ``fx``/``fz`` are scalars or one value per id. A zero force removes the load."""
         ids = np.atleast_1d(np.asarray(ids, dtype=np.int64))
-        fx = np.ascontiguousarray(np.broadcast_to(np.asarray(fx, dtype=np.float64), ids.shape))
-        fz = np.ascontiguousarray(np.broadcast_to(np.asarray(fz, dtype=np.float64), ids.shape))
+        fx, fz = per_item("fx", fx, ids.shape), per_item("fz", fz, ids.shape)
         self._engine.apply_force(np.ascontiguousarray(ids), fx, fz, float(ramp_time))
 
     def external_forces(self) -> np.ndarray:

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .._util import check_count, check_finite
+from .._util import check_count, check_finite, per_item
 from ..simulation import Simulation
 from .paper import PAPER
 from .report import bulk_diameter, floor_fz, pile_height
@@ -64,7 +64,8 @@ def top_layer(sim: Simulation, z_min: float | None = None) -> np.ndarray:
     d = bulk_diameter(sim)
     if z_min is None:
         z_min = min(PAPER["uniform_z_min_d"] * d, pile_height(sim) - 0.7 * d)
-    ids = np.flatnonzero(~sim.fixed & (sim.positions[:, 1] >= float(z_min)))
+    z_min = check_finite("z_min", z_min, "height")
+    ids = np.flatnonzero(~sim.fixed & (sim.positions[:, 1] >= z_min))
     if len(ids) == 0:
         raise ValueError(f"z_min = {z_min}: no free disk has its centre that high")
     return ids
@@ -151,8 +152,7 @@ def apply_load(
     if not (math.isfinite(ramp_time) and ramp_time >= 0):
         raise ValueError(f"ramp_time = {ramp_time!r}: must be a finite time >= 0")
     ids = np.atleast_1d(np.asarray(ids, dtype=np.int64))
-    fx = np.broadcast_to(np.asarray(fx, dtype=np.float64), ids.shape).copy()
-    fz = np.broadcast_to(np.asarray(fz, dtype=np.float64), ids.shape).copy()
+    fx, fz = per_item("fx", fx, ids.shape), per_item("fz", fz, ids.shape)
     x_floor, fz0 = floor_fz(sample)
     w0, c0 = _time.perf_counter(), _time.process_time()
     sim = sample.copy() if copy else sample

@@ -143,7 +143,11 @@ def prepare_sample(
         sleep_dep = sleep_relax = None
     else:
         raise TypeError(f"sleep = {sleep!r}: expected True, False, None or a dict with 'deposit' and 'relax'")
-    rng = np.random.default_rng(seed)
+    try:
+        rng = np.random.default_rng(seed)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"seed = {seed!r}: expected an integer >= 0 (or a seed numpy.random.default_rng "
+                         f"takes): {e}") from None
     floor = make_floor(n_floor, r_min=r_min, r_max=r_max, radius_range=floor_radius_range,
                        floor_gap=floor_gap, rng=rng)
     radii = rng.uniform(r_min, r_max, n_bulk)
