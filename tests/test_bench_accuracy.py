@@ -58,6 +58,15 @@ def test_every_knob_has_records_with_finite_times_and_errors(doc):
             assert r["status"] == "not converged" and r["knob"] in ("dt", "dissipation"), r
 
 
+def test_a_step_past_the_packing_threshold_says_so_in_its_record(doc):
+    # The sweep's largest steps are past the dense-packing threshold: the engine's warning
+    # goes into that run's record (not out as a warning of the bench), the others have none.
+    recs = [r for r in _recs(doc, "dt") if r["status"] != "refused"]
+    warned = [r for r in recs if "stability limit" in r["message"]]
+    assert warned and len(warned) < len(recs), [(r["value"], r["status"], r["message"][:40]) for r in recs]
+    assert all(r["message"] == "" for r in doc["records"] if r["knob"] != "dt" and r["status"] == "ok")
+
+
 def test_the_json_file_matches(doc):
     on_disk = json.loads((doc["_out"] / "bench.json").read_text())
     assert len(on_disk["records"]) == len(doc["records"])

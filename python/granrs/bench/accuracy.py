@@ -83,6 +83,7 @@ from __future__ import annotations
 import json
 import math
 import time
+import warnings
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Callable
@@ -244,10 +245,15 @@ class _Bench:
         base = self.unloaded
         skin = s.skin * self.d
         sim = base.copy() if math.isclose(skin, base.skin) else base.with_options(skin=skin)
-        try:
-            sim.dt = sim.contact_time / s.dt_fraction
-        except ValueError as e:
-            return _Run("refused", message=str(e))
+        # A step above the dense-packing threshold warns; the sweep goes there on purpose,
+        # so the warning is the run's message (in its record), not a warning of the run.
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", RuntimeWarning)
+            try:
+                sim.dt = sim.contact_time / s.dt_fraction
+            except ValueError as e:
+                return _Run("refused", message=str(e))
+        note = "; ".join(str(w.message) for w in caught)
         sim.apply_force([self.disk], 0.0, -F0 * scale, ramp_time=s.ramp * self.ramp_unit)
         r0 = sim.neighbor_rebuilds
         w0, c0 = time.perf_counter(), time.process_time()
@@ -269,7 +275,7 @@ class _Bench:
         return _Run("ok" if info["converged"] else "not converged", wall_s=wall, cpu_s=cpu,
                     steps=int(info["steps"]), rebuilds=sim.neighbor_rebuilds - r0,
                     awake_disk_steps=int(info["awake_disk_steps"]), dfz=dfz, fz=self.fz0 + dfz,
-                    contacts=(key, f / scale), sim=sim if keep else None)
+                    contacts=(key, f / scale), message=note, sim=sim if keep else None)
 
 
 def _errors(run: _Run, ref: _Run, width: float, x_floor: np.ndarray, x_cg: np.ndarray, w_cg: float) -> dict:
