@@ -1,7 +1,7 @@
 """Are the stated errors right at the paper's scale? Split a large run into disjoint
 ensembles of the paper's size and compare their scatter with the errors they state.
 
-    python benches/ensemble_split.py RUN_DIR [--group 10] [--n-boot 200] [--json OUT]
+    python benches/ensemble_split.py RUN_DIR [--group 10] [--n-boot 200] [--loads SCHEME] [--json OUT]
 
 ``RUN_DIR``: a ``reproduce`` output (its ``profiles.parquet``) of S samples. The
 samples are split into S / group disjoint ensembles of ``group`` samples (seeds in
@@ -11,7 +11,9 @@ errors (`granrs.analysis.findings`, whole samples resampled), exactly as a
 deviation of the ensembles' values (what the error should be) against the median
 of their stated errors (what a user is told), with the ratio; with 10 ensembles the
 standard deviation is itself uncertain by about 1/sqrt(2 * 9) = 24%, so a ratio
-within about 0.6-1.5 is what honest errors give.
+within about 0.6-1.5 is what honest errors give. ``--loads keep`` or ``resample``
+states every finding's error with that one scheme (whole samples only, or their
+loads drawn again too) instead of each finding's own, to compare the two.
 """
 
 from __future__ import annotations
@@ -37,6 +39,8 @@ def main() -> None:
     ap.add_argument("run", type=Path)
     ap.add_argument("--group", type=int, default=10)
     ap.add_argument("--n-boot", type=int, default=200)
+    ap.add_argument("--loads", choices=("keep", "resample"), default=None,
+                    help="one resampling scheme for every finding (default: each finding's own)")
     ap.add_argument("--json", type=Path, default=None)
     a = ap.parse_args()
     table = pl.read_parquet(a.run / "profiles.parquet")
@@ -45,17 +49,18 @@ def main() -> None:
     if n_groups < 3:
         raise SystemExit(f"{len(samples)} samples make {n_groups} groups of {a.group}: need at least 3")
     print(f"{a.run}: {len(samples)} samples -> {n_groups} ensembles of {a.group}; {a.n_boot} replicates each; "
-          f"{machine()}")
+          f"loads: {a.loads or 'each finding its own scheme'}; {machine()}")
     rows = []
     for g in range(n_groups):
         keep = samples[g * a.group:(g + 1) * a.group]
         ens = ensemble_from_table(table.filter(pl.col("sample").is_in(keep.tolist())))
         spec = FindingsSpec.for_ensemble(ens)
-        est = findings(ens, spec, n_boot=a.n_boot, seed=g)
+        est = findings(ens, spec, n_boot=a.n_boot, seed=g, loads=a.loads)
         rows.append({q: (est[q].value, est[q].stderr) for q in QUANTITIES if q in est})
         print(f"  ensemble {g} (samples {keep[0]}-{keep[-1]}, N_e = {ens.n_e}): "
               + ", ".join(f"{q} {v:.4g} ± {s:.2g}" for q, (v, s) in rows[-1].items() if q in ("W_d", "exponent_0.1_10", "tail_mean_40")))
-    out = {"run": str(a.run), "group": a.group, "n_groups": n_groups, "n_boot": a.n_boot, "machine": machine(),
+    out = {"run": str(a.run), "group": a.group, "n_groups": n_groups, "n_boot": a.n_boot, "loads": a.loads or "each finding's own",
+           "machine": machine(),
            "quantities": {}}
     print(f"\n{'finding':<18} {'sd of values':>13} {'median stated':>14} {'ratio':>6}   values")
     for q in QUANTITIES:
