@@ -167,16 +167,26 @@ class HandOvers:
             return None, sim
         sim = Simulation._around(_granrs.Engine.from_state(whole), self.sample.metadata)
         S = self._from_engine(X, whole, lam)
-        S["status"] = S["contacts"]["sliding"].copy()
-        self._factorise(S, S["status"])
         try:
-            S = self._newton(S, np.zeros((self.n, 3)), lam, self._clamped, self.tol if lam >= 1.0 else self.tol_event)
+            S = self._corrected(S, lam)
         except (_Unstable, SingularStiffness) as e:
             entry["local"] = f"the whole relaxed: {e}"
             return None, sim
-        S["status"] = S["contacts"]["sliding"].copy()
         entry["local"] = "corrected"
         return S, sim
+
+    def _corrected(self, B: dict, lam: float) -> dict:
+        """A DEM state B (static to the DEM's tolerance) factorised with the statuses
+        the law gives it and corrected by Newton to the path's tolerance at ``lam``
+        (``correct=False``: B as it is);
+        `_Unstable` or `SingularStiffness` where that fails (B then stays factorised)."""
+        B["status"] = B["contacts"]["sliding"].copy()
+        self._factorise(B, B["status"])
+        if not self.correct:
+            return B
+        S = self._newton(B, np.zeros((self.n, 3)), lam, self._clamped, self.tol if lam >= 1.0 else self.tol_event)
+        S["status"] = S["contacts"]["sliding"].copy()
+        return S
 
     def _hand_over(self, A: dict, lam: float, why: str, e: Exception | None = None) -> tuple[dict, bool]:
         """The DEM's relaxation at ``lam`` from A (or from where the path got to,
@@ -197,9 +207,9 @@ class HandOvers:
             entry["dem_awake_disk_steps"] += int(info["awake_disk_steps"])
         entry["converged"] = bool(info["converged"]) if S is None else True
         self.counts["hand_overs"] += 1
-        self.dem_steps = getattr(self, "dem_steps", 0) + entry["dem_steps"]
-        self.dem_awake = getattr(self, "dem_awake", 0) + entry["dem_awake_disk_steps"]
-        self.dem_local = getattr(self, "dem_local", 0) + entry.get("local_steps", 0)
+        self.dem_steps += entry["dem_steps"]
+        self.dem_awake += entry["dem_awake_disk_steps"]
+        self.dem_local += entry.get("local_steps", 0)
         self._log(lam, "hand-over", -1, -1, **entry)
         if S is not None:
             return S, True
@@ -214,7 +224,7 @@ class HandOvers:
         """How far in lam a hand-over takes the load: `HANDOVER_STEP`, doubled for
         each hand-over since the last quasi-static step (and, once the DEM alone takes
         the load on, for each hand-over since then)."""
-        self.pushes = getattr(self, "pushes", 0) + 1
+        self.pushes += 1
         return HANDOVER_STEP * 2.0 ** (self.pushes - 1)
 
     def _dem(self, A: dict, lam: float, why: str, e: Exception | None = None) -> dict:
@@ -226,16 +236,11 @@ class HandOvers:
         B, corrected = self._hand_over(A, lam, why, e)
         if corrected:
             return B
-        B["status"] = B["contacts"]["sliding"].copy()
-        self._factorise(B, B["status"])
-        if self.correct:
+        try:
             # The DEM's state is static to its tolerance: on to the path's.
-            try:
-                B = self._newton(B, np.zeros((self.n, 3)), lam, self._clamped,
-                                 self.tol if lam >= 1.0 else self.tol_event)
-                B["status"] = B["contacts"]["sliding"].copy()
-            except (_Unstable, SingularStiffness) as e:
-                self.events[-1]["correction"] = f"not corrected: {e}"
-                self._factorise(B, B["status"])
-        return B
+            return self._corrected(B, lam)
+        except (_Unstable, SingularStiffness) as e:
+            self.events[-1]["correction"] = f"not corrected: {e}"
+            self._factorise(B, B["status"])
+            return B
 

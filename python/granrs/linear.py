@@ -50,7 +50,7 @@ import numpy as np
 
 from . import _granrs
 from ._util import check_finite, per_item
-from .protocol import LoadResponse, floor_fz, top_disk, top_layer
+from .protocol import LoadResponse, floor_fz, top_disk, uniform_forces
 
 __all__ = ["SLIDING", "LinearSolver", "LinearResponse", "SingularStiffness", "linear_response"]
 
@@ -356,12 +356,8 @@ class LinearSolver:
     def uniform_load(self, F0: float = 7.0, angle: float = 90.0, z_min: float | None = None) -> LinearResponse:
         """``F0 / n_t`` on each of the ``n_t`` disks of `granrs.top_layer`, pushing down at
         ``angle`` degrees to the horizontal (as `granrs.uniform_load`)."""
-        F0 = check_finite("F0", F0, "force")
-        ids = top_layer(self.sample, z_min)
-        f = F0 / len(ids)
-        a = math.radians(check_finite("angle", angle, "angle in degrees"))
-        return self.load(ids, f * math.cos(a), -f * math.sin(a),
-                         meta={"kind": "uniform", "F0": F0, "angle": float(angle), "n_t": int(len(ids))})
+        ids, fx, fz, meta = uniform_forces(self.sample, F0, angle, z_min)
+        return self.load(ids, fx, fz, meta=meta)
 
 
 def linear_response(sample, x: float, F0: float = 7.0, sliding: str = "consistent", **kw) -> LinearResponse:

@@ -92,7 +92,7 @@ from ._util import check_count, check_finite, check_positive, per_item, progress
 from ._tangent import Tangent
 from ._tangent import member as _member
 from .linear import SingularStiffness
-from .protocol import LoadResponse, floor_fz, top_disk, top_layer
+from .protocol import LoadResponse, floor_fz, top_disk, uniform_forces
 from .simulation import Simulation
 
 __all__ = ["EVENT_KINDS", "QuasiStaticResponse", "quasistatic_load", "quasistatic_response",
@@ -205,10 +205,9 @@ class _Path(HandOvers):
         size = float(np.abs(np.asarray(sample.positions)).max()) + float(self.radius.max())
         self.roundoff = 8.0 * float(p["kn"]) * np.finfo(float).eps * size
         self.tol = max(tol_force * self.unit_force, self.roundoff)
-        prep = sample.metadata.get("sample", {})
-        if tol_event is None:
-            tol_event = prep.get("tol_force", 1e-4)
-        tol_event = float(tol_event)
+        #: The engine's own tolerance (<m>g): the one the sample was prepared to.
+        sample_tol = float(sample.metadata.get("sample", {}).get("tol_force", 1e-4))
+        tol_event = sample_tol if tol_event is None else float(tol_event)
         if not (math.isfinite(tol_event) and tol_event > 0):
             raise ValueError(f"tol_event = {tol_event!r}: must be a finite number > 0 (or None: the sample's tol_force)")
         self.tol_event = max(tol_event * self.unit_force, self.tol)
@@ -223,9 +222,8 @@ class _Path(HandOvers):
         self.max_rank = check_count("max_rank", max_rank, 1)
         self.correct = bool(correct)
         self.max_newton = check_count("max_newton", max_newton, 1)
-        self.dem_tol = float(prep.get("tol_force", 1e-4)) if dem_tol_force is None else check_positive(
-            "dem_tol_force", dem_tol_force)
-        self.engine_tol = float(prep.get("tol_force", 1e-4)) * self.unit_force
+        self.dem_tol = sample_tol if dem_tol_force is None else check_positive("dem_tol_force", dem_tol_force)
+        self.engine_tol = sample_tol * self.unit_force
         d = float(sample.mean_diameter)
         self.skin = 0.05 * d if skin is None else check_positive("skin", skin)
         #: A Newton step that moves a disk further than this is a mechanism's.
@@ -243,6 +241,11 @@ class _Path(HandOvers):
         self.dem_fire_dt_max = check_positive("dem_fire_dt_max", dem_fire_dt_max)
         #: The lam from which the DEM alone takes the load on (None: the path reached 1).
         self.dem_from: float | None = None
+        #: The hand-overs' DEM work: FIRE steps, awake disk-steps, the regions' steps;
+        #: and the pushes since the last quasi-static step (`_push`).
+        self.dem_steps = self.dem_awake = self.dem_local = self.pushes = 0
+        #: The force evaluations' candidate pairs (i, j) near `near_pos` (`_near`).
+        self.candidates: tuple[np.ndarray, np.ndarray] | None = None
         self.progress = progress
         self.frictional = bool(_granrs.StiffnessCore(self.engine).frictional)
         self.events: list[dict] = []
@@ -253,7 +256,7 @@ class _Path(HandOvers):
     # --- the engine's law -------------------------------------------------------------
     def _core(self, pos: np.ndarray, hist: tuple[np.ndarray, np.ndarray, np.ndarray]):
         self.counts["force_evaluations"] += 1
-        cand = getattr(self, "candidates", None)
+        cand = self.candidates
         if cand is not None and NEAR_CANDIDATES:
             # Every pair within the skin at near_pos: while no disk has moved half the
             # skin from there, no other pair can touch (the same contacts as the grid's).
@@ -487,10 +490,7 @@ class _Path(HandOvers):
         tree = cKDTree(pts, boxsize=[self.width, 2 * span])
         pairs = tree.query_pairs(2 * self.radius.max() + self.skin, output_type="ndarray")
         self.near_pos = S["pos"].copy()
-        if len(pairs) == 0:
-            self.near = np.zeros((0, 2), dtype=np.int64)
-            self.candidates = (S["contacts"]["i"], S["contacts"]["j"])
-            return
+        pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
         i, j = pairs.min(axis=1), pairs.max(axis=1)
         ok = self.free[i] | self.free[j]
         i, j = i[ok], j[ok]
@@ -758,8 +758,8 @@ def quasistatic_load(sample: Simulation, ids, fx, fz, *, tol_force: float = 1e-8
     kinds = {k: sum(e["kind"] == k for e in path.events) for k in EVENT_KINDS}
     relax = {"steps": path.counts["steps"], "converged": True, "events": len(path.events), "event_kinds": kinds,
              **path.counts, "residual_end": r_end, "residual_start_sample": path._max_residual(raw["Q"])[0]
-             / path.unit_force, "dem_steps": getattr(path, "dem_steps", 0),
-             "dem_awake_disk_steps": getattr(path, "dem_awake", 0), "dem_local_steps": getattr(path, "dem_local", 0), "dem_from": path.dem_from, "correct": path.correct,
+             / path.unit_force, "dem_steps": path.dem_steps, "dem_awake_disk_steps": path.dem_awake,
+             "dem_local_steps": path.dem_local, "dem_from": path.dem_from, "correct": path.correct,
              "fz_sample": fz_sample, "tol_force": float(tol_force), "wall_s": wall}
     if not path.correct:
         relax["residual_drift"] = [x / path.unit_force for x in path.residual_drift]
@@ -782,11 +782,7 @@ def quasistatic_uniform_load(sample: Simulation, F0: float = 7.0, angle: float =
                              **kw) -> QuasiStaticResponse:
     """``F0 / n_t`` on each of the ``n_t`` disks of `granrs.top_layer`, pushing down at
     ``angle`` degrees to the horizontal (as `granrs.uniform_load`), quasi-statically."""
-    F0 = check_finite("F0", F0, "force")
-    ids = top_layer(sample, z_min)
-    f = F0 / len(ids)
-    a = math.radians(check_finite("angle", angle, "angle in degrees"))
-    return quasistatic_load(sample, ids, f * math.cos(a), -f * math.sin(a),
-                            meta={"kind": "uniform", "F0": F0, "angle": float(angle), "n_t": int(len(ids))}, **kw)
+    ids, fx, fz, meta = uniform_forces(sample, F0, angle, z_min)
+    return quasistatic_load(sample, ids, fx, fz, meta=meta, **kw)
 
 

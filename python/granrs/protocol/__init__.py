@@ -94,6 +94,7 @@ from .loads import (
     remove_load,
     top_disk,
     top_layer,
+    uniform_forces,
     uniform_load,
 )
 from .measures import contact_changes, poisson_ratio

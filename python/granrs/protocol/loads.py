@@ -71,6 +71,18 @@ def top_layer(sim: Simulation, z_min: float | None = None) -> np.ndarray:
     return ids
 
 
+def uniform_forces(sample: Simulation, F0: float, angle: float, z_min: float | None = None):
+    """The disks of `top_layer` (``z_min``) and the force on each, ``F0 / n_t`` pushing
+    down at ``angle`` degrees to the horizontal: ``(ids, fx, fz, meta)``, ``meta`` the
+    load's record (kind, F0, angle, n_t). The uniform loads of every response use it."""
+    F0 = check_finite("F0", F0, "force")
+    a = math.radians(check_finite("angle", angle, "angle in degrees"))
+    ids = top_layer(sample, z_min)
+    f = F0 / len(ids)
+    return ids, f * math.cos(a), -f * math.sin(a), {"kind": "uniform", "F0": F0, "angle": float(angle),
+                                                    "n_t": int(len(ids))}
+
+
 @dataclass
 class LoadResponse:
     """A loaded, relaxed copy of a sample and its response at the floor.
@@ -181,12 +193,9 @@ def uniform_load(sample: Simulation, F0: float = PAPER["F0"], angle: float = 90.
     """Uniform load: ``F0 / n_t`` on each of the ``n_t`` disks of
     `top_layer` (``z_min``), pushing down at ``angle`` degrees to the horizontal
     (90: vertical; 45: components ``(F cos 45°, -F sin 45°)``)."""
-    F0 = check_finite("F0", F0, "force")
-    ids = top_layer(sample, z_min)
-    f = F0 / len(ids)
-    a = math.radians(check_finite("angle", angle, "angle in degrees"))
-    r = apply_load(sample, ids, f * math.cos(a), -f * math.sin(a), **kw)
-    r.meta.update({"kind": "uniform", "F0": float(F0), "angle": float(angle), "n_t": int(len(ids))})
+    ids, fx, fz, meta = uniform_forces(sample, F0, angle, z_min)
+    r = apply_load(sample, ids, fx, fz, **kw)
+    r.meta.update(meta)
     return r
 
 
